@@ -1,0 +1,15 @@
+"""The MuJoCo point-mass corridor and the hierarchical method on it.
+
+Importing this package registers ``smorl/PointObstacleCorridor-v0`` with Gymnasium.
+"""
+
+from gymnasium.envs.registration import register, registry
+
+ENV_ID = "smorl/PointObstacleCorridor-v0"
+
+if ENV_ID not in registry:
+    register(
+        id=ENV_ID,
+        entry_point="continuous.envs.point_obstacle:PointObstacleCorridorEnv",
+        max_episode_steps=1000,
+    )

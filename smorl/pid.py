@@ -1,0 +1,150 @@
+"""PID Lagrangian multiplier (Stooke, Achiam & Abbeel 2020), exactly as MATH.md §7.
+
+Once per update period, with measured cost ``J`` and threshold ``b``::
+
+    Δ      = J − b
+    I      ← max(0, I + K_I·Δ)                      # anti-windup by projection
+    P_ema  ← a_p·P_ema + (1 − a_p)·Δ                # smoothed error
+    C_ema  ← a_d·C_ema + (1 − a_d)·J                # smoothed cost
+    D      = max(0, C_ema − C_ema from d_delay updates ago)
+    λ      = max(0, K_P·P_ema + I + K_D·D)          # optionally capped at λ_max
+
+With ``K_P = K_D = 0`` this is projected gradient ascent on ``λ`` with step ``K_I``.
+The delay queue starts filled with the initial ``C_ema`` (0), so ``D`` is measured
+against 0 for the first ``d_delay`` updates, as in the authors' code. Several
+constraints get one independent controller each (:class:`PIDLagrangianVector`).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class PIDConfig:
+    """Gains and filters of one PID Lagrangian controller."""
+
+    k_p: float = 0.0
+    """Proportional gain on the smoothed error ``P_ema``."""
+    k_i: float = 0.01
+    """Integral gain (the step size of plain gradient ascent when ``k_p = k_d = 0``)."""
+    k_d: float = 0.0
+    """Derivative gain on the rise of the smoothed cost over ``d_delay`` updates."""
+    a_p: float = 0.0
+    """EMA factor of the error for the P term (0 = no smoothing)."""
+    a_d: float = 0.0
+    """EMA factor of the cost for the D term (0 = no smoothing)."""
+    d_delay: int = 1
+    """The D term compares ``C_ema`` with its value this many updates ago (≥ 1)."""
+    lambda_init: float = 0.0
+    """Initial multiplier (used as the initial integral ``I``)."""
+    lambda_max: float | None = None
+    """Optional cap on ``λ``."""
+
+    def __post_init__(self) -> None:
+        for name in ("k_p", "k_i", "k_d", "lambda_init"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"PIDConfig.{name} must be >= 0, got {getattr(self, name)}")
+        for name in ("a_p", "a_d"):
+            if not 0.0 <= getattr(self, name) < 1.0:
+                raise ValueError(f"PIDConfig.{name} must be in [0, 1), got {getattr(self, name)}")
+        if self.d_delay < 1:
+            raise ValueError(f"PIDConfig.d_delay must be >= 1, got {self.d_delay}")
+        if self.lambda_max is not None and self.lambda_max < 0:
+            raise ValueError(f"PIDConfig.lambda_max must be >= 0, got {self.lambda_max}")
+
+
+@dataclass
+class PIDLagrangian:
+    """One controller; :meth:`update` returns the new ``λ``. State round-trips via dicts."""
+
+    config: PIDConfig
+    threshold: float
+    integral: float = field(init=False)
+    p_ema: float = field(init=False, default=0.0)
+    c_ema: float = field(init=False, default=0.0)
+    delay: deque = field(init=False)
+    lam: float = field(init=False)
+    n_updates: int = field(init=False, default=0)
+
+    def __post_init__(self) -> None:
+        self.integral = float(self.config.lambda_init)
+        self.delay = deque([0.0] * self.config.d_delay, maxlen=self.config.d_delay)
+        self.lam = float(self.config.lambda_init)
+
+    def update(self, cost: float) -> float:
+        """One PID step with measured cost ``J``; returns ``λ``."""
+        c = self.config
+        cost = float(cost)
+        err = cost - self.threshold
+        self.integral = max(0.0, self.integral + c.k_i * err)
+        self.p_ema = c.a_p * self.p_ema + (1.0 - c.a_p) * err
+        self.c_ema = c.a_d * self.c_ema + (1.0 - c.a_d) * cost
+        deriv = max(0.0, self.c_ema - self.delay[0])
+        self.delay.append(self.c_ema)
+        lam = max(0.0, c.k_p * self.p_ema + self.integral + c.k_d * deriv)
+        if c.lambda_max is not None:
+            lam = min(lam, c.lambda_max)
+        self.lam = lam
+        self.n_updates += 1
+        return lam
+
+    def state_dict(self) -> dict:
+        """Everything needed to resume exactly (plain Python types)."""
+        return {
+            "config": asdict(self.config),
+            "threshold": self.threshold,
+            "integral": self.integral,
+            "p_ema": self.p_ema,
+            "c_ema": self.c_ema,
+            "delay": list(self.delay),
+            "lam": self.lam,
+            "n_updates": self.n_updates,
+        }
+
+    @classmethod
+    def from_state_dict(cls, state: dict) -> PIDLagrangian:
+        pid = cls(PIDConfig(**state["config"]), float(state["threshold"]))
+        pid.load_state_dict(state)
+        return pid
+
+    def load_state_dict(self, state: dict) -> None:
+        self.integral = float(state["integral"])
+        self.p_ema = float(state["p_ema"])
+        self.c_ema = float(state["c_ema"])
+        self.delay = deque((float(v) for v in state["delay"]), maxlen=self.config.d_delay)
+        self.lam = float(state["lam"])
+        self.n_updates = int(state["n_updates"])
+
+
+@dataclass
+class PIDLagrangianVector:
+    """One :class:`PIDLagrangian` per constraint."""
+
+    config: PIDConfig
+    thresholds: np.ndarray
+    controllers: list[PIDLagrangian] = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.thresholds = np.atleast_1d(np.asarray(self.thresholds, dtype=float))
+        self.controllers = [PIDLagrangian(self.config, float(b)) for b in self.thresholds]
+
+    @property
+    def lam(self) -> np.ndarray:
+        return np.array([c.lam for c in self.controllers])
+
+    def update(self, costs) -> np.ndarray:
+        costs = np.atleast_1d(np.asarray(costs, dtype=float))
+        if costs.shape != self.thresholds.shape:
+            raise ValueError(f"expected {self.thresholds.size} costs, got {costs.shape}")
+        return np.array([c.update(j) for c, j in zip(self.controllers, costs)])
+
+    def state_dict(self) -> dict:
+        return {"controllers": [c.state_dict() for c in self.controllers]}
+
+    def load_state_dict(self, state: dict) -> None:
+        for c, s in zip(self.controllers, state["controllers"], strict=True):
+            c.load_state_dict(s)

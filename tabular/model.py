@@ -1,0 +1,298 @@
+"""The tabular CMDP (MATH.md §2) and its ``.npz`` file format (INTERFACE.md).
+
+A :class:`TabularCMDP` is validated once, when built; code inside trusts it.
+Internally ``P`` is always a CSR matrix of shape ``(S·A, S)`` whose row ``s·A + a`` is
+``P[s, a, :]``; ``R`` is dense ``(S, A, d)``. Costs follow MATH.md §1: reward dimension
+``cost_dims[i]`` stores ``−c_i``.
+"""
+
+from __future__ import annotations
+
+import os
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+
+from smorl.conventions import default_w_task, task_dims
+from smorl.errors import InputError
+from smorl.io import save_npz
+
+#: Rows of ``P`` must sum to one within this.
+STOCHASTIC_TOL = 1e-9
+#: Keys of the file format that the solvers read; any other key is kept in ``extras``.
+KNOWN_KEYS = frozenset(
+    {"P", "P_data", "P_indices", "P_indptr", "P_shape", "R", "mu", "gamma", "cost_dims",
+     "thresholds", "w_task", "reward_names"}
+)
+
+
+class CMDPValidationError(InputError):
+    """A CMDP field is invalid (one line: file, field, problem)."""
+
+
+@dataclass(frozen=True, eq=False)
+class TabularCMDP:
+    """A finite constrained multi-objective MDP.
+
+    Attributes:
+        P: CSR ``(S·A, S)``; row ``s·A + a`` is the next-state distribution.
+        R: ``(S, A, d)`` expected reward vectors (costs negated, MATH.md §1).
+        mu: ``(S,)`` initial distribution.
+        gamma: discount in ``[0, 1)``.
+        cost_dims: ``(m,)`` indices of cost dimensions in ``R``.
+        thresholds: ``(m,)`` cost thresholds ``b ≥ 0``.
+        w_task: ``(d,)`` task weights (default ``e_0``).
+        reward_names: ``d`` names.
+        extras: other arrays from the file (e.g. a grid layout), ignored by solvers.
+    """
+
+    P: sp.csr_matrix
+    R: np.ndarray
+    mu: np.ndarray
+    gamma: float
+    cost_dims: np.ndarray
+    thresholds: np.ndarray
+    w_task: np.ndarray
+    reward_names: tuple[str, ...]
+    extras: dict[str, np.ndarray] = field(default_factory=dict)
+
+    # ------------------------------------------------------------------ build
+    @classmethod
+    def from_arrays(
+        cls,
+        P: Any,
+        R: Any,
+        mu: Any,
+        gamma: float,
+        cost_dims: Any = (),
+        thresholds: Any = (),
+        w_task: Any = None,
+        reward_names: Any = None,
+        extras: dict[str, Any] | None = None,
+        source: str | None = None,
+    ) -> TabularCMDP:
+        """Validate and build. ``P`` is dense ``(S, A, S)`` or sparse ``(S·A, S)``.
+
+        Raises:
+            CMDPValidationError: naming the field and the problem.
+        """
+
+        def bad(fld: str, problem: str) -> CMDPValidationError:
+            return CMDPValidationError(problem, fld, source)
+
+        R = _as_float(R, "R", bad)
+        if R.ndim != 3:
+            raise bad("R", f"expected shape (S, A, d), got {R.shape}")
+        S, A, d = R.shape
+        if S < 1 or A < 1 or d < 1:
+            raise bad("R", f"S, A and d must be positive, got shape {R.shape}")
+        if not np.all(np.isfinite(R)):
+            raise bad("R", "contains non-finite numbers")
+
+        if sp.issparse(P):
+            Pm = sp.csr_matrix(P, dtype=float)
+            if Pm.shape != (S * A, S):
+                raise bad("P", f"expected sparse shape (S*A, S) = ({S * A}, {S}), got {Pm.shape}")
+        else:
+            Pd = _as_float(P, "P", bad)
+            if Pd.shape != (S, A, S):
+                raise bad("P", f"expected shape (S, A, S) = ({S}, {A}, {S}) to match R, got {Pd.shape}")
+            Pm = sp.csr_matrix(Pd.reshape(S * A, S))
+        Pm.sum_duplicates()
+        Pm.eliminate_zeros()
+        if not np.all(np.isfinite(Pm.data)):
+            raise bad("P", "contains non-finite numbers")
+        if Pm.data.size and Pm.data.min() < 0:
+            raise bad("P", f"negative probability {Pm.data.min():.3g}")
+        rows = np.asarray(Pm.sum(axis=1)).ravel()
+        worst = int(np.argmax(np.abs(rows - 1.0)))
+        if abs(rows[worst] - 1.0) > STOCHASTIC_TOL:
+            s, a = divmod(worst, A)
+            raise bad("P", f"row (s={s}, a={a}) sums to {rows[worst]:.12g}, not 1 (tol {STOCHASTIC_TOL:g})")
+
+        mu = _as_float(mu, "mu", bad)
+        if mu.shape != (S,):
+            raise bad("mu", f"expected shape ({S},), got {mu.shape}")
+        if not np.all(np.isfinite(mu)):
+            raise bad("mu", "contains non-finite numbers")
+        if mu.min() < 0 or abs(mu.sum() - 1.0) > STOCHASTIC_TOL:
+            raise bad("mu", f"must be a distribution (non-negative, sums to 1); sum is {mu.sum():.12g}")
+
+        try:
+            g = float(np.asarray(gamma).reshape(()))
+        except (TypeError, ValueError):
+            raise bad("gamma", f"must be a scalar number, got {np.asarray(gamma).shape}") from None
+        if not np.isfinite(g) or not 0.0 <= g < 1.0:
+            raise bad("gamma", f"must be in [0, 1), got {g}")
+
+        cd = np.atleast_1d(np.asarray(cost_dims))
+        if cd.size == 0:
+            cd = np.zeros(0, dtype=int)
+        if cd.ndim != 1 or not (np.issubdtype(cd.dtype, np.integer) or _integral(cd)):
+            raise bad("cost_dims", f"must be a 1-D array of integers, got {cd.dtype} {cd.shape}")
+        cd = cd.astype(int)
+        if cd.size and (cd.min() < 0 or cd.max() >= d):
+            raise bad("cost_dims", f"indices must be in [0, {d}), got {cd.tolist()}")
+        if len(set(cd.tolist())) != cd.size:
+            raise bad("cost_dims", f"repeated index in {cd.tolist()}")
+
+        b = _as_float(np.atleast_1d(np.asarray(thresholds)) if np.size(thresholds) else np.zeros(0), "thresholds", bad)
+        if b.shape != cd.shape:
+            raise bad("thresholds", f"expected {cd.size} thresholds (one per cost dim), got shape {b.shape}")
+        if not np.all(np.isfinite(b)):
+            raise bad("thresholds", "contains non-finite numbers")
+        if b.size and b.min() < 0:
+            raise bad("thresholds", f"must be non-negative (thresholds are on costs), got {b.tolist()}")
+
+        if w_task is None:
+            w = default_w_task(d)
+        else:
+            w = _as_float(w_task, "w_task", bad)
+            if w.shape != (d,):
+                raise bad("w_task", f"expected shape ({d},), got {w.shape}")
+            if not np.all(np.isfinite(w)):
+                raise bad("w_task", "contains non-finite numbers")
+
+        if reward_names is None:
+            names = tuple(f"r{i}" for i in range(d))
+        else:
+            names = tuple(str(n) for n in np.atleast_1d(np.asarray(reward_names)).tolist())
+            if len(names) != d:
+                raise bad("reward_names", f"expected {d} names, got {len(names)}")
+
+        return cls(
+            P=Pm, R=np.ascontiguousarray(R), mu=mu, gamma=g, cost_dims=cd, thresholds=b,
+            w_task=w, reward_names=names, extras=dict(extras or {}),
+        )
+
+    # --------------------------------------------------------------- shapes
+    @property
+    def S(self) -> int:
+        return self.R.shape[0]
+
+    @property
+    def A(self) -> int:
+        return self.R.shape[1]
+
+    @property
+    def d(self) -> int:
+        return self.R.shape[2]
+
+    @property
+    def m(self) -> int:
+        return int(self.cost_dims.size)
+
+    @property
+    def objective_dims(self) -> np.ndarray:
+        """Default front objectives: every non-cost dimension (MATH.md §3)."""
+        return task_dims(self.d, self.cost_dims)
+
+    def P_dense(self) -> np.ndarray:
+        """``P`` as a dense ``(S, A, S)`` array (small CMDPs only)."""
+        return self.P.toarray().reshape(self.S, self.A, self.S)
+
+    def with_thresholds(self, thresholds: Any) -> TabularCMDP:
+        """A copy with other thresholds (validated)."""
+        return TabularCMDP.from_arrays(
+            self.P, self.R, self.mu, self.gamma, self.cost_dims, thresholds, self.w_task,
+            self.reward_names, self.extras,
+        )
+
+    # ------------------------------------------------------------------ I/O
+    def to_npz_dict(self, sparse: bool | None = None) -> dict[str, np.ndarray]:
+        """The INTERFACE.md keys. ``sparse=None`` picks CSR when ``S > 2000``."""
+        out: dict[str, np.ndarray] = {}
+        if sparse is None:
+            sparse = self.S > 2000
+        if sparse:
+            out.update(P_data=self.P.data, P_indices=self.P.indices, P_indptr=self.P.indptr,
+                       P_shape=np.array(self.P.shape, dtype=np.int64))
+        else:
+            out["P"] = self.P_dense()
+        out.update(R=self.R, mu=self.mu, gamma=np.array(self.gamma), cost_dims=self.cost_dims,
+                   thresholds=self.thresholds, w_task=self.w_task,
+                   reward_names=np.array(self.reward_names))
+        for k, v in self.extras.items():
+            if k not in out:
+                out[k] = np.asarray(v)
+        return out
+
+    def save(self, path: str | os.PathLike, sparse: bool | None = None) -> None:
+        """Write the ``.npz`` atomically."""
+        save_npz(path, **self.to_npz_dict(sparse))
+
+
+def load_cmdp(path: str | os.PathLike) -> TabularCMDP:
+    """Load and validate a CMDP ``.npz`` (INTERFACE.md).
+
+    Raises:
+        CMDPValidationError: file missing, not an npz, a key missing, or a field invalid;
+            the message names the file.
+    """
+    src = str(path)
+    p = Path(path)
+
+    def bad(fld: str | None, problem: str) -> CMDPValidationError:
+        return CMDPValidationError(problem, fld, src)
+
+    if not p.exists():
+        raise bad(None, "file does not exist")
+    if p.is_dir():
+        raise bad(None, "is a directory, not an .npz file")
+    try:
+        with np.load(p, allow_pickle=False) as f:
+            data = {k: f[k] for k in f.files}
+    except (zipfile.BadZipFile, ValueError, OSError, EOFError) as exc:
+        raise bad(None, f"not a readable .npz file ({type(exc).__name__})") from None
+    if not isinstance(data, dict):
+        raise bad(None, "not an .npz archive (a plain .npy array?)")
+
+    csr_keys = ("P_data", "P_indices", "P_indptr", "P_shape")
+    if "P" in data:
+        P: Any = data["P"]
+    elif any(k in data for k in csr_keys):
+        for k in csr_keys:
+            if k not in data:
+                raise bad(k, "missing key (the CSR form of P needs P_data, P_indices, P_indptr, P_shape)")
+        shape = tuple(int(x) for x in np.asarray(data["P_shape"]).ravel())
+        if len(shape) != 2:
+            raise bad("P_shape", f"expected 2 entries, got {len(shape)}")
+        try:
+            P = sp.csr_matrix((data["P_data"], data["P_indices"], data["P_indptr"]), shape=shape)
+            P.check_format(full_check=True)
+        except (ValueError, TypeError) as exc:
+            raise bad("P_data", f"invalid CSR triple: {exc}") from None
+    else:
+        raise bad("P", "missing key (give P or the CSR triple P_data/P_indices/P_indptr/P_shape)")
+    for k in ("R", "mu", "gamma"):
+        if k not in data:
+            raise bad(k, "missing key")
+    if ("cost_dims" in data) != ("thresholds" in data):
+        missing = "thresholds" if "cost_dims" in data else "cost_dims"
+        raise bad(missing, "missing key (cost_dims and thresholds go together)")
+    extras = {k: v for k, v in data.items() if k not in KNOWN_KEYS}
+    return TabularCMDP.from_arrays(
+        P, data["R"], data["mu"], data["gamma"], data.get("cost_dims", ()), data.get("thresholds", ()),
+        data.get("w_task"), data.get("reward_names"), extras, source=src,
+    )
+
+
+def _as_float(x: Any, fld: str, bad) -> np.ndarray:
+    try:
+        arr = np.asarray(x)
+        if arr.dtype.kind not in "biuf":
+            raise TypeError
+        return arr.astype(float)
+    except (TypeError, ValueError):
+        raise bad(fld, f"must be numeric, got {np.asarray(x).dtype}") from None
+
+
+def _integral(a: np.ndarray) -> bool:
+    try:
+        return bool(np.all(np.asarray(a, float) == np.round(np.asarray(a, float))))
+    except (TypeError, ValueError):
+        return False
