@@ -244,12 +244,16 @@ def load_cmdp(path: str | os.PathLike) -> TabularCMDP:
     if p.is_dir():
         raise bad(None, "is a directory, not an .npz file")
     try:
-        with np.load(p, allow_pickle=False) as f:
+        loaded = np.load(p, allow_pickle=False)
+    except (zipfile.BadZipFile, ValueError, OSError, EOFError) as exc:
+        raise bad(None, f"not a readable .npz file ({type(exc).__name__})") from None
+    if not isinstance(loaded, np.lib.npyio.NpzFile):
+        raise bad(None, "not an .npz archive (a plain .npy array?)")
+    try:
+        with loaded as f:
             data = {k: f[k] for k in f.files}
     except (zipfile.BadZipFile, ValueError, OSError, EOFError) as exc:
         raise bad(None, f"not a readable .npz file ({type(exc).__name__})") from None
-    if not isinstance(data, dict):
-        raise bad(None, "not an .npz archive (a plain .npy array?)")
 
     csr_keys = ("P_data", "P_indices", "P_indptr", "P_shape")
     if "P" in data:

@@ -1,0 +1,46 @@
+"""PID Lagrangian (MATH.md §7) against a hand-derived sequence."""
+
+import numpy as np
+import pytest
+
+from smorl.pid import PIDConfig, PIDLagrangian, PIDLagrangianVector
+
+
+def test_pid_hand_derived_sequence():
+    # K_P=1, K_I=0.5, K_D=2, a_p=a_d=0.5, d_delay=2, b=1; costs 3, 0, 2.
+    # 1: Δ=2  I=1    P=1    C=1.5    D=max(0,1.5−0)=1.5     λ=1+1+3=5
+    # 2: Δ=−1 I=0.5  P=0    C=0.75   D=max(0,0.75−0)=0.75   λ=0+0.5+1.5=2
+    # 3: Δ=1  I=1    P=0.5  C=1.375  D=max(0,1.375−1.5)=0   λ=0.5+1+0=1.5
+    pid = PIDLagrangian(PIDConfig(k_p=1, k_i=0.5, k_d=2, a_p=0.5, a_d=0.5, d_delay=2), threshold=1.0)
+    assert [pid.update(j) for j in (3.0, 0.0, 2.0)] == pytest.approx([5.0, 2.0, 1.5])
+
+
+def test_pid_with_only_integral_is_projected_gradient_ascent():
+    pid = PIDLagrangian(PIDConfig(k_i=0.1), threshold=2.0)
+    lam, seq = 0.0, [5.0, 1.0, 0.0, 0.0, 4.0]
+    for j in seq:
+        lam = max(0.0, lam + 0.1 * (j - 2.0))
+        assert pid.update(j) == pytest.approx(lam)
+
+
+def test_pid_cap_and_state_round_trip():
+    cfg = PIDConfig(k_p=0.5, k_i=1.0, k_d=0.3, a_p=0.9, a_d=0.8, d_delay=3, lambda_max=4.0)
+    a = PIDLagrangian(cfg, threshold=0.5)
+    for j in (10.0, 10.0):
+        a.update(j)
+    assert a.lam == 4.0  # capped
+    b = PIDLagrangian.from_state_dict(a.state_dict())
+    rng = np.random.default_rng(0)
+    for j in rng.random(20) * 3:
+        assert a.update(j) == b.update(j)
+
+
+def test_pid_vector_and_bad_config():
+    v = PIDLagrangianVector(PIDConfig(k_i=1.0), np.array([1.0, 2.0]))
+    np.testing.assert_allclose(v.update([3.0, 1.0]), [2.0, 0.0])
+    with pytest.raises(ValueError, match="a_p"):
+        PIDConfig(a_p=1.0)
+    with pytest.raises(ValueError, match="k_i"):
+        PIDConfig(k_i=-1.0)
+    with pytest.raises(ValueError):
+        v.update([1.0])
