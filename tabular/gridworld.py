@@ -128,6 +128,8 @@ def corridor(
     cell_id = -np.ones((width, length), dtype=int)
     cell_id[ys, xs] = np.arange(n_free)
     dist = np.stack([_bfs_to_column(free, 0)[ys, xs], _bfs_to_column(free, length - 1)[ys, xs]])
+    if not np.all(np.isfinite(dist)):
+        raise ValueError("layout: some free cells cannot reach both end columns")
     S, A = 2 * n_free, 5
     goal_col = np.array([0, length - 1])
 
