@@ -71,3 +71,15 @@ def test_smdp_accumulator_and_targets():
     # truncated (δ=0) after 3 steps bootstraps with γ^3; terminated (δ=1) does not
     y = smdp_target(ret, np.array([3, 3]), np.array([0, 1]), nv, 0.5)
     np.testing.assert_allclose(y[:, 0], [1.0 + 0.125 * 8.0, 1.0])
+
+
+def test_relabel_keeps_original_first_and_draws_from_store():
+    from smorl.relabel import relabel_z
+
+    rng = np.random.default_rng(0)
+    zb = np.array([[0.1, 0.2], [0.3, 0.4]])
+    store = np.array([[1.0, 0.0], [0.0, 1.0], [0.5, 0.5]])
+    out = relabel_z(rng, zb, store, 4)
+    assert out.shape == (2, 5, 2)
+    np.testing.assert_array_equal(out[:, 0], zb)
+    assert all(any(np.array_equal(e, s) for s in store) for e in out[:, 1:].reshape(-1, 2))
