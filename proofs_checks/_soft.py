@@ -1,0 +1,80 @@
+"""Independent entropy-regularised computations used by several checks.
+
+These are written here, not imported from ``tabular``, so that a check compares two
+independent computations. All dense NumPy (the check instances are small).
+
+Flat soft MDP with temperature ``α`` and scalar reward ``r`` ``(S, A)``::
+
+    Q(s,a) = r(s,a) + γ Σ_s' P(s'|s,a) V(s')      V(s) = α log Σ_a exp(Q(s,a)/α)
+    π(a|s) = exp((Q(s,a) − V(s))/α)
+
+Soft SMDP over options (MATH.md §6, one entropy bonus per decision): the same with
+``r → u_λ[z, s]``, ``P → P^K_z`` and ``γ → γ^K``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from smorl.boltzmann import boltzmann, entropy, soft_value
+
+
+def soft_vi(r: np.ndarray, P: np.ndarray, gamma: float, alpha: float, tol: float = 1e-12,
+            v0: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Soft value iteration. ``r`` ``(S, A)``, ``P`` ``(S, A, S)`` → ``(Q, π)``."""
+    S = r.shape[0]
+    v = np.zeros(S) if v0 is None else v0.copy()
+    for _ in range(1_000_000):
+        q = r + gamma * P @ v
+        v_new = soft_value(q, alpha, axis=1)
+        done = np.max(np.abs(v_new - v)) <= tol * (1 - gamma)
+        v = v_new
+        if done:
+            break
+    q = r + gamma * P @ v
+    return q, boltzmann(q, alpha, axis=1)
+
+
+def eval_dense(R: np.ndarray, P: np.ndarray, gamma: float, pi: np.ndarray) -> np.ndarray:
+    """``V^π`` ``(S, d)`` for vector rewards ``R`` ``(S, A, d)``, ``P`` ``(S, A, S)``."""
+    S = R.shape[0]
+    Ppi = np.einsum("sa,sat->st", pi, P)
+    Rpi = np.einsum("sa,sad->sd", pi, R)
+    return np.linalg.solve(np.eye(S) - gamma * Ppi, Rpi)
+
+
+def soft_q_of_policy(r: np.ndarray, P: np.ndarray, gamma: float, alpha: float,
+                     pi: np.ndarray) -> np.ndarray:
+    """Soft ``Q^π`` (entropy bonus at every decision) of a stochastic policy."""
+    S = r.shape[0]
+    Ppi = np.einsum("sa,sat->st", pi, P)
+    rpi = np.sum(pi * r, axis=1) + alpha * entropy(pi, axis=1)
+    v = np.linalg.solve(np.eye(S) - gamma * Ppi, rpi)
+    return r + gamma * P @ v
+
+
+def option_models(cmdp_R: np.ndarray, cmdp_P: np.ndarray, gamma: float,
+                  options: np.ndarray, K: int) -> tuple[np.ndarray, np.ndarray]:
+    """``R^K_z`` ``(nz, S, d)`` and ``P^K_z`` ``(nz, S, S)`` of option policies ``(nz, S, A)``.
+
+    ``R^K_z = Σ_{k<K} γ^k P_z^k R_z`` (discounted inner sum, MATH.md §5), ``P^K_z = P_z^K``.
+    """
+    nz = options.shape[0]
+    S, _, d = cmdp_R.shape
+    RK = np.zeros((nz, S, d))
+    PK = np.zeros((nz, S, S))
+    for i, pi in enumerate(options):
+        Pz = np.einsum("sa,sat->st", pi, cmdp_P)
+        Rz = np.einsum("sa,sad->sd", pi, cmdp_R)
+        M = np.eye(S)
+        acc = np.zeros((S, d))
+        for k in range(K):
+            acc += gamma**k * M @ Rz
+            M = M @ Pz
+        RK[i], PK[i] = acc, M
+    return RK, PK
+
+
+def smdp_arrays(RK: np.ndarray, PK: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Options as actions: ``R`` ``(S, nz, d)`` and ``P`` ``(S, nz, S)``."""
+    return np.transpose(RK, (1, 0, 2)), np.transpose(PK, (1, 0, 2))
