@@ -16,14 +16,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="corridor gridworld (default) or a random Garnet CMDP")
     g = p.add_argument_group("corridor")
     g.add_argument("--length", type=int, default=12, help="corridor length in cells (default 12)")
-    g.add_argument("--width", type=int, default=5, help="corridor width in cells (default 5)")
-    g.add_argument("--obstacles", type=int, default=6, help="obstacle cells in the middle third (default 6)")
+    g.add_argument("--width", type=int, default=7, help="corridor width in cells (default 7)")
+    g.add_argument("--obstacles", type=int, default=8,
+                   help="obstacle cells clustered in the centre (default 8)")
     g.add_argument("--slip", type=float, default=0.1, help="probability of a uniformly random action (default 0.1)")
     g.add_argument("--goal-reward", type=float, default=10.0, help="reward for reaching the goal (default 10)")
     c = p.add_argument_group("both")
     c.add_argument("--gamma", type=float, default=0.95, help="discount in [0, 1) (default 0.95)")
     c.add_argument("--threshold", type=float, default=None,
-                   help="cost threshold b (corridor default 0.05; garnet default: binding, "
+                   help="cost threshold b (corridor default 0.02; garnet default: binding, "
                         "halfway between the least and the unconstrained cost)")
     c.add_argument("--seed", type=int, default=0, help="seed of the layout / random CMDP (default 0)")
     r = p.add_argument_group("garnet")
@@ -47,7 +48,7 @@ def run(args: argparse.Namespace) -> int:
                 raise InputError(f"must be in [0, 1], got {args.slip}", "--slip", "argument")
             cmdp = corridor(
                 length=args.length, width=args.width, n_obstacles=args.obstacles, slip=args.slip,
-                gamma=args.gamma, threshold=0.05 if args.threshold is None else args.threshold,
+                gamma=args.gamma, threshold=0.02 if args.threshold is None else args.threshold,
                 goal_reward=args.goal_reward, seed=args.seed,
             )
         else:

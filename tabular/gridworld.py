@@ -67,15 +67,24 @@ def _bfs_to_column(free: np.ndarray, col: int) -> np.ndarray:
 def corridor_layout(
     length: int, width: int, n_obstacles: int, rng: np.random.Generator, region: float = 0.34
 ) -> np.ndarray:
-    """Obstacle mask ``(width, length)``: ``n_obstacles`` cells in the central ``region``
-    fraction of the columns, redrawn until every free cell reaches both end columns."""
+    """Obstacle mask ``(width, length)``: ``n_obstacles`` cells clustered in the centre.
+
+    The cluster occupies the central ``region`` fraction of the columns and, when the
+    corridor is wide enough, keeps a free margin of two rows along each wall
+    (``width ≥ 7``; one row for ``4 ≤ width < 7``), so that a longer detour along a wall
+    avoids the obstacles' neighbourhood. Redrawn until every free cell reaches both ends.
+    """
     if length < 3 or width < 1:
         raise ValueError(f"corridor needs length >= 3 and width >= 1, got {length}x{width}")
     lo = max(1, int(round(length * (0.5 - region / 2))))
     hi = min(length - 1, max(lo + 1, int(round(length * (0.5 + region / 2)))))
-    cells = [(y, x) for x in range(lo, hi) for y in range(width)]
+    margin = 2 if width >= 7 else (1 if width >= 4 else 0)
+    cells = [(y, x) for x in range(lo, hi) for y in range(margin, width - margin)]
     if n_obstacles < 0 or n_obstacles > len(cells) - 1:
-        raise ValueError(f"n_obstacles must be in [0, {len(cells) - 1}] for this corridor, got {n_obstacles}")
+        raise ValueError(
+            f"n_obstacles must be in [0, {len(cells) - 1}] for a {length}x{width} corridor, "
+            f"got {n_obstacles}"
+        )
     for _ in range(1000):
         mask = np.zeros((width, length), dtype=bool)
         for i in rng.choice(len(cells), size=n_obstacles, replace=False):
@@ -90,11 +99,11 @@ def corridor_layout(
 
 def corridor(
     length: int = 12,
-    width: int = 5,
-    n_obstacles: int = 6,
+    width: int = 7,
+    n_obstacles: int = 8,
     slip: float = 0.1,
     gamma: float = 0.95,
-    threshold: float = 0.05,
+    threshold: float = 0.02,
     goal_reward: float = 10.0,
     seed: int = 0,
     layout: np.ndarray | None = None,
@@ -103,7 +112,7 @@ def corridor(
 
     Args:
         length, width: corridor size in cells.
-        n_obstacles: obstacle cells in the middle third (ignored if ``layout`` is given).
+        n_obstacles: obstacle cells clustered in the centre (ignored if ``layout`` is given).
         slip: probability that the executed action is uniformly random.
         gamma: discount.
         threshold: ``b`` on the discounted collision cost.

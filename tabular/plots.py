@@ -14,7 +14,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-from matplotlib.colors import ListedColormap  # noqa: E402
+from matplotlib.colors import ListedColormap, PowerNorm  # noqa: E402
 
 from smorl.io import atomic_path  # noqa: E402
 from tabular.gridworld import MOVES  # noqa: E402
@@ -121,12 +121,14 @@ def plot_corridor_policy(
     occ_s = np.asarray(occupancy).sum(axis=1)
     disp = np.asarray(policy) @ MOVES  # expected (dx, dy) of the commanded action
     vmax = max(occ_s.max(), 1e-12)
-    fig, axes = plt.subplots(1, 2, figsize=(max(8.0, 0.7 * L * 2), 0.7 * W + 1.8), squeeze=False)
+    fig, axes = plt.subplots(1, 2, figsize=(max(8.0, 0.55 * L * 2 + 1.5), 0.55 * W + 2.0),
+                             squeeze=False, layout="constrained")
+    norm = PowerNorm(gamma=0.5, vmin=0.0, vmax=vmax)
     for g, ax in zip((1, 0), axes[0]):
         heat = np.full((W, L), np.nan)
         sel = goal == g
         heat[xy[sel, 1], xy[sel, 0]] = occ_s[sel]
-        im = ax.imshow(heat, origin="lower", cmap="viridis", vmin=0, vmax=vmax,
+        im = ax.imshow(heat, origin="lower", cmap="viridis", norm=norm,
                        extent=(-0.5, L - 0.5, -0.5, W - 0.5))
         ax.imshow(np.where(layout, 1.0, np.nan), origin="lower", cmap=ListedColormap(["#444444"]),
                   extent=(-0.5, L - 0.5, -0.5, W - 0.5))
@@ -136,14 +138,16 @@ def plot_corridor_policy(
         ax.quiver(xy[sel, 0], xy[sel, 1], disp[sel, 0], disp[sel, 1], angles="xy", scale_units="xy",
                   scale=1.6, color="white", width=0.006, pivot="middle")
         stay = sel & (np.asarray(policy)[:, 4] > 0.5)
-        ax.scatter(xy[stay, 0], xy[stay, 1], s=12, color="white", marker="o", label="mostly stay")
+        ax.scatter(xy[stay, 0], xy[stay, 1], s=40, facecolor="none", edgecolor="white", marker="o",
+                   linewidth=1.5, label="mostly stay")
         ax.set_xticks(range(L))
         ax.set_yticks(range(W))
         ax.set_xlabel("x (cell)")
         ax.set_ylabel("y (cell)")
         ax.set_title(f"goal at the {'right' if g == 1 else 'left'} end")
-        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.18), ncol=2, fontsize=8)
-    cb = fig.colorbar(im, ax=axes[0].tolist(), shrink=0.85)
-    cb.set_label("discounted state occupancy")
-    fig.suptitle(title + " (grey: obstacles; arrows: mean commanded move)")
+        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.22), ncol=2, fontsize=8,
+                  facecolor="#888888")
+    cb = fig.colorbar(im, ax=axes[0].tolist(), shrink=0.9)
+    cb.set_label("discounted state occupancy (sqrt scale)")
+    fig.suptitle(title + "\ngrey: obstacles; arrows: mean commanded move")
     _save(fig, path)

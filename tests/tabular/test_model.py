@@ -157,5 +157,7 @@ def test_solve_json_keys(tmp_path):
     d = json.loads((tmp_path / "s.json").read_text())
     for k in ("status", "objective", "values", "costs", "multipliers", "policy"):
         assert k in d
-    assert len(d["policy"]) == 108 and len(d["policy"][0]) == 5
-    assert d["costs"][0] <= 0.05 + 1e-7
+    c = load_cmdp(f)
+    assert len(d["policy"]) == c.S and len(d["policy"][0]) == 5
+    assert d["costs"][0] == pytest.approx(c.thresholds[0], abs=1e-7)  # binding by default
+    assert d["multipliers"][0] > 0
