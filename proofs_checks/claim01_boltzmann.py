@@ -93,7 +93,7 @@ def check(*, quick: bool = False, seed: int = 0, out_dir: Path | None = None) ->
         },
         passed=bool(passed),
         kind=CONVENTION,
-        notes="softmax(J/α) attains the cvxpy optimum and nothing cvxpy finds exceeds it"
-        if passed
-        else "the Boltzmann distribution did not match the entropy-regularised optimum",
+        notes=(f"max rel gap to cvxpy {worst_gap:.1e}, cvxpy excess {worst_beat:.1e}, "
+               f"max TV {worst_tv:.1e}")
+        + ("" if passed else " — the softmax is not the entropy-regularised optimum"),
     )

@@ -149,7 +149,7 @@ def check(*, quick: bool = False, seed: int = 0, out_dir: Path | None = None) ->
         tolerance={"fixed_point": FIXED_POINT_TOL},
         passed=bool(passed),
         kind=CONVENTION,
-        notes="scalarising the vector fixed point gives the scalar fixed point for z·r"
-        if passed
-        else "a scalarised vector fixed point differs from the scalar one",
+        notes=(f"max |z·ψ − q|: evaluation {err_eval:.1e}, relabelled control {err_ctrl:.1e}, "
+               f"vs planning {err_plan:.1e}")
+        + ("" if passed else " — a scalarised vector fixed point differs from the scalar one"),
     )
