@@ -22,7 +22,7 @@ $(STAMP): pyproject.toml
 setup: $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/python -m smorl.demo
+	$(BIN)/python -m tabular.demo
 
 test: $(STAMP)
 	$(BIN)/ruff check .

@@ -14,7 +14,10 @@ import sys
 COMMANDS: dict[str, tuple[str, str]] = {
     "render": ("continuous.envs.render_cli", "save the paper's Figure 2 (and optionally a video)"),
     "train": ("continuous.train_cli", "three-stage training of the hierarchical method"),
-    "eval": ("continuous.eval_cli", "evaluate a trained run: task return, cost, entropy, z samples"),
+    "eval": (
+        "continuous.eval_cli",
+        "evaluate a trained run: task return, cost, entropy, z samples",
+    ),
     "plot": ("continuous.plot_cli", "the paper's Figures 3 and 4 from run directories"),
     "sweep": ("continuous.sweep", "seeds × alpha (× config fields) in parallel"),
     "baseline": ("continuous.baselines", "flat TD3-Lagrangian and best-fixed-z baselines"),
@@ -22,8 +25,9 @@ COMMANDS: dict[str, tuple[str, str]] = {
 
 
 def add_commands(parser: argparse.ArgumentParser, argv: list[str]) -> None:
-    sub = parser.add_subparsers(dest="command", metavar="{" + ",".join(COMMANDS) + "}",
-                                parser_class=type(parser))
+    sub = parser.add_subparsers(
+        dest="command", metavar="{" + ",".join(COMMANDS) + "}", parser_class=type(parser)
+    )
     chosen = argv[0] if argv and argv[0] in COMMANDS else None
     for name, (module, help_) in COMMANDS.items():
         p = sub.add_parser(name, help=help_, description=help_)

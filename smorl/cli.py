@@ -1,10 +1,11 @@
 """The ``smorl`` command: ``smorl tabular …``, ``smorl continuous …``, ``smorl checks``.
 
 Each command group lives in its own package (``tabular.cli``, ``continuous.cli``,
-``proofs_checks.cli``) and exposes ``add_commands(parser, argv)`` (``argv``: the words after the group name); groups are imported
-lazily so ``smorl tabular`` never imports torch or MuJoCo. Every command handler
-returns an exit code. :class:`smorl.errors.InputError` becomes one line on stderr and
-exit 2 (INTERFACE.md); an argparse usage error is exit 2 as well.
+``proofs_checks.cli``) and exposes ``add_commands(parser, argv)`` (``argv``: the words
+after the group name). Groups are imported lazily, so ``smorl tabular`` never imports
+torch or MuJoCo. Every command handler returns an exit code;
+:class:`smorl.errors.InputError` becomes one line on stderr and exit 2 (INTERFACE.md),
+and an argparse usage error is exit 2 as well.
 """
 
 from __future__ import annotations
@@ -31,7 +32,9 @@ class _Parser(argparse.ArgumentParser):
 
 def build_parser(argv: Sequence[str]) -> argparse.ArgumentParser:
     parser = _Parser(prog="smorl", description=__doc__.split("\n")[0])
-    sub = parser.add_subparsers(dest="group", metavar="{" + ",".join(GROUPS) + "}", parser_class=_Parser)
+    sub = parser.add_subparsers(
+        dest="group", metavar="{" + ",".join(GROUPS) + "}", parser_class=_Parser
+    )
     wanted = argv[0] if argv and argv[0] in GROUPS else None
     for name, (module, help_) in GROUPS.items():
         if wanted is not None and name != wanted:

@@ -47,7 +47,11 @@ def pareto_mask(points: np.ndarray, tol: float = 0.0) -> np.ndarray:
 
 def pareto_filter(points: np.ndarray, tol: float = 0.0) -> np.ndarray:
     """The non-dominated rows of ``points``, in their original order."""
-    pts = np.asarray(points, dtype=float).reshape(len(points), -1) if len(points) else np.asarray(points, float)
+    pts = (
+        np.asarray(points, dtype=float).reshape(len(points), -1)
+        if len(points)
+        else np.asarray(points, float)
+    )
     if len(pts) == 0:
         return pts
     return pts[pareto_mask(pts, tol)]

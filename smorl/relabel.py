@@ -14,7 +14,7 @@ import numpy as np
 def relabel_indices(
     rng: np.random.Generator, batch_size: int, n_stored: int, n_extra: int
 ) -> np.ndarray:
-    """Indices into the stored ``z``'s for the extra preferences, shape ``(batch_size, n_extra)``."""
+    """Indices into the stored ``z``'s for the extra preferences, ``(batch_size, n_extra)``."""
     if n_stored < 1:
         raise ValueError("relabeling needs at least one stored z")
     return rng.integers(0, n_stored, size=(batch_size, n_extra))
@@ -25,5 +25,7 @@ def relabel_z(
 ) -> np.ndarray:
     """``(B, 1 + n_extra, d)``: each row's own ``z`` first, then ``n_extra`` from ``z_stored``."""
     z_batch = np.asarray(z_batch, dtype=float)
-    extra = np.asarray(z_stored, dtype=float)[relabel_indices(rng, len(z_batch), len(z_stored), n_extra)]
+    extra = np.asarray(z_stored, dtype=float)[
+        relabel_indices(rng, len(z_batch), len(z_stored), n_extra)
+    ]
     return np.concatenate([z_batch[:, None, :], extra], axis=1)

@@ -13,7 +13,10 @@ import sys
 COMMANDS: dict[str, tuple[str, str]] = {
     "grid": ("tabular.cli_grid", "write the corridor gridworld (or a Garnet CMDP) as .npz"),
     "solve": ("tabular.cli_solve", "solve the CMDP exactly (occupancy LP)"),
-    "front": ("tabular.cli_front", "the exact (feasible) Pareto front: extreme points, hypervolume"),
+    "front": (
+        "tabular.cli_front",
+        "the exact (feasible) Pareto front: extreme points, hypervolume",
+    ),
     "meta": ("tabular.cli_meta", "the exact Boltzmann meta-policy over a z grid, with λ*"),
     "compare": ("tabular.cli_compare", "fronts of the LP, fixed and switching scalarizations"),
     "learn": ("tabular.cli_learn", "the paper's Algorithm 1 with tables, vs the exact answer"),
@@ -21,8 +24,9 @@ COMMANDS: dict[str, tuple[str, str]] = {
 
 
 def add_commands(parser: argparse.ArgumentParser, argv: list[str]) -> None:
-    sub = parser.add_subparsers(dest="command", metavar="{" + ",".join(COMMANDS) + "}",
-                                parser_class=type(parser))
+    sub = parser.add_subparsers(
+        dest="command", metavar="{" + ",".join(COMMANDS) + "}", parser_class=type(parser)
+    )
     chosen = argv[0] if argv and argv[0] in COMMANDS else None
     for name, (module, help_) in COMMANDS.items():
         p = sub.add_parser(name, help=help_, description=help_)

@@ -26,7 +26,9 @@ def parse_floats(text: str | None, name: str, length: int | None = None) -> np.n
     try:
         vals = np.array([float(t) for t in text.split(",") if t.strip() != ""])
     except ValueError:
-        raise InputError(f"expected comma-separated numbers, got {text!r}", name, "argument") from None
+        raise InputError(
+            f"expected comma-separated numbers, got {text!r}", name, "argument"
+        ) from None
     if vals.size == 0 or not np.all(np.isfinite(vals)):
         raise InputError(f"expected finite comma-separated numbers, got {text!r}", name, "argument")
     if length is not None and vals.size != length:
@@ -41,7 +43,9 @@ def parse_ints(text: str | None, name: str, upper: int) -> np.ndarray | None:
     try:
         vals = np.array([int(t) for t in text.split(",") if t.strip() != ""], dtype=int)
     except ValueError:
-        raise InputError(f"expected comma-separated integers, got {text!r}", name, "argument") from None
+        raise InputError(
+            f"expected comma-separated integers, got {text!r}", name, "argument"
+        ) from None
     if vals.size == 0:
         raise InputError("expected at least one index", name, "argument")
     if vals.min() < 0 or vals.max() >= upper:
@@ -54,8 +58,12 @@ def parse_ints(text: str | None, name: str, upper: int) -> np.ndarray | None:
 def add_z_arguments(p: argparse.ArgumentParser) -> None:
     g = p.add_mutually_exclusive_group(required=True)
     g.add_argument("--z-file", metavar="Z.npy", help="(nz, d) array of scalarizations in [0, 1]")
-    g.add_argument("--zgrid", type=int, metavar="N",
-                   help="product grid of linspace(0, 1, N) in each dimension, C order")
+    g.add_argument(
+        "--zgrid",
+        type=int,
+        metavar="N",
+        help="product grid of linspace(0, 1, N) in each dimension, C order",
+    )
 
 
 def load_z(args: argparse.Namespace, d: int) -> np.ndarray:
@@ -64,7 +72,9 @@ def load_z(args: argparse.Namespace, d: int) -> np.ndarray:
         if args.zgrid < 1:
             raise InputError(f"must be >= 1, got {args.zgrid}", "--zgrid", "argument")
         if args.zgrid**d > 100_000:
-            raise InputError(f"{args.zgrid}^{d} grid points is too many (max 100000)", "--zgrid", "argument")
+            raise InputError(
+                f"{args.zgrid}^{d} grid points is too many (max 100000)", "--zgrid", "argument"
+            )
         return product_grid(args.zgrid, d)
     path = args.z_file
     try:

@@ -21,10 +21,16 @@ from tabular.cli_common import add_cmdp_argument, load, parse_floats, parse_ints
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     add_cmdp_argument(p)
-    p.add_argument("--objectives", metavar="i,j,...",
-                   help="reward dimensions of the front (default: every non-cost dimension)")
-    p.add_argument("--unconstrained", action="store_true",
-                   help="the unconstrained front (default objectives: all dimensions)")
+    p.add_argument(
+        "--objectives",
+        metavar="i,j,...",
+        help="reward dimensions of the front (default: every non-cost dimension)",
+    )
+    p.add_argument(
+        "--unconstrained",
+        action="store_true",
+        help="the unconstrained front (default objectives: all dimensions)",
+    )
     p.add_argument("--reference", metavar="r1,...,rk", help="hypervolume reference point")
     p.add_argument("--json", required=True, metavar="OUT", help="output JSON (written atomically)")
     p.add_argument("--plot", metavar="P.png", help="2-D projections and a 3-D view of the front")
@@ -36,38 +42,61 @@ def run(args: argparse.Namespace) -> int:
     if objectives is None:
         objectives = np.arange(cmdp.d) if args.unconstrained else cmdp.objective_dims
     if objectives.size == 0:
-        raise InputError("no objectives: every dimension is a cost; pass --objectives", "--objectives",
-                         "argument")
+        raise InputError(
+            "no objectives: every dimension is a cost; pass --objectives",
+            "--objectives",
+            "argument",
+        )
     ref = parse_floats(args.reference, "--reference", objectives.size)
     from tabular.fronts import lp_front
 
-    res = lp_front(cmdp, objectives=objectives, unconstrained=args.unconstrained,
-                   progress=sys.stderr.isatty())
+    res = lp_front(
+        cmdp, objectives=objectives, unconstrained=args.unconstrained, progress=sys.stderr.isatty()
+    )
     names = [cmdp.reward_names[i] for i in objectives]
     out: dict = {"status": res.status, "objectives": objectives, "objective_names": names}
     if res.status != "optimal":
         from tabular.lp import solve_cmdp
 
-        out.update(points=[], reference_point=ref if ref is not None else [], hypervolume=0.0,
-                   min_cost=solve_cmdp(cmdp).min_cost)
+        out.update(
+            points=[],
+            reference_point=ref if ref is not None else [],
+            hypervolume=0.0,
+            min_cost=solve_cmdp(cmdp).min_cost,
+        )
         write_json(args.json, out)
-        print(f"infeasible: least achievable cost {out['min_cost'].tolist()} > "
-              f"b = {cmdp.thresholds.tolist()}", file=sys.stderr)
+        print(
+            f"infeasible: least achievable cost {out['min_cost'].tolist()} > "
+            f"b = {cmdp.thresholds.tolist()}",
+            file=sys.stderr,
+        )
         return EXIT_INFEASIBLE
     if ref is None:
         ref = default_reference_point(res.points)
     hv = hypervolume(res.points, ref)
-    out.update(points=res.points, reference_point=ref, hypervolume=hv,
-               n_oracle_calls=res.n_oracle_calls)
+    out.update(
+        points=res.points, reference_point=ref, hypervolume=hv, n_oracle_calls=res.n_oracle_calls
+    )
     if args.plot:
         from tabular.plots import plot_fronts
 
-        kind = "unconstrained" if args.unconstrained or cmdp.m == 0 else f"feasible (b = {cmdp.thresholds.tolist()})"
-        plot_fronts({"LP": res.points}, names, args.plot, reference_point=ref,
-                    title=f"{kind} Pareto front: {len(res.points)} extreme points, HV = {hv:.4g}")
+        kind = (
+            "unconstrained"
+            if args.unconstrained or cmdp.m == 0
+            else f"feasible (b = {cmdp.thresholds.tolist()})"
+        )
+        plot_fronts(
+            {"LP": res.points},
+            names,
+            args.plot,
+            reference_point=ref,
+            title=f"{kind} Pareto front: {len(res.points)} extreme points, HV = {hv:.4g}",
+        )
     write_json(args.json, out)
-    print(f"{len(res.points)} extreme points ({res.n_oracle_calls} LP calls), hypervolume {hv:.6g}",
-          file=sys.stderr)
+    print(
+        f"{len(res.points)} extreme points ({res.n_oracle_calls} LP calls), hypervolume {hv:.6g}",
+        file=sys.stderr,
+    )
     header = " ".join(f"{n:>12s}" for n in names)
     print(header)
     for p in res.points:

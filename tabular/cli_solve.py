@@ -16,7 +16,9 @@ from tabular.cli_common import add_cmdp_argument, load, parse_floats
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     add_cmdp_argument(p)
-    p.add_argument("--w", metavar="w1,...,wd", help="objective weights (default: the file's w_task)")
+    p.add_argument(
+        "--w", metavar="w1,...,wd", help="objective weights (default: the file's w_task)"
+    )
     p.add_argument("--unconstrained", action="store_true", help="ignore the cost constraints")
     p.add_argument("--json", required=True, metavar="OUT", help="output JSON (written atomically)")
     p.add_argument("--plot", metavar="P.png", help="draw the policy and occupancy (gridworlds)")
@@ -46,20 +48,37 @@ def run(args: argparse.Namespace) -> int:
         if "layout" in cmdp.extras:
             from tabular.plots import plot_corridor_policy
 
-            plot_corridor_policy(cmdp, sol.policy, sol.occupancy, args.plot,
-                                 title=f"CMDP optimum (b = {cmdp.thresholds.tolist()})")
+            plot_corridor_policy(
+                cmdp,
+                sol.policy,
+                sol.occupancy,
+                args.plot,
+                title=f"CMDP optimum (b = {cmdp.thresholds.tolist()})",
+            )
         else:
             print("smorl tabular solve: --plot needs a gridworld layout; skipped", file=sys.stderr)
     write_json(args.json, out)
     names = cmdp.reward_names
-    print(f"status {sol.status}  objective {sol.objective:.6g}  ({sol.method}, {sol.solve_time:.3f} s)",
-          file=sys.stderr)
+    print(
+        f"status {sol.status}  objective {sol.objective:.6g}  "
+        f"({sol.method}, {sol.solve_time:.3f} s)",
+        file=sys.stderr,
+    )
     if sol.status == "optimal":
-        print("values  " + "  ".join(f"{n}={v:.4g}" for n, v in zip(names, sol.values)), file=sys.stderr)
+        print(
+            "values  " + "  ".join(f"{n}={v:.4g}" for n, v in zip(names, sol.values)),
+            file=sys.stderr,
+        )
         if cmdp.m:
-            print(f"costs {sol.costs.tolist()} (b = {cmdp.thresholds.tolist()}), "
-                  f"multipliers {sol.multipliers.tolist()}", file=sys.stderr)
+            print(
+                f"costs {sol.costs.tolist()} (b = {cmdp.thresholds.tolist()}), "
+                f"multipliers {sol.multipliers.tolist()}",
+                file=sys.stderr,
+            )
         return 0
-    print(f"infeasible: the least achievable cost is {sol.min_cost.tolist()} "
-          f"> b = {cmdp.thresholds.tolist()}", file=sys.stderr)
+    print(
+        f"infeasible: the least achievable cost is {sol.min_cost.tolist()} "
+        f"> b = {cmdp.thresholds.tolist()}",
+        file=sys.stderr,
+    )
     return EXIT_INFEASIBLE

@@ -76,8 +76,8 @@ def corridor_layout(
     """
     if length < 3 or width < 1:
         raise ValueError(f"corridor needs length >= 3 and width >= 1, got {length}x{width}")
-    lo = max(1, int(round(length * (0.5 - region / 2))))
-    hi = min(length - 1, max(lo + 1, int(round(length * (0.5 + region / 2)))))
+    lo = max(1, round(length * (0.5 - region / 2)))
+    hi = min(length - 1, max(lo + 1, round(length * (0.5 + region / 2))))
     margin = 2 if width >= 7 else (1 if width >= 4 else 0)
     cells = [(y, x) for x in range(lo, hi) for y in range(margin, width - margin)]
     if n_obstacles < 0 or n_obstacles > len(cells) - 1:
@@ -128,7 +128,9 @@ def corridor(
         else np.asarray(layout, dtype=bool)
     )
     if mask.shape != (width, length):
-        raise ValueError(f"layout must have shape (width, length) = ({width}, {length}), got {mask.shape}")
+        raise ValueError(
+            f"layout must have shape (width, length) = ({width}, {length}), got {mask.shape}"
+        )
     free = ~mask
     ys, xs = np.nonzero(free.T.T)  # row-major over (y, x)
     order = np.lexsort((ys, xs))  # states ordered by x then y
@@ -186,16 +188,23 @@ def corridor(
         "goal_reward": np.array(goal_reward),
     }
     return TabularCMDP.from_arrays(
-        P, R, mu, gamma, CORRIDOR_COST_DIMS, [threshold], CORRIDOR_W_TASK,
-        CORRIDOR_REWARD_NAMES, extras,
+        P,
+        R,
+        mu,
+        gamma,
+        CORRIDOR_COST_DIMS,
+        [threshold],
+        CORRIDOR_W_TASK,
+        CORRIDOR_REWARD_NAMES,
+        extras,
     )
 
 
 def corridor_of_size(n_states: int, **kwargs) -> TabularCMDP:
     """A corridor with about ``n_states`` states (aspect ~5:1, obstacles ~10% of the middle)."""
     cells = max(n_states // 2, 6)
-    width = max(1, int(round(np.sqrt(cells / 5))))
-    length = max(3, int(round(cells / width)))
+    width = max(1, round(np.sqrt(cells / 5)))
+    length = max(3, round(cells / width))
     kwargs.setdefault("n_obstacles", max(0, int(0.1 * width * length / 3)))
     return corridor(length=length, width=width, **kwargs)
 

@@ -25,8 +25,20 @@ from smorl.io import save_npz
 STOCHASTIC_TOL = 1e-9
 #: Keys of the file format that the solvers read; any other key is kept in ``extras``.
 KNOWN_KEYS = frozenset(
-    {"P", "P_data", "P_indices", "P_indptr", "P_shape", "R", "mu", "gamma", "cost_dims",
-     "thresholds", "w_task", "reward_names"}
+    {
+        "P",
+        "P_data",
+        "P_indices",
+        "P_indptr",
+        "P_shape",
+        "R",
+        "mu",
+        "gamma",
+        "cost_dims",
+        "thresholds",
+        "w_task",
+        "reward_names",
+    }
 )
 
 
@@ -100,7 +112,9 @@ class TabularCMDP:
         else:
             Pd = _as_float(P, "P", bad)
             if Pd.shape != (S, A, S):
-                raise bad("P", f"expected shape (S, A, S) = ({S}, {A}, {S}) to match R, got {Pd.shape}")
+                raise bad(
+                    "P", f"expected shape (S, A, S) = ({S}, {A}, {S}) to match R, got {Pd.shape}"
+                )
             Pm = sp.csr_matrix(Pd.reshape(S * A, S))
         Pm.sum_duplicates()
         Pm.eliminate_zeros()
@@ -112,7 +126,10 @@ class TabularCMDP:
         worst = int(np.argmax(np.abs(rows - 1.0)))
         if abs(rows[worst] - 1.0) > STOCHASTIC_TOL:
             s, a = divmod(worst, A)
-            raise bad("P", f"row (s={s}, a={a}) sums to {rows[worst]:.12g}, not 1 (tol {STOCHASTIC_TOL:g})")
+            raise bad(
+                "P",
+                f"row (s={s}, a={a}) sums to {rows[worst]:.12g}, not 1 (tol {STOCHASTIC_TOL:g})",
+            )
 
         mu = _as_float(mu, "mu", bad)
         if mu.shape != (S,):
@@ -120,7 +137,9 @@ class TabularCMDP:
         if not np.all(np.isfinite(mu)):
             raise bad("mu", "contains non-finite numbers")
         if mu.min() < 0 or abs(mu.sum() - 1.0) > STOCHASTIC_TOL:
-            raise bad("mu", f"must be a distribution (non-negative, sums to 1); sum is {mu.sum():.12g}")
+            raise bad(
+                "mu", f"must be a distribution (non-negative, sums to 1); sum is {mu.sum():.12g}"
+            )
 
         try:
             g = float(np.asarray(gamma).reshape(()))
@@ -140,13 +159,22 @@ class TabularCMDP:
         if len(set(cd.tolist())) != cd.size:
             raise bad("cost_dims", f"repeated index in {cd.tolist()}")
 
-        b = _as_float(np.atleast_1d(np.asarray(thresholds)) if np.size(thresholds) else np.zeros(0), "thresholds", bad)
+        b = _as_float(
+            np.atleast_1d(np.asarray(thresholds)) if np.size(thresholds) else np.zeros(0),
+            "thresholds",
+            bad,
+        )
         if b.shape != cd.shape:
-            raise bad("thresholds", f"expected {cd.size} thresholds (one per cost dim), got shape {b.shape}")
+            raise bad(
+                "thresholds",
+                f"expected {cd.size} thresholds (one per cost dim), got shape {b.shape}",
+            )
         if not np.all(np.isfinite(b)):
             raise bad("thresholds", "contains non-finite numbers")
         if b.size and b.min() < 0:
-            raise bad("thresholds", f"must be non-negative (thresholds are on costs), got {b.tolist()}")
+            raise bad(
+                "thresholds", f"must be non-negative (thresholds are on costs), got {b.tolist()}"
+            )
 
         if w_task is None:
             w = default_w_task(d)
@@ -165,8 +193,15 @@ class TabularCMDP:
                 raise bad("reward_names", f"expected {d} names, got {len(names)}")
 
         return cls(
-            P=Pm, R=np.ascontiguousarray(R), mu=mu, gamma=g, cost_dims=cd, thresholds=b,
-            w_task=w, reward_names=names, extras=dict(extras or {}),
+            P=Pm,
+            R=np.ascontiguousarray(R),
+            mu=mu,
+            gamma=g,
+            cost_dims=cd,
+            thresholds=b,
+            w_task=w,
+            reward_names=names,
+            extras=dict(extras or {}),
         )
 
     # --------------------------------------------------------------- shapes
@@ -198,8 +233,15 @@ class TabularCMDP:
     def with_thresholds(self, thresholds: Any) -> TabularCMDP:
         """A copy with other thresholds (validated)."""
         return TabularCMDP.from_arrays(
-            self.P, self.R, self.mu, self.gamma, self.cost_dims, thresholds, self.w_task,
-            self.reward_names, self.extras,
+            self.P,
+            self.R,
+            self.mu,
+            self.gamma,
+            self.cost_dims,
+            thresholds,
+            self.w_task,
+            self.reward_names,
+            self.extras,
         )
 
     # ------------------------------------------------------------------ I/O
@@ -209,13 +251,23 @@ class TabularCMDP:
         if sparse is None:
             sparse = self.S > 2000
         if sparse:
-            out.update(P_data=self.P.data, P_indices=self.P.indices, P_indptr=self.P.indptr,
-                       P_shape=np.array(self.P.shape, dtype=np.int64))
+            out.update(
+                P_data=self.P.data,
+                P_indices=self.P.indices,
+                P_indptr=self.P.indptr,
+                P_shape=np.array(self.P.shape, dtype=np.int64),
+            )
         else:
             out["P"] = self.P_dense()
-        out.update(R=self.R, mu=self.mu, gamma=np.array(self.gamma), cost_dims=self.cost_dims,
-                   thresholds=self.thresholds, w_task=self.w_task,
-                   reward_names=np.array(self.reward_names))
+        out.update(
+            R=self.R,
+            mu=self.mu,
+            gamma=np.array(self.gamma),
+            cost_dims=self.cost_dims,
+            thresholds=self.thresholds,
+            w_task=self.w_task,
+            reward_names=np.array(self.reward_names),
+        )
         for k, v in self.extras.items():
             if k not in out:
                 out[k] = np.asarray(v)
@@ -261,7 +313,9 @@ def load_cmdp(path: str | os.PathLike) -> TabularCMDP:
     elif any(k in data for k in csr_keys):
         for k in csr_keys:
             if k not in data:
-                raise bad(k, "missing key (the CSR form of P needs P_data, P_indices, P_indptr, P_shape)")
+                raise bad(
+                    k, "missing key (the CSR form of P needs P_data, P_indices, P_indptr, P_shape)"
+                )
         shape = tuple(int(x) for x in np.asarray(data["P_shape"]).ravel())
         if len(shape) != 2:
             raise bad("P_shape", f"expected 2 entries, got {len(shape)}")
@@ -280,8 +334,16 @@ def load_cmdp(path: str | os.PathLike) -> TabularCMDP:
         raise bad(missing, "missing key (cost_dims and thresholds go together)")
     extras = {k: v for k, v in data.items() if k not in KNOWN_KEYS}
     return TabularCMDP.from_arrays(
-        P, data["R"], data["mu"], data["gamma"], data.get("cost_dims", ()), data.get("thresholds", ()),
-        data.get("w_task"), data.get("reward_names"), extras, source=src,
+        P,
+        data["R"],
+        data["mu"],
+        data["gamma"],
+        data.get("cost_dims", ()),
+        data.get("thresholds", ()),
+        data.get("w_task"),
+        data.get("reward_names"),
+        extras,
+        source=src,
     )
 
 

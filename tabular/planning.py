@@ -54,7 +54,9 @@ def as_policy(cmdp: TabularCMDP, policy: np.ndarray) -> np.ndarray:
         out[np.arange(cmdp.S), policy.astype(int)] = 1.0
         return out
     if policy.shape != (cmdp.S, cmdp.A):
-        raise ValueError(f"policy must be (S,) or (S, A) = ({cmdp.S}, {cmdp.A}), got {policy.shape}")
+        raise ValueError(
+            f"policy must be (S,) or (S, A) = ({cmdp.S}, {cmdp.A}), got {policy.shape}"
+        )
     return policy.astype(float)
 
 
@@ -136,7 +138,10 @@ def _greedy(q: np.ndarray) -> np.ndarray:
 
 
 def value_iteration(
-    cmdp: TabularCMDP, w: np.ndarray, tol: float = 1e-10, max_iter: int = 1_000_000,
+    cmdp: TabularCMDP,
+    w: np.ndarray,
+    tol: float = 1e-10,
+    max_iter: int = 1_000_000,
     v0: np.ndarray | None = None,
 ) -> PlanningResult:
     """Value iteration for reward ``R·w``; stops when ``‖v − v*‖_∞ ≤ tol`` is guaranteed.
@@ -150,7 +155,7 @@ def value_iteration(
     stop = tol * (1 - g) / max(g, 1e-300)
     res = np.inf
     it = 0
-    for it in range(1, max_iter + 1):
+    for it in range(1, max_iter + 1):  # noqa: B007 (it is reported)
         q = q_from_v(cmdp, r, v)
         v_new = q.max(axis=1)
         res = float(np.max(np.abs(v_new - v)))
@@ -174,7 +179,7 @@ def policy_iteration(
     acts = np.zeros(S, dtype=int) if init is None else np.asarray(init, dtype=int).copy()
     idx = np.arange(S)
     it = 0
-    for it in range(1, max_iter + 1):
+    for it in range(1, max_iter + 1):  # noqa: B007 (it is reported)
         Ppi = cmdp.P[idx * cmdp.A + acts]
         v = _solve(sp.identity(S, format="csc") - cmdp.gamma * Ppi, r[idx, acts])
         q = q_from_v(cmdp, r, v)
@@ -201,7 +206,9 @@ def tie_policy(q: np.ndarray, tie_tol: float = TIE_TOL) -> np.ndarray:
     return ties / ties.sum(axis=1, keepdims=True)
 
 
-def canonical_option(cmdp: TabularCMDP, z: np.ndarray, init: np.ndarray | None = None) -> np.ndarray:
+def canonical_option(
+    cmdp: TabularCMDP, z: np.ndarray, init: np.ndarray | None = None
+) -> np.ndarray:
     """The canonical low-level policy ``π_z`` (MATH.md §4), shape ``(S, A)``.
 
     Optimal for reward ``z·R`` with discount γ, uniform over the actions whose optimal Q

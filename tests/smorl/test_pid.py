@@ -11,7 +11,9 @@ def test_pid_hand_derived_sequence():
     # 1: Δ=2  I=1    P=1    C=1.5    D=max(0,1.5−0)=1.5     λ=1+1+3=5
     # 2: Δ=−1 I=0.5  P=0    C=0.75   D=max(0,0.75−0)=0.75   λ=0+0.5+1.5=2
     # 3: Δ=1  I=1    P=0.5  C=1.375  D=max(0,1.375−1.5)=0   λ=0.5+1+0=1.5
-    pid = PIDLagrangian(PIDConfig(k_p=1, k_i=0.5, k_d=2, a_p=0.5, a_d=0.5, d_delay=2), threshold=1.0)
+    pid = PIDLagrangian(
+        PIDConfig(k_p=1, k_i=0.5, k_d=2, a_p=0.5, a_d=0.5, d_delay=2), threshold=1.0
+    )
     assert [pid.update(j) for j in (3.0, 0.0, 2.0)] == pytest.approx([5.0, 2.0, 1.5])
 
 

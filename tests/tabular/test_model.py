@@ -21,8 +21,14 @@ def tiny_arrays():
     P[1, :] = [0, 1]
     R = np.zeros((2, 2, 2))
     R[0, 1] = [1.0, -0.5]
-    return dict(P=P, R=R, mu=np.array([1.0, 0.0]), gamma=np.array(0.9),
-                cost_dims=np.array([1]), thresholds=np.array([0.2]))
+    return dict(
+        P=P,
+        R=R,
+        mu=np.array([1.0, 0.0]),
+        gamma=np.array(0.9),
+        cost_dims=np.array([1]),
+        thresholds=np.array([0.2]),
+    )
 
 
 def test_round_trip_dense_and_csr(tmp_path):
@@ -53,6 +59,7 @@ def test_plain_momdp_m0():
 
 def _mutations():
     """(name, mutate(dict) -> None, field named in the message)."""
+
     def setitem(k, v):
         return lambda d: d.__setitem__(k, v)
 
@@ -124,7 +131,9 @@ def test_bad_csr_triple(tmp_path, capsys):
     a = tiny_arrays()
     P = sp.csr_matrix(a.pop("P").reshape(4, 2))
     f = tmp_path / "csr.npz"
-    np.savez(f, P_data=P.data, P_indices=P.indices + 5, P_indptr=P.indptr, P_shape=np.array(P.shape), **a)
+    np.savez(
+        f, P_data=P.data, P_indices=P.indices + 5, P_indptr=P.indptr, P_shape=np.array(P.shape), **a
+    )
     assert main(["tabular", "solve", str(f), "--json", str(tmp_path / "o.json")]) == 2
     assert "P_" in capsys.readouterr().err
 
@@ -134,7 +143,12 @@ def test_bad_cli_options(tmp_path, capsys):
     assert main(["tabular", "grid", "--out", str(f)]) == 0
     assert main(["tabular", "solve", str(f), "--w", "1,2", "--json", str(tmp_path / "o.json")]) == 2
     assert "--w" in capsys.readouterr().err
-    assert main(["tabular", "front", str(f), "--objectives", "0,9", "--json", str(tmp_path / "o.json")]) == 2
+    assert (
+        main(
+            ["tabular", "front", str(f), "--objectives", "0,9", "--json", str(tmp_path / "o.json")]
+        )
+        == 2
+    )
     assert "--objectives" in capsys.readouterr().err
     assert main(["tabular", "grid", "--out", str(tmp_path / "x.npz"), "--gamma", "1.0"]) == 2
     assert not (tmp_path / "x.npz").exists() and not (tmp_path / "o.json").exists()
@@ -142,8 +156,18 @@ def test_bad_cli_options(tmp_path, capsys):
 
 def test_console_script_no_traceback(tmp_path):
     exe = Path(sys.executable).parent / "smorl"
-    r = subprocess.run([str(exe), "tabular", "solve", str(tmp_path / "missing.npz"), "--json",
-                        str(tmp_path / "o.json")], capture_output=True, text=True)
+    r = subprocess.run(
+        [
+            str(exe),
+            "tabular",
+            "solve",
+            str(tmp_path / "missing.npz"),
+            "--json",
+            str(tmp_path / "o.json"),
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert r.returncode == 2 and "Traceback" not in r.stderr and r.stderr.count("\n") == 1
     r = subprocess.run([str(exe), "tabular", "solve"], capture_output=True, text=True)
     assert r.returncode == 2 and "Traceback" not in r.stderr

@@ -80,7 +80,9 @@ def test_canonical_option_ties_and_zero():
     res = policy_iteration(c, np.array([1.0, 0.2, 0.1, 1.0]))
     opt = canonical_option(c, np.array([1.0, 0.2, 0.1, 1.0]))
     qmax = res.q.max(1, keepdims=True)
-    assert np.all(res.q[opt > 0] >= (qmax - TIE_TOL * np.maximum(1, abs(qmax)))[np.nonzero(opt > 0)[0], 0])
+    assert np.all(
+        res.q[opt > 0] >= (qmax - TIE_TOL * np.maximum(1, abs(qmax)))[np.nonzero(opt > 0)[0], 0]
+    )
 
 
 def test_transition_matrix_rows_and_reward_vector():
