@@ -1,0 +1,85 @@
+"""Atomic, safe-to-load checkpoints of a run.
+
+A checkpoint is a directory ``checkpoints/ckpt-<step>-<n>/`` with
+
+* ``state.pt``   — tensors only (model and optimiser state dicts, torch RNG state),
+  read back with ``torch.load(weights_only=True)``;
+* ``arrays.npz`` — NumPy arrays (replay buffers, the current observation, the actions of
+  the current episode), read with ``allow_pickle=False``;
+* ``meta.json``  — plain JSON (counters, NumPy RNG state, PID state, logger window).
+
+It is written under a temporary name and renamed into place; only then does
+``checkpoints/latest.json`` (itself replaced atomically) point at it, and older
+checkpoints beyond ``keep`` are removed. A crash at any moment leaves the previous
+checkpoint intact and pointed to.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from smorl.io import write_json
+
+CKPT_DIR = "checkpoints"
+
+
+def save_checkpoint(run_dir: str | os.PathLike, step: int, tensors: dict, arrays: dict,
+                    meta: dict, keep: int = 2) -> Path:
+    """Write checkpoint ``step`` atomically and point ``latest.json`` at it."""
+    import torch
+
+    root = Path(run_dir) / CKPT_DIR
+    root.mkdir(parents=True, exist_ok=True)
+    prefix = f"ckpt-{int(step):012d}-"
+    seq = sum(1 for p in root.iterdir() if p.name.startswith(prefix))
+    name = f"{prefix}{seq:03d}"
+    final = root / name
+    tmp = Path(tempfile.mkdtemp(dir=root, prefix=f".{name}."))
+    try:
+        torch.save(tensors, tmp / "state.pt")
+        with open(tmp / "arrays.npz", "wb") as fh:
+            np.savez(fh, **arrays)
+        (tmp / "meta.json").write_text(json.dumps(meta))
+        for f in tmp.iterdir():
+            with open(f, "rb") as fh:
+                os.fsync(fh.fileno())
+        os.replace(tmp, final)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    write_json(root / "latest.json", {"name": name, "step": int(step)})
+    ckpts = sorted(p for p in root.iterdir() if p.is_dir() and p.name.startswith("ckpt-"))
+    for old in ckpts[:-keep]:
+        if old.name != name:
+            shutil.rmtree(old, ignore_errors=True)
+    return final
+
+
+def latest_checkpoint(run_dir: str | os.PathLike) -> Path | None:
+    """The directory ``latest.json`` points at, or ``None``."""
+    pointer = Path(run_dir) / CKPT_DIR / "latest.json"
+    if not pointer.exists():
+        return None
+    path = Path(run_dir) / CKPT_DIR / json.loads(pointer.read_text())["name"]
+    return path if path.is_dir() else None
+
+
+def load_checkpoint(path: str | os.PathLike,
+                    map_location: str | None = None) -> tuple[dict, dict[str, np.ndarray], dict]:
+    """``(tensors, arrays, meta)`` of one checkpoint directory, loaded safely."""
+    import torch
+
+    path = Path(path)
+    tensors: dict[str, Any] = torch.load(path / "state.pt", map_location=map_location,
+                                         weights_only=True)
+    with np.load(path / "arrays.npz", allow_pickle=False) as npz:
+        arrays = {k: npz[k] for k in npz.files}
+    meta = json.loads((path / "meta.json").read_text())
+    return tensors, arrays, meta

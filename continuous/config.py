@@ -1,0 +1,417 @@
+"""Typed configuration of the hierarchical learner (one docstring per field).
+
+A run is described by one :class:`TrainConfig` (nested: :class:`TD3Config` for the low
+level, :class:`MetaConfig` for the meta-policy, :class:`PIDSettings` for the Lagrangian).
+Presets are values of that dataclass (:data:`PRESETS`); the CLI exposes every field as
+``--section.field VALUE`` and :func:`validate` rejects bad values with
+:class:`smorl.errors.InputError` naming the field (exit 2).
+
+Presets
+-------
+``smoke``
+    Tiny networks and budgets (2 k + 2 k + 2 k environment steps): exercises every stage,
+    PID updates, checkpoints and logs in well under 5 minutes on a 2-core CPU.
+``paper``
+    The full run of the paper's Figure 3. The paper states neither budgets nor network
+    sizes, so we use TD3's standard settings (256×256 MLPs, batch 256, one update per
+    environment step, replay 10^6, Fujimoto et al. 2018) with 3 extra relabelled ``z`` per
+    transition (a 1024-row update), ``K = 5`` and ``α = 2`` (paper §3.3, §4.1), and
+    500 k environment steps per stage (500 episodes of 1000 steps each): enough for TD3
+    to master a point-mass navigation task in Stage 1, and for hundreds of PID updates
+    (one per episode) in Stage 3.
+"""
+
+from __future__ import annotations
+
+import ast
+import dataclasses
+import inspect
+import itertools
+import math
+import textwrap
+from dataclasses import dataclass, field, fields, is_dataclass, replace
+from typing import Any
+
+from smorl.conventions import CORRIDOR_COST_DIMS, CORRIDOR_W_TASK
+from smorl.errors import InputError
+
+
+@dataclass(frozen=True)
+class TD3Config:
+    """The low level: TD3 with twin vector critics and preference relabeling (paper §3.2)."""
+
+    hidden: tuple[int, ...] = (256, 256)
+    """Hidden layer widths of the actor and of each critic."""
+    actor_lr: float = 3e-4
+    """Adam learning rate of the actor π(s, z)."""
+    critic_lr: float = 3e-4
+    """Adam learning rate of the twin vector critics ψ_lo(s, z, a)."""
+    gamma: float = 0.99
+    """Per-step discount of the low level."""
+    tau: float = 0.005
+    """Polyak factor of the target networks (target ← (1−τ) target + τ online)."""
+    policy_noise: float = 0.2
+    """Std of the target-policy smoothing noise (in normalised action units [-1, 1])."""
+    noise_clip: float = 0.5
+    """Clip of the target-policy smoothing noise."""
+    policy_delay: int = 2
+    """The actor and the targets are updated once every this many critic updates."""
+    expl_noise: float = 0.1
+    """Std of the Gaussian exploration noise on actions (Stages 1–2; Stage 3 acts greedily)."""
+    batch_size: int = 256
+    """Transitions sampled per update (before relabeling)."""
+    n_relabel: int = 3
+    """Extra ``z`` per sampled transition, drawn from the buffer's stored ``z`` (0 = off)."""
+    buffer_size: int = 1_000_000
+    """Capacity of the low-level replay buffer (transitions)."""
+    learning_starts: int = 10_000
+    """Environment steps of uniformly random actions before the first update."""
+    updates_per_step: int = 1
+    """Gradient updates per environment step (the update-to-data ratio)."""
+
+
+@dataclass(frozen=True)
+class MetaConfig:
+    """The high level: entropy-regularised meta-policy ω(z|s) on [0,1]^d (paper §3.1)."""
+
+    hidden: tuple[int, ...] = (256, 256)
+    """Hidden layer widths of the actor and of each vector critic ψ_hi(s, z)."""
+    actor_lr: float = 3e-4
+    """Adam learning rate of the actor."""
+    critic_lr: float = 3e-4
+    """Adam learning rate of the twin vector critics."""
+    alpha: float = 2.0
+    """Entropy coefficient α (fixed; the paper's settings are 2 and 0.2)."""
+    K: int = 5
+    """Environment steps per high-level decision (option length)."""
+    tau: float = 0.005
+    """Polyak factor of the target critics."""
+    batch_size: int = 256
+    """High-level transitions per update."""
+    buffer_size: int = 200_000
+    """Capacity of the high-level replay buffer (decisions)."""
+    learning_starts: int = 1_000
+    """High-level transitions collected before the first meta update."""
+    updates_per_decision: int = 1
+    """Meta updates (critic and actor) per high-level decision."""
+    log_std_min: float = -5.0
+    """Lower bound of the pre-squash Gaussian log-std."""
+    log_std_max: float = 2.0
+    """Upper bound of the pre-squash Gaussian log-std."""
+    w_task: tuple[float, ...] = CORRIDOR_W_TASK
+    """Task weights w_task on the reward vector (paper: goal only)."""
+
+
+@dataclass(frozen=True)
+class PIDSettings:
+    """PID Lagrangian (MATH.md §7) on the mean undiscounted episodic cost; Stage 3 only."""
+
+    cost_dims: tuple[int, ...] = CORRIDOR_COST_DIMS
+    """Indices of the (negated) cost dimensions of the reward vector."""
+    thresholds: tuple[float, ...] = (2.0,)
+    """Thresholds b on the undiscounted episodic cost, one per cost dimension (paper: 2)."""
+    k_p: float = 0.1
+    """Proportional gain."""
+    k_i: float = 0.01
+    """Integral gain."""
+    k_d: float = 0.0
+    """Derivative gain."""
+    a_p: float = 0.0
+    """EMA factor of the error for the P term."""
+    a_d: float = 0.0
+    """EMA factor of the cost for the D term."""
+    d_delay: int = 1
+    """Delay (in updates) of the D term."""
+    lambda_init: float = 0.0
+    """Multiplier at the start of Stage 3."""
+    lambda_max: float = 100.0
+    """Cap on λ (a non-positive value means no cap)."""
+    update_every: int = 1
+    """Finished episodes per PID update (the update period)."""
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """One three-stage training run (paper §3.4, Algorithm 1)."""
+
+    env_id: str = "smorl/PointObstacleCorridor-v0"
+    """Gymnasium id of a vector-reward env (``module:Id`` imports the module first)."""
+    seed: int = 0
+    """Seed of every random stream (networks, replay sampling, noise, episode resets)."""
+    device: str = "cpu"
+    """Torch device: ``cpu`` or ``cuda``."""
+    stage1_steps: int = 500_000
+    """Stage 1 budget (env steps): low level alone, z ~ U[0,1]^d."""
+    stage2_steps: int = 500_000
+    """Stage 2 budget (env steps): joint training, λ = 0."""
+    stage3_steps: int = 500_000
+    """Stage 3 budget (env steps): low level frozen, PID Lagrangian on."""
+    log_every: int = 5_000
+    """Env steps between log rows (CSV + TensorBoard)."""
+    checkpoint_every: int = 50_000
+    """Env steps between periodic checkpoints (also at every stage boundary)."""
+    keep_checkpoints: int = 2
+    """How many checkpoints to keep on disk (the newest ones)."""
+    torch_threads: int = 0
+    """``torch.set_num_threads`` for the run (0 = leave torch's default)."""
+    progress: bool = True
+    """Show a progress bar on stderr."""
+    tensorboard: bool = True
+    """Also write TensorBoard event files (CSV is always written)."""
+    td3: TD3Config = field(default_factory=TD3Config)
+    """Low-level TD3 settings."""
+    meta: MetaConfig = field(default_factory=MetaConfig)
+    """Meta-policy settings."""
+    pid: PIDSettings = field(default_factory=PIDSettings)
+    """PID Lagrangian settings."""
+
+    @property
+    def total_steps(self) -> int:
+        return self.stage1_steps + self.stage2_steps + self.stage3_steps
+
+    def stage_of(self, step: int) -> int:
+        """The stage (1, 2 or 3) that the env step with index ``step`` belongs to."""
+        if step < self.stage1_steps:
+            return 1
+        if step < self.stage1_steps + self.stage2_steps:
+            return 2
+        return 3
+
+
+PRESETS: dict[str, TrainConfig] = {
+    "paper": TrainConfig(),
+    "smoke": TrainConfig(
+        stage1_steps=2_000,
+        stage2_steps=2_000,
+        stage3_steps=2_000,
+        log_every=500,
+        checkpoint_every=2_000,
+        td3=TD3Config(hidden=(64, 64), batch_size=64, n_relabel=3, buffer_size=20_000,
+                      learning_starts=500),
+        meta=MetaConfig(hidden=(64, 64), batch_size=64, buffer_size=5_000,
+                        learning_starts=100),
+    ),
+}
+
+
+# ---------------------------------------------------------------- dict conversion
+
+
+def to_dict(cfg: Any) -> dict:
+    """Nested plain dict (tuples become lists) for JSON."""
+    return dataclasses.asdict(cfg)
+
+
+def from_dict(cls: type, data: dict, prefix: str = "") -> Any:
+    """Build ``cls`` from a (nested) dict; unknown keys raise :class:`InputError`."""
+    known = {f.name: f for f in fields(cls)}
+    kwargs = {}
+    for key, value in data.items():
+        if key not in known:
+            raise InputError("unknown config field", prefix + key, "config")
+        sub = _dataclass_type(cls, key)
+        if sub is not None:
+            kwargs[key] = from_dict(sub, value, prefix + key + ".")
+        else:
+            kwargs[key] = _coerce(cls, key, value, prefix + key)
+    return cls(**kwargs)
+
+
+def _dataclass_type(cls: type, name: str) -> type | None:
+    default = _default_of(cls, name)
+    return type(default) if is_dataclass(default) else None
+
+
+def _default_of(cls: type, name: str) -> Any:
+    f = {f.name: f for f in fields(cls)}[name]
+    if f.default_factory is not dataclasses.MISSING:
+        return f.default_factory()
+    return f.default
+
+
+def _coerce(cls: type, name: str, value: Any, dotted: str) -> Any:
+    """Coerce ``value`` to the type of the field's default (str values come from the CLI)."""
+    default = _default_of(cls, name)
+    try:
+        if isinstance(default, bool):
+            if isinstance(value, str):
+                low = value.lower()
+                if low not in ("1", "0", "true", "false", "yes", "no"):
+                    raise ValueError(value)
+                return low in ("1", "true", "yes")
+            return bool(value)
+        if isinstance(default, int):
+            if isinstance(value, float) and not value.is_integer():
+                raise ValueError(value)
+            if isinstance(value, str):
+                f = float(value)
+                if not f.is_integer():
+                    raise ValueError(value)
+                return int(f)
+            return int(value)
+        if isinstance(default, float):
+            return float(value)
+        if isinstance(default, tuple):
+            items = value.split(",") if isinstance(value, str) else list(value)
+            elem = type(default[0]) if default else float
+            return tuple(elem(float(v)) if elem is int else elem(v) for v in items if v != "")
+        return str(value)
+    except (TypeError, ValueError):
+        kind = type(default).__name__
+        raise InputError(f"expected {kind}, got {value!r}", dotted, "config") from None
+
+
+def override(cfg: TrainConfig, updates: dict[str, Any]) -> TrainConfig:
+    """Apply dotted overrides (``{"td3.batch_size": "128"}``) to ``cfg``."""
+    for dotted, value in updates.items():
+        cfg = _set(cfg, dotted.split("."), value, dotted)
+    return cfg
+
+
+def _set(obj: Any, path: list[str], value: Any, dotted: str) -> Any:
+    names = {f.name for f in fields(obj)}
+    if path[0] not in names:
+        raise InputError("unknown config field", dotted, "config")
+    if len(path) == 1:
+        if is_dataclass(getattr(obj, path[0])):
+            raise InputError("is a section, not a field", dotted, "config")
+        return replace(obj, **{path[0]: _coerce(type(obj), path[0], value, dotted)})
+    return replace(obj, **{path[0]: _set(getattr(obj, path[0]), path[1:], value, dotted)})
+
+
+def field_docs(cls: type) -> dict[str, str]:
+    """Attribute docstrings of a dataclass (the string literal after each field)."""
+    try:
+        tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
+    except (OSError, TypeError):
+        return {}
+    body = tree.body[0].body
+    docs = {}
+    for node, nxt in itertools.pairwise(body):
+        if (isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name)
+                and isinstance(nxt, ast.Expr) and isinstance(nxt.value, ast.Constant)
+                and isinstance(nxt.value.value, str)):
+            docs[node.target.id] = " ".join(nxt.value.value.split())
+    return docs
+
+
+def flat_fields(cls: type = TrainConfig, prefix: str = "") -> list[tuple[str, type, Any, str]]:
+    """``(dotted name, owner class, default, docstring)`` for every leaf field."""
+    out = []
+    docs = field_docs(cls)
+    for f in fields(cls):
+        default = _default_of(cls, f.name)
+        if is_dataclass(default):
+            out.extend(flat_fields(type(default), prefix + f.name + "."))
+        else:
+            out.append((prefix + f.name, cls, default, docs.get(f.name, "")))
+    return out
+
+
+# ---------------------------------------------------------------- validation
+
+
+def _bad(problem: str, name: str) -> InputError:
+    return InputError(problem, name, "config")
+
+
+def validate(cfg: TrainConfig) -> TrainConfig:
+    """Reject bad values with an :class:`InputError` naming the field; return ``cfg``."""
+
+    def pos_int(name: str, v: int, minimum: int = 1) -> None:
+        if not isinstance(v, int) or v < minimum:
+            raise _bad(f"must be an integer >= {minimum}, got {v!r}", name)
+
+    def finite(name: str, v: float) -> None:
+        if not math.isfinite(v):
+            raise _bad(f"must be finite, got {v!r}", name)
+
+    def in_open01(name: str, v: float, right_closed: bool = False) -> None:
+        finite(name, v)
+        ok = 0.0 < v <= 1.0 if right_closed else 0.0 < v < 1.0
+        if not ok:
+            raise _bad(f"must lie in (0, 1{']' if right_closed else ')'}, got {v!r}", name)
+
+    def positive(name: str, v: float, allow_zero: bool = False) -> None:
+        finite(name, v)
+        if v < 0 or (v == 0 and not allow_zero):
+            raise _bad(f"must be {'>=' if allow_zero else '>'} 0, got {v!r}", name)
+
+    for name in ("stage1_steps", "stage2_steps", "stage3_steps"):
+        pos_int(name, getattr(cfg, name), 0)
+    if cfg.total_steps < 1:
+        raise _bad("the three stage budgets sum to 0", "stage1_steps")
+    pos_int("log_every", cfg.log_every)
+    pos_int("checkpoint_every", cfg.checkpoint_every)
+    pos_int("keep_checkpoints", cfg.keep_checkpoints)
+    pos_int("torch_threads", cfg.torch_threads, 0)
+    if cfg.device not in ("cpu", "cuda") and not cfg.device.startswith("cuda:"):
+        raise _bad(f"must be 'cpu' or 'cuda', got {cfg.device!r}", "device")
+    if not cfg.env_id:
+        raise _bad("must not be empty", "env_id")
+
+    t = cfg.td3
+    if not t.hidden or any(h < 1 for h in t.hidden):
+        raise _bad(f"widths must be >= 1, got {t.hidden}", "td3.hidden")
+    positive("td3.actor_lr", t.actor_lr)
+    positive("td3.critic_lr", t.critic_lr)
+    in_open01("td3.gamma", t.gamma)
+    in_open01("td3.tau", t.tau, right_closed=True)
+    positive("td3.policy_noise", t.policy_noise, allow_zero=True)
+    positive("td3.noise_clip", t.noise_clip, allow_zero=True)
+    positive("td3.expl_noise", t.expl_noise, allow_zero=True)
+    pos_int("td3.policy_delay", t.policy_delay)
+    pos_int("td3.batch_size", t.batch_size)
+    pos_int("td3.n_relabel", t.n_relabel, 0)
+    pos_int("td3.buffer_size", t.buffer_size)
+    pos_int("td3.learning_starts", t.learning_starts, 0)
+    pos_int("td3.updates_per_step", t.updates_per_step, 0)
+
+    m = cfg.meta
+    if not m.hidden or any(h < 1 for h in m.hidden):
+        raise _bad(f"widths must be >= 1, got {m.hidden}", "meta.hidden")
+    positive("meta.actor_lr", m.actor_lr)
+    positive("meta.critic_lr", m.critic_lr)
+    positive("meta.alpha", m.alpha)
+    pos_int("meta.K", m.K)
+    in_open01("meta.tau", m.tau, right_closed=True)
+    pos_int("meta.batch_size", m.batch_size)
+    pos_int("meta.buffer_size", m.buffer_size)
+    pos_int("meta.learning_starts", m.learning_starts, 0)
+    pos_int("meta.updates_per_decision", m.updates_per_decision, 0)
+    finite("meta.log_std_min", m.log_std_min)
+    finite("meta.log_std_max", m.log_std_max)
+    if m.log_std_min >= m.log_std_max:
+        raise _bad("log_std_min must be < log_std_max", "meta.log_std_min")
+    if not m.w_task or not all(math.isfinite(w) for w in m.w_task):
+        raise _bad(f"must be finite numbers, got {m.w_task}", "meta.w_task")
+
+    p = cfg.pid
+    if len(p.thresholds) != len(p.cost_dims):
+        raise _bad(f"needs one threshold per cost dim {p.cost_dims}, got {p.thresholds}",
+                   "pid.thresholds")
+    for b in p.thresholds:
+        positive("pid.thresholds", b, allow_zero=True)
+    for k in p.cost_dims:
+        pos_int("pid.cost_dims", k, 0)
+    for name in ("k_p", "k_i", "k_d", "lambda_init"):
+        positive(f"pid.{name}", getattr(p, name), allow_zero=True)
+    for name in ("a_p", "a_d"):
+        v = getattr(p, name)
+        finite(f"pid.{name}", v)
+        if not 0.0 <= v < 1.0:
+            raise _bad(f"must lie in [0, 1), got {v!r}", f"pid.{name}")
+    pos_int("pid.d_delay", p.d_delay)
+    pos_int("pid.update_every", p.update_every)
+    finite("pid.lambda_max", p.lambda_max)
+    return cfg
+
+
+def validate_against_env(cfg: TrainConfig, d: int) -> None:
+    """Checks that need the env's reward dimension ``d``."""
+    if len(cfg.meta.w_task) != d:
+        raise _bad(f"has {len(cfg.meta.w_task)} entries but the env's reward has {d}",
+                   "meta.w_task")
+    for k in cfg.pid.cost_dims:
+        if k >= d:
+            raise _bad(f"cost dim {k} out of range for reward dimension {d}", "pid.cost_dims")

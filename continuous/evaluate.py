@@ -1,0 +1,111 @@
+"""Evaluate a trained run: task return, cost, meta-policy entropy, and the ``z`` samples.
+
+The meta-policy samples ``z ~ ω(·|s)`` every ``K`` steps (its stochasticity is the
+point); the low level acts greedily. Per episode: the undiscounted task return
+``w_task·Σ_t r_t``, the undiscounted cost ``−Σ_t r_t[k]`` of the first cost dimension,
+and the entropy — the mean over the episode's decisions of ``−log ω(z|s)`` at the
+sampled ``z`` (an unbiased estimate of the differential entropy ``H(ω(·|s))``, nats).
+Every decision's state, ``z``, ``log ω`` and Gaussian parameters ``(μ, log σ)`` are kept
+for the Figure 4 analysis (the exact density at each state is recoverable from them).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from continuous import checkpoint as ckpt
+from continuous.config import TrainConfig, from_dict
+from continuous.meta_policy import gaussian_params, log_prob_u, make_meta
+from continuous.option_env import OptionEnv
+from continuous.td3 import make_td3, policy
+from continuous.trainer import env_dims, make_env
+from smorl.errors import InputError
+
+
+def load_run(run_dir: str | Path, device: str = "cpu"):
+    """``(cfg, latest checkpoint path)`` of a run directory (InputError if not a run)."""
+    run_dir = Path(run_dir)
+    cfg_path = run_dir / "config.json"
+    if not cfg_path.exists():
+        raise InputError("no config.json: not a run directory", "DIR", str(run_dir))
+    cfg = from_dict(TrainConfig, json.loads(cfg_path.read_text()))
+    path = ckpt.latest_checkpoint(run_dir)
+    if path is None:
+        raise InputError("no checkpoint in this run directory", "DIR", str(run_dir))
+    return cfg, path
+
+
+def evaluate(run_dir: str | Path, episodes: int = 10, seed: int = 0, device: str = "cpu",
+             env_fn=None) -> tuple[dict, dict[str, np.ndarray]]:
+    """Run ``episodes`` episodes; returns the JSON summary and the ``z``-sample arrays."""
+    if episodes < 1:
+        raise InputError(f"must be >= 1, got {episodes}", "--episodes", "argument")
+    if device.startswith("cuda") and not torch.cuda.is_available():
+        raise InputError("CUDA is not available on this machine", "--device", "argument")
+    cfg, path = load_run(run_dir, device)
+    env = env_fn() if env_fn is not None else make_env(cfg.env_id)
+    obs_dim, act_dim, d = env_dims(env)
+    gen = torch.Generator().manual_seed(0)
+    td3 = make_td3(obs_dim, d, act_dim, cfg.td3, gen, device)
+    meta = make_meta(obs_dim, d, cfg.meta, gen, device)
+    tensors, _, meta_json = ckpt.load_checkpoint(path, map_location=device)
+    td3.load_state_dict(tensors["td3"])
+    meta.load_state_dict(tensors["meta"])
+    low, high = env.action_space.low.astype(np.float64), env.action_space.high.astype(np.float64)
+
+    def low_level(obs, z):
+        with torch.no_grad():
+            o = torch.as_tensor(np.asarray(obs, dtype=np.float32), device=device).view(1, -1)
+            zt = torch.as_tensor(z, dtype=torch.float32, device=device).view(1, -1)
+            a = policy(td3.actor, o, zt)[0].cpu().numpy().astype(np.float64)
+        return (low + 0.5 * (a + 1.0) * (high - low)).astype(env.action_space.dtype)
+
+    oenv = OptionEnv(env, low_level, cfg.meta.K, cfg.td3.gamma, d)
+    tgen = torch.Generator(device=device)
+    tgen.manual_seed(seed)
+    w = np.array(cfg.meta.w_task)
+    k0 = int(cfg.pid.cost_dims[0])
+    rec: dict[str, list] = {k: [] for k in ("obs", "z", "log_prob", "mu", "log_std", "episode",
+                                             "t")}
+    returns, costs, entropies = [], [], []
+    for ep in range(episodes):
+        obs, _ = oenv.reset(seed=int(np.random.SeedSequence([seed, 99, ep]).generate_state(1)[0]))
+        total = np.zeros(d)
+        t = 0
+        ent = []
+        while True:
+            with torch.no_grad():
+                o = torch.as_tensor(np.asarray(obs, dtype=np.float32), device=device).view(1, -1)
+                mu, log_std = gaussian_params(meta, o, cfg.meta)
+                eps = torch.randn(mu.shape, generator=tgen, device=mu.device)
+                u = mu + log_std.exp() * eps
+                logp = float(log_prob_u(u, mu, log_std)[0])
+                z = (0.5 * (1.0 + torch.tanh(u)))[0].cpu().numpy().astype(np.float32)
+            for k, v in (("obs", np.asarray(obs, dtype=np.float32)), ("z", z),
+                         ("log_prob", logp), ("mu", mu[0].cpu().numpy()),
+                         ("log_std", log_std[0].cpu().numpy()), ("episode", ep), ("t", t)):
+                rec[k].append(v)
+            ent.append(-logp)
+            obs, _, term, trunc, info = oenv.step(z)
+            total += info["undiscounted"]
+            t += info["steps"]
+            if term or trunc:
+                break
+        returns.append(float(w @ total))
+        costs.append(0.0 - float(total[k0]))
+        entropies.append(float(np.mean(ent)))
+    env.close()
+    arrays = {k: np.asarray(v) for k, v in rec.items()}
+    summary = {
+        "run_dir": str(run_dir), "checkpoint": str(path), "step": meta_json["global_step"],
+        "episodes": episodes, "seed": seed,
+        "task_return": float(np.mean(returns)), "cost": float(np.mean(costs)),
+        "entropy": float(np.mean(entropies)),
+        "per_episode": {"task_return": returns, "cost": costs, "entropy": entropies},
+        "threshold": float(cfg.pid.thresholds[0]), "alpha": cfg.meta.alpha,
+    }
+    return summary, arrays

@@ -1,0 +1,184 @@
+"""The high level: an entropy-regularised meta-policy ω(z|s) on [0,1]^d (MATH.md §5, §6, §8).
+
+**Actor.** A squashed Gaussian mapped onto the unit cube: ``u ~ N(μ(s), σ(s)²)`` per
+dimension and ``z = (1 + tanh u)/2``. Its log-density is exact by the change of variables
+``dz/du = (1 − tanh² u)/2``::
+
+    log ω(z|s) = Σ_i [ log N(u_i; μ_i, σ_i) − log((1 − tanh² u_i)/2) ]
+    log((1 − tanh² u)/2) = log 2 − 2u − 2·softplus(−2u)          (stable form)
+
+``−log ω(z|s)`` at a sampled ``z`` is an unbiased estimate of the differential entropy
+``H(ω(·|s))`` (nats), which is what we log as ``charts/meta_entropy``.
+
+**Critics.** Twin vector critics ``ψ_i(s, z) ∈ R^d``, one ensemble. With
+``J_λ(s,z) = w_task·ψ(s,z) − λ·(ψ_c(s,z) − b)``, ``ψ_c = −ψ[cost dims]`` (Eq. 3), the
+SMDP target (MATH.md §5; ``k`` = steps actually executed, ``δ`` = terminated)::
+
+    z' ~ ω(·|s'),   i* = argmin_i J_λ(s', z'; ψ_i^targ)
+    y  = r^K + γ^k (1 − δ) ψ_{i*}^targ(s', z')          (smorl.smdp.smdp_target)
+
+carries no entropy term: this is the *paper* backup of MATH.md §6 (Eq. 1 as printed,
+with the bootstrap factor read as ``γ^k(1 − δ)``). **Actor loss**
+``E_s E_{z~ω}[α log ω(z|s) − min_i J_λ(s, z; ψ_i)]`` (Eq. 4), reparameterised, α fixed.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from continuous.config import MetaConfig
+from continuous.nets import EnsembleMLP, make_adam, polyak
+from smorl.smdp import smdp_target
+
+LOG2 = math.log(2.0)
+HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)
+
+
+class MetaBatch(NamedTuple):
+    """High-level transitions (tensors): obs ``(B, o)``, z ``(B, d)``, ret ``(B, d)``
+    (discounted option return), steps ``(B,)``, terminated ``(B,)``, next_obs ``(B, o)``."""
+
+    obs: torch.Tensor
+    z: torch.Tensor
+    ret: torch.Tensor
+    steps: torch.Tensor
+    terminated: torch.Tensor
+    next_obs: torch.Tensor
+
+
+@dataclass
+class MetaState:
+    """Actor, twin vector critics, target critics, optimisers, update counter."""
+
+    actor: EnsembleMLP
+    critic: EnsembleMLP
+    critic_target: EnsembleMLP
+    actor_opt: torch.optim.Optimizer
+    critic_opt: torch.optim.Optimizer
+    d: int
+    n_updates: int = 0
+
+    def state_dict(self) -> dict:
+        return {
+            "actor": self.actor.state_dict(),
+            "critic": self.critic.state_dict(),
+            "critic_target": self.critic_target.state_dict(),
+            "actor_opt": self.actor_opt.state_dict(),
+            "critic_opt": self.critic_opt.state_dict(),
+            "n_updates": torch.tensor(self.n_updates),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        for name in ("actor", "critic", "critic_target", "actor_opt", "critic_opt"):
+            getattr(self, name).load_state_dict(state[name])
+        self.n_updates = int(state["n_updates"])
+
+
+def make_meta(obs_dim: int, d: int, cfg: MetaConfig, generator: torch.Generator,
+              device: torch.device | str = "cpu") -> MetaState:
+    actor = EnsembleMLP(1, obs_dim, cfg.hidden, 2 * d, generator, device)
+    critic = EnsembleMLP(2, obs_dim + d, cfg.hidden, d, generator, device)
+    critic_t = EnsembleMLP(2, obs_dim + d, cfg.hidden, d, generator, device)
+    critic_t.load_state_dict(critic.state_dict())
+    for p in critic_t.parameters():
+        p.requires_grad_(False)
+    return MetaState(actor, critic, critic_t, make_adam(actor.parameters(), cfg.actor_lr),
+                     make_adam(critic.parameters(), cfg.critic_lr), d)
+
+
+def log_dz_du(u: torch.Tensor) -> torch.Tensor:
+    """``log((1 − tanh² u)/2)`` elementwise, stable for large ``|u|``."""
+    return LOG2 - 2.0 * u - 2.0 * F.softplus(-2.0 * u)
+
+
+def gaussian_params(state: MetaState, obs: torch.Tensor, cfg: MetaConfig):
+    """``(μ, log σ)``, each ``(B, d)``; log σ squashed smoothly into [min, max]."""
+    out = state.actor(obs)[0]
+    mu, raw = out[:, : state.d], out[:, state.d :]
+    lo, hi = cfg.log_std_min, cfg.log_std_max
+    log_std = lo + 0.5 * (hi - lo) * (torch.tanh(raw) + 1.0)
+    return mu, log_std
+
+
+def log_prob_u(u: torch.Tensor, mu: torch.Tensor, log_std: torch.Tensor) -> torch.Tensor:
+    """``log ω(z(u)|s)`` summed over dimensions, ``(B,)``."""
+    normal = -0.5 * ((u - mu) / log_std.exp()).pow(2) - log_std - HALF_LOG_2PI
+    return (normal - log_dz_du(u)).sum(-1)
+
+
+def log_prob_z(z: torch.Tensor, mu: torch.Tensor, log_std: torch.Tensor,
+               eps: float = 1e-6) -> torch.Tensor:
+    """``log ω(z|s)`` of given ``z ∈ (0,1)^d`` via ``u = atanh(2z − 1)`` (clipped by ``eps``)."""
+    u = torch.atanh((2.0 * z - 1.0).clamp(-1.0 + eps, 1.0 - eps))
+    return log_prob_u(u, mu, log_std)
+
+
+def sample(state: MetaState, obs: torch.Tensor, cfg: MetaConfig, generator: torch.Generator,
+           deterministic: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
+    """Reparameterised ``z ~ ω(·|s)`` and ``log ω(z|s)``; ``(B, d)``, ``(B,)``.
+
+    ``deterministic`` returns the squashed mean ``(1 + tanh μ)/2``.
+    """
+    mu, log_std = gaussian_params(state, obs, cfg)
+    if deterministic:
+        u = mu
+    else:
+        eps = torch.randn(mu.shape, generator=generator, device=mu.device)
+        u = mu + log_std.exp() * eps
+    return 0.5 * (1.0 + torch.tanh(u)), log_prob_u(u, mu, log_std)
+
+
+def lagrangian_scalarise(psi: torch.Tensor, w_task: torch.Tensor, cost_dims: list[int],
+                         lam: torch.Tensor, thresholds: torch.Tensor) -> torch.Tensor:
+    """``J_λ = w_task·ψ − λ·(ψ_c − b)`` with ``ψ_c = −ψ[..., cost_dims]``; last axis reduced."""
+    psi_c = -psi[..., cost_dims]
+    return (psi * w_task).sum(-1) - ((psi_c - thresholds) * lam).sum(-1)
+
+
+def meta_target(state: MetaState, batch: MetaBatch, cfg: MetaConfig, gamma: float,
+                w_task: torch.Tensor, cost_dims: list[int], lam: torch.Tensor,
+                thresholds: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
+    """SMDP vector target ``y`` of each decision, ``(B, d)`` (no gradient)."""
+    with torch.no_grad():
+        z2, _ = sample(state, batch.next_obs, cfg, generator)
+        q2 = state.critic_target(torch.cat([batch.next_obs, z2], -1))  # (2, B, d)
+        j2 = lagrangian_scalarise(q2, w_task, cost_dims, lam, thresholds)  # (2, B)
+        idx = j2.argmin(0)
+        nv = q2.gather(0, idx.view(1, -1, 1).expand(1, *q2.shape[1:])).squeeze(0)
+    y = smdp_target(batch.ret.cpu().numpy(), batch.steps.cpu().numpy(),
+                    batch.terminated.cpu().numpy(), nv.cpu().numpy(), gamma)
+    return torch.as_tensor(y, dtype=batch.ret.dtype, device=batch.ret.device)
+
+
+def meta_update(state: MetaState, batch: MetaBatch, cfg: MetaConfig, gamma: float,
+                w_task: torch.Tensor, cost_dims: list[int], lam: torch.Tensor,
+                thresholds: torch.Tensor, generator: torch.Generator) -> dict[str, float]:
+    """One critic + actor update of the meta-policy; returns statistics."""
+    y = meta_target(state, batch, cfg, gamma, w_task, cost_dims, lam, thresholds, generator)
+    q = state.critic(torch.cat([batch.obs, batch.z], -1))
+    critic_loss = (q - y.unsqueeze(0)).pow(2).sum(-1).mean(-1).sum()
+    state.critic_opt.zero_grad(set_to_none=True)
+    critic_loss.backward()
+    state.critic_opt.step()
+
+    z, logp = sample(state, batch.obs, cfg, generator)
+    qa = state.critic(torch.cat([batch.obs, z], -1), detach_params=True)
+    j = lagrangian_scalarise(qa, w_task, cost_dims, lam, thresholds).min(0).values
+    actor_loss = (cfg.alpha * logp - j).mean()
+    state.actor_opt.zero_grad(set_to_none=True)
+    actor_loss.backward()
+    state.actor_opt.step()
+    polyak(state.critic_target, state.critic, cfg.tau)
+    state.n_updates += 1
+    return {"critic_loss": critic_loss.item(), "actor_loss": actor_loss.item(),
+            "entropy": float(-logp.detach().mean().item()), "J": float(j.detach().mean())}
+
+
+def to_numpy_z(z: torch.Tensor) -> np.ndarray:
+    return z.detach().cpu().numpy().astype(np.float32)

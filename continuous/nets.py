@@ -1,0 +1,74 @@
+"""Batched MLP ensembles: ``n`` independent MLPs evaluated in one ``baddbmm`` per layer.
+
+The twin critics of TD3 and of the meta-policy are an ensemble of 2; an actor is an
+ensemble of 1. Parameters are initialised from an explicit ``torch.Generator`` (the
+``nn.Linear`` default, ``U(−1/√fan_in, 1/√fan_in)``), so a seed fixes every weight.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import torch
+from torch import nn
+
+
+class EnsembleMLP(nn.Module):
+    """``n`` MLPs ``in_dim → hidden… → out_dim`` with ReLU between layers.
+
+    ``forward(x)`` takes ``x`` of shape ``(B, in_dim)`` (shared by all members) or
+    ``(n, B, in_dim)`` and returns ``(n, B, out_dim)``.
+    """
+
+    def __init__(self, n: int, in_dim: int, hidden: tuple[int, ...], out_dim: int,
+                 generator: torch.Generator, device: torch.device | str = "cpu"):
+        super().__init__()
+        dims = [in_dim, *hidden, out_dim]
+        self.n = n
+        self.weights = nn.ParameterList()
+        self.biases = nn.ParameterList()
+        for fin, fout in itertools.pairwise(dims):
+            bound = 1.0 / math.sqrt(fin)
+            w = torch.empty(n, fin, fout)
+            b = torch.empty(n, 1, fout)
+            nn.init.uniform_(w, -bound, bound, generator=generator)
+            nn.init.uniform_(b, -bound, bound, generator=generator)
+            self.weights.append(nn.Parameter(w.to(device)))
+            self.biases.append(nn.Parameter(b.to(device)))
+        # plain-list view of the same Parameter objects (load_state_dict copies in place);
+        # avoids ParameterList indexing overhead on every forward
+        self._layers = list(zip(self.weights, self.biases))
+
+    def forward(self, x: torch.Tensor, member: int | None = None,
+                detach_params: bool = False) -> torch.Tensor:
+        """Evaluate all members (or only ``member``, keeping a leading axis of 1).
+
+        ``detach_params`` uses detached weights: gradients flow to ``x`` only (the TD3
+        actor loss needs ∂ψ/∂a but no critic weight gradients).
+        """
+        last = len(self._layers) - 1
+        for i, (w, b) in enumerate(self._layers):
+            if member is not None:
+                w, b = w[member : member + 1], b[member : member + 1]
+            if detach_params:
+                w, b = w.detach(), b.detach()
+            if x.dim() == 2:
+                x = x.unsqueeze(0).expand(w.shape[0], -1, -1)
+            x = torch.baddbmm(b, x, w)
+            if i < last:
+                x = torch.relu(x)
+        return x
+
+
+def polyak(target: nn.Module, online: nn.Module, tau: float) -> None:
+    """``target ← (1 − τ)·target + τ·online``, in place, one fused foreach call."""
+    with torch.no_grad():
+        tp = list(target.parameters())
+        op = list(online.parameters())
+        torch._foreach_lerp_(tp, op, tau)
+
+
+def make_adam(params, lr: float) -> torch.optim.Optimizer:
+    """Adam with the foreach implementation (deterministic on CPU)."""
+    return torch.optim.Adam(params, lr=lr, foreach=True)

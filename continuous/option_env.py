@@ -1,0 +1,105 @@
+"""``OptionEnv(env, low_level, K)``: the SMDP on which the meta-policy is an agent.
+
+Its action is a scalarisation ``z``; one ``step(z)`` runs the low level
+``a = low_level(obs, z)`` in the wrapped env for up to ``K`` steps (fewer if the
+episode terminates or truncates) and returns (MATH.md §5)::
+
+    obs'        the state at the next decision
+    reward      r^K = Σ_{j<k} γ^j r_j   (discounted vector return, SMDPAccumulator)
+    terminated  the wrapped env terminated inside the option (δ = 1: no bootstrap)
+    truncated   the wrapped env truncated inside the option (bootstrap from obs')
+    info        {"steps": k, "undiscounted": Σ_j r_j, "discount": γ^k, "env_info": last info}
+
+``low_level`` is any callable ``(obs, z) -> action`` (a TD3 actor on the corridor, the
+exact option ``π_z`` on a gridworld); ``on_step(StepRecord)`` is called after every
+primitive step (the trainer stores low-level transitions and updates there).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
+import gymnasium as gym
+import numpy as np
+
+from smorl.smdp import SMDPAccumulator
+
+
+class StepRecord(NamedTuple):
+    """One primitive transition inside an option."""
+
+    obs: np.ndarray
+    z: np.ndarray
+    action: Any
+    reward: np.ndarray
+    next_obs: np.ndarray
+    terminated: bool
+    truncated: bool
+    info: dict
+
+
+def reward_dim(env: gym.Env) -> int | None:
+    """``d`` from the env's ``reward_space`` (MO-Gymnasium convention), if it has one."""
+    space = getattr(env.unwrapped, "reward_space", None) or getattr(env, "reward_space", None)
+    if space is not None and getattr(space, "shape", None):
+        return int(space.shape[0])
+    return None
+
+
+class OptionEnv(gym.Env):
+    """An SMDP env whose action is ``z ∈ [0,1]^d`` (see the module docstring)."""
+
+    def __init__(self, env: gym.Env, low_level: Callable[[Any, np.ndarray], Any], K: int,
+                 gamma: float, d: int | None = None,
+                 on_step: Callable[[StepRecord], None] | None = None):
+        if K < 1:
+            raise ValueError(f"K must be >= 1, got {K}")
+        d = d if d is not None else reward_dim(env)
+        if d is None:
+            raise ValueError("reward dimension unknown: pass d= or give the env a reward_space")
+        self.env = env
+        self.low_level = low_level
+        self.K = int(K)
+        self.gamma = float(gamma)
+        self.d = int(d)
+        self.on_step = on_step
+        self.observation_space = env.observation_space
+        self.action_space = gym.spaces.Box(0.0, 1.0, (self.d,), dtype=np.float32)
+        self._acc = SMDPAccumulator(self.gamma, self.d)
+        self._obs = None
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        obs, info = self.env.reset(seed=seed, options=options)
+        self._obs = obs
+        return obs, info
+
+    def step(self, z: np.ndarray):
+        if self._obs is None:
+            raise RuntimeError("call reset() before step()")
+        z = np.asarray(z)
+        acc = self._acc
+        acc.reset()
+        undiscounted = np.zeros(self.d)
+        obs = self._obs
+        terminated = truncated = False
+        info: dict = {}
+        while acc.steps < self.K:
+            action = self.low_level(obs, z)
+            next_obs, reward, terminated, truncated, info = self.env.step(action)
+            reward = np.asarray(reward, dtype=float)
+            acc.add(reward)
+            undiscounted += reward
+            if self.on_step is not None:
+                self.on_step(StepRecord(obs, z, action, reward, next_obs, bool(terminated),
+                                        bool(truncated), info))
+            obs = next_obs
+            if terminated or truncated:
+                break
+        self._obs = obs
+        out_info = {"steps": acc.steps, "undiscounted": undiscounted,
+                    "discount": self.gamma ** acc.steps, "env_info": info}
+        return obs, acc.ret.copy(), bool(terminated), bool(truncated), out_info
+
+    def close(self) -> None:
+        self.env.close()

@@ -1,0 +1,163 @@
+"""The low level: TD3 with twin *vector* critics and preference relabeling (MATH.md §8).
+
+Actor ``a = π(s, z) ∈ [−1, 1]^A`` (tanh; the env's bounds are applied outside), twin
+critics ``ψ_i(s, z, a) ∈ R^d`` fused as one ensemble of 2. For a relabelled batch of
+pairs ``(s, z̃, a, r, s', δ)`` (``δ`` = terminated; truncation bootstraps)::
+
+    ã      = clip(π_targ(s', z̃) + clip(ε, −c, c), −1, 1),   ε ~ N(0, σ²)
+    i*     = argmin_i  z̃·ψ_i^targ(s', z̃, ã)                 (twin-min on the scalarised value)
+    y      = r + γ (1 − δ) ψ_{i*}^targ(s', z̃, ã)             (the chosen critic's whole vector)
+    L_ψ    = Σ_i mean ‖ψ_i(s, z̃, a) − y‖²
+    L_π    = −mean z̃·ψ_1(s, z̃, π(s, z̃))                     (every ``policy_delay`` updates)
+
+so the scalar target of pair ``(s, z̃)`` is ``z̃·y = z̃·r + γ(1 − δ) min_i z̃·ψ_i^targ``.
+Relabeling: each of the ``B`` sampled transitions is paired with its own ``z`` and
+``n_relabel`` more drawn uniformly from the ``z`` stored in the buffer; all
+``B(1 + n)`` pairs go through each network in one batched forward pass.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import torch
+
+from continuous.config import TD3Config
+from continuous.nets import EnsembleMLP, make_adam, polyak
+
+
+class TD3Batch(NamedTuple):
+    """A low-level batch of ``N`` pairs (tensors on the learner's device).
+
+    obs ``(N, o)``, z ``(N, d)``, act ``(N, A)`` normalised to [−1, 1], rew ``(N, d)``,
+    next_obs ``(N, o)``, terminated ``(N,)`` float (1 = terminated; truncation is 0).
+    """
+
+    obs: torch.Tensor
+    z: torch.Tensor
+    act: torch.Tensor
+    rew: torch.Tensor
+    next_obs: torch.Tensor
+    terminated: torch.Tensor
+
+
+@dataclass
+class TD3State:
+    """Networks, targets, optimisers and the update counter of the low level."""
+
+    actor: EnsembleMLP
+    actor_target: EnsembleMLP
+    critic: EnsembleMLP
+    critic_target: EnsembleMLP
+    actor_opt: torch.optim.Optimizer
+    critic_opt: torch.optim.Optimizer
+    n_updates: int = 0
+
+    def state_dict(self) -> dict:
+        return {
+            "actor": self.actor.state_dict(),
+            "actor_target": self.actor_target.state_dict(),
+            "critic": self.critic.state_dict(),
+            "critic_target": self.critic_target.state_dict(),
+            "actor_opt": self.actor_opt.state_dict(),
+            "critic_opt": self.critic_opt.state_dict(),
+            "n_updates": torch.tensor(self.n_updates),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        for name in ("actor", "actor_target", "critic", "critic_target", "actor_opt",
+                     "critic_opt"):
+            getattr(self, name).load_state_dict(state[name])
+        self.n_updates = int(state["n_updates"])
+
+
+def make_td3(obs_dim: int, z_dim: int, act_dim: int, cfg: TD3Config, generator: torch.Generator,
+             device: torch.device | str = "cpu") -> TD3State:
+    """Fresh networks (weights drawn from ``generator``), targets as copies."""
+    actor = EnsembleMLP(1, obs_dim + z_dim, cfg.hidden, act_dim, generator, device)
+    critic = EnsembleMLP(2, obs_dim + z_dim + act_dim, cfg.hidden, z_dim, generator, device)
+    actor_t = EnsembleMLP(1, obs_dim + z_dim, cfg.hidden, act_dim, generator, device)
+    critic_t = EnsembleMLP(2, obs_dim + z_dim + act_dim, cfg.hidden, z_dim, generator, device)
+    actor_t.load_state_dict(actor.state_dict())
+    critic_t.load_state_dict(critic.state_dict())
+    for p in (*actor_t.parameters(), *critic_t.parameters()):
+        p.requires_grad_(False)
+    return TD3State(actor, actor_t, critic, critic_t,
+                    make_adam(actor.parameters(), cfg.actor_lr),
+                    make_adam(critic.parameters(), cfg.critic_lr))
+
+
+def policy(actor: EnsembleMLP, obs: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+    """``π(s, z) = tanh(MLP([s, z]))``, shape ``(N, A)``."""
+    return torch.tanh(actor(torch.cat([obs, z], -1))[0])
+
+
+def twin_min_vector(q: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+    """The whole vector of the critic whose scalarised value ``z·ψ_i`` is lowest.
+
+    Args:
+        q: ``(2, N, d)`` twin vector values. z: ``(N, d)`` scalarisations.
+    Returns: ``(N, d)``; ties pick critic 0.
+    """
+    scal = (q * z.unsqueeze(0)).sum(-1)  # (2, N)
+    idx = scal.argmin(0)  # (N,)
+    return q.gather(0, idx.view(1, -1, 1).expand(1, q.shape[1], q.shape[2])).squeeze(0)
+
+
+def relabel(batch: TD3Batch, extra_z: torch.Tensor) -> TD3Batch:
+    """Pair each of the ``B`` transitions with its own ``z`` and ``extra_z[b]`` (``(B, n, d)``).
+
+    Returns ``B(1 + n)`` pairs, transition-major: rows ``b(1+n) … b(1+n)+n`` share
+    transition ``b``; the first of them carries the original ``z``.
+    """
+    B, n = extra_z.shape[0], extra_z.shape[1]
+    m = n + 1
+
+    def rep(x: torch.Tensor) -> torch.Tensor:
+        return x.unsqueeze(1).expand(B, m, *x.shape[1:]).reshape(B * m, *x.shape[1:])
+
+    z = torch.cat([batch.z.unsqueeze(1), extra_z], 1).reshape(B * m, -1)
+    return TD3Batch(rep(batch.obs), z, rep(batch.act), rep(batch.rew), rep(batch.next_obs),
+                    rep(batch.terminated))
+
+
+def vector_target(state: TD3State, batch: TD3Batch, cfg: TD3Config,
+                  generator: torch.Generator) -> torch.Tensor:
+    """The vector target ``y`` of every pair, ``(N, d)`` (no gradient)."""
+    with torch.no_grad():
+        noise = torch.randn(batch.act.shape, generator=generator, device=batch.act.device)
+        noise = (noise * cfg.policy_noise).clamp(-cfg.noise_clip, cfg.noise_clip)
+        a2 = (policy(state.actor_target, batch.next_obs, batch.z) + noise).clamp(-1.0, 1.0)
+        q2 = state.critic_target(torch.cat([batch.next_obs, batch.z, a2], -1))
+        boot = cfg.gamma * (1.0 - batch.terminated).unsqueeze(-1)
+        return batch.rew + boot * twin_min_vector(q2, batch.z)
+
+
+def td3_update(state: TD3State, batch: TD3Batch, extra_z: torch.Tensor | None, cfg: TD3Config,
+               generator: torch.Generator) -> dict[str, float]:
+    """One TD3 update on ``batch`` relabelled with ``extra_z``; returns loss statistics.
+
+    Mutates the networks/optimisers held by ``state`` (a thin holder) and its counter.
+    """
+    pairs = relabel(batch, extra_z) if extra_z is not None and extra_z.shape[1] > 0 else batch
+    y = vector_target(state, pairs, cfg, generator)
+    sa = torch.cat([pairs.obs, pairs.z, pairs.act], -1)
+    q = state.critic(sa)  # (2, N, d)
+    critic_loss = (q - y.unsqueeze(0)).pow(2).sum(-1).mean(-1).sum()
+    state.critic_opt.zero_grad(set_to_none=True)
+    critic_loss.backward()
+    state.critic_opt.step()
+    state.n_updates += 1
+    info = {"critic_loss": critic_loss.item()}
+    if state.n_updates % cfg.policy_delay == 0:
+        a = policy(state.actor, pairs.obs, pairs.z)
+        q1 = state.critic(torch.cat([pairs.obs, pairs.z, a], -1), member=0, detach_params=True)
+        actor_loss = -(q1[0] * pairs.z).sum(-1).mean()
+        state.actor_opt.zero_grad(set_to_none=True)
+        actor_loss.backward()
+        state.actor_opt.step()
+        polyak(state.critic_target, state.critic, cfg.tau)
+        polyak(state.actor_target, state.actor, cfg.tau)
+        info["actor_loss"] = actor_loss.item()
+    return info

@@ -1,0 +1,103 @@
+"""``smorl continuous train``: three-stage training of the hierarchical method.
+
+Every field of :class:`continuous.config.TrainConfig` is an option ``--section.field``
+(e.g. ``--td3.batch_size 128``, ``--stage1_steps 10000``, ``--pid.thresholds 2``),
+applied on top of the preset. ``--resume`` continues the run in ``--out`` exactly from
+its latest checkpoint (its saved config is the base; only budgets, logging, device and
+threads may change). Exit codes: 0 done, 2 bad input, 130 interrupted (a checkpoint was
+written; resume with ``--resume``), 1 stopped on a NaN/Inf (the last good checkpoint kept).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from continuous.config import PRESETS, TrainConfig, flat_fields, from_dict, override, validate
+from smorl.errors import InputError
+
+_EXPLICIT = {"seed", "device"}
+
+
+def _dest(dotted: str) -> str:
+    return "cfg__" + dotted.replace(".", "__")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--preset", choices=sorted(PRESETS), default="paper",
+                        help="starting configuration (default: paper; see continuous/config.py)")
+    parser.add_argument("--seed", type=int, default=None, help="random seed (default 0)")
+    parser.add_argument("--alpha", type=float, default=None,
+                        help="entropy coefficient α of the meta-policy (default 2)")
+    parser.add_argument("--out", default=None,
+                        help="run directory (default runs/continuous/<preset>-alpha<α>-seed<n>)")
+    parser.add_argument("--resume", action="store_true",
+                        help="continue the run in --out from its latest checkpoint")
+    parser.add_argument("--device", default=None, help="cpu or cuda (default cpu)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    group = parser.add_argument_group("config fields (override the preset)")
+    paper = PRESETS["paper"]
+    for dotted, _owner, default, doc in flat_fields(TrainConfig):
+        if dotted in _EXPLICIT:
+            continue
+        value = paper
+        for part in dotted.split("."):
+            value = getattr(value, part)
+        shown = ",".join(map(str, value)) if isinstance(value, tuple) else value
+        kind = type(default).__name__
+        group.add_argument(f"--{dotted}", dest=_dest(dotted), default=None, metavar=kind.upper(),
+                           help=f"{doc} [paper: {shown}]".replace("%", "%%"))
+
+
+def _overrides(args: argparse.Namespace) -> dict[str, object]:
+    out: dict[str, object] = {}
+    for dotted, *_ in flat_fields(TrainConfig):
+        if dotted in _EXPLICIT:
+            continue
+        v = getattr(args, _dest(dotted), None)
+        if v is not None:
+            out[dotted] = v
+    if args.seed is not None:
+        out["seed"] = args.seed
+    if args.alpha is not None:
+        out["meta.alpha"] = args.alpha
+    if args.device is not None:
+        out["device"] = args.device
+    if args.no_progress:
+        out["progress"] = False
+    return out
+
+
+def build_config(args: argparse.Namespace) -> tuple[TrainConfig, Path]:
+    """The resolved config and run directory of a ``train`` invocation."""
+    updates = _overrides(args)
+    if args.resume:
+        if args.out is None:
+            raise InputError("--resume needs --out DIR", "--resume", "argument")
+        out = Path(args.out)
+        path = out / "config.json"
+        if not path.exists():
+            raise InputError("no config.json: not a run directory", "--out", str(out))
+        base = from_dict(TrainConfig, json.loads(path.read_text()))
+    else:
+        base = PRESETS[args.preset]
+    cfg = validate(override(base, updates))
+    if args.out is None:
+        out = Path("runs/continuous") / f"{args.preset}-alpha{cfg.meta.alpha:g}-seed{cfg.seed}"
+    else:
+        out = Path(args.out)
+    return cfg, out
+
+
+def run(args: argparse.Namespace) -> int:
+    cfg, out = build_config(args)
+    from continuous.trainer import train  # torch is imported here, not at module level
+
+    print(f"smorl continuous train: {out} (stages {cfg.stage1_steps}/{cfg.stage2_steps}/"
+          f"{cfg.stage3_steps} steps, α={cfg.meta.alpha:g}, seed {cfg.seed}, {cfg.device})",
+          file=sys.stderr)
+    result = train(cfg, out, resume=args.resume)
+    print(f"smorl continuous train: {result.status}: {result.message}", file=sys.stderr)
+    return {"done": 0, "interrupted": 130, "nonfinite": 1}[result.status]

@@ -1,0 +1,531 @@
+"""The three-stage hierarchical trainer (paper §3.3–3.4, Algorithm 1; MATH.md §8).
+
+The meta-policy acts on :class:`~continuous.option_env.OptionEnv`: every decision picks
+``z`` (Stage 1: ``z ~ U[0,1]^d``; later ``z ~ ω(·|s)``) and the low level runs up to
+``K`` steps. After every primitive step the transition goes into the low-level buffer
+and TD3 updates (Stages 1–2; the low level is frozen and acts greedily in Stage 3).
+After every decision (Stages 2–3) the SMDP transition goes into the high-level buffer
+and the meta-policy updates. In Stage 3 the PID Lagrangian (``smorl.pid``) updates
+``λ`` from the mean undiscounted episodic cost of the episodes finished since its last
+update; ``λ = 0`` before.
+
+**Exact resumption.** Every random draw comes from two explicit streams (a NumPy
+Generator and a torch Generator) saved in checkpoints together with networks,
+optimisers, targets, replay buffers, PID state, counters and the logger window. Each
+episode is reset with its own seed (from ``SeedSequence([seed, episode])``) and the
+actions of the current episode are saved, so a checkpoint taken mid-episode is resumed
+by replaying them in a freshly reset env (checked against the saved observation). This
+needs only that the env is deterministic given its reset seed and the actions.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import signal
+import sys
+import time
+import warnings
+from collections import deque
+from dataclasses import dataclass
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from continuous import checkpoint as ckpt
+from continuous.config import TrainConfig, from_dict, to_dict, validate, validate_against_env
+from continuous.logger import Logger
+from continuous.meta_policy import MetaBatch, make_meta, meta_update, sample, to_numpy_z
+from continuous.option_env import OptionEnv, StepRecord, reward_dim
+from continuous.replay import ReplayBuffer
+from continuous.td3 import TD3Batch, make_td3, policy, td3_update
+from smorl.errors import InputError
+from smorl.io import write_json
+from smorl.pid import PIDConfig, PIDLagrangianVector
+
+LOG_KEYS = [
+    "charts/stage",
+    "charts/episodic_task_return",
+    "charts/episodic_cost",
+    "charts/episodic_length",
+    "charts/episodes",
+    "charts/meta_entropy",
+    "charts/steps_per_s",
+    "lagrange/lambda",
+    "lagrange/measured_cost",
+    "losses/ll_critic",
+    "losses/ll_actor",
+    "losses/meta_critic",
+    "losses/meta_actor",
+    "losses/meta_J",
+]
+
+#: Config fields that may differ between a run and its resumption.
+RESUMABLE_CHANGES = {"device", "progress", "tensorboard", "torch_threads", "stage1_steps",
+                     "stage2_steps", "stage3_steps", "log_every", "checkpoint_every",
+                     "keep_checkpoints"}
+
+
+class NonFiniteError(RuntimeError):
+    """A loss, reward or observation became NaN/Inf."""
+
+
+@dataclass(frozen=True)
+class TrainResult:
+    """How a run ended: ``status`` is ``done``, ``interrupted`` or ``nonfinite``."""
+
+    status: str
+    step: int
+    message: str
+    checkpoint: str | None
+
+
+def make_env(env_id: str) -> gym.Env:
+    """``gym.make(env_id)``; an unknown id is an :class:`InputError`."""
+    import continuous  # noqa: F401  (registers the corridor)
+
+    try:
+        return gym.make(env_id, disable_env_checker=True)
+    except (gym.error.Error, ModuleNotFoundError, ImportError) as exc:
+        raise InputError(f"cannot make env: {exc}", "env_id", "config") from None
+
+
+def episode_seed(seed: int, episode: int) -> int:
+    """The reset seed of episode ``episode`` (independent of everything else)."""
+    return int(np.random.SeedSequence([seed, 7, episode]).generate_state(1)[0])
+
+
+def env_dims(env: gym.Env) -> tuple[int, int, int]:
+    """``(obs_dim, act_dim, d)`` of a Box-observation, Box-action, vector-reward env."""
+    d = reward_dim(env)
+    if d is None:
+        raise InputError("env has no reward_space (a vector reward is required)", "env_id",
+                         "config")
+    return (int(np.prod(env.observation_space.shape)), int(np.prod(env.action_space.shape)), d)
+
+
+class Trainer:
+    """State holder of one run; :meth:`run` trains until done, interrupted or non-finite."""
+
+    def __init__(self, cfg: TrainConfig, run_dir: str | Path, resume: bool = False,
+                 env_fn=None):
+        cfg = validate(cfg)
+        self.run_dir = Path(run_dir)
+        latest = ckpt.latest_checkpoint(self.run_dir)
+        if resume:
+            if latest is None:
+                raise InputError("no checkpoint to resume from", "--resume", str(self.run_dir))
+            cfg = self._resumed_config(cfg)
+        elif latest is not None:
+            raise InputError("already holds a run; pass --resume or choose another --out",
+                             "--out", str(self.run_dir))
+        self.cfg = cfg
+        if cfg.torch_threads:
+            torch.set_num_threads(cfg.torch_threads)
+        if cfg.device.startswith("cuda") and not torch.cuda.is_available():
+            raise InputError("CUDA is not available on this machine", "device", "config")
+        self.device = torch.device(cfg.device)
+        self.env = env_fn() if env_fn is not None else make_env(cfg.env_id)
+        self.obs_dim, self.act_dim, self.d = env_dims(self.env)
+        validate_against_env(cfg, self.d)
+        space = self.env.action_space
+        self.act_low = np.asarray(space.low, dtype=np.float64)
+        self.act_high = np.asarray(space.high, dtype=np.float64)
+
+        self.rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, 1]))
+        self.tgen = torch.Generator(device=self.device)
+        self.tgen.manual_seed(cfg.seed)
+        init_gen = torch.Generator().manual_seed(cfg.seed + 1_000_003)
+        self.td3 = make_td3(self.obs_dim, self.d, self.act_dim, cfg.td3, init_gen, self.device)
+        self.meta = make_meta(self.obs_dim, self.d, cfg.meta, init_gen, self.device)
+        o, d, a = self.obs_dim, self.d, self.act_dim
+        self.ll_buf = ReplayBuffer(cfg.td3.buffer_size, {
+            "obs": ((o,), np.float32), "z": ((d,), np.float32), "act": ((a,), np.float32),
+            "rew": ((d,), np.float32), "next_obs": ((o,), np.float32),
+            "terminated": ((), np.float32)})
+        self.hl_buf = ReplayBuffer(cfg.meta.buffer_size, {
+            "obs": ((o,), np.float32), "z": ((d,), np.float32), "ret": ((d,), np.float32),
+            "steps": ((), np.float32), "terminated": ((), np.float32),
+            "next_obs": ((o,), np.float32)})
+        p = cfg.pid
+        self.pid = PIDLagrangianVector(
+            PIDConfig(k_p=p.k_p, k_i=p.k_i, k_d=p.k_d, a_p=p.a_p, a_d=p.a_d, d_delay=p.d_delay,
+                      lambda_init=p.lambda_init,
+                      lambda_max=p.lambda_max if p.lambda_max > 0 else None),
+            np.array(p.thresholds))
+        self.cost_dims = [int(k) for k in p.cost_dims]
+        self.w_task_np = np.array(cfg.meta.w_task, dtype=np.float64)
+        self.w_task = torch.tensor(cfg.meta.w_task, dtype=torch.float32, device=self.device)
+        self.thresholds = torch.tensor(p.thresholds, dtype=torch.float32, device=self.device)
+        self.option_env = OptionEnv(self.env, self._low_level, cfg.meta.K, cfg.td3.gamma,
+                                    self.d, on_step=self._on_step)
+
+        # counters and episode state
+        self.global_step = 0
+        self.episode = 0
+        self.stage = 0
+        self.need_reset = True
+        self.obs: np.ndarray | None = None
+        self.ep_ret = np.zeros(d)
+        self.ep_len = 0
+        self.ep_actions: list[np.ndarray] = []
+        self.pid_window: list[list[float]] = []
+        self.recent: deque = deque(maxlen=20)
+        self.next_log = cfg.log_every
+        self.next_ckpt = cfg.checkpoint_every
+        self._stop_signal: int | None = None
+        self._saved_step = -1
+        self._norm_action = np.zeros(a)
+
+        logger_state = None
+        if resume:
+            logger_state = self._load(latest)
+        else:
+            self.run_dir.mkdir(parents=True, exist_ok=True)
+            write_json(self.run_dir / "config.json", to_dict(cfg))
+        self.logger = Logger(self.run_dir, LOG_KEYS, cfg.tensorboard, logger_state)
+        self._t_last = time.perf_counter()
+        self._step_last = self.global_step
+
+    # ------------------------------------------------------------ config on resume
+
+    def _resumed_config(self, given: TrainConfig) -> TrainConfig:
+        import json
+
+        saved = from_dict(TrainConfig, json.loads((self.run_dir / "config.json").read_text()))
+        a, b = to_dict(saved), to_dict(given)
+        diffs = _diff(a, b)
+        bad = [k for k in diffs if k not in RESUMABLE_CHANGES]
+        if bad:
+            raise InputError(f"differs from the run being resumed ({', '.join(bad)})",
+                             bad[0], str(self.run_dir / "config.json"))
+        return validate(given)
+
+    # ------------------------------------------------------------ acting
+
+    @property
+    def lam(self) -> np.ndarray:
+        return self.pid.lam if self.stage == 3 else np.zeros(len(self.cost_dims))
+
+    def _scale(self, a_norm: np.ndarray) -> np.ndarray:
+        return self.act_low + 0.5 * (a_norm + 1.0) * (self.act_high - self.act_low)
+
+    def _low_level(self, obs: np.ndarray, z: np.ndarray) -> np.ndarray:
+        """The low level's action in env units (exploration in Stages 1–2 only)."""
+        stage = self.cfg.stage_of(self.global_step)
+        t = self.cfg.td3
+        if stage < 3 and self.global_step < t.learning_starts:
+            a = self.rng.uniform(-1.0, 1.0, self.act_dim)
+        else:
+            with torch.no_grad():
+                o = torch.as_tensor(np.asarray(obs, dtype=np.float32), device=self.device)
+                zt = torch.as_tensor(z, dtype=torch.float32, device=self.device)
+                a = policy(self.td3.actor, o.view(1, -1), zt.view(1, -1))[0].cpu().numpy()
+            a = a.astype(np.float64)
+            if stage < 3 and t.expl_noise > 0:
+                a = np.clip(a + self.rng.normal(0.0, t.expl_noise, self.act_dim), -1.0, 1.0)
+        self._norm_action = a
+        return self._scale(a).astype(self.env.action_space.dtype)
+
+    def _on_step(self, rec: StepRecord) -> None:
+        if not (np.all(np.isfinite(rec.reward)) and np.all(np.isfinite(rec.next_obs))):
+            raise NonFiniteError(f"the env returned a non-finite reward or observation at step "
+                                 f"{self.global_step}")
+        stage = self.cfg.stage_of(self.global_step)
+        if stage < 3:
+            self.ll_buf.add(obs=rec.obs, z=rec.z, act=self._norm_action, rew=rec.reward,
+                            next_obs=rec.next_obs, terminated=float(rec.terminated))
+        self.ep_actions.append(np.asarray(rec.action))
+        self.ep_ret += rec.reward
+        self.ep_len += 1
+        self.global_step += 1
+        t = self.cfg.td3
+        if stage < 3 and self.global_step > t.learning_starts:
+            for _ in range(t.updates_per_step):
+                self._ll_update()
+
+    def _tensor(self, x: np.ndarray) -> torch.Tensor:
+        return torch.as_tensor(x, device=self.device)
+
+    def _ll_update(self) -> None:
+        t = self.cfg.td3
+        idx = self.ll_buf.sample_indices(self.rng, t.batch_size)
+        b = self.ll_buf.get(idx)
+        extra = None
+        if t.n_relabel > 0:
+            zidx = self.ll_buf.sample_indices(self.rng, (t.batch_size, t.n_relabel))
+            extra = self._tensor(self.ll_buf.data["z"][zidx])
+        batch = TD3Batch(*(self._tensor(b[k]) for k in
+                           ("obs", "z", "act", "rew", "next_obs", "terminated")))
+        info = td3_update(self.td3, batch, extra, t, self.tgen)
+        _check_finite(info, "low-level", self.global_step)
+        self.logger.record("losses/ll_critic", info["critic_loss"])
+        if "actor_loss" in info:
+            self.logger.record("losses/ll_actor", info["actor_loss"])
+
+    def _meta_update(self) -> None:
+        m = self.cfg.meta
+        idx = self.hl_buf.sample_indices(self.rng, m.batch_size)
+        b = self.hl_buf.get(idx)
+        batch = MetaBatch(*(self._tensor(b[k]) for k in
+                            ("obs", "z", "ret", "steps", "terminated", "next_obs")))
+        lam = torch.as_tensor(self.lam, dtype=torch.float32, device=self.device)
+        info = meta_update(self.meta, batch, m, self.cfg.td3.gamma, self.w_task, self.cost_dims,
+                           lam, self.thresholds, self.tgen)
+        _check_finite(info, "meta-policy", self.global_step)
+        self.logger.record("losses/meta_critic", info["critic_loss"])
+        self.logger.record("losses/meta_actor", info["actor_loss"])
+        self.logger.record("losses/meta_J", info["J"])
+
+    def _choose_z(self, stage: int) -> np.ndarray:
+        if stage == 1:
+            self.logger.record("charts/meta_entropy", 0.0)  # H(U[0,1]^d) = 0 nats
+            return self.rng.random(self.d).astype(np.float32)
+        with torch.no_grad():
+            o = torch.as_tensor(np.asarray(self.obs, dtype=np.float32), device=self.device)
+            z, logp = sample(self.meta, o.view(1, -1), self.cfg.meta, self.tgen)
+        self.logger.record("charts/meta_entropy", -float(logp[0]))
+        return to_numpy_z(z[0])
+
+    # ------------------------------------------------------------ episodes
+
+    def _reset_episode(self) -> None:
+        self.obs, _ = self.option_env.reset(seed=episode_seed(self.cfg.seed, self.episode))
+        self.ep_ret = np.zeros(self.d)
+        self.ep_len = 0
+        self.ep_actions = []
+        self.need_reset = False
+
+    def _end_episode(self) -> None:
+        task = float(self.w_task_np @ self.ep_ret)
+        costs = [-float(self.ep_ret[k]) for k in self.cost_dims]
+        self.logger.record("charts/episodic_task_return", task)
+        self.logger.record("charts/episodic_cost", costs[0])
+        self.logger.record("charts/episodic_length", self.ep_len)
+        self.recent.append((task, costs[0]))
+        if self.cfg.stage_of(self.global_step - 1) == 3:
+            self.pid_window.append(costs)
+            if len(self.pid_window) >= self.cfg.pid.update_every:
+                measured = np.mean(np.array(self.pid_window), axis=0)
+                self.pid.update(measured)
+                self.logger.record("lagrange/measured_cost", float(measured[0]))
+                self.pid_window = []
+        self.episode += 1
+        self.need_reset = True
+
+    # ------------------------------------------------------------ main loop
+
+    def run(self, stop_at: int | None = None, callback=None) -> TrainResult:
+        """Train to the end of Stage 3 (or ``stop_at`` env steps), checkpointing on the way.
+
+        Stops cleanly (checkpoint, ``interrupted``) on SIGINT/SIGTERM at the next decision
+        boundary; stops without a checkpoint (``nonfinite``) if anything becomes NaN/Inf.
+        ``callback(trainer)`` is called after every decision (tests use it).
+        """
+        cfg = self.cfg
+        old = self._install_signals()
+        bar = None
+        if cfg.progress:
+            from tqdm import tqdm
+
+            bar = tqdm(total=cfg.total_steps, initial=self.global_step, file=sys.stderr,
+                       unit="step", dynamic_ncols=True, mininterval=1.0)
+        try:
+            while self.global_step < cfg.total_steps:
+                if self._stop_signal is not None or (stop_at is not None
+                                                      and self.global_step >= stop_at):
+                    path = self.save()
+                    why = ("signal " + signal.Signals(self._stop_signal).name
+                           if self._stop_signal is not None else f"stop_at={stop_at}")
+                    return TrainResult("interrupted", self.global_step,
+                                       f"stopped at step {self.global_step} ({why}); "
+                                       f"resume with --resume", str(path))
+                stage = cfg.stage_of(self.global_step)
+                if stage != self.stage:
+                    first = self.stage == 0
+                    self.stage = stage
+                    if not first:
+                        self.save()  # stage boundary
+                if self.need_reset:
+                    self._reset_episode()
+                before = self.global_step
+                self._decision(stage)
+                if bar is not None:
+                    bar.update(self.global_step - before)
+                if self.global_step >= self.next_log:
+                    row = self._dump_logs()
+                    if bar is not None:
+                        bar.set_postfix(self._postfix(row), refresh=False)
+                if self.global_step >= self.next_ckpt:
+                    self.save()
+                    self.next_ckpt = (self.global_step // cfg.checkpoint_every + 1) \
+                        * cfg.checkpoint_every
+                if callback is not None:
+                    callback(self)
+            dumped = self.logger.last_step < self.global_step
+            if dumped:
+                self._dump_logs()
+            path = self.save() if dumped or self._saved_step != self.global_step else \
+                ckpt.latest_checkpoint(self.run_dir)
+            return TrainResult("done", self.global_step,
+                               f"finished {self.global_step} steps", str(path))
+        except NonFiniteError as exc:
+            last = ckpt.latest_checkpoint(self.run_dir)
+            return TrainResult("nonfinite", self.global_step,
+                               f"{exc}; stopped without saving; last good checkpoint: {last}",
+                               str(last) if last else None)
+        finally:
+            if bar is not None:
+                bar.close()
+            self._restore_signals(old)
+
+    def _decision(self, stage: int) -> None:
+        z = self._choose_z(stage)
+        s_start = self.obs
+        next_obs, ret, term, trunc, info = self.option_env.step(z)
+        self.obs = next_obs
+        if stage >= 2:
+            self.hl_buf.add(obs=s_start, z=z, ret=ret, steps=float(info["steps"]),
+                            terminated=float(term), next_obs=next_obs)
+            m = self.cfg.meta
+            if len(self.hl_buf) >= max(1, m.learning_starts):
+                for _ in range(m.updates_per_decision):
+                    self._meta_update()
+        if term or trunc:
+            self._end_episode()
+
+    def _dump_logs(self) -> dict:
+        now = time.perf_counter()
+        sps = (self.global_step - self._step_last) / max(now - self._t_last, 1e-9)
+        self._t_last, self._step_last = now, self.global_step
+        self.logger.record("charts/stage", self.stage)
+        self.logger.record("charts/episodes", self.episode)
+        self.logger.record("charts/steps_per_s", sps)
+        self.logger.record("lagrange/lambda", float(self.lam[0]))
+        row = self.logger.dump(self.global_step)
+        self.next_log = (self.global_step // self.cfg.log_every + 1) * self.cfg.log_every
+        return row
+
+    def _postfix(self, row: dict) -> dict:
+        rec = list(self.recent)
+        out = {"stage": self.stage, "sps": f"{row.get('charts/steps_per_s', 0):.0f}"}
+        if rec:
+            out["ret"] = f"{np.mean([r for r, _ in rec]):.1f}"
+            out["cost"] = f"{np.mean([c for _, c in rec]):.2f}"
+        out["lam"] = f"{self.lam[0]:.2f}"
+        return out
+
+    # ------------------------------------------------------------ signals
+
+    def _install_signals(self):
+        def handler(signum, _frame):
+            self._stop_signal = signum
+
+        old = {}
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            with contextlib.suppress(ValueError):  # not the main thread
+                old[sig] = signal.signal(sig, handler)
+        return old
+
+    @staticmethod
+    def _restore_signals(old) -> None:
+        for sig, h in old.items():
+            signal.signal(sig, h)
+
+    # ------------------------------------------------------------ checkpoints
+
+    def save(self) -> Path:
+        """Write a checkpoint of everything at the current decision boundary."""
+        tensors = {"td3": self.td3.state_dict(), "meta": self.meta.state_dict(),
+                   "torch_rng": self.tgen.get_state()}
+        arrays = {f"ll/{k}": v for k, v in self.ll_buf.state_dict().items()}
+        arrays.update({f"hl/{k}": v for k, v in self.hl_buf.state_dict().items()})
+        arrays["obs"] = np.asarray(self.obs if self.obs is not None else np.zeros(0))
+        arrays["ep_ret"] = self.ep_ret
+        arrays["ep_actions"] = (np.stack(self.ep_actions) if self.ep_actions
+                                else np.zeros((0, self.act_dim)))
+        meta = {
+            "global_step": self.global_step, "episode": self.episode, "stage": self.stage,
+            "need_reset": self.need_reset, "ep_len": self.ep_len,
+            "np_rng": self.rng.bit_generator.state, "pid": self.pid.state_dict(),
+            "pid_window": self.pid_window, "recent": list(self.recent),
+            "next_log": self.next_log, "next_ckpt": self.next_ckpt,
+            "logger": self.logger.state_dict(), "d": self.d,
+        }
+        path = ckpt.save_checkpoint(self.run_dir, self.global_step, tensors, arrays, meta,
+                                    keep=self.cfg.keep_checkpoints)
+        self._saved_step = self.global_step
+        return path
+
+    def _load(self, path: Path) -> dict:
+        tensors, arrays, meta = ckpt.load_checkpoint(path, map_location=str(self.device))
+        self.td3.load_state_dict(tensors["td3"])
+        self.meta.load_state_dict(tensors["meta"])
+        self.tgen.set_state(tensors["torch_rng"].cpu())
+        self.ll_buf.load_state_dict({k[3:]: v for k, v in arrays.items() if k.startswith("ll/")})
+        self.hl_buf.load_state_dict({k[3:]: v for k, v in arrays.items() if k.startswith("hl/")})
+        self.rng.bit_generator.state = meta["np_rng"]
+        self.pid.load_state_dict(meta["pid"])
+        self.global_step = int(meta["global_step"])
+        self.episode = int(meta["episode"])
+        self.stage = int(meta["stage"])
+        self.pid_window = [list(map(float, c)) for c in meta["pid_window"]]
+        self.recent = deque((tuple(r) for r in meta["recent"]), maxlen=20)
+        self.next_log = int(meta["next_log"])
+        self.next_ckpt = int(meta["next_ckpt"])
+        self.need_reset = bool(meta["need_reset"])
+        if not self.need_reset:
+            self._replay_episode(arrays, int(meta["ep_len"]))
+        return meta["logger"]
+
+    def _replay_episode(self, arrays: dict, ep_len: int) -> None:
+        """Rebuild the mid-episode env state: reset with the episode's seed, replay actions."""
+        obs, _ = self.option_env.reset(seed=episode_seed(self.cfg.seed, self.episode))
+        actions = arrays["ep_actions"]
+        for a in actions:
+            obs, *_ = self.env.step(a.astype(self.env.action_space.dtype))
+        saved = arrays["obs"]
+        if obs.shape != saved.shape or not np.array_equal(np.asarray(obs), saved):
+            warnings.warn("the env did not reproduce the saved mid-episode state; the "
+                          "interrupted episode is dropped and a new one starts", stacklevel=2)
+            self.episode += 1
+            self.need_reset = True
+            return
+        self.option_env._obs = obs
+        self.obs = obs
+        self.ep_ret = np.asarray(arrays["ep_ret"], dtype=np.float64).copy()
+        self.ep_len = ep_len
+        self.ep_actions = [a for a in actions]
+
+    def close(self) -> None:
+        self.logger.close()
+        self.env.close()
+
+
+def _check_finite(info: dict, who: str, step: int) -> None:
+    for k, v in info.items():
+        if not math.isfinite(v):
+            raise NonFiniteError(f"non-finite {who} {k} ({v}) at step {step}")
+
+
+def _diff(a: dict, b: dict, prefix: str = "") -> list[str]:
+    out = []
+    for k in a.keys() | b.keys():
+        va, vb = a.get(k), b.get(k)
+        if isinstance(va, dict) and isinstance(vb, dict):
+            out.extend(_diff(va, vb, prefix + k + "."))
+        elif va != vb:
+            out.append(prefix + k)
+    return sorted(out)
+
+
+def train(cfg: TrainConfig, run_dir: str | Path, resume: bool = False, env_fn=None,
+          stop_at: int | None = None, callback=None) -> TrainResult:
+    """Build a :class:`Trainer` (fresh or from the run's latest checkpoint) and run it."""
+    trainer = Trainer(cfg, run_dir, resume=resume, env_fn=env_fn)
+    try:
+        return trainer.run(stop_at=stop_at, callback=callback)
+    finally:
+        trainer.close()
