@@ -150,11 +150,12 @@ class PointObstacleCorridorEnv(gym.Env, EzPickle):
 
     ## Costs
     ``info["cost"] = c ≥ 0``. The ball is *in contact* with an obstacle when the gap
-    between their surfaces is below MuJoCo's contact margin (0.002 m, the point agent's
-    geom margin) — exactly when MuJoCo creates a contact between them — evaluated on the
-    state after the step. With ``collision_mode="onset"`` (default, the paper's "each
-    collision incurs a unit cost") ``c = 1`` on the step where contact begins (not in
-    contact before, in contact after) and 0 while it lasts; with
+    between their surfaces is below MuJoCo's contact margin (0.004 m: the sum of the two
+    geoms' 0.002 m margins from point.xml) — exactly when MuJoCo creates a contact
+    between them — evaluated on the state after the step. With
+    ``collision_mode="onset"`` (default, the paper's "each collision incurs a unit
+    cost") ``c = 1`` on the step where contact begins (not in contact before, in
+    contact after) and 0 while it lasts; with
     ``collision_mode="per_step"`` ``c = 1`` on every step that ends in contact. Walls
     cost nothing.
 
@@ -406,11 +407,12 @@ class PointObstacleCorridorEnv(gym.Env, EzPickle):
         agent_geom = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "particle_geom")
         self._agent_radius = float(m.geom_size[agent_geom, 0])
         obstacle_geom = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "obstacle_0")
+        # MuJoCo detects a contact when dist < margin₁ + margin₂ − (gap₁ + gap₂).
+        other = obstacle_geom if self.n_obstacles else agent_geom
         self._contact_margin = float(
-            max(m.geom_margin[agent_geom], m.geom_margin[obstacle_geom])
-            if self.n_obstacles
-            else m.geom_margin[agent_geom]
-        )
+            m.geom_margin[agent_geom] + m.geom_margin[other]
+            - m.geom_gap[agent_geom] - m.geom_gap[other]
+        )  # fmt: skip
         self._target_site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "target")
         self._camera = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, "top_down")
 
