@@ -1,0 +1,93 @@
+"""Headless rendering of the corridor and ``smorl continuous render`` (Figure 2).
+
+Rendering runs in a subprocess so that the OpenGL backend (``MUJOCO_GL``) can be chosen
+before MuJoCo is imported; the tests skip when neither EGL nor OSMesa works here.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+
+_PROBE = """
+import numpy as np
+from continuous.envs.point_obstacle import PointObstacleCorridorEnv
+env = PointObstacleCorridorEnv(render_mode="rgb_array", width=280, height=100)
+env.reset(seed=0)
+img = env.render()
+print("SHAPE", img.shape, img.dtype)
+"""
+
+
+def _run(args: list[str], backend: str, cwd: Path) -> subprocess.CompletedProcess:
+    env = {**os.environ, "MUJOCO_GL": backend, "PYOPENGL_PLATFORM": backend}
+    env["PYTHONPATH"] = os.pathsep.join([str(ROOT), env.get("PYTHONPATH", "")])
+    return subprocess.run(
+        [sys.executable, *args], cwd=cwd, env=env, capture_output=True, text=True, timeout=120
+    )
+
+
+@pytest.fixture(scope="module")
+def gl_backend(tmp_path_factory) -> str:
+    """The first headless backend that renders an env frame, else skip."""
+    cwd = tmp_path_factory.mktemp("gl")
+    errors = []
+    for backend in ("egl", "osmesa"):
+        res = _run(["-c", _PROBE], backend, cwd)
+        if res.returncode == 0 and "SHAPE (100, 280, 3) uint8" in res.stdout:
+            return backend
+        errors.append(f"{backend}: {(res.stderr or res.stdout).strip().splitlines()[-1:]}")
+    pytest.skip("no headless OpenGL backend works here (" + "; ".join(errors) + ")")
+
+
+def _colour_fractions(img: np.ndarray) -> dict[str, float]:
+    r, g, b = (img[..., k].astype(int) for k in range(3))
+    masks = {
+        "yellow": (r > 200) & (g > 150) & (b < 90),  # obstacles
+        "green": (g > r + 30) & (g > b + 30),  # agent
+        "red": (r > 170) & (g < 90) & (b < 90),  # goal
+        "white": (r > 225) & (g > 225) & (b > 225),  # candidate-cell crosses
+    }
+    return {k: float(m.mean()) for k, m in masks.items()}
+
+
+def test_render_cli_writes_figure_2(gl_backend, tmp_path):
+    out = tmp_path / "fig2.png"
+    res = _run(
+        ["-m", "smorl.cli", "continuous", "render", "--out", str(out), "--steps", "20",
+         "--width", "560", "--height", "200"],
+        gl_backend,
+        tmp_path,
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    from PIL import Image
+
+    img = np.asarray(Image.open(out).convert("RGB"))
+    assert img.shape == (200, 560, 3)
+    frac = _colour_fractions(img)
+    # The camera frames the 14 m × 5 m maze (+3 %): 200 px / 5.15 m = 38.8 px/m, so
+    # 1508 px/m² of a 112 000 px image. Obstacles: 8 · π · 0.25² = 1.57 m² → 2.1 %;
+    # agent site (r 0.2): π · 0.2² = 0.126 m² → 0.17 %; goal sphere (r 0.2): 0.17 %;
+    # crosses: 12 arms of 0.36 m × 0.05 m ≈ 0.2 m² → 0.27 % (less after anti-aliasing).
+    assert 0.015 < frac["yellow"] < 0.025, frac
+    assert 0.0010 < frac["green"] < 0.0025, frac
+    assert 0.0008 < frac["red"] < 0.0025, frac
+    assert 0.0008 < frac["white"] < 0.0035, frac
+
+
+def test_render_cli_rejects_bad_input_with_exit_2(tmp_path):
+    res = _run(
+        ["-m", "smorl.cli", "continuous", "render", "--out", str(tmp_path / "f.jpg")],
+        "egl",
+        tmp_path,
+    )
+    assert res.returncode == 2
+    assert res.stderr.strip().splitlines() == ["smorl: error: argument: --out: must end in .png"]
+    assert not (tmp_path / "f.jpg").exists()
