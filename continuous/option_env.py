@@ -13,6 +13,8 @@ episode terminates or truncates) and returns (MATH.md §5)::
 ``low_level`` is any callable ``(obs, z) -> action`` (a TD3 actor on the corridor, the
 exact option ``π_z`` on a gridworld); ``on_step(StepRecord)`` is called after every
 primitive step (the trainer stores low-level transitions and updates there).
+``step(z, max_steps=m)`` cuts the option after ``m < K`` steps (the trainer ends each
+stage exactly on its budget); a cut option is bootstrapped like a truncated one.
 """
 
 from __future__ import annotations
@@ -74,7 +76,8 @@ class OptionEnv(gym.Env):
         self._obs = obs
         return obs, info
 
-    def step(self, z: np.ndarray):
+    def step(self, z: np.ndarray, max_steps: int | None = None):
+        """Run one option of ``min(K, max_steps)`` steps (``max_steps`` cuts it short)."""
         if self._obs is None:
             raise RuntimeError("call reset() before step()")
         z = np.asarray(z)
@@ -84,7 +87,8 @@ class OptionEnv(gym.Env):
         obs = self._obs
         terminated = truncated = False
         info: dict = {}
-        while acc.steps < self.K:
+        limit = self.K if max_steps is None else max(1, min(self.K, int(max_steps)))
+        while acc.steps < limit:
             action = self.low_level(obs, z)
             next_obs, reward, terminated, truncated, info = self.env.step(action)
             reward = np.asarray(reward, dtype=float)

@@ -384,7 +384,11 @@ class Trainer:
     def _decision(self, stage: int) -> None:
         z = self._choose_z(stage)
         s_start = self.obs
-        next_obs, ret, term, trunc, info = self.option_env.step(z)
+        c = self.cfg
+        ends = (c.stage1_steps, c.stage1_steps + c.stage2_steps, c.total_steps)
+        boundary = min(e for e in ends if e > self.global_step)
+        next_obs, ret, term, trunc, info = self.option_env.step(
+            z, max_steps=boundary - self.global_step)
         self.obs = next_obs
         if stage >= 2:
             self.hl_buf.add(obs=s_start, z=z, ret=ret, steps=float(info["steps"]),

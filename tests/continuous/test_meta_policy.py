@@ -1,0 +1,120 @@
+"""Meta-policy: exact log-density on [0,1]^d, entropy, SMDP targets (termination vs truncation)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+from scipy import stats
+
+from continuous.config import MetaConfig
+from continuous.meta_policy import (
+    MetaBatch,
+    gaussian_params,
+    lagrangian_scalarise,
+    log_prob_u,
+    log_prob_z,
+    make_meta,
+    meta_target,
+    meta_update,
+    sample,
+)
+
+OBS, D = 3, 4
+
+
+def _meta(d: int = D, **kw):
+    cfg = MetaConfig(hidden=(8,), w_task=(1.0,) + (0.0,) * (d - 1), **kw)
+    return make_meta(OBS, d, cfg, torch.Generator().manual_seed(0)), cfg
+
+
+def test_log_density_matches_change_of_variables():
+    # z = (1 + tanh u)/2, u ~ N(mu, s): p(z) = N(atanh(2z-1); mu, s) · 2 / (1 - (2z-1)^2)
+    mu, s = 0.3, 0.7
+    z = np.array([0.01, 0.2, 0.5, 0.77, 0.999])
+    expect = stats.norm.logpdf(np.arctanh(2 * z - 1), mu, s) + np.log(2 / (1 - (2 * z - 1) ** 2))
+    got = log_prob_z(torch.tensor(z).view(-1, 1), torch.full((5, 1), mu, dtype=torch.float64),
+                     torch.full((5, 1), math.log(s), dtype=torch.float64), eps=1e-12)
+    np.testing.assert_allclose(got.numpy(), expect, rtol=1e-10)
+    # and it integrates to one on [0, 1] (midpoint rule)
+    n = 200_000
+    grid = (np.arange(n) + 0.5) / n
+    dens = np.exp(log_prob_z(torch.tensor(grid).view(-1, 1),
+                             torch.full((n, 1), mu, dtype=torch.float64),
+                             torch.full((n, 1), math.log(s), dtype=torch.float64)).numpy())
+    assert abs(dens.mean() - 1.0) < 1e-4
+
+
+def test_samples_in_cube_and_log_prob_consistent():
+    state, cfg = _meta()
+    obs = torch.randn(64, OBS, generator=torch.Generator().manual_seed(1))
+    z, logp = sample(state, obs, cfg, torch.Generator().manual_seed(2))
+    assert z.shape == (64, D) and torch.all((z >= 0) & (z <= 1))
+    mu, log_std = gaussian_params(state, obs, cfg)
+    torch.testing.assert_close(log_prob_z(z, mu, log_std), logp, atol=2e-3, rtol=1e-4)
+    assert torch.all(log_std >= cfg.log_std_min) and torch.all(log_std <= cfg.log_std_max)
+
+
+def test_entropy_estimate_matches_numerical_integral():
+    # 1-D: H = -∫ p log p; Monte Carlo of -log p(z) at samples converges to it
+    mu, log_s = torch.tensor([[0.4]]), torch.tensor([[math.log(0.5)]])
+    n = 200_000
+    grid = torch.tensor((np.arange(n) + 0.5) / n).view(-1, 1)
+    lp = log_prob_z(grid, mu.double().expand(n, 1), log_s.double().expand(n, 1))
+    h_exact = float(-(lp.exp() * lp).mean())
+    u = mu + log_s.exp() * torch.randn(100_000, 1, generator=torch.Generator().manual_seed(0))
+    h_mc = float(-log_prob_u(u, mu.expand_as(u), log_s.expand_as(u)).mean())
+    assert abs(h_mc - h_exact) < 0.01
+
+
+def _constant_critic(critic, values):
+    with torch.no_grad():
+        for w, b in critic._layers:
+            w.zero_()
+            b.zero_()
+        critic._layers[-1][1][:, 0, :] = torch.tensor(values, dtype=torch.float32)
+
+
+def test_smdp_target_termination_vs_truncation_and_lagrangian_twin_min():
+    state, cfg = _meta()
+    c0, c1 = [1.0, 0.0, 0.0, -1.0], [0.5, 0.0, 0.0, 0.0]
+    _constant_critic(state.critic_target, [c0, c1])
+    gamma = 0.9
+    ret = torch.tensor([[1.0, 2.0, 3.0, -1.0]] * 3)
+    batch = MetaBatch(torch.zeros(3, OBS), torch.rand(3, D), ret,
+                      steps=torch.tensor([5.0, 2.0, 2.0]),
+                      terminated=torch.tensor([0.0, 1.0, 0.0]), next_obs=torch.zeros(3, OBS))
+    w, b = torch.tensor([1.0, 0, 0, 0]), torch.tensor([2.0])
+    g = torch.Generator().manual_seed(0)
+    # λ = 0: J(c0) = 1 > J(c1) = 0.5 → bootstrap with c1
+    y = meta_target(state, batch, cfg, gamma, w, [3], torch.tensor([0.0]), b, g)
+    expect = ret.clone()
+    expect[0] += gamma**5 * torch.tensor(c1)  # full option
+    # row 1 terminated after 2 steps: no bootstrap
+    expect[2] += gamma**2 * torch.tensor(c1)  # truncated after 2 steps: bootstrap γ^2
+    torch.testing.assert_close(y, expect)
+    # λ = 1: J = w·ψ − λ(−ψ_3 − b): J(c0) = 1 − (1 − 2) = 2, J(c1) = 0.5 + 2 = 2.5 → c0
+    lam = torch.tensor([1.0])
+    j = lagrangian_scalarise(torch.tensor([c0, c1]), w, [3], lam, b)
+    torch.testing.assert_close(j, torch.tensor([2.0, 2.5]))
+    y = meta_target(state, batch, cfg, gamma, w, [3], lam, b, g)
+    torch.testing.assert_close(y[0], ret[0] + gamma**5 * torch.tensor(c0))
+
+
+def test_actor_loss_hand_derived_and_update_runs():
+    state, cfg = _meta(alpha=0.5, critic_lr=0.0)  # critic frozen: J ≡ min(3, 2) = 2
+    _constant_critic(state.critic, [[3.0, 0, 0, 0], [2.0, 0, 0, 0]])
+    batch = MetaBatch(torch.zeros(4, OBS), torch.rand(4, D), torch.zeros(4, D), torch.ones(4),
+                      torch.zeros(4), torch.zeros(4, OBS))
+    g = torch.Generator().manual_seed(7)
+    # the actor loss is α·log ω(z|s) − min_i J = 0.5·log ω − 2 at the samples it draws:
+    # re-draw them with a copy of the generator (the target draws first)
+    g2 = torch.Generator().manual_seed(7)
+    with torch.no_grad():
+        sample(state, batch.next_obs, cfg, g2)
+        _, logp = sample(state, batch.obs, cfg, g2)
+    info = meta_update(state, batch, cfg, 0.9, torch.tensor([1.0, 0, 0, 0]), [3],
+                       torch.tensor([0.0]), torch.tensor([2.0]), g)
+    assert abs(info["actor_loss"] - float(0.5 * logp.mean() - 2.0)) < 1e-5
+    assert abs(info["entropy"] + float(logp.mean())) < 1e-5

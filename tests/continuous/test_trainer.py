@@ -1,0 +1,255 @@
+"""Three-stage trainer on the stub env: end to end, exact resume, determinism, PID, guards."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import torch
+
+from continuous.checkpoint import latest_checkpoint, load_checkpoint
+from continuous.config import (
+    PRESETS,
+    MetaConfig,
+    PIDSettings,
+    TD3Config,
+    TrainConfig,
+    override,
+    validate,
+)
+from continuous.logger import read_csv
+from continuous.testing import FULL_ID
+from continuous.trainer import Trainer, train
+from smorl.cli import main
+from smorl.errors import InputError
+
+
+def tiny(**kw) -> TrainConfig:
+    base = TrainConfig(
+        env_id=FULL_ID, stage1_steps=160, stage2_steps=120, stage3_steps=120, log_every=40,
+        checkpoint_every=100, torch_threads=1, progress=False, tensorboard=False,
+        td3=TD3Config(hidden=(16, 16), batch_size=8, n_relabel=2, buffer_size=1000,
+                      learning_starts=40),
+        meta=MetaConfig(hidden=(16, 16), batch_size=8, buffer_size=500, learning_starts=4),
+        pid=PIDSettings(k_p=0.0, k_i=0.5, thresholds=(0.0,)),
+    )
+    return replace(base, **kw)
+
+
+def _params(run_dir):
+    tensors, arrays, meta = load_checkpoint(latest_checkpoint(run_dir))
+    return tensors, arrays, meta
+
+
+def _assert_same_state(dir_a, dir_b):
+    ta, aa, ma = _params(dir_a)
+    tb, ab, mb = _params(dir_b)
+    for part in ("td3", "meta"):
+        for net in ("actor", "critic", "critic_target"):
+            for k, v in ta[part][net].items():
+                assert torch.equal(v, tb[part][net][k]), (part, net, k)
+        for opt in ("actor_opt", "critic_opt"):
+            for pid, st in ta[part][opt]["state"].items():
+                for k, v in st.items():
+                    assert torch.equal(v, tb[part][opt]["state"][pid][k]), (part, opt, k)
+    assert torch.equal(ta["torch_rng"], tb["torch_rng"])
+    assert aa.keys() == ab.keys()
+    for k in aa:
+        np.testing.assert_array_equal(aa[k], ab[k], err_msg=k)
+    for k in ("global_step", "episode", "stage", "np_rng", "pid", "pid_window"):
+        assert ma[k] == mb[k], k
+    rows_a = [{k: v for k, v in r.items() if k != "charts/steps_per_s"}
+              for r in read_csv(dir_a / "progress.csv")]
+    rows_b = [{k: v for k, v in r.items() if k != "charts/steps_per_s"}
+              for r in read_csv(dir_b / "progress.csv")]
+    assert rows_a == rows_b
+
+
+def test_resume_is_exact_mid_episode(tmp_path):
+    cfg = tiny()
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert train(cfg, a).status == "done"
+    # stop at step >= 203: inside Stage 2, mid-episode (episodes are 50 steps)
+    r = train(cfg, b, stop_at=203)
+    assert r.status == "interrupted" and r.step < cfg.total_steps and r.step % 50 != 0
+    steps = [row["step"] for row in read_csv(b / "progress.csv")]
+    assert steps == sorted(set(steps))
+    assert train(cfg, b, resume=True).status == "done"
+    _assert_same_state(a, b)
+    steps = [row["step"] for row in read_csv(b / "progress.csv")]
+    assert steps == sorted(set(steps)) and steps[-1] == cfg.total_steps
+
+
+def test_sigint_checkpoints_and_resume_is_exact(tmp_path):
+    cfg = tiny(stage1_steps=100, stage2_steps=60, stage3_steps=140)
+    a, b = tmp_path / "a", tmp_path / "b"
+    train(cfg, a)
+
+    def kill_at(trainer):
+        if trainer.global_step >= 245 and trainer._stop_signal is None:
+            os.kill(os.getpid(), signal.SIGINT)
+
+    r = train(cfg, b, callback=kill_at)
+    assert r.status == "interrupted" and "SIGINT" in r.message
+    assert r.step >= 245 and r.step < cfg.total_steps
+    # the interrupted run wrote logs past its checkpoint? No: logs up to the stop step only
+    assert train(cfg, b, resume=True).status == "done"
+    _assert_same_state(a, b)
+
+
+def test_same_seed_identical_and_other_seed_differs(tmp_path):
+    cfg = tiny(stage1_steps=120, stage2_steps=40, stage3_steps=40)
+    for name, seed in (("a", 0), ("b", 0), ("c", 1)):
+        train(replace(cfg, seed=seed), tmp_path / name)
+    _assert_same_state(tmp_path / "a", tmp_path / "b")
+    ta, _, _ = _params(tmp_path / "a")
+    tc, _, _ = _params(tmp_path / "c")
+    w = "weights.0"
+    assert not torch.equal(ta["td3"]["actor"][w], tc["td3"]["actor"][w])
+
+
+def test_stages_lambda_and_pid_round_trip(tmp_path):
+    # b = 0 and K_I = 0.5 with K_P = K_D = 0: after each Stage-3 episode with cost c,
+    # λ ← max(0, λ + 0.5·c) (MATH §7), so λ = 0.5·Σ costs of Stage-3 episodes
+    cfg = tiny(stage1_steps=100, stage2_steps=100, stage3_steps=300)
+    costs = []
+    trainer = Trainer(cfg, tmp_path / "r")
+    orig = trainer._end_episode
+
+    def spy():
+        if cfg.stage_of(trainer.global_step - 1) == 3:
+            costs.append(-float(trainer.ep_ret[3]))
+        orig()
+
+    trainer._end_episode = spy
+    assert trainer.run().status == "done"
+    trainer.close()
+    lam = trainer.pid.lam[0]
+    assert len(costs) >= 5
+    assert lam == pytest.approx(0.5 * sum(costs))
+    # PID state round trip through the checkpoint
+    _, _, meta = _params(tmp_path / "r")
+    assert meta["pid"] == trainer.pid.state_dict()
+    resumed = Trainer(replace(cfg, stage3_steps=400), tmp_path / "r", resume=True)
+    assert resumed.pid.state_dict() == trainer.pid.state_dict()
+    resumed.close()
+    rows = read_csv(tmp_path / "r" / "progress.csv")
+    for row in rows:  # λ = 0 before Stage 3
+        if row["charts/stage"] < 3:
+            assert row["lagrange/lambda"] == 0.0
+    assert {row["charts/stage"] for row in rows} == {1.0, 2.0, 3.0}
+    # Stage 3 freezes the low level: its parameters equal the stage-boundary checkpoint's
+    assert max(r["step"] for r in rows if r["charts/stage"] == 3) == cfg.total_steps
+
+
+def test_low_level_frozen_in_stage3(tmp_path):
+    cfg = tiny(stage1_steps=100, stage2_steps=60, stage3_steps=100, checkpoint_every=10_000,
+               keep_checkpoints=5)
+    train(cfg, tmp_path / "r")
+    ckpts = sorted((tmp_path / "r" / "checkpoints").glob("ckpt-*"))
+    steps = [int(p.name.split("-")[1]) for p in ckpts]
+    assert 160 <= steps[-2] < 165 and steps[-1] == 260  # stage 3 boundary, end
+    t_boundary, _, _ = load_checkpoint(ckpts[-2])
+    t_end, _, _ = load_checkpoint(ckpts[-1])
+    for k, v in t_boundary["td3"]["actor"].items():
+        assert torch.equal(v, t_end["td3"]["actor"][k])
+    assert not torch.equal(t_boundary["meta"]["actor"]["weights.0"],
+                           t_end["meta"]["actor"]["weights.0"])
+
+
+def test_nan_guard_keeps_last_good_checkpoint(tmp_path):
+    cfg = tiny(checkpoint_every=60)
+
+    def poison(trainer):
+        if trainer.global_step >= 130:
+            with torch.no_grad():
+                trainer.td3.critic._layers[0][0].fill_(float("nan"))
+
+    r = train(cfg, tmp_path / "r", callback=poison)
+    assert r.status == "nonfinite" and "non-finite" in r.message
+    path = latest_checkpoint(tmp_path / "r")
+    tensors, _, meta = load_checkpoint(path)
+    assert meta["global_step"] < 135
+    assert all(torch.isfinite(v).all() for v in tensors["td3"]["critic"].values())
+    # a NaN from the env stops too, before any checkpoint exists
+    r = train(replace(cfg, env_id=FULL_ID), tmp_path / "s",
+              env_fn=lambda: __import__("gymnasium").make(FULL_ID, nan_at_step=5,
+                                                          disable_env_checker=True))
+    assert r.status == "nonfinite" and "env" in r.message and r.checkpoint is None
+
+
+@pytest.mark.parametrize("updates, field", [
+    ({"td3.gamma": "1.0"}, "td3.gamma"),
+    ({"td3.batch_size": "0"}, "td3.batch_size"),
+    ({"td3.batch_size": "2.5"}, "td3.batch_size"),
+    ({"meta.alpha": "-1"}, "meta.alpha"),
+    ({"meta.K": "0"}, "meta.K"),
+    ({"pid.thresholds": "1,2"}, "pid.thresholds"),
+    ({"pid.a_p": "1.0"}, "pid.a_p"),
+    ({"stage1_steps": "-5"}, "stage1_steps"),
+    ({"device": "tpu"}, "device"),
+    ({"td3.bogus": "1"}, "td3.bogus"),
+])
+def test_bad_config_rejected(updates, field):
+    with pytest.raises(InputError) as exc:
+        validate(override(tiny(), updates))
+    assert exc.value.field == field
+
+
+def test_bad_config_needs_env_and_cli_exit_2(tmp_path, capsys):
+    with pytest.raises(InputError, match="w_task"):
+        Trainer(tiny(meta=replace(tiny().meta, w_task=(1.0, 0.0))), tmp_path / "x")
+    code = main(["continuous", "train", "--preset", "smoke", "--meta.alpha", "0",
+                 "--out", str(tmp_path / "y")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and err[-1] == "smorl: error: config: meta.alpha: must be > 0, got 0.0"
+    assert not (tmp_path / "y").exists()
+
+
+def test_smoke_cli_end_to_end(tmp_path, capsys):
+    out = tmp_path / "run"
+    args = ["continuous", "train", "--preset", "smoke", "--env_id", FULL_ID, "--out", str(out),
+            "--stage1_steps", "150", "--stage2_steps", "100", "--stage3_steps", "100",
+            "--td3.learning_starts", "50", "--meta.learning_starts", "5", "--td3.hidden", "16,16",
+            "--meta.hidden", "16,16", "--td3.batch_size", "8", "--meta.batch_size", "8",
+            "--log_every", "50", "--torch_threads", "1", "--no-progress", "--seed", "3",
+            "--alpha", "0.2"]
+    assert main(args) == 0
+    cfg = json.loads((out / "config.json").read_text())
+    assert cfg["meta"]["alpha"] == 0.2 and cfg["seed"] == 3 and cfg["td3"]["hidden"] == [16, 16]
+    rows = read_csv(out / "progress.csv")
+    assert [r["step"] for r in rows][-1] == 350
+    assert all(r["charts/steps_per_s"] > 0 for r in rows)
+    assert any(r["losses/ll_critic"] is not None for r in rows)
+    assert any(r["losses/meta_actor"] is not None for r in rows)
+    assert list(out.glob("tb/events.*"))
+    # resuming a finished run with a longer Stage 3 continues it
+    assert main(["continuous", "train", "--resume", "--out", str(out), "--stage3_steps", "150",
+                 "--no-progress"]) == 0
+    assert read_csv(out / "progress.csv")[-1]["step"] == 400
+    # changing a learning setting on resume is refused
+    assert main(["continuous", "train", "--resume", "--out", str(out), "--td3.tau", "0.1"]) == 2
+    js = tmp_path / "eval.json"
+    assert main(["continuous", "eval", str(out), "--episodes", "2", "--json", str(js)]) == 0
+    res = json.loads(js.read_text())
+    assert len(res["per_episode"]["task_return"]) == 2
+    assert res["task_return"] == pytest.approx(np.mean(res["per_episode"]["task_return"]))
+    assert res["cost"] == pytest.approx(np.mean(res["per_episode"]["cost"]))
+    z = np.load(tmp_path / "eval_z.npz")
+    # a decision every K = 5 steps of each (≤ 50-step) episode
+    n = len(z["z"])
+    assert z["z"].shape == (n, 4) and z["obs"].shape == (n, 8) and 2 <= n <= 20
+    assert set(z["episode"]) == {0, 1} and np.all(z["t"] % 5 == 0)
+    assert np.all((z["z"] >= 0) & (z["z"] <= 1))
+    assert res["entropy"] == pytest.approx(np.mean(
+        [-z["log_prob"][z["episode"] == e].mean() for e in range(2)]), rel=1e-5)
+
+
+def test_smoke_preset_is_within_budget():
+    s = PRESETS["smoke"]
+    assert s.total_steps <= 10_000 and validate(s) is s
+    assert PRESETS["paper"].meta.alpha == 2.0 and PRESETS["paper"].pid.thresholds == (2.0,)
