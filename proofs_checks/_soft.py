@@ -78,3 +78,43 @@ def option_models(cmdp_R: np.ndarray, cmdp_P: np.ndarray, gamma: float,
 def smdp_arrays(RK: np.ndarray, PK: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Options as actions: ``R`` ``(S, nz, d)`` and ``P`` ``(S, nz, S)``."""
     return np.transpose(RK, (1, 0, 2)), np.transpose(PK, (1, 0, 2))
+
+
+def soft_smdp(u: np.ndarray, PK: np.ndarray, gK: float, alpha: float, tol: float = 1e-12,
+              v0: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Soft option-SMDP fixed point (MATH.md §6, soft).
+
+    ``u`` ``(nz, S)``, ``P^K`` ``(nz, S, S)`` → ``(Q (nz, S), V (S,), ω (S, nz))``.
+    """
+    S = u.shape[1]
+    v = np.zeros(S) if v0 is None else v0.copy()
+    for _ in range(1_000_000):
+        q = u + gK * PK @ v
+        v_new = soft_value(q, alpha, axis=0)
+        done = np.max(np.abs(v_new - v)) <= tol * (1 - gK) * max(1.0, np.max(np.abs(v_new)))
+        v = v_new
+        if done:
+            break
+    q = u + gK * PK @ v
+    return q, soft_value(q, alpha, axis=0), boltzmann(q, alpha, axis=0).T
+
+
+def smdp_vector_values(RK: np.ndarray, PK: np.ndarray, gK: float,
+                       omega: np.ndarray) -> np.ndarray:
+    """``ψ`` ``(nz, S, d)`` of the meta-policy ``ω`` ``(S, nz)``: ``ψ = R^K + γ^K P^K Ω ψ``.
+
+    Solved through the state values: ``V = (I − γ^K P_ω)^{-1} R_ω``, ``ψ = R^K + γ^K P^K V``.
+    """
+    S = RK.shape[1]
+    P_om = np.einsum("sz,zst->st", omega, PK)
+    R_om = np.einsum("sz,zsd->sd", omega, RK)
+    V = np.linalg.solve(np.eye(S) - gK * P_om, R_om)
+    return RK + gK * np.einsum("zst,td->zsd", PK, V)
+
+
+def decision_occupancy(mu: np.ndarray, PK: np.ndarray, gK: float,
+                       omega: np.ndarray) -> np.ndarray:
+    """Discounted decision-state occupancy ``d = (I − γ^K P_ω^T)^{-1} μ`` (sums to 1/(1−γ^K))."""
+    S = mu.shape[0]
+    P_om = np.einsum("sz,zst->st", omega, PK)
+    return np.linalg.solve(np.eye(S) - gK * P_om.T, mu)
