@@ -241,7 +241,16 @@ class _Highs:
             return "optimal", np.asarray(sol.col_value), np.asarray(sol.row_dual)
         if ms in (K.kInfeasible, K.kUnboundedOrInfeasible):
             return "infeasible", np.empty(0), np.empty(0)
-        raise RuntimeError(f"HiGHS failed on the occupancy LP: {self.h.modelStatusToString(ms)}")
+        return "unknown", np.empty(0), np.empty(0)
+
+    def run_robust(self) -> tuple[str, np.ndarray, np.ndarray]:
+        """:meth:`run`, retried without presolve when HiGHS gives no verdict."""
+        out = self.run()
+        if out[0] == "unknown":
+            self.h.setOptionValue("presolve", "off")
+            self.h.clearSolver()
+            out = self.run()
+        return out
 
 
 def _weights(cmdp: TabularCMDP, w) -> np.ndarray:
@@ -322,14 +331,37 @@ def _solve_highs(cmdp, w, constrained, lp) -> CMDPSolution:
     r = cmdp.R.reshape(S * cmdp.A, cmdp.d) @ w
     upper = cmdp.thresholds if constrained else np.full(m, np.inf)
     hs = _Highs(lp, -r, upper)
-    status, x, y = hs.run()
+    status, x, y = hs.run_robust()
     if status == "optimal":
         # HiGHS (minimise −r): row duals y with −r − Aᵀy ≥ 0, so v = −y_flow, λ = −y_cost.
         lam = np.maximum(-y[S:], 0.0) if constrained else np.zeros(m)
         return _solution(cmdp, w, x, -y[:S], lam, t0, "highs-ds")
     if not constrained:
-        raise RuntimeError("the unconstrained occupancy LP cannot be infeasible")
-    return _infeasible(cmdp, lp, t0)
+        raise RuntimeError(f"HiGHS failed on the unconstrained occupancy LP ({status})")
+    # HiGHS says infeasible, or gives no verdict (thresholds within ~1e-8 of the least
+    # cost): decide with the least-violation LP.
+    violation, t = _least_violation(lp, cmdp.thresholds)
+    if violation > INFEASIBLE_TOL * max(1.0, float(np.sum(cmdp.thresholds))):
+        return _infeasible(cmdp, lp, t0)
+    # feasible within tolerance: relax b by the (tiny) least violation and solve again
+    hs = _Highs(lp, -r, cmdp.thresholds + t + INFEASIBLE_TOL)
+    status, x, y = hs.run_robust()
+    if status != "optimal":
+        raise RuntimeError(f"HiGHS failed on the occupancy LP ({status})")
+    lam = np.maximum(-y[S:], 0.0)
+    msg = f"optimal (thresholds relaxed by {np.max(t) + INFEASIBLE_TOL:.2g} for HiGHS)"
+    return _solution(cmdp, w, x, -y[:S], lam, t0, "highs-ds", msg)
+
+
+def _least_violation(lp: OccupancyLP, b: np.ndarray) -> tuple[float, np.ndarray]:
+    """``min Σ_i t_i`` s.t. flow, ``C_i − t_i ≤ b_i``, ``t ≥ 0``: (total, t)."""
+    SA, m = lp.S * lp.A, lp.m
+    hs = _Highs(lp, np.concatenate([np.zeros(SA), np.ones(m)]), b, slack=True)
+    status, xt, _ = hs.run_robust()
+    if status != "optimal":
+        raise RuntimeError(f"the least-violation LP failed ({status})")
+    t = np.maximum(xt[SA:], 0.0)
+    return float(t.sum()), t
 
 
 def _infeasible(cmdp: TabularCMDP, lp: OccupancyLP, t0: float) -> CMDPSolution:
@@ -337,9 +369,9 @@ def _infeasible(cmdp: TabularCMDP, lp: OccupancyLP, t0: float) -> CMDPSolution:
     S, A, m = cmdp.S, cmdp.A, cmdp.m
     SA = S * A
     hs = _Highs(lp, np.concatenate([np.zeros(SA), np.ones(m)]), cmdp.thresholds, slack=True)
-    status, xt, _ = hs.run()
+    status, xt, _ = hs.run_robust()
     if status != "optimal":
-        raise RuntimeError("the least-violation LP failed")
+        raise RuntimeError(f"the least-violation LP failed ({status})")
     x = np.maximum(xt[:SA], 0.0)
     violation = float(xt[SA:].sum())
     scale = max(1.0, float(np.sum(cmdp.thresholds)))
@@ -351,7 +383,7 @@ def _infeasible(cmdp: TabularCMDP, lp: OccupancyLP, t0: float) -> CMDPSolution:
     hs.set_cost_upper(np.full(m, np.inf))
     for i in range(m):
         hs.set_cost(np.concatenate([lp.cost[:, i], np.zeros(m)]))
-        st, xi, _ = hs.run()
+        st, xi, _ = hs.run_robust()
         if st != "optimal":
             raise RuntimeError("the min-cost LP failed")
         min_cost[i] = float(lp.cost[:, i] @ xi[:SA])
@@ -400,8 +432,9 @@ def _solve_cvxpy(cmdp, w, constrained) -> CMDPSolution:
         raise RuntimeError(f"cvxpy: {prob.status}")
     # cvxpy's equality duals follow its own sign convention: v solves the Bellman system.
     v = np.asarray(cons[0].dual_value, float)
-    if np.dot(cmdp.mu, v) * prob.value < 0:
-        v = -v
     lam = np.maximum(np.asarray(cons[1].dual_value, float), 0.0) if constrained else np.zeros(m)
+    b_lam = float(cmdp.thresholds @ lam) if constrained else 0.0
+    if abs(prob.value - (-cmdp.mu @ v + b_lam)) < abs(prob.value - (cmdp.mu @ v + b_lam)):
+        v = -v  # pick the sign that closes the primal–dual gap
     sol = _solution(cmdp, w, x.value, v, lam, t0, "cvxpy")
     return sol
