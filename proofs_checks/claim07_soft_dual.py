@@ -4,7 +4,8 @@ Option SMDP (MATH.md §5–6, soft backup) on a seeded Garnet CMDP, canonical op
 random ``Z`` (deduplicated: distinct options only), ``K = 3``. Computed here
 independently (:mod:`proofs_checks._soft`):
 ``u_λ = w_task·R^K + λ R^K_cost``, ``Q_λ = u_λ + γ^K P^K V_λ``, ``V_λ = α logΣ_z exp(Q_λ/α)``,
-``ω_λ ∝ exp(Q_λ/α)``, the dual ``g(λ) = μ·V_λ + λb`` and ``C(ω) = μ·ψ_c(·, ω)``.
+``ω_λ ∝ exp(Q_λ/α)``, the dual ``g(λ) = μ·V_λ + λb`` and ``C(ω) = μ·ψ_c(·, ω)``; λ* and
+``ω_λ*`` are compared with :func:`tabular.meta.solve_meta` (the library solver).
 
 1. **Dual.** On a λ grid: central finite differences of ``g`` vs ``b − C(ω_λ)``; second
    differences ``≥ 0`` (convexity); at ``λ*`` (bisection on ``C(ω_λ) = b``) strong duality
@@ -48,6 +49,7 @@ from proofs_checks.base import CONVENTION, CheckResult
 from smorl.boltzmann import entropy
 from tabular.gridworld import garnet
 from tabular.lp import solve_cmdp
+from tabular.meta import solve_meta
 from tabular.model import TabularCMDP
 from tabular.planning import canonical_option
 
@@ -60,6 +62,8 @@ SOFT_GAP_TOL = 1e-7
 #: H̄ may decrease along the α grid by this much before it counts (the numerical
 #: accuracy of ω at α = 1e-7: logits Q/α carry the fixed point's rounding divided by α).
 MONOTONE_TOL = 1e-6
+#: agreement with :func:`tabular.meta.solve_meta` (λ* relative, ω absolute).
+LIB_TOL = 1e-6
 #: soft value iteration runs to (relative) machine precision.
 SOFT_VI_TOL = 1e-15
 #: a state "randomises" when its distinct-Q entropy exceeds this (nats).
@@ -178,16 +182,17 @@ def _distinct_entropy(q: np.ndarray, omega: np.ndarray) -> np.ndarray:
 def _instance(seed: int, quick: bool):
     rng = np.random.default_rng(seed)
     cmdp = garnet(8 if quick else 10, 3, d=3, n_costs=1, gamma=0.9, rng=rng)
-    opts = []
+    opts, zs = [], []
     for z in rng.random((8 if quick else 12, 3)):
         p = canonical_option(cmdp, z)
         if not any(np.array_equal(p, o) for o in opts):
             opts.append(p)
-    return cmdp, np.array(opts)
+            zs.append(z)
+    return cmdp, np.array(opts), np.array(zs)
 
 
 def check(*, quick: bool = False, seed: int = 0, out_dir: Path | None = None) -> CheckResult:
-    cmdp, options = _instance(seed, quick)
+    cmdp, options, zs = _instance(seed, quick)
     probe = _Meta(cmdp, options, K_OPT, 0.0)
     nz = probe.nz
     unif = np.full((cmdp.S, nz), 1.0 / nz)
@@ -224,7 +229,13 @@ def check(*, quick: bool = False, seed: int = 0, out_dir: Path | None = None) ->
     sub["dual: g' = b − C(ω_λ)"] = d_err <= DERIVATIVE_TOL
     sub["dual: g convex"] = conv <= CONVEXITY_TOL
     sub["dual: soft strong duality at λ*"] = soft_gap <= SOFT_GAP_TOL
-    measured["dual"] = {"alpha": a_dual, "lambda_star": ls, "max_rel_derivative_err": d_err,
+    lib = solve_meta(cmdp.with_thresholds([b_binding]), zs, K_OPT, a_dual)
+    lib_lam = abs(float(lib.lam[0]) - ls) / max(1.0, ls)
+    lib_om = float(np.max(np.abs(lib.omega - rs["omega"])))
+    sub["tabular.meta.solve_meta agrees (λ*, ω)"] = (lib_lam <= LIB_TOL and lib_om <= LIB_TOL)
+    measured["dual"] = {"tabular_meta_lambda_rel_diff": lib_lam,
+                        "tabular_meta_omega_max_diff": lib_om, "alpha": a_dual,
+                        "lambda_star": ls, "max_rel_derivative_err": d_err,
                         "max_convexity_violation": conv, "soft_duality_gap": soft_gap,
                         "lambda_grid": grid, "g": g_vals}
 
