@@ -67,8 +67,8 @@ def _vector_rate(kind: str, n_envs: int, steps: int) -> float:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--steps", type=int, default=5000, help="steps per timed repeat")
-    p.add_argument("--repeats", type=int, default=5, help="alternating repeats (best is kept)")
+    p.add_argument("--steps", type=int, default=1000, help="steps per timed repeat")
+    p.add_argument("--repeats", type=int, default=15, help="alternating repeats (best is kept)")
     p.add_argument("--vector-steps", type=int, default=2000, help="vector steps per config")
     args = p.parse_args(argv)
 

@@ -88,6 +88,34 @@ def corridor_map(length: int, width: int) -> list[list[int | str]]:
     return [[1] * (length + 2)] + [[1, *inner, 1] for _ in range(width)] + [[1] * (length + 2)]
 
 
+def _wall_rectangles(maze_map: list[list[int | str]]) -> list[tuple[int, int, int, int]]:
+    """Cover the wall cells (``1``) by rectangles ``(i0, i1, j0, j1)`` (inclusive).
+
+    Row-wise runs of wall cells, merged with identical runs in the rows below.
+    """
+    runs: list[tuple[int, int, int]] = []  # (row, j0, j1)
+    for i, row in enumerate(maze_map):
+        j = 0
+        while j < len(row):
+            if row[j] == 1:
+                j0 = j
+                while j + 1 < len(row) and row[j + 1] == 1:
+                    j += 1
+                runs.append((i, j0, j))
+            j += 1
+    rects: list[list[int]] = []
+    open_: dict[tuple[int, int], list[int]] = {}  # (j0, j1) → rect still growing
+    for i, j0, j1 in runs:
+        rect = open_.get((j0, j1))
+        if rect is not None and rect[1] == i - 1:
+            rect[1] = i
+        else:
+            rect = [i, i, j0, j1]
+            rects.append(rect)
+            open_[(j0, j1)] = rect
+    return [tuple(r) for r in rects]
+
+
 def _check_int(name: str, value: Any, minimum: int) -> int:
     if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < minimum:
         raise ValueError(f"{name}: must be an integer >= {minimum}, got {value!r}")
@@ -279,11 +307,12 @@ class PointObstacleCorridorEnv(gym.Env, EzPickle):
 
         # Ray buffers (mj_multiRay writes into them).
         ang = 2 * np.pi * np.arange(self.n_rays) / self.n_rays
-        self._ray_vec = np.stack([np.cos(ang), np.sin(ang), np.zeros_like(ang)], 1).ravel()
+        # Directions of length lidar_range: mj_multiRay then returns distance / range.
+        unit = np.stack([np.cos(ang), np.sin(ang), np.zeros_like(ang)], 1)
+        self._ray_vec = (self.lidar_range * unit).ravel()
         self._ray_pnt = np.array([0.0, 0.0, self._ray_z])
         self._ray_geom = np.zeros(self.n_rays, dtype=np.int32)
         self._ray_dist = np.zeros(self.n_rays, dtype=np.float64)
-        self._inv_range = 1.0 / self.lidar_range
         self._contact_dist2 = (self._agent_radius + r + self._contact_margin) ** 2
         reg = self.obstacle_region
         self._reg_lo = np.array([reg.x_min, reg.y_min])
@@ -360,12 +389,30 @@ class PointObstacleCorridorEnv(gym.Env, EzPickle):
         world = root.find("worldbody")
         visual = root.find("visual")
         ET.SubElement(visual, "global", offwidth=str(self.width), offheight=str(self.height))
-        for geom in world.iter("geom"):
+        for geom in list(world.iter("geom")):
             if geom.get("name") == "ground":
                 geom.set("material", "")
                 geom.set("rgba", _FLOOR_RGBA)
+                # The ball has no z joint and frictionless contacts (condim 1), so its
+                # ground contact exerts no force on x, y: skip it (a third of mj_step).
+                geom.set("contype", "0")
+                geom.set("conaffinity", "0")
             elif (geom.get("name") or "").startswith("block_"):
-                geom.set("rgba", _WALL_RGBA)
+                world.remove(geom)  # replaced by merged walls below
+        # One box per rectangle of wall cells instead of one per cell (same geometry;
+        # 4 boxes instead of 34 by default, which makes the rays ~2× cheaper).
+        for k, (i0, i1, j0, j1) in enumerate(_wall_rectangles(maze_map)):
+            x0 = j0 * s - maze.x_map_center
+            x1 = (j1 + 1) * s - maze.x_map_center
+            y0 = maze.y_map_center - (i1 + 1) * s
+            y1 = maze.y_map_center - i0 * s
+            h = MAZE_HEIGHT * s / 2
+            ET.SubElement(
+                world, "geom", name=f"wall_{k}", type="box", rgba=_WALL_RGBA,
+                pos=f"{(x0 + x1) / 2} {(y0 + y1) / 2} {h}",
+                size=f"{(x1 - x0) / 2} {(y1 - y0) / 2} {h}",
+                contype="1", conaffinity="1",
+            )  # fmt: skip
         self._ray_z = MAZE_HEIGHT * s / 2
         agent_r = 0.1  # point.xml's particle_geom
         z_lo, z_hi = -agent_r, MAZE_HEIGHT * s
@@ -400,7 +447,9 @@ class PointObstacleCorridorEnv(gym.Env, EzPickle):
             xyaxes="1 0 0 0 1 0", fovy=f"{fovy}",
         )  # fmt: skip
 
-        self.model = mujoco.MjModel.from_xml_string(ET.tostring(root, encoding="unicode"))
+        #: The MJCF the model was compiled from.
+        self.xml = ET.tostring(root, encoding="unicode")
+        self.model = mujoco.MjModel.from_xml_string(self.xml)
         self.data = mujoco.MjData(self.model)
         m = self.model
         self._agent_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "particle")
@@ -511,9 +560,9 @@ class PointObstacleCorridorEnv(gym.Env, EzPickle):
             self.model, self.data, self._ray_pnt, self._ray_vec, None, 1, self._agent_body,
             self._ray_geom, self._ray_dist, None, self.n_rays, self.lidar_range,
         )  # fmt: skip
-        lidar = np.minimum(self._ray_dist * self._inv_range, 1.0)
-        lidar[lidar < 0.0] = 1.0  # no hit within range reads -1
-        return lidar
+        # Hits give distance / range ≥ 0 (possibly > 1: the cutoff culls geoms by their
+        # bounding volume only); a miss gives −1. So min(|x|, 1) is the reading.
+        return np.minimum(np.abs(self._ray_dist), 1.0)
 
     def _contact(self, x: float, y: float) -> bool:
         c2 = self._contact_dist2

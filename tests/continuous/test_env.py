@@ -243,6 +243,29 @@ def test_walls_cost_nothing():
     assert costs.sum() == 0
 
 
+def test_skipping_the_ground_contact_leaves_the_dynamics_unchanged():
+    # The ball has no z joint and condim-1 (frictionless) contacts, so PointMaze's
+    # ball–ground contact pushes along z only: with it back, x and y must not change.
+    env = PointObstacleCorridorEnv(n_obstacles=0)
+    xml = env.xml.replace('contype="0" conaffinity="0"', 'contype="1" conaffinity="0"', 1)
+    assert xml != env.xml
+    models = [mujoco.MjModel.from_xml_string(x) for x in (env.xml, xml)]
+    datas = [mujoco.MjData(m) for m in models]
+    rng = np.random.default_rng(2)
+    for d in datas:
+        d.qpos[:2] = (-5.0, 0.3)
+    ncon = [0, 0]
+    for _ in range(300):  # 1500 substeps of random forces, hitting walls now and then
+        a = rng.uniform(-1, 1, 2)
+        for k, (m, d) in enumerate(zip(models, datas)):
+            d.ctrl[:] = a
+            mujoco.mj_step(m, d, 5)
+            ncon[k] = max(ncon[k], d.ncon)
+    np.testing.assert_allclose(datas[0].qpos, datas[1].qpos, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(datas[0].qvel, datas[1].qvel, rtol=0, atol=1e-9)
+    assert ncon[1] > ncon[0]  # the variant really had the extra (ground) contact
+
+
 # --------------------------------------------------------------------------- goals
 def test_goal_flips_ends():
     env = PointObstacleCorridorEnv(n_obstacles=0)
