@@ -2,12 +2,20 @@
 through a cluster of slowly moving obstacles (the paper's §4, Figure 2).
 
 Built on Gymnasium-Robotics' PointMaze: its point agent (``assets/point/point.xml``:
-a force-actuated ball on two slide joints, gear 100, ``timestep = 0.01``) and its maze
-builder (:meth:`gymnasium_robotics.envs.maze.maze_v4.Maze.make_maze`, which turns a
-cell map into wall boxes and knows the cell ↔ ``(x, y)`` conversion). To that model we
-add mocap cylinder obstacles, white crosses on the candidate start/goal cells and a
-top-down camera, and we step MuJoCo directly (not through ``PointMazeEnv``) so that a
-step costs little more than the physics plus one ``mj_multiRay`` call.
+a force-actuated ball on two slide joints, gear 100, ``timestep = 0.01``, velocity
+clipped to 5 m/s before each step) and its maze builder
+(:meth:`gymnasium_robotics.envs.maze.maze_v4.Maze.make_maze`, which turns a cell map
+into wall boxes and knows the cell ↔ ``(x, y)`` conversion). We do not run
+``PointMazeEnv`` itself (a goal-conditioned dict-observation env with one fixed
+goal cell set and no obstacles); we step MuJoCo directly so that a step costs little
+more than the physics plus one ``mj_multiRay`` call. Changes to the compiled model,
+none of which alters the ball's dynamics:
+
+- mocap cylinder obstacles, white crosses on the candidate cells, a top-down camera;
+- the per-cell wall boxes merged into one box per rectangle (4 instead of 34);
+- the ball–ground contact switched off: the ball has no z joint and frictionless
+  (condim 1) contacts, so that contact never acts on ``x, y`` (checked by a test),
+  yet it cost a third of ``mj_step``.
 """
 
 from __future__ import annotations
@@ -163,7 +171,8 @@ class PointObstacleCorridorEnv(gym.Env, EzPickle):
     Ray ``k`` points at angle ``2πk / n_rays`` from ``+x`` (counter-clockwise), starts at
     the ball's centre at mid-wall height, and is intersected (``mujoco.mj_multiRay``)
     with the walls and the obstacles, never the ball itself; no hit within
-    ``lidar_range`` reads ``1``. Δlidar is ``0`` after ``reset``.
+    ``lidar_range`` reads ``1``. Δlidar is ``0`` after ``reset``. ``Δg`` points to the
+    current goal (on the step that reaches a goal: already to the new one).
 
     ## Rewards
     ``r = [goal, progress, energy, collision]`` (``reward_space``, float32), each also in
@@ -516,6 +525,16 @@ class PointObstacleCorridorEnv(gym.Env, EzPickle):
         self._mocap_xy[:] = xy
         mujoco.mj_kinematics(self.model, self.data)
 
+    def _check_point(self, name: str, xy: Any) -> np.ndarray:
+        """A finite ``(x, y)`` inside the corridor, at least the ball's radius from walls."""
+        p = np.asarray(xy, dtype=float)
+        inside = p.shape == (2,) and np.all(np.isfinite(p))
+        if inside and not self.corridor.contains(p, -self._agent_radius):
+            inside = False
+        if not inside:
+            raise ValueError(f"{name}: must be a point (x, y) inside {tuple(self.corridor)}")
+        return p.copy()
+
     def _sample_cell(self, end: int) -> np.ndarray:
         cells = self.candidate_cells[end]
         xy = cells[self.np_random.integers(len(cells))].copy()
@@ -584,20 +603,24 @@ class PointObstacleCorridorEnv(gym.Env, EzPickle):
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
-        options = options or {}
+        options = dict(options or {})
+        unknown = set(options) - {"start_end", "start_xy", "goal_xy", "obstacle_xy"}
+        if unknown:
+            raise ValueError(f"options: unknown keys {sorted(unknown)}")
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
         end = options.get("start_end")
-        end = int(self.np_random.integers(2)) if end is None else int(end)
-        if end not in (0, 1):
+        if end is None:
+            end = int(self.np_random.integers(2))
+        elif end not in (0, 1):
             raise ValueError(f"start_end: must be 0 (left) or 1 (right), got {end!r}")
         start = self._sample_cell(end)
         self._goal_end = 1 - end
         self._goal = self._sample_cell(self._goal_end)
         if options.get("start_xy") is not None:
-            start = np.asarray(options["start_xy"], dtype=float).reshape(2)
+            start = self._check_point("start_xy", options["start_xy"])
         if options.get("goal_xy") is not None:
-            self._goal = np.asarray(options["goal_xy"], dtype=float).reshape(2).copy()
+            self._goal = self._check_point("goal_xy", options["goal_xy"])
             self._goal_end = int(self._goal[0] > 0)
         d.qpos[:2] = start
         self._obstacles = self._sample_obstacles()

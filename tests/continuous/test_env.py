@@ -380,6 +380,36 @@ def test_bad_configuration_names_the_argument(kwargs, name):
         PointObstacleCorridorEnv(**kwargs)
 
 
+@pytest.mark.parametrize(
+    ("options", "name"),
+    [
+        ({"start_xy": (9.0, 0.0)}, "start_xy"),  # outside the corridor
+        ({"goal_xy": (0.0, 1.45)}, "goal_xy"),  # closer to the wall than the ball's radius
+        ({"start_end": 2}, "start_end"),
+        ({"obstacle_xy": [[5.0, 0.0]] * 8}, "obstacle_xy"),  # outside the region
+        ({"obstacle_xy": [[0.0, 0.0]]}, "obstacle_xy"),  # wrong count
+        ({"seed": 3}, "options"),
+    ],
+)
+def test_bad_reset_options_name_the_option(options, name):
+    env = PointObstacleCorridorEnv()
+    with pytest.raises(ValueError, match=rf"^{name}:"):
+        env.reset(seed=0, options=options)
+
+
+def test_env_pickles_and_replays():
+    import pickle
+
+    env = PointObstacleCorridorEnv(n_obstacles=3, obstacle_step_std=0.05)
+    clone = pickle.loads(pickle.dumps(env))  # EzPickle: rebuilt from the arguments
+    assert clone.n_obstacles == 3 and clone.obstacle_step_std == 0.05
+    o1, _ = env.reset(seed=1)
+    o2, _ = clone.reset(seed=1)
+    a = np.array([0.3, 0.1], dtype=np.float32)
+    np.testing.assert_array_equal(o1, o2)
+    np.testing.assert_array_equal(env.step(a)[0], clone.step(a)[0])
+
+
 def test_configurable_rays_change_the_observation_size():
     env = PointObstacleCorridorEnv(n_rays=8, n_obstacles=0)
     obs, _ = env.reset(seed=0)
