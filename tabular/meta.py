@@ -258,7 +258,7 @@ def paper_solve(
     res = np.inf
     J = np.zeros((U, S))
     it = 0
-    for it in range(1, max_iter + 1):
+    for it in range(1, max_iter + 1):  # noqa: B007 (used after the loop)
         Vv, psi = evaluate_meta(models, omega, v0=Vw)
         Vw = Vv
         J = psi @ w
@@ -488,7 +488,7 @@ def solve_meta(
 
     lv0 = np.zeros(m)
     sol0, C0 = solve_at(lv0)
-    if np.all(C0 <= b):
+    if np.all(b >= C0):
         return finish(lv0, sol0, "optimal", "constraint slack at λ = 0: λ* = 0")
     mc = min_cost(cmdp, models)
     if np.any(mc > b + 1e-12 * np.maximum(1.0, b)):

@@ -144,7 +144,7 @@ class OptionModels:
         X = np.tile(V, (self.n_options,) + (1,) * (V.ndim - 1))
         for _ in range(self.K):
             X = self.B @ X
-        return X.reshape((self.n_options, self.S) + V.shape[1:])
+        return X.reshape((self.n_options, self.S, *V.shape[1:]))
 
     def apply_PK_T(self, Y: np.ndarray) -> np.ndarray:
         """The adjoint: ``Σ_u (P^K_u)^T Y_u`` for ``Y`` ``(U, S)`` → ``(S,)``."""
@@ -226,7 +226,7 @@ def option_policies(cmdp: TabularCMDP, Z: np.ndarray) -> OptionPolicies:
     per = _POLICY_CACHE.setdefault(cmdp, {})
     if key in per:
         return per[key]
-    S, A, d = cmdp.S, cmdp.A, cmdp.d
+    S, A, _d = cmdp.S, cmdp.A, cmdp.d
     idx = np.arange(S)
     pool: list[tuple[bytes, np.ndarray]] = []  # recently evaluated (policy, vector value)
     distinct: dict[bytes, int] = {}

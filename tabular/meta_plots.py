@@ -1,0 +1,254 @@
+"""Figures for the exact meta-policy (issue 3, plots (a)–(d)).
+
+(a) :func:`plot_meta_policy` top row — the corridor with the per-state entropy of
+    ``ω_λ*`` as a heat map (one panel per active goal) and each state's most likely ``z``
+    written in its cell.
+(b) :func:`plot_meta_policy` bottom row — the marginal of each ``z`` dimension at a cell
+    just before the obstacle cluster vs a cell in open space (the tabular twin of the
+    paper's Figure 4).
+(c) :func:`plot_compare` — ``F_LP``, ``F_switch``, ``F_fixed`` overlaid in 2-D projections.
+(d) :func:`plot_alpha_sweep` — entropy, cost and λ* against α.
+
+``python -m tabular.meta_plots --out docs/figures`` draws all four on the default corridor.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.gridspec import GridSpec
+
+from smorl.io import atomic_path
+from tabular.model import TabularCMDP
+
+GOAL_NAMES = {0: "heading left (goal x = 0)", 1: "heading right (goal x = L−1)"}
+
+
+def _save(fig: plt.Figure, path: str | os.PathLike, dpi: int = 120) -> None:
+    with atomic_path(path, suffix=".png") as tmp:
+        fig.savefig(tmp, dpi=dpi, bbox_inches="tight", format="png")
+    plt.close(fig)
+
+
+def _fmt(v: float) -> str:
+    s = f"{v:.2f}".rstrip("0").rstrip(".")
+    return s[1:] if s.startswith("0.") else s
+
+
+def _state_index(cmdp: TabularCMDP) -> np.ndarray:
+    """``(2, width, length)`` state id of each (goal, cell), −1 on obstacles."""
+    W, L = np.asarray(cmdp.extras["layout"]).shape
+    xy = np.asarray(cmdp.extras["state_xy"], int)
+    g = np.asarray(cmdp.extras["state_goal"], int)
+    idx = -np.ones((2, W, L), dtype=int)
+    idx[g, xy[:, 1], xy[:, 0]] = np.arange(cmdp.S)
+    return idx
+
+
+def marginal_cells(cmdp: TabularCMDP) -> dict[str, int]:
+    """States for plot (b), heading right: ``"before obstacles"`` — the free cell just left
+    of the left-most obstacle (on its row); ``"open space"`` — the middle row of column 1."""
+    layout = np.asarray(cmdp.extras["layout"], bool)
+    idx = _state_index(cmdp)
+    W, L = layout.shape
+    out = {}
+    ys, xs = np.nonzero(layout)
+    if xs.size:
+        j = int(np.argmin(xs))
+        x, y = xs[j] - 1, ys[j]
+        while x > 0 and layout[y, x]:
+            x -= 1
+        out["before obstacles"] = int(idx[1, y, x])
+    y_open = W // 2
+    x_open = 1 if L > 2 else 0
+    while layout[y_open, x_open] and x_open < L - 1:
+        x_open += 1
+    out["open space"] = int(idx[1, y_open, x_open])
+    return out
+
+
+def _marginals(Z: np.ndarray, omega_s: np.ndarray, dim: int) -> tuple[np.ndarray, np.ndarray]:
+    vals, inv = np.unique(np.round(Z[:, dim], 12), return_inverse=True)
+    if vals.size > 24:  # a free-form grid: histogram on 12 bins
+        edges = np.linspace(0, 1, 13)
+        inv = np.clip(np.digitize(Z[:, dim], edges) - 1, 0, 11)
+        vals = 0.5 * (edges[1:] + edges[:-1])
+    return vals, np.bincount(inv, weights=omega_s, minlength=vals.size)
+
+
+def plot_meta_policy(cmdp: TabularCMDP, sol, path: str | os.PathLike,
+                     title: str | None = None) -> None:
+    """Plots (a) and (b) for a :class:`tabular.meta.MetaSolution` on a corridor gridworld."""
+    layout = np.asarray(cmdp.extras["layout"], bool)
+    W, L = layout.shape
+    idx = _state_index(cmdp)
+    Z = np.asarray(sol.z)
+    names = list(cmdp.reward_names)
+    hmax = float(np.log(len(Z)))
+    cells = marginal_cells(cmdp)
+    fig_w = max(11.0, 0.95 * L + 1.5)
+    map_h = 0.8 * fig_w * W / L + 0.5
+    fig = plt.figure(figsize=(fig_w, 2 * map_h + 3.0))
+    gs = GridSpec(3, 4, figure=fig, height_ratios=[map_h, map_h, 2.6], hspace=0.42,
+                  wspace=0.3)
+    cmap = plt.get_cmap("viridis").copy()
+    cmap.set_bad("#202020")
+    im = None
+    for row, g in enumerate((1, 0)):
+        ax = fig.add_subplot(gs[row, :])
+        ent = np.full((W, L), np.nan)
+        free = idx[g] >= 0
+        ent[free] = sol.entropy[idx[g][free]]
+        im = ax.imshow(np.ma.masked_invalid(ent), origin="lower", cmap=cmap, vmin=0, vmax=hmax,
+                       aspect="equal", extent=(-0.5, L - 0.5, -0.5, W - 0.5))
+        for y in range(W):
+            for x in range(L):
+                s = idx[g, y, x]
+                if s < 0:
+                    ax.text(x, y, "obstacle", ha="center", va="center", fontsize=5.5,
+                            color="#bbbbbb")
+                    continue
+                zbest = Z[int(np.argmax(sol.omega[s]))]
+                half = (len(zbest) + 1) // 2
+                txt = " ".join(_fmt(v) for v in zbest[:half]) + "\n" + " ".join(
+                    _fmt(v) for v in zbest[half:])
+                colour = "black" if sol.entropy[s] > 0.6 * hmax else "white"
+                ax.text(x, y, txt, ha="center", va="center", fontsize=6, color=colour,
+                        family="monospace")
+        for label, s in cells.items():
+            if np.asarray(cmdp.extras["state_goal"])[s] == g:
+                x, y = np.asarray(cmdp.extras["state_xy"])[s]
+                ax.add_patch(plt.Rectangle((x - 0.5, y - 0.5), 1, 1, fill=False,
+                                           ec="#ff4040" if label.startswith("before") else
+                                           "#40a0ff", lw=2.2))
+        ax.set_xticks(range(L))
+        ax.set_yticks(range(W))
+        ax.set_xlabel("x (cell)")
+        ax.set_ylabel("y (cell)")
+        ax.set_title(f"(a) entropy of ω_λ*(·|s), {GOAL_NAMES[g]}; text: most likely z = "
+                     f"[{', '.join(names[: (len(names) + 1) // 2])} / "
+                     f"{', '.join(names[(len(names) + 1) // 2:])}]", fontsize=9.5)
+        cb = fig.colorbar(im, ax=ax, fraction=0.025, pad=0.01)
+        cb.set_label("entropy (nats)")
+    colours = {"before obstacles": "#ff4040", "open space": "#40a0ff"}
+    for dim in range(min(4, Z.shape[1])):
+        ax = fig.add_subplot(gs[2, dim])
+        width = 0.8 / max(1, len(cells))
+        for j, (label, s) in enumerate(cells.items()):
+            vals, marg = _marginals(Z, sol.omega[s], dim)
+            step = np.min(np.diff(vals)) if vals.size > 1 else 1.0
+            ax.bar(vals + (j - (len(cells) - 1) / 2) * width * step, marg, width=width * step,
+                   color=colours.get(label), label=label, edgecolor="k", linewidth=0.4)
+        ax.set_xlabel(f"z_{names[dim]}")
+        ax.set_ylim(0, 1)
+        if dim == 0:
+            ax.set_ylabel("marginal probability")
+            ax.legend(fontsize=7.5, loc="upper left")
+        ax.set_title(f"(b) marginal of z_{names[dim]}", fontsize=9.5)
+        ax.grid(alpha=0.3, axis="y")
+    lam = ", ".join(f"{v:.4g}" for v in np.atleast_1d(sol.lam))
+    fig.suptitle(title or f"Exact {sol.backup} meta-policy over {len(Z)} scalarizations: "
+                 f"K = {sol.K}, α = {sol.alpha:g}, λ* = {lam}, cost C(ω) = "
+                 f"{', '.join(f'{c:.4g}' for c in sol.costs)} (b = "
+                 f"{', '.join(f'{b:.4g}' for b in cmdp.thresholds)})", fontsize=11)
+    _save(fig, path)
+
+
+def plot_alpha_sweep(cmdp: TabularCMDP, Z: np.ndarray, K: int, path: str | os.PathLike,
+                     alphas: np.ndarray | None = None, backup: str = "soft",
+                     sweep: dict | None = None) -> dict:
+    """Plot (d): entropy, cost and λ* of ``ω_λ*`` against α. Returns the sweep numbers."""
+    from tabular.meta import alpha_sweep
+
+    if sweep is None:
+        alphas = np.logspace(-2, np.log10(30), 12) if alphas is None else np.asarray(alphas)
+        sweep = alpha_sweep(cmdp, Z, K, alphas, backup=backup)
+    a = sweep["alpha"]
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
+    ax = axes[0]
+    ax.fill_between(a, sweep["entropy_min"], sweep["entropy_max"], alpha=0.25, color="C0",
+                    label="min–max over states")
+    ax.plot(a, sweep["entropy_mean"], "o-", color="C0", label="mean (decision occupancy)")
+    ax.axhline(np.log(len(Z)), color="grey", ls="--", lw=1, label=f"log nz = {np.log(len(Z)):.2f}")
+    ax.set_ylabel("entropy of ω_λ*(·|s) (nats)")
+    ax.set_title("entropy")
+    ax.legend(fontsize=7.5)
+    ax = axes[1]
+    if cmdp.m:
+        ax.plot(a, sweep["cost"], "o-", color="C3", label="C(ω_λ*)")
+        b0 = cmdp.thresholds[0]
+        ax.axhline(b0, color="k", ls="--", lw=1, label=f"b = {b0:g}")
+        ax.set_ylabel(f"discounted {cmdp.reward_names[cmdp.cost_dims[0]]} cost")
+        ax2 = ax.twinx()
+        ax2.plot(a, sweep["task"], "s:", color="C2", ms=4, label="task return w·V")
+        ax2.set_ylabel("task return w_task·V (discounted)", color="C2")
+        h1, l1 = ax.get_legend_handles_labels()
+        h2, l2 = ax2.get_legend_handles_labels()
+        ax.legend(h1 + h2, l1 + l2, fontsize=7.5, loc="best")
+    ax.set_title("cost and task return at λ*")
+    ax = axes[2]
+    lam = sweep["lambda"]
+    ax.plot(a, np.where(lam > 0, lam, np.nan), "o-", color="C1")
+    ax.set_yscale("log")
+    ax.set_ylabel("λ* (first constraint)")
+    ax.set_title("Lagrange multiplier λ*")
+    for ax in axes:
+        ax.set_xscale("log")
+        ax.set_xlabel("temperature α")
+        ax.grid(alpha=0.3, which="both")
+    fig.suptitle(f"Exact {backup} meta-policy against α (K = {K}, {len(Z)} scalarizations)",
+                 fontsize=11)
+    fig.tight_layout()
+    _save(fig, path)
+    return sweep
+
+
+def plot_compare(cmdp: TabularCMDP, res, path: str | os.PathLike) -> None:
+    """Plot (c): the three fronts of a :class:`tabular.compare.Comparison` in 2-D projections."""
+    from tabular.plots import plot_fronts
+
+    names = [cmdp.reward_names[i] for i in res.objectives]
+    plot_fronts(
+        {"lp": res.lp.points, "switch": res.switch.points, "fixed": res.fixed.points},
+        names, path,
+        title=(f"F_LP ⊒ F_switch(Z, K={res.K}) ⊒ F_fixed(Z): hypervolume "
+               f"{res.lp.hypervolume:.4g} / {res.switch.hypervolume:.4g} / "
+               f"{res.fixed.hypervolume:.4g} (shared reference point)"),
+        reference_point=res.reference_point,
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Draw figures (a)–(d) on the default corridor into ``--out``."""
+    from smorl.zgrid import product_grid
+    from tabular.compare import compare_fronts
+    from tabular.gridworld import corridor
+    from tabular.meta import solve_meta
+
+    p = argparse.ArgumentParser(description=main.__doc__)
+    p.add_argument("--out", default="docs/figures")
+    p.add_argument("--zgrid", type=int, default=3)
+    p.add_argument("--K", type=int, default=5)
+    p.add_argument("--alpha", type=float, default=0.2)
+    a = p.parse_args(argv)
+    cmdp = corridor()
+    Z = product_grid(a.zgrid, cmdp.d)
+    sol = solve_meta(cmdp, Z, a.K, a.alpha)
+    plot_meta_policy(cmdp, sol, os.path.join(a.out, "meta_policy.png"))
+    plot_alpha_sweep(cmdp, Z, a.K, os.path.join(a.out, "meta_alpha_sweep.png"))
+    try:
+        res = compare_fronts(cmdp, Z, a.K)
+    except ImportError:
+        return 0
+    plot_compare(cmdp, res, os.path.join(a.out, "meta_fronts.png"))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
