@@ -62,6 +62,7 @@ _PATH_BLOCK = 250  # obstacle steps drawn at once
 
 _OBSTACLE_RGBA = "0.95 0.78 0.10 1"
 _CROSS_RGBA = "1 1 1 1"
+_GOAL_AREA_RGBA = "0.9 0.15 0.15 0.35"
 _FLOOR_RGBA = "0.22 0.26 0.32 1"
 _WALL_RGBA = "0.45 0.47 0.52 1"
 
@@ -444,6 +445,10 @@ class PointObstacleCorridorEnv(gym.Env, EzPickle):
                         pos=f"{x} {y} -0.095", size=f"{arm} {0.025 * s} 0.001",
                         euler=f"0 0 {yaw}", rgba=_CROSS_RGBA,
                     )  # fmt: skip
+        ET.SubElement(
+            world, "site", name="goal_area", type="cylinder", pos="0 0 -0.096",
+            size=f"{self.goal_radius} 0.001", rgba=_GOAL_AREA_RGBA,
+        )  # fmt: skip
         # Top-down camera framing the whole maze (walls included).
         ext_x = (self.corridor_length + 2) * s / 2
         ext_y = (self.corridor_width + 2) * s / 2
@@ -471,7 +476,10 @@ class PointObstacleCorridorEnv(gym.Env, EzPickle):
             m.geom_margin[agent_geom] + m.geom_margin[other]
             - m.geom_gap[agent_geom] - m.geom_gap[other]
         )  # fmt: skip
-        self._target_site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "target")
+        # The goal marker: make_maze's "target" sphere plus a disc of radius goal_radius.
+        self._target_site = np.array(
+            [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, n) for n in ("target", "goal_area")]
+        )
         self._camera = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, "top_down")
 
     # ------------------------------------------------------------------ helpers
