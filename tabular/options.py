@@ -183,9 +183,8 @@ class OptionModels:
             X = self.B
             for _ in range(self.K - 1):
                 X = (self.B @ X).tocsr()
-            X = X.tocsr()
-            X.indices = X.indices % S  # fold the block column back onto (S,)
-            X = sp.csr_matrix((X.data, X.indices, X.indptr), shape=(U * S, S))
+            X = X.tocsr()  # for K = 1 this is B itself: build a new matrix, never edit B
+            X = sp.csr_matrix((X.data.copy(), X.indices % S, X.indptr.copy()), shape=(U * S, S))
             X.sum_duplicates()
             self._pk_cache["stacked"] = X
         return self._pk_cache["stacked"]
