@@ -52,7 +52,8 @@ def _colour_fractions(img: np.ndarray) -> dict[str, float]:
     masks = {
         "yellow": (r > 200) & (g > 150) & (b < 90),  # obstacles
         "green": (g > r + 30) & (g > b + 30),  # agent
-        "red": (r > 170) & (g < 90) & (b < 90),  # goal
+        "red": (r > 200) & (g < 60) & (b < 60),  # goal sphere
+        "goal_area": (r > 150) & (r <= 200) & (g > 40) & (g < 100) & (b < 100),  # its disc
         "white": (r > 225) & (g > 225) & (b > 225),  # candidate-cell crosses
     }
     return {k: float(m.mean()) for k, m in masks.items()}
@@ -75,11 +76,13 @@ def test_render_cli_writes_figure_2(gl_backend, tmp_path):
     # The camera frames the 14 m × 5 m maze (+3 %): 200 px / 5.15 m = 38.8 px/m, so
     # 1508 px/m² of a 112 000 px image. Obstacles: 8 · π · 0.25² = 1.57 m² → 2.1 %;
     # agent site (r 0.2): π · 0.2² = 0.126 m² → 0.17 %; goal sphere (r 0.2): 0.17 %;
-    # crosses: 12 arms of 0.36 m × 0.05 m ≈ 0.2 m² → 0.27 % (less after anti-aliasing).
+    # crosses: 12 arms of 0.36 m × 0.05 m ≈ 0.2 m² → 0.27 % (less after anti-aliasing);
+    # the translucent goal disc (r 0.45) around the sphere: π (0.45² − 0.2²) → 0.77 %.
     assert 0.015 < frac["yellow"] < 0.025, frac
     assert 0.0010 < frac["green"] < 0.0025, frac
     assert 0.0008 < frac["red"] < 0.0025, frac
     assert 0.0008 < frac["white"] < 0.0035, frac
+    assert 0.003 < frac["goal_area"] < 0.009, frac
 
 
 def test_render_cli_rejects_bad_input_with_exit_2(tmp_path):
