@@ -118,3 +118,45 @@ def decision_occupancy(mu: np.ndarray, PK: np.ndarray, gK: float,
     S = mu.shape[0]
     P_om = np.einsum("sz,zst->st", omega, PK)
     return np.linalg.solve(np.eye(S) - gK * P_om.T, mu)
+
+
+def paper_fixed_point(RK: np.ndarray, PK: np.ndarray, gK: float, w: np.ndarray, alpha: float,
+                      log_mult: np.ndarray | None = None, omega0: np.ndarray | None = None,
+                      damping: float = 0.5, tol: float = 1e-10,
+                      max_iter: int = 20_000) -> tuple[np.ndarray, np.ndarray, float, int]:
+    """The paper's fixed point ``ω = softmax(J^ω/α)``, ``J^ω = w·ψ^ω`` (MATH.md §6 "paper").
+
+    Damped iteration ``ω ← (1 − η) ω + η softmax(J^ω/α)`` with ``J^ω`` evaluated exactly
+    (one dense solve of the scalar reward ``w·R`` per step). Works on option classes:
+    ``RK`` ``(U, S, d)``, ``PK`` ``(U, S, S)``, ``log_mult`` ``(U,)`` the log multiplicity of
+    each class on the grid. Returns ``(ω (U, S), J (U, S), residual, iterations)`` with
+    ``residual = max |ω − softmax(J/α)|``.
+    """
+    U, S, _ = RK.shape
+    lm = np.zeros(U) if log_mult is None else np.asarray(log_mult, float)
+    r = RK @ w  # (U, S)
+    omega = (np.exp(lm)[:, None] * np.ones((U, S))) if omega0 is None else omega0.copy()
+    omega /= omega.sum(axis=0, keepdims=True)
+    res, n, J = np.inf, 0, r
+    for n in range(1, max_iter + 1):  # noqa: B007 (n is returned)
+        P_om = np.einsum("us,ust->st", omega, PK)
+        v = np.linalg.solve(np.eye(S) - gK * P_om, np.sum(omega * r, axis=0))
+        J = r + gK * PK @ v
+        x = J / alpha + lm[:, None]
+        x -= x.max(axis=0, keepdims=True)
+        target = np.exp(x)
+        target /= target.sum(axis=0, keepdims=True)
+        res = float(np.max(np.abs(target - omega)))
+        if res <= tol:
+            break
+        omega = (1 - damping) * omega + damping * target
+    return omega, J, res, n
+
+
+def meta_return(RK: np.ndarray, PK: np.ndarray, gK: float, mu: np.ndarray,
+                omega: np.ndarray) -> np.ndarray:
+    """``μ·V^ω`` ``(d,)`` of a meta-policy over option classes ``ω`` ``(U, S)``."""
+    S = mu.shape[0]
+    P_om = np.einsum("us,ust->st", omega, PK)
+    R_om = np.einsum("us,usd->sd", omega, RK)
+    return mu @ np.linalg.solve(np.eye(S) - gK * P_om, R_om)

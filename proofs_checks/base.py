@@ -95,8 +95,11 @@ class Check:
     def run(
         self, *, quick: bool = False, seed: int = 0, out_dir: Path | None = None
     ) -> CheckResult:
+        from proofs_checks._threads import single_threaded_blas
+
         t0 = time.perf_counter()
-        res = self.fn(quick=quick, seed=seed, out_dir=out_dir)
+        with single_threaded_blas():
+            res = self.fn(quick=quick, seed=seed, out_dir=out_dir)
         return replace(res, seconds=round(time.perf_counter() - t0, 3))
 
 
