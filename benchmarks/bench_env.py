@@ -5,14 +5,19 @@
 The baseline is what the env cannot avoid doing: set ``ctrl``, ``mj_step`` ×
 ``frame_skip`` and one ``mj_multiRay`` of ``n_rays`` rays, on the env's own model.
 Baseline and env are timed in alternation in the same run (the best of ``R`` repeats
-each), so machine noise hits both alike. Goal: env / raw ≥ 0.6. Then the vector-env
-scaling: ``SyncVectorEnv`` and ``AsyncVectorEnv`` with 1 and 2 sub-envs.
+each), in CPU time of this process (``time.process_time``), so that other jobs on a
+shared machine do not count; the wall-clock rates are printed too. Goal: env / raw ≥
+0.6. Then the vector-env scaling (wall clock, as the workers are other processes):
+``SyncVectorEnv`` and ``AsyncVectorEnv`` of ``ScalarizeReward``-wrapped envs with 1 and 2
+sub-envs (Gymnasium's vector envs need a scalar reward).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import time
+import warnings
 
 import numpy as np
 
@@ -27,21 +32,27 @@ def _raw_rate(env, actions: np.ndarray) -> float:
     dist = np.zeros(env.n_rays)
     body, n, cutoff, fs = env._agent_body, env.n_rays, env.lidar_range, env.frame_skip
     ctrl, qpos = d.ctrl, d.qpos
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     for a in actions:
         ctrl[:] = a
         mujoco.mj_step(m, d, fs)
         pnt[:2] = qpos[:2]
         mujoco.mj_multiRay(m, d, pnt, vec, None, 1, body, geomid, dist, None, n, cutoff)
-    return len(actions) / (time.perf_counter() - t)
+    return _rates(len(actions), t, c)
+
+
+def _rates(n: int, t: float, c: float) -> tuple[float, float]:
+    """(CPU-time rate, wall-clock rate) of ``n`` steps started at ``t`` / ``c``."""
+    cpu = max(time.process_time() - c, 1e-9)
+    return n / cpu, n / (time.perf_counter() - t)
 
 
 def _env_rate(env, actions: np.ndarray) -> float:
     step = env.step
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     for a in actions:
         step(a)
-    return len(actions) / (time.perf_counter() - t)
+    return _rates(len(actions), t, c)
 
 
 def _vector_rate(kind: str, n_envs: int, steps: int) -> float:
@@ -50,7 +61,10 @@ def _vector_rate(kind: str, n_envs: int, steps: int) -> float:
     import continuous
 
     cls = gym.vector.SyncVectorEnv if kind == "sync" else gym.vector.AsyncVectorEnv
-    envs = cls([lambda: gym.make(continuous.ENV_ID) for _ in range(n_envs)])
+    from continuous.envs.wrappers import ScalarizeReward
+
+    w = [1.0, 0.0, 0.0, 0.0]
+    envs = cls([lambda: ScalarizeReward(gym.make(continuous.ENV_ID), w) for _ in range(n_envs)])
     try:
         envs.reset(seed=0)
         rng = np.random.default_rng(0)
@@ -71,6 +85,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--repeats", type=int, default=15, help="alternating repeats (best is kept)")
     p.add_argument("--vector-steps", type=int, default=2000, help="vector steps per config")
     args = p.parse_args(argv)
+    # The vector reward is the MO-Gymnasium convention; Gymnasium's checker warns once.
+    warnings.filterwarnings("ignore", message=".*reward returned by `step\\(\\)`")
 
     import gymnasium as gym
 
@@ -85,29 +101,35 @@ def main(argv: list[str] | None = None) -> int:
     env.reset(seed=0)
     made = gym.make(continuous.ENV_ID)
     made.reset(seed=0)
-    best = {"raw": 0.0, "env": 0.0, "gym.make": 0.0}
+    names = ("raw", "env", "gym.make")
+    cpu, wall = dict.fromkeys(names, 0.0), dict.fromkeys(names, 0.0)
+
+    def keep(name: str, rates: tuple[float, float]) -> None:
+        cpu[name], wall[name] = max(cpu[name], rates[0]), max(wall[name], rates[1])
+
     for _ in range(args.repeats):
-        best["raw"] = max(best["raw"], _raw_rate(raw_env, actions))
-        best["env"] = max(best["env"], _env_rate(env, actions))
+        keep("raw", _raw_rate(raw_env, actions))
+        keep("env", _env_rate(env, actions))
         made.reset()  # stay clear of the 1000-step truncation
-        best["gym.make"] = max(best["gym.make"], _env_rate(made, actions[:900]))
+        keep("gym.make", _env_rate(made, actions[:900]))
 
     print(
         f"PointObstacleCorridor, frame_skip={env.frame_skip}, n_rays={env.n_rays}, "
         f"{env.n_obstacles} obstacles; best of {args.repeats} × {args.steps} steps"
     )
-    print(f"{'what':<34}{'steps/s':>10}{'ratio':>8}")
-    print(f"{'raw mj_step×fs + mj_multiRay':<34}{best['raw']:>10.0f}{1.0:>8.2f}")
-    print(
-        f"{'env.step (PointObstacleCorridorEnv)':<34}{best['env']:>10.0f}"
-        f"{best['env'] / best['raw']:>8.2f}"
-    )
-    print(
-        f"{'gym.make(...).step (wrapped)':<34}{best['gym.make']:>10.0f}"
-        f"{best['gym.make'] / best['raw']:>8.2f}"
-    )
-    verdict = "PASS" if best["env"] / best["raw"] >= 0.6 else "FAIL"
-    print(f"goal env/raw >= 0.60: {verdict}")
+    print(f"{'what':<42}{'steps/s (CPU)':>14}{'ratio':>7}{'steps/s (wall)':>16}{'ratio':>7}")
+    labels = {
+        "raw": "raw: mj_step × frame_skip + mj_multiRay",
+        "env": "PointObstacleCorridorEnv.step",
+        "gym.make": "gym.make(...).step (with wrappers)",
+    }
+    for k in names:
+        print(
+            f"{labels[k]:<42}{cpu[k]:>14.0f}{cpu[k] / cpu['raw']:>7.2f}"
+            f"{wall[k]:>16.0f}{wall[k] / wall['raw']:>7.2f}"
+        )
+    ratio = cpu["env"] / cpu["raw"]
+    print(f"goal env/raw >= 0.60 (CPU time): {'PASS' if ratio >= 0.6 else 'FAIL'} ({ratio:.2f})")
 
     if args.vector_steps > 0:
         print()
@@ -118,6 +140,7 @@ def main(argv: list[str] | None = None) -> int:
                 r = _vector_rate(kind, n, args.vector_steps)
                 base = base or r
                 print(f"{kind + 'VectorEnv':<22}{n:>7}{r:>13.0f}{r / base:>10.2f}")
+    print(f"(os.cpu_count() = {os.cpu_count()})")
     return 0
 
 

@@ -324,6 +324,9 @@ class PointObstacleCorridorEnv(gym.Env, EzPickle):
         self._ray_geom = np.zeros(self.n_rays, dtype=np.int32)
         self._ray_dist = np.zeros(self.n_rays, dtype=np.float64)
         self._contact_dist2 = (self._agent_radius + r + self._contact_margin) ** 2
+        reach = self._agent_radius + self._contact_margin + 1e-9
+        self._contact_x_lo = self.obstacle_zone.x_min - reach
+        self._contact_x_hi = self.obstacle_zone.x_max + reach
         reg = self.obstacle_region
         self._reg_lo = np.array([reg.x_min, reg.y_min])
         self._reg_len = np.array([reg.x_max - reg.x_min, reg.y_max - reg.y_min])
@@ -580,11 +583,13 @@ class PointObstacleCorridorEnv(gym.Env, EzPickle):
         self._unfolded = self._reg_lo + np.mod(u[-1] - self._reg_lo, self._reg_2len)
         self._path_i = 0
 
-    def _scan(self) -> np.ndarray:
-        """Normalised lidar from the ball's current position (writes the ray buffers)."""
-        self._ray_pnt[:2] = self._qpos[:2]
+    def _scan(self, x: float, y: float) -> np.ndarray:
+        """Normalised lidar from ``(x, y)`` (writes the ray buffers)."""
+        pnt = self._ray_pnt
+        pnt[0] = x
+        pnt[1] = y
         mujoco.mj_multiRay(
-            self.model, self.data, self._ray_pnt, self._ray_vec, None, 1, self._agent_body,
+            self.model, self.data, pnt, self._ray_vec, None, 1, self._agent_body,
             self._ray_geom, self._ray_dist, None, self.n_rays, self.lidar_range,
         )  # fmt: skip
         # Hits give distance / range ≥ 0 (possibly > 1: the cutoff culls geoms by their
@@ -592,6 +597,8 @@ class PointObstacleCorridorEnv(gym.Env, EzPickle):
         return np.minimum(np.abs(self._ray_dist), 1.0)
 
     def _contact(self, x: float, y: float) -> bool:
+        if x < self._contact_x_lo or x > self._contact_x_hi:
+            return False  # too far from the zone the obstacle discs stay in
         c2 = self._contact_dist2
         for ox, oy in self._obstacles.tolist():  # noqa: SIM110 (faster than any(genexpr))
             if (ox - x) ** 2 + (oy - y) ** 2 < c2:
@@ -641,7 +648,7 @@ class PointObstacleCorridorEnv(gym.Env, EzPickle):
         mujoco.mj_forward(m, d)
 
         xy = d.qpos[:2].copy()
-        self._lidar = self._scan()
+        self._lidar = self._scan(*xy)
         self._goal_dist = float(np.hypot(*(self._goal - xy)))
         self._in_contact = self._contact(*xy)
         self._goals_reached = 0
@@ -670,7 +677,7 @@ class PointObstacleCorridorEnv(gym.Env, EzPickle):
         mujoco.mj_step(self.model, self.data, self.frame_skip)
 
         x, y = float(self._qpos[0]), float(self._qpos[1])
-        lidar = self._scan()
+        lidar = self._scan(x, y)
         prev, self._lidar = self._lidar, lidar
         gx, gy = self._goal[0], self._goal[1]
         goal_dist = math.hypot(gx - x, gy - y)
@@ -699,7 +706,12 @@ class PointObstacleCorridorEnv(gym.Env, EzPickle):
         self._goal_dist = goal_dist
         n = self.n_rays
         obs = np.empty(self._n_obs, dtype=np.float32)
-        obs[:6] = (x, y, qvel[0], qvel[1], gx - x, gy - y)
+        obs[0] = x  # scalar stores beat converting a 6-tuple
+        obs[1] = y
+        obs[2] = qvel[0]
+        obs[3] = qvel[1]
+        obs[4] = gx - x
+        obs[5] = gy - y
         obs[6 : 6 + n] = lidar
         np.subtract(lidar, prev, out=obs[6 + n :])
 
