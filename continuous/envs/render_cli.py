@@ -31,6 +31,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--video", default=None, help="also write an animated GIF of a random-policy rollout"
     )
     parser.add_argument("--video-steps", type=int, default=200, help="frames in the GIF")
+    parser.add_argument(
+        "--policy", default=None, metavar="MODULE:FUNCTION",
+        help="drive the agent with FUNCTION(obs) -> action imported from MODULE instead of "
+        "the default random goal-biased policy",
+    )  # fmt: skip
 
 
 def _pick_gl_backend() -> str | None:
@@ -43,6 +48,22 @@ def _pick_gl_backend() -> str | None:
             os.environ.setdefault("PYOPENGL_PLATFORM", backend)
             return backend
     return None
+
+
+def _load_policy(spec: str):
+    """Import ``MODULE:FUNCTION`` (a callable ``obs -> action``)."""
+    import importlib
+
+    module, _, name = spec.partition(":")
+    if not module or not name:
+        raise InputError("must look like MODULE:FUNCTION", "--policy", "argument")
+    try:
+        fn = getattr(importlib.import_module(module), name)
+    except (ImportError, AttributeError) as exc:
+        raise InputError(f"cannot import {spec} ({exc})", "--policy", "argument") from None
+    if not callable(fn):
+        raise InputError(f"{spec} is not callable", "--policy", "argument")
+    return fn
 
 
 def run(args: argparse.Namespace) -> int:
@@ -59,6 +80,7 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("must end in .png", "--out", "argument")
     if args.video is not None and Path(args.video).suffix.lower() != ".gif":
         raise InputError("must end in .gif", "--video", "argument")
+    policy = _load_policy(args.policy) if args.policy else None
     _pick_gl_backend()
 
     import numpy as np
@@ -72,7 +94,7 @@ def run(args: argparse.Namespace) -> int:
         height=args.height,
     )  # fmt: skip
     try:
-        env.reset(seed=args.seed)
+        obs, _ = env.reset(seed=args.seed)
         rng = np.random.default_rng(args.seed)
         try:
             frame = env.render()
@@ -84,10 +106,13 @@ def run(args: argparse.Namespace) -> int:
             return 1
         frames = [frame] if args.video else []
         for t in range(max(args.steps, args.video_steps if args.video else 0)):
-            # A random policy biased towards the goal, so the agent visibly travels.
-            g = env.goal - env.agent_xy
-            a = 0.6 * g / max(np.linalg.norm(g), 1e-9) + rng.normal(0, 0.5, 2)
-            env.step(np.clip(a, -1, 1).astype(np.float32))
+            if policy is not None:
+                a = np.asarray(policy(obs), dtype=np.float32).reshape(2)
+            else:  # random, biased towards the goal so that the agent visibly travels
+                g = env.goal - env.agent_xy
+                a = 0.6 * g / max(np.linalg.norm(g), 1e-9) + rng.normal(0, 0.5, 2)
+                a = np.clip(a, -1, 1).astype(np.float32)
+            obs, *_ = env.step(a)
             if t + 1 == args.steps:
                 frame = env.render()
             if args.video and t < args.video_steps:

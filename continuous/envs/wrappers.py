@@ -11,8 +11,9 @@ import numpy as np
 class ScalarizeReward(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Scalar reward ``w · r`` for single-objective libraries (SB3, CleanRL, …).
 
-    ``info["vector_reward"]`` keeps the vector ``r`` (float32, as returned by the env)
-    and ``info["weights"]`` the weights used. With the sign convention of MATH.md §1 a
+    ``info["vector_reward"]`` keeps the vector ``r`` (float32, as returned by the env);
+    the weights are :attr:`weights` (not copied into every ``info``: Gymnasium's vector
+    envs pay per ``info`` key and step). With the sign convention of MATH.md §1 a
     positive weight on the collision dimension penalises collisions:
     ``w = [1, 0, 0, λ]`` gives ``r_goal − λ c``.
 
@@ -43,5 +44,4 @@ class ScalarizeReward(gym.Wrapper, gym.utils.RecordConstructorArgs):
         obs, reward, terminated, truncated, info = self.env.step(action)
         vec = np.asarray(reward)
         info["vector_reward"] = vec
-        info["weights"] = self.weights
         return obs, float(np.dot(vec, self.weights)), terminated, truncated, info

@@ -85,12 +85,17 @@ def test_render_cli_writes_figure_2(gl_backend, tmp_path):
     assert 0.003 < frac["goal_area"] < 0.009, frac
 
 
-def test_render_cli_rejects_bad_input_with_exit_2(tmp_path):
-    res = _run(
-        ["-m", "smorl.cli", "continuous", "render", "--out", str(tmp_path / "f.jpg")],
-        "egl",
-        tmp_path,
-    )
+@pytest.mark.parametrize(
+    ("extra", "line"),
+    [
+        (["--out", "f.jpg"], "smorl: error: argument: --out: must end in .png"),
+        (["--width", "5"], "smorl: error: argument: --width: must be between 16 and 4096"),
+        (["--policy", "nope"], "smorl: error: argument: --policy: must look like MODULE:FUNCTION"),
+        (["--n-obstacles", "-1"], "smorl: error: argument: --n-obstacles: must be >= 0"),
+    ],
+)
+def test_render_cli_rejects_bad_input_with_exit_2(tmp_path, extra, line):
+    res = _run(["-m", "smorl.cli", "continuous", "render", *extra], "egl", tmp_path)
     assert res.returncode == 2
-    assert res.stderr.strip().splitlines() == ["smorl: error: argument: --out: must end in .png"]
-    assert not (tmp_path / "f.jpg").exists()
+    assert res.stderr.strip().splitlines() == [line]
+    assert not list(tmp_path.iterdir())  # nothing written
