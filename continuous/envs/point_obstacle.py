@@ -215,7 +215,8 @@ class PointObstacleCorridorEnv(gym.Env, EzPickle):
     - ``obstacle_step_std`` (0.02): std (m) of the Brownian increment per axis per env
       step; reflected at the region's border.
     - ``obstacle_region`` (``None``): ``(x_min, y_min, x_max, y_max)`` in which the
-      obstacles (whole discs) stay; default the middle half of the corridor, full width.
+      obstacles (whole discs) stay; default the middle half of the corridor (at most up
+      to the end columns), full width.
       Must lie inside the corridor and leave the end (candidate) columns free.
     - ``n_rays`` (32), ``lidar_range`` (3.0 m).
     - ``corridor_length`` (12), ``corridor_width`` (3): free cells; ``maze_size_scaling``
@@ -286,7 +287,9 @@ class PointObstacleCorridorEnv(gym.Env, EzPickle):
         #: The free corridor (inside the walls).
         self.corridor = Region(-half_l, -half_w, half_l, half_w)
         if obstacle_region is None:
-            obstacle_region = (-half_l / 2, -half_w, half_l / 2, half_w)
+            # The middle half of the corridor, but never on the end columns.
+            x_half = min(half_l / 2, half_l - s)
+            obstacle_region = (-x_half, -half_w, x_half, half_w)
         self.obstacle_zone = self._check_region(obstacle_region)
         r = self.obstacle_radius
         z = self.obstacle_zone

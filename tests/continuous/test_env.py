@@ -410,6 +410,18 @@ def test_env_pickles_and_replays():
     np.testing.assert_array_equal(env.step(a)[0], clone.step(a)[0])
 
 
+def test_configurable_corridor_size():
+    env = PointObstacleCorridorEnv(corridor_length=3, corridor_width=2, obstacle_radius=0.2)
+    env.reset(seed=0)
+    left, right = env.candidate_cells
+    # 3 × 2 free cells centred on 0: columns at x = −1, 0, 1, rows at y = ±0.5.
+    np.testing.assert_array_equal(left, [[-1.0, 0.5], [-1.0, -0.5]])
+    np.testing.assert_array_equal(right, [[1.0, 0.5], [1.0, -0.5]])
+    # Middle half would be |x| ≤ 0.75, but the end columns start at |x| = 0.5.
+    assert tuple(env.obstacle_zone) == (-0.5, -1.0, 0.5, 1.0)
+    assert env.model.ngeom == 1 + 1 + 4 + 8  # ground, ball, 4 merged walls, 8 obstacles
+
+
 def test_configurable_rays_change_the_observation_size():
     env = PointObstacleCorridorEnv(n_rays=8, n_obstacles=0)
     obs, _ = env.reset(seed=0)
