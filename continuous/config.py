@@ -10,7 +10,9 @@ Presets
 -------
 ``smoke``
     Tiny networks and budgets (2 k + 2 k + 2 k environment steps): exercises every stage,
-    PID updates, checkpoints and logs in well under 5 minutes on a 2-core CPU.
+    PID updates, checkpoints and logs in well under 5 minutes on a 2-core CPU. One torch
+    thread: on a shared 2-core machine two threads contend catastrophically (measured
+    ~0.6 vs ~9 updates/s under load).
 ``paper``
     The full run of the paper's Figure 3. The paper states neither budgets nor network
     sizes, so we use TD3's standard settings (256×256 MLPs, batch 256, one update per
@@ -68,6 +70,9 @@ class TD3Config:
     """Environment steps of uniformly random actions before the first update."""
     updates_per_step: int = 1
     """Gradient updates per environment step (the update-to-data ratio)."""
+    bf16: bool = False
+    """Run the update's forward passes under bf16 autocast (fp32 weights; ~4× faster matmuls
+    on CPUs with AMX)."""
 
 
 @dataclass(frozen=True)
@@ -186,6 +191,7 @@ PRESETS: dict[str, TrainConfig] = {
         stage3_steps=2_000,
         log_every=500,
         checkpoint_every=2_000,
+        torch_threads=1,
         td3=TD3Config(hidden=(64, 64), batch_size=64, n_relabel=3, buffer_size=20_000,
                       learning_starts=500),
         meta=MetaConfig(hidden=(64, 64), batch_size=64, buffer_size=5_000,

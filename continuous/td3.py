@@ -14,6 +14,10 @@ so the scalar target of pair ``(s, z̃)`` is ``z̃·y = z̃·r + γ(1 − δ) mi
 Relabeling: each of the ``B`` sampled transitions is paired with its own ``z`` and
 ``n_relabel`` more drawn uniformly from the ``z`` stored in the buffer; all
 ``B(1 + n)`` pairs go through each network in one batched forward pass.
+
+``TD3Config.bf16`` runs the forward passes under bf16 autocast (on CPUs with AMX, e.g.
+Sapphire Rapids, the matmuls are ~4× faster); parameters, optimiser state, targets and
+losses stay fp32.
 """
 
 from __future__ import annotations
@@ -134,6 +138,11 @@ def vector_target(state: TD3State, batch: TD3Batch, cfg: TD3Config,
         return batch.rew + boot * twin_min_vector(q2, batch.z)
 
 
+def _autocast(x: torch.Tensor, cfg: TD3Config):
+    """bf16 autocast of the forward passes when ``cfg.bf16`` (weights and losses stay fp32)."""
+    return torch.autocast(device_type=x.device.type, dtype=torch.bfloat16, enabled=cfg.bf16)
+
+
 def td3_update(state: TD3State, batch: TD3Batch, extra_z: torch.Tensor | None, cfg: TD3Config,
                generator: torch.Generator) -> dict[str, float]:
     """One TD3 update on ``batch`` relabelled with ``extra_z``; returns loss statistics.
@@ -141,9 +150,10 @@ def td3_update(state: TD3State, batch: TD3Batch, extra_z: torch.Tensor | None, c
     Mutates the networks/optimisers held by ``state`` (a thin holder) and its counter.
     """
     pairs = relabel(batch, extra_z) if extra_z is not None and extra_z.shape[1] > 0 else batch
-    y = vector_target(state, pairs, cfg, generator)
-    sa = torch.cat([pairs.obs, pairs.z, pairs.act], -1)
-    q = state.critic(sa)  # (2, N, d)
+    with _autocast(pairs.obs, cfg):
+        y = vector_target(state, pairs, cfg, generator).float()
+        sa = torch.cat([pairs.obs, pairs.z, pairs.act], -1)
+        q = state.critic(sa).float()  # (2, N, d)
     critic_loss = (q - y.unsqueeze(0)).pow(2).sum(-1).mean(-1).sum()
     state.critic_opt.zero_grad(set_to_none=True)
     critic_loss.backward()
@@ -151,8 +161,10 @@ def td3_update(state: TD3State, batch: TD3Batch, extra_z: torch.Tensor | None, c
     state.n_updates += 1
     info = {"critic_loss": critic_loss.item()}
     if state.n_updates % cfg.policy_delay == 0:
-        a = policy(state.actor, pairs.obs, pairs.z)
-        q1 = state.critic(torch.cat([pairs.obs, pairs.z, a], -1), member=0, detach_params=True)
+        with _autocast(pairs.obs, cfg):
+            a = policy(state.actor, pairs.obs, pairs.z)
+            q1 = state.critic(torch.cat([pairs.obs, pairs.z, a], -1), member=0,
+                              detach_params=True).float()
         actor_loss = -(q1[0] * pairs.z).sum(-1).mean()
         state.actor_opt.zero_grad(set_to_none=True)
         actor_loss.backward()

@@ -114,3 +114,14 @@ def test_critic_loss_is_vector_mse_summed_over_twins():
     info = td3_update(state, b, None, cfg, torch.Generator().manual_seed(0))
     # y = 0; ‖ψ0‖² = 1, ‖ψ1‖² = 4 → loss = 1 + 4
     assert abs(info["critic_loss"] - 5.0) < 1e-6
+
+
+def test_bf16_autocast_update_close_to_fp32():
+    losses = {}
+    for bf16 in (False, True):
+        state, cfg = _state(TD3Config(hidden=(32, 32), bf16=bf16))
+        g = torch.Generator().manual_seed(0)
+        info = td3_update(state, _batch(64), torch.rand(64, 3, D, generator=g), cfg, g)
+        losses[bf16] = info["critic_loss"]
+        assert all(p.dtype == torch.float32 for p in state.critic.parameters())
+    assert abs(losses[True] - losses[False]) < 0.02 * losses[False]
