@@ -227,11 +227,18 @@ class PointObstacleCorridorEnv(gym.Env, EzPickle):
     - ``render_mode`` (``None`` or ``"rgb_array"``), ``width`` (1120), ``height`` (400).
 
     ## Regions (for "before / after the obstacles" analyses)
-    :attr:`obstacle_region` is the box the obstacle *centres* stay in and
-    :attr:`obstacle_zone` the box their discs stay in (centre box grown by the radius).
-    :meth:`near_obstacles` tells whether points lie in the zone (plus a margin) and
-    :meth:`phase` whether the ball is before, among or after the obstacles on its way to
-    the goal; ``info["phase"]`` holds the latter for each step.
+    :attr:`obstacle_region` (a :class:`Region`, the argument's value) is the box the
+    obstacle discs never leave, :attr:`obstacle_centres` the box their centres stay in
+    (shrunk by the radius), :attr:`corridor` the free corridor. :meth:`near_obstacles`
+    tells whether points lie in ``obstacle_region`` (grown by a margin) and
+    :meth:`phase` whether the ball is before (0), among (1) or after (2) the obstacles
+    on its way to the goal; ``info["phase"]`` holds the latter for each step.
+
+    ## Obstacle motion
+    Centres follow ``p_t = fold(u_t)``, ``u_{t+1} = u_t + σ ξ_t``, ``ξ_t ~ N(0, I₂)``,
+    ``σ = obstacle_step_std``, where ``fold`` reflects into ``obstacle_centres``
+    (a reflected Gaussian random walk; drawn 250 steps at a time). Obstacles may
+    overlap each other (mocap bodies do not collide); they push the ball.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 20}  # noqa: RUF012
@@ -290,11 +297,12 @@ class PointObstacleCorridorEnv(gym.Env, EzPickle):
             # The middle half of the corridor, but never on the end columns.
             x_half = min(half_l / 2, half_l - s)
             obstacle_region = (-x_half, -half_w, x_half, half_w)
-        self.obstacle_zone = self._check_region(obstacle_region)
+        #: Box the obstacle discs never leave.
+        self.obstacle_region = self._check_region(obstacle_region)
         r = self.obstacle_radius
-        z = self.obstacle_zone
-        #: Box in which the obstacle centres stay.
-        self.obstacle_region = Region(z.x_min + r, z.y_min + r, z.x_max - r, z.y_max - r)
+        z = self.obstacle_region
+        #: Box the obstacle centres stay in.
+        self.obstacle_centres = Region(z.x_min + r, z.y_min + r, z.x_max - r, z.y_max - r)
 
         self._build_model()
         self.dt = self.model.opt.timestep * self.frame_skip
@@ -328,9 +336,9 @@ class PointObstacleCorridorEnv(gym.Env, EzPickle):
         self._ray_dist = np.zeros(self.n_rays, dtype=np.float64)
         self._contact_dist2 = (self._agent_radius + r + self._contact_margin) ** 2
         reach = self._agent_radius + self._contact_margin + 1e-9
-        self._contact_x_lo = self.obstacle_zone.x_min - reach
-        self._contact_x_hi = self.obstacle_zone.x_max + reach
-        reg = self.obstacle_region
+        self._contact_x_lo = self.obstacle_region.x_min - reach
+        self._contact_x_hi = self.obstacle_region.x_max + reach
+        reg = self.obstacle_centres
         self._reg_lo = np.array([reg.x_min, reg.y_min])
         self._reg_len = np.array([reg.x_max - reg.x_min, reg.y_max - reg.y_min])
         self._reg_2len = 2 * self._reg_len
@@ -505,34 +513,37 @@ class PointObstacleCorridorEnv(gym.Env, EzPickle):
         return self._obstacles.copy()
 
     def near_obstacles(self, xy: np.ndarray, margin: float = 0.0) -> np.ndarray:
-        """Whether points ``xy`` (``(..., 2)``) lie in :attr:`obstacle_zone` grown by ``margin``."""
-        return self.obstacle_zone.contains(xy, margin)
+        """Whether points ``xy`` (``(..., 2)``) lie in :attr:`obstacle_region` (+ ``margin``)."""
+        return self.obstacle_region.contains(xy, margin)
 
     def phase(self, xy: np.ndarray | None = None, goal: np.ndarray | None = None) -> np.ndarray:
-        """Where ``xy`` is on the way to ``goal``, relative to the obstacle zone.
+        """Where ``xy`` is on the way to ``goal``, relative to ``obstacle_region``.
 
-        ``PHASE_BEFORE`` (0): the zone is still ahead (between ``xy`` and the goal's end);
-        ``PHASE_AMONG`` (1): ``x`` is within the zone's x range; ``PHASE_AFTER`` (2): the
+        ``PHASE_BEFORE`` (0): the region is still ahead (between ``xy`` and the goal's end);
+        ``PHASE_AMONG`` (1): ``x`` is within the region's x range; ``PHASE_AFTER`` (2): the
         zone is behind. Defaults: the ball's position and the current goal. Vectorised
         over leading axes of ``xy`` (and ``goal``).
         """
         xy = self.data.qpos[:2] if xy is None else np.asarray(xy, dtype=float)
         goal = self._goal if goal is None else np.asarray(goal, dtype=float)
         x, gx = xy[..., 0], goal[..., 0]
-        z = self.obstacle_zone
+        z = self.obstacle_region
         ahead = np.where(gx > 0, x < z.x_min, x > z.x_max)
         among = (x >= z.x_min) & (x <= z.x_max)
         return np.where(among, PHASE_AMONG, np.where(ahead, PHASE_BEFORE, PHASE_AFTER))
 
     def set_obstacles(self, xy: np.ndarray) -> None:
-        """Place the obstacles by hand (centres ``(n_obstacles, 2)`` in :attr:`obstacle_region`)."""
+        """Place the obstacles by hand: centres ``(n_obstacles, 2)`` in :attr:`obstacle_centres`.
+
+        The random walk continues from there (``obstacle_step_std = 0`` keeps them put).
+        """
         xy = np.asarray(xy, dtype=float)
         if xy.shape != (self.n_obstacles, 2):
             raise ValueError(
                 f"obstacle_xy: must have shape ({self.n_obstacles}, 2), got {xy.shape}"
             )
-        if not np.all(self.obstacle_region.contains(xy, 1e-9)):
-            raise ValueError(f"obstacle_xy: centres must lie in {tuple(self.obstacle_region)}")
+        if not np.all(self.obstacle_centres.contains(xy, 1e-9)):
+            raise ValueError(f"obstacle_xy: centres must lie in {tuple(self.obstacle_centres)}")
         self._obstacles = xy.copy()
         self._unfolded = xy.copy()
         self._path, self._path_i = self._obstacles[None], 1  # the walk restarts from here
@@ -555,7 +566,7 @@ class PointObstacleCorridorEnv(gym.Env, EzPickle):
         return xy + self.np_random.uniform(-0.25, 0.25, size=2) * self.scale
 
     def _sample_obstacles(self) -> np.ndarray:
-        reg, r = self.obstacle_region, self.obstacle_radius
+        reg, r = self.obstacle_centres, self.obstacle_radius
         lo, hi = np.array([reg.x_min, reg.y_min]), np.array([reg.x_max, reg.y_max])
         pts = np.zeros((self.n_obstacles, 2))
         for i in range(self.n_obstacles):
@@ -601,7 +612,7 @@ class PointObstacleCorridorEnv(gym.Env, EzPickle):
 
     def _contact(self, x: float, y: float) -> bool:
         if x < self._contact_x_lo or x > self._contact_x_hi:
-            return False  # too far from the zone the obstacle discs stay in
+            return False  # too far from obstacle_region
         c2 = self._contact_dist2
         for ox, oy in self._obstacles.tolist():  # noqa: SIM110 (faster than any(genexpr))
             if (ox - x) ** 2 + (oy - y) ** 2 < c2:
@@ -685,7 +696,7 @@ class PointObstacleCorridorEnv(gym.Env, EzPickle):
         gx, gy = self._goal[0], self._goal[1]
         goal_dist = math.hypot(gx - x, gy - y)
         progress = self._goal_dist - goal_dist
-        zone = self.obstacle_zone
+        zone = self.obstacle_region
         if zone.x_min <= x <= zone.x_max:
             phase = PHASE_AMONG
         elif (x < zone.x_min) == (gx > 0):

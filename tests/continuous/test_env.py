@@ -23,7 +23,7 @@ from continuous.envs.wrappers import ScalarizeReward
 from smorl.conventions import CORRIDOR_REWARD_NAMES
 
 # Default geometry (12 × 3 cells of 1 m): free corridor x ∈ [-6, 6], y ∈ [-1.5, 1.5];
-# candidate cells at x = ±5.5, y ∈ {-1, 0, 1}; obstacle zone x ∈ [-3, 3] (middle half).
+# candidate cells at x = ±5.5, y ∈ {-1, 0, 1}; obstacle_region x ∈ [-3, 3] (middle half).
 HALF_L, HALF_W = 6.0, 1.5
 
 # The vector reward is the MO-Gymnasium convention; Gymnasium's passive checker warns.
@@ -289,9 +289,9 @@ def test_goal_flips_ends():
 def test_phase_and_near_obstacles_helpers():
     env = PointObstacleCorridorEnv()
     env.reset(seed=0)
-    z = env.obstacle_zone
+    z = env.obstacle_region
     assert (z.x_min, z.x_max, z.y_min, z.y_max) == (-3.0, 3.0, -1.5, 1.5)
-    r = env.obstacle_region  # centres: zone shrunk by the radius 0.25
+    r = env.obstacle_centres  # centres: region shrunk by the radius 0.25
     assert (r.x_min, r.x_max) == (-2.75, 2.75)
     right, left = np.array([5.5, 0.0]), np.array([-5.5, 0.0])
     xs = np.array([[-4.0, 0.0], [0.0, 0.0], [4.0, 0.0]])
@@ -305,7 +305,7 @@ def test_phase_and_near_obstacles_helpers():
 def test_obstacles_stay_in_region_and_move_by_the_configured_std():
     env = PointObstacleCorridorEnv(obstacle_step_std=0.15)
     env.reset(seed=2)
-    reg = env.obstacle_region
+    reg = env.obstacle_centres
     path = []
     for _ in range(3000):
         env.step(np.zeros(2, dtype=np.float32))
@@ -418,7 +418,7 @@ def test_configurable_corridor_size():
     np.testing.assert_array_equal(left, [[-1.0, 0.5], [-1.0, -0.5]])
     np.testing.assert_array_equal(right, [[1.0, 0.5], [1.0, -0.5]])
     # Middle half would be |x| ≤ 0.75, but the end columns start at |x| = 0.5.
-    assert tuple(env.obstacle_zone) == (-0.5, -1.0, 0.5, 1.0)
+    assert tuple(env.obstacle_region) == (-0.5, -1.0, 0.5, 1.0)
     assert env.model.ngeom == 1 + 1 + 4 + 8  # ground, ball, 4 merged walls, 8 obstacles
 
 
