@@ -521,7 +521,7 @@ class PointObstacleCorridorEnv(gym.Env, EzPickle):
 
         ``PHASE_BEFORE`` (0): the region is still ahead (between ``xy`` and the goal's end);
         ``PHASE_AMONG`` (1): ``x`` is within the region's x range; ``PHASE_AFTER`` (2): the
-        zone is behind. Defaults: the ball's position and the current goal. Vectorised
+        region is behind. Defaults: the ball's position and the current goal. Vectorised
         over leading axes of ``xy`` (and ``goal``).
         """
         xy = self.data.qpos[:2] if xy is None else np.asarray(xy, dtype=float)
