@@ -39,11 +39,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _pick_gl_backend() -> str | None:
-    """Choose a headless OpenGL backend for MuJoCo (before mujoco is imported)."""
+    """Choose a headless OpenGL backend for MuJoCo (before mujoco is imported).
+
+    EGL needs the GLVND dispatcher (``libEGL``) *and* a vendor library (Mesa's
+    ``libEGL_mesa`` or NVIDIA's ``libEGL_nvidia``); otherwise OSMesa if present.
+    """
     if "MUJOCO_GL" in os.environ:
         return os.environ["MUJOCO_GL"]
-    for backend, lib in (("egl", "EGL"), ("osmesa", "OSMesa")):
-        if ctypes.util.find_library(lib):
+    find = ctypes.util.find_library
+    egl = find("EGL") and (find("EGL_mesa") or find("EGL_nvidia"))
+    for backend, ok in (("egl", egl), ("osmesa", find("OSMesa"))):
+        if ok:
             os.environ["MUJOCO_GL"] = backend
             os.environ.setdefault("PYOPENGL_PLATFORM", backend)
             return backend
