@@ -40,6 +40,43 @@ class EnsembleMLP(nn.Module):
         # avoids ParameterList indexing overhead on every forward
         self._layers = list(zip(self.weights, self.biases))
 
+    def forward_split(self, shared: torch.Tensor, pair: torch.Tensor, member: int | None = None,
+                      detach_params: bool = False) -> torch.Tensor:
+        """``forward(cat([repeat(shared, m), pair], -1))`` without repeating ``shared``.
+
+        ``shared`` is ``(B, s)`` (e.g. the states), ``pair`` is ``(B·m, p)`` (e.g. ``z`` and
+        ``a`` of ``m`` relabelled pairs per state, transition-major). The first layer's
+        ``shared`` block is multiplied once per state, not once per pair: with obs 70 and
+        ``m = 4`` that removes ~70 % of the first layer's work. Equal to :meth:`forward` on
+        the concatenation up to float rounding.
+        """
+        (w, b), rest = self._layers[0], self._layers[1:]
+        if member is not None:
+            w, b = w[member : member + 1], b[member : member + 1]
+        if detach_params:
+            w, b = w.detach(), b.detach()
+        n, s = w.shape[0], shared.shape[-1]
+        B, N = shared.shape[0], pair.shape[0]
+        m = N // B
+        hs = torch.matmul(shared, w[:, :s])  # (n, B, h)
+        hp = torch.baddbmm(b, pair.unsqueeze(0).expand(n, -1, -1), w[:, s:])  # (n, N, h)
+        x = (hp.view(n, B, m, -1) + hs.unsqueeze(2)).view(n, N, -1)
+        if not rest:
+            return x
+        return self._tail(torch.relu(x), rest, member, detach_params)
+
+    def _tail(self, x, layers, member, detach_params):
+        last = len(layers) - 1
+        for i, (w, b) in enumerate(layers):
+            if member is not None:
+                w, b = w[member : member + 1], b[member : member + 1]
+            if detach_params:
+                w, b = w.detach(), b.detach()
+            x = torch.baddbmm(b, x, w)
+            if i < last:
+                x = torch.relu(x)
+        return x
+
     def forward(self, x: torch.Tensor, member: int | None = None,
                 detach_params: bool = False) -> torch.Tensor:
         """Evaluate all members (or only ``member``, keeping a leading axis of 1).

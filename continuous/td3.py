@@ -13,7 +13,8 @@ pairs ``(s, z̃, a, r, s', δ)`` (``δ`` = terminated; truncation bootstraps)::
 so the scalar target of pair ``(s, z̃)`` is ``z̃·y = z̃·r + γ(1 − δ) min_i z̃·ψ_i^targ``.
 Relabeling: each of the ``B`` sampled transitions is paired with its own ``z`` and
 ``n_relabel`` more drawn uniformly from the ``z`` stored in the buffer; all
-``B(1 + n)`` pairs go through each network in one batched forward pass.
+``B(1 + n)`` pairs go through each network in one batched forward pass, and the state
+block of each first layer is computed once per transition, not once per pair.
 
 ``TD3Config.bf16`` runs the forward passes under bf16 autocast (on CPUs with AMX, e.g.
 Sapphire Rapids, the matmuls are ~4× faster); parameters, optimiser state, targets and
@@ -93,8 +94,20 @@ def make_td3(obs_dim: int, z_dim: int, act_dim: int, cfg: TD3Config, generator: 
 
 
 def policy(actor: EnsembleMLP, obs: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
-    """``π(s, z) = tanh(MLP([s, z]))``, shape ``(N, A)``."""
-    return torch.tanh(actor(torch.cat([obs, z], -1))[0])
+    """``π(s, z) = tanh(MLP([s, z]))``, shape ``(N, A)``.
+
+    ``obs`` may have ``N/m`` rows (shared by ``m`` consecutive rows of ``z``)."""
+    if obs.shape[0] == z.shape[0]:
+        return torch.tanh(actor(torch.cat([obs, z], -1))[0])
+    return torch.tanh(actor.forward_split(obs, z)[0])
+
+
+def critic_values(critic: EnsembleMLP, obs: torch.Tensor, z: torch.Tensor, act: torch.Tensor,
+                  **kw) -> torch.Tensor:
+    """``ψ_i(s, z, a)``, ``(n, N, d)``; ``obs`` may be shared as in :func:`policy`."""
+    if obs.shape[0] == z.shape[0]:
+        return critic(torch.cat([obs, z, act], -1), **kw)
+    return critic.forward_split(obs, torch.cat([z, act], -1), **kw)
 
 
 def twin_min_vector(q: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
@@ -126,6 +139,14 @@ def relabel(batch: TD3Batch, extra_z: torch.Tensor) -> TD3Batch:
                     rep(batch.terminated))
 
 
+def relabel_shared(batch: TD3Batch, extra_z: torch.Tensor) -> TD3Batch:
+    """Like :func:`relabel`, but ``obs``/``next_obs`` keep their ``B`` rows (not repeated):
+    the networks' first layers then multiply each state once (``EnsembleMLP.forward_split``)."""
+    full = relabel(batch._replace(obs=batch.obs[:, :0], next_obs=batch.next_obs[:, :0]),
+                   extra_z)
+    return full._replace(obs=batch.obs, next_obs=batch.next_obs)
+
+
 def vector_target(state: TD3State, batch: TD3Batch, cfg: TD3Config,
                   generator: torch.Generator) -> torch.Tensor:
     """The vector target ``y`` of every pair, ``(N, d)`` (no gradient)."""
@@ -133,7 +154,7 @@ def vector_target(state: TD3State, batch: TD3Batch, cfg: TD3Config,
         noise = torch.randn(batch.act.shape, generator=generator, device=batch.act.device)
         noise = (noise * cfg.policy_noise).clamp(-cfg.noise_clip, cfg.noise_clip)
         a2 = (policy(state.actor_target, batch.next_obs, batch.z) + noise).clamp(-1.0, 1.0)
-        q2 = state.critic_target(torch.cat([batch.next_obs, batch.z, a2], -1))
+        q2 = critic_values(state.critic_target, batch.next_obs, batch.z, a2)
         boot = cfg.gamma * (1.0 - batch.terminated).unsqueeze(-1)
         return batch.rew + boot * twin_min_vector(q2, batch.z)
 
@@ -149,11 +170,11 @@ def td3_update(state: TD3State, batch: TD3Batch, extra_z: torch.Tensor | None, c
 
     Mutates the networks/optimisers held by ``state`` (a thin holder) and its counter.
     """
-    pairs = relabel(batch, extra_z) if extra_z is not None and extra_z.shape[1] > 0 else batch
+    relabelled = extra_z is not None and extra_z.shape[1] > 0
+    pairs = relabel_shared(batch, extra_z) if relabelled else batch
     with _autocast(pairs.obs, cfg):
         y = vector_target(state, pairs, cfg, generator).float()
-        sa = torch.cat([pairs.obs, pairs.z, pairs.act], -1)
-        q = state.critic(sa).float()  # (2, N, d)
+        q = critic_values(state.critic, pairs.obs, pairs.z, pairs.act).float()  # (2, N, d)
     critic_loss = (q - y.unsqueeze(0)).pow(2).sum(-1).mean(-1).sum()
     state.critic_opt.zero_grad(set_to_none=True)
     critic_loss.backward()
@@ -163,8 +184,8 @@ def td3_update(state: TD3State, batch: TD3Batch, extra_z: torch.Tensor | None, c
     if state.n_updates % cfg.policy_delay == 0:
         with _autocast(pairs.obs, cfg):
             a = policy(state.actor, pairs.obs, pairs.z)
-            q1 = state.critic(torch.cat([pairs.obs, pairs.z, a], -1), member=0,
-                              detach_params=True).float()
+            q1 = critic_values(state.critic, pairs.obs, pairs.z, a, member=0,
+                               detach_params=True).float()
         actor_loss = -(q1[0] * pairs.z).sum(-1).mean()
         state.actor_opt.zero_grad(set_to_none=True)
         actor_loss.backward()

@@ -467,7 +467,12 @@ class Trainer:
         tensors, arrays, meta = ckpt.load_checkpoint(path, map_location=str(self.device))
         self.td3.load_state_dict(tensors["td3"])
         self.meta.load_state_dict(tensors["meta"])
-        self.tgen.set_state(tensors["torch_rng"].cpu())
+        try:
+            self.tgen.set_state(tensors["torch_rng"].cpu())
+        except RuntimeError:  # the run moved between CPU and CUDA: streams cannot carry over
+            warnings.warn("torch RNG state not restorable on this device; reseeded (the "
+                          "resumed run is no longer bit-identical)", stacklevel=2)
+            self.tgen.manual_seed(self.cfg.seed + int(meta["global_step"]))
         self.ll_buf.load_state_dict({k[3:]: v for k, v in arrays.items() if k.startswith("ll/")})
         self.hl_buf.load_state_dict({k[3:]: v for k, v in arrays.items() if k.startswith("hl/")})
         self.rng.bit_generator.state = meta["np_rng"]

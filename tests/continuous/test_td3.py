@@ -125,3 +125,20 @@ def test_bf16_autocast_update_close_to_fp32():
         losses[bf16] = info["critic_loss"]
         assert all(p.dtype == torch.float32 for p in state.critic.parameters())
     assert abs(losses[True] - losses[False]) < 0.02 * losses[False]
+
+
+def test_shared_state_forward_equals_repeated_pairs():
+    from continuous.td3 import critic_values, relabel_shared
+
+    state, cfg = _state()
+    b = _batch(3)
+    extra = torch.rand(3, 2, D, generator=torch.Generator().manual_seed(5))
+    full, shared = relabel(b, extra), relabel_shared(b, extra)
+    assert shared.obs.shape == (3, OBS) and shared.z.shape == (9, D)
+    torch.testing.assert_close(policy(state.actor, shared.obs, shared.z),
+                               policy(state.actor, full.obs, full.z))
+    torch.testing.assert_close(critic_values(state.critic, shared.obs, shared.z, shared.act),
+                               critic_values(state.critic, full.obs, full.z, full.act))
+    y_full = vector_target(state, full, cfg, torch.Generator().manual_seed(3))
+    y_shared = vector_target(state, shared, cfg, torch.Generator().manual_seed(3))
+    torch.testing.assert_close(y_shared, y_full)
