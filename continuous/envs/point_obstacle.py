@@ -710,7 +710,7 @@ class PointObstacleCorridorEnv(gym.Env, EzPickle):
         cost = 1.0 if contact and (self._per_step or not self._in_contact) else 0.0
         self._in_contact = contact
 
-        if reached:  # …unless reached: a new goal at the other end, counted from now on
+        if reached:  # a new goal at the other end: Δg and progress count towards it from now
             self._goals_reached += 1
             self._goal_end = 1 - self._goal_end
             self._goal = self._sample_cell(self._goal_end)
