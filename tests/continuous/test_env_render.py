@@ -28,7 +28,7 @@ print("SHAPE", img.shape, img.dtype)
 
 def _run(args: list[str], backend: str, cwd: Path) -> subprocess.CompletedProcess:
     env = {**os.environ, "MUJOCO_GL": backend, "PYOPENGL_PLATFORM": backend}
-    env["PYTHONPATH"] = os.pathsep.join([str(ROOT), env.get("PYTHONPATH", "")])
+    env["PYTHONPATH"] = os.pathsep.join([str(ROOT), str(cwd), env.get("PYTHONPATH", "")])
     return subprocess.run(
         [sys.executable, *args], cwd=cwd, env=env, capture_output=True, text=True, timeout=120
     )
@@ -83,6 +83,27 @@ def test_render_cli_writes_figure_2(gl_backend, tmp_path):
     assert 0.0008 < frac["red"] < 0.0025, frac
     assert 0.0008 < frac["white"] < 0.0035, frac
     assert 0.003 < frac["goal_area"] < 0.009, frac
+
+
+def test_render_cli_video_and_given_policy(gl_backend, tmp_path):
+    (tmp_path / "my_policy.py").write_text(
+        "import numpy as np\n\ndef right(obs):\n    return np.array([1.0, 0.0])\n"
+    )
+    out, gif = tmp_path / "fig.png", tmp_path / "roll.gif"
+    res = _run(
+        ["-m", "smorl.cli", "continuous", "render", "--out", str(out), "--steps", "3",
+         "--width", "160", "--height", "64", "--video", str(gif), "--video-steps", "6",
+         "--policy", "my_policy:right"],
+        gl_backend,
+        tmp_path,
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    from PIL import Image
+
+    with Image.open(gif) as im:
+        assert im.n_frames == 7  # the reset frame + 6 steps
+        assert im.size == (160, 64)
+    assert Image.open(out).size == (160, 64)
 
 
 @pytest.mark.parametrize(
