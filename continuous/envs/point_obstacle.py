@@ -225,6 +225,9 @@ class PointObstacleCorridorEnv(gym.Env, EzPickle):
     - ``goal_radius`` (0.45, PointMaze's), ``goal_reward`` (100).
     - ``collision_mode`` (``"onset"`` or ``"per_step"``).
     - ``render_mode`` (``None`` or ``"rgb_array"``), ``width`` (1120), ``height`` (400).
+    - ``extra_info`` (``True``): also put ``in_contact``, ``success`` (goal reached this
+      step), ``goals_reached`` (this episode) and ``phase`` in ``info``; ``False`` keeps
+      only the four components and ``cost`` (Gymnasium's vector envs pay per key).
 
     ## Regions (for "before / after the obstacles" analyses)
     :attr:`obstacle_region` (a :class:`Region`, the argument's value) is the box the
@@ -261,12 +264,14 @@ class PointObstacleCorridorEnv(gym.Env, EzPickle):
         render_mode: str | None = None,
         width: int = 1120,
         height: int = 400,
+        extra_info: bool = True,
     ):
         EzPickle.__init__(
             self, n_obstacles, obstacle_radius, obstacle_step_std, obstacle_region, n_rays,
             lidar_range, corridor_length, corridor_width, maze_size_scaling, frame_skip,
-            goal_radius, goal_reward, collision_mode, render_mode, width, height,
+            goal_radius, goal_reward, collision_mode, render_mode, width, height, extra_info,
         )  # fmt: skip
+        self.extra_info = bool(extra_info)
         self.n_obstacles = _check_int("n_obstacles", n_obstacles, 0)
         self.obstacle_radius = _check_float("obstacle_radius", obstacle_radius, positive=True)
         self.obstacle_step_std = _check_float("obstacle_step_std", obstacle_step_std, nonneg=True)
@@ -668,7 +673,7 @@ class PointObstacleCorridorEnv(gym.Env, EzPickle):
         self._goals_reached = 0
         obs = self._obs(self._lidar, self._lidar)
         info = {"phase": int(self.phase(xy)), "in_contact": self._in_contact}
-        return obs, info
+        return obs, (info if self.extra_info else {})
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool, bool, dict]:
         # The hot path: Python scalars where numpy's per-call overhead would dominate.
@@ -730,6 +735,10 @@ class PointObstacleCorridorEnv(gym.Env, EzPickle):
         np.subtract(lidar, prev, out=obs[6 + n :])
 
         reward = np.array([goal_r, progress, energy, -cost], dtype=np.float32)
+        if not self.extra_info:
+            info = {"goal": goal_r, "progress": progress, "energy": energy, "collision": -cost,
+                    "cost": cost}  # fmt: skip
+            return obs, reward, False, False, info
         info = {
             "goal": goal_r,
             "progress": progress,

@@ -422,6 +422,20 @@ def test_configurable_corridor_size():
     assert env.model.ngeom == 1 + 1 + 4 + 8  # ground, ball, 4 merged walls, 8 obstacles
 
 
+def test_minimal_info_keeps_components_and_cost_only():
+    full, lean = PointObstacleCorridorEnv(), PointObstacleCorridorEnv(extra_info=False)
+    full.reset(seed=4)
+    assert lean.reset(seed=4)[1] == {}
+    for _ in range(50):
+        a = _towards_goal(full)
+        o1, r1, *_, i1 = full.step(a)
+        o2, r2, *_, i2 = lean.step(a)
+        assert set(i2) == {*CORRIDOR_REWARD_NAMES, "cost"}
+        assert all(i1[k] == i2[k] for k in i2)
+        np.testing.assert_array_equal(r1, r2)
+        np.testing.assert_array_equal(o1, o2)
+
+
 def test_configurable_rays_change_the_observation_size():
     env = PointObstacleCorridorEnv(n_rays=8, n_obstacles=0)
     obs, _ = env.reset(seed=0)
