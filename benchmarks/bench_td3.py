@@ -30,55 +30,61 @@ from torch import nn
 OBS, D, ACT = 70, 4, 2
 
 
-def bare_td3(rows: int, hidden: tuple[int, ...], updates: int, seed: int = 0) -> float:
-    """Updates/s of a plain TD3 loop with vector twin critics on random tensors."""
-    torch.manual_seed(seed)
+class Bare:
+    """A plain TD3 loop with vector twin critics on random tensors; ``block(k)`` = k updates."""
 
-    def mlp(i, o):
-        layers, last = [], i
-        for h in hidden:
-            layers += [nn.Linear(last, h), nn.ReLU()]
-            last = h
-        return nn.Sequential(*layers, nn.Linear(last, o))
+    def __init__(self, rows: int, hidden: tuple[int, ...], seed: int = 0):
+        torch.manual_seed(seed)
 
-    actor = nn.Sequential(mlp(OBS + D, ACT), nn.Tanh())
-    q1, q2 = mlp(OBS + D + ACT, D), mlp(OBS + D + ACT, D)
-    actor_t, q1_t, q2_t = (copy.deepcopy(m) for m in (actor, q1, q2))
-    a_opt = torch.optim.Adam(actor.parameters(), lr=3e-4)
-    c_opt = torch.optim.Adam([*q1.parameters(), *q2.parameters()], lr=3e-4)
-    s, s2 = torch.randn(rows, OBS), torch.randn(rows, OBS)
-    z, a = torch.rand(rows, D), torch.rand(rows, ACT) * 2 - 1
-    r, done = torch.randn(rows, D), torch.zeros(rows, 1)
+        def mlp(i, o):
+            layers, last = [], i
+            for h in hidden:
+                layers += [nn.Linear(last, h), nn.ReLU()]
+                last = h
+            return nn.Sequential(*layers, nn.Linear(last, o))
 
-    def step(i):
+        self.actor = nn.Sequential(mlp(OBS + D, ACT), nn.Tanh())
+        self.q1, self.q2 = mlp(OBS + D + ACT, D), mlp(OBS + D + ACT, D)
+        self.targets = [copy.deepcopy(m) for m in (self.actor, self.q1, self.q2)]
+        self.a_opt = torch.optim.Adam(self.actor.parameters(), lr=3e-4)
+        self.c_opt = torch.optim.Adam([*self.q1.parameters(), *self.q2.parameters()], lr=3e-4)
+        self.s, self.s2 = torch.randn(rows, OBS), torch.randn(rows, OBS)
+        self.z, self.a = torch.rand(rows, D), torch.rand(rows, ACT) * 2 - 1
+        self.r, self.done = torch.randn(rows, D), torch.zeros(rows, 1)
+        self.rows, self.i = rows, 0
+        self.block(3)
+
+    def _update(self) -> None:
+        s, s2, z, a, r, done = self.s, self.s2, self.z, self.a, self.r, self.done
+        actor_t, q1_t, q2_t = self.targets
         with torch.no_grad():
-            noise = (torch.randn(rows, ACT) * 0.2).clamp(-0.5, 0.5)
+            noise = (torch.randn(self.rows, ACT) * 0.2).clamp(-0.5, 0.5)
             a2 = (actor_t(torch.cat([s2, z], 1)) + noise).clamp(-1, 1)
             x2 = torch.cat([s2, z, a2], 1)
             v1, v2 = q1_t(x2), q2_t(x2)
             pick = ((v1 * z).sum(1, keepdim=True) <= (v2 * z).sum(1, keepdim=True)).float()
             y = r + 0.99 * (1 - done) * (pick * v1 + (1 - pick) * v2)
         x = torch.cat([s, z, a], 1)
-        loss = ((q1(x) - y) ** 2).sum(1).mean() + ((q2(x) - y) ** 2).sum(1).mean()
-        c_opt.zero_grad()
+        loss = ((self.q1(x) - y) ** 2).sum(1).mean() + ((self.q2(x) - y) ** 2).sum(1).mean()
+        self.c_opt.zero_grad()
         loss.backward()
-        c_opt.step()
-        if i % 2 == 0:
-            al = -(q1(torch.cat([s, z, actor(torch.cat([s, z], 1))], 1)) * z).sum(1).mean()
-            a_opt.zero_grad()
+        self.c_opt.step()
+        self.i += 1
+        if self.i % 2 == 0:
+            act = self.actor(torch.cat([s, z], 1))
+            al = -(self.q1(torch.cat([s, z, act], 1)) * z).sum(1).mean()
+            self.a_opt.zero_grad()
             al.backward()
-            a_opt.step()
+            self.a_opt.step()
             with torch.no_grad():
-                for m, mt in ((actor, actor_t), (q1, q1_t), (q2, q2_t)):
+                for m, mt in zip((self.actor, self.q1, self.q2), self.targets):
                     for p, pt in zip(m.parameters(), mt.parameters()):
                         pt.mul_(0.995).add_(p, alpha=0.005)
 
-    for i in range(5):
-        step(i)
-    t = time.perf_counter()
-    for i in range(updates):
-        step(i)
-    return updates / (time.perf_counter() - t)
+    def block(self, k: int) -> int:
+        for _ in range(k):
+            self._update()
+        return k
 
 
 def _env_id() -> str:
@@ -94,74 +100,83 @@ def _env_id() -> str:
         return "continuous.testing:VectorPoint-v0"
 
 
-def ours(env_id: str, batch: int, n_relabel: int, hidden, updates: int, warm: int,
-         bf16: bool = False) -> float:
-    """Env steps/s of the real trainer in Stage 1 (after ``warm`` random steps)."""
-    from continuous.config import PRESETS
-    from continuous.trainer import Trainer
+def _env_kwargs(env_id: str) -> dict:
+    return {"obs_dim": OBS} if env_id.startswith("continuous.testing") else {}
 
-    base = PRESETS["paper"]
-    cfg = replace(base, env_id=env_id, stage1_steps=warm + updates, stage2_steps=0,
-                  stage3_steps=0, log_every=10**9, checkpoint_every=10**9, progress=False,
-                  tensorboard=False,
-                  td3=replace(base.td3, batch_size=batch, n_relabel=n_relabel, hidden=hidden,
-                              learning_starts=warm, buffer_size=warm + updates + 10,
-                              bf16=bf16))
-    if env_id.startswith("continuous.testing"):
+
+class Ours:
+    """The real trainer in Stage 1; ``block(k)`` = decisions until k more env steps
+    (one TD3 update each, after ``warm`` random steps)."""
+
+    def __init__(self, env_id: str, batch: int, n_relabel: int, hidden, warm: int,
+                 bf16: bool = False):
         import gymnasium as gym
 
-        env_fn = lambda: gym.make(env_id, obs_dim=OBS, disable_env_checker=True)  # noqa: E731
-    else:
-        env_fn = None
-    run_dir = tempfile.mkdtemp(prefix="bench_td3_")
-    marks = {}
+        from continuous.config import PRESETS
+        from continuous.trainer import Trainer
 
-    def cb(tr):
-        if tr.global_step >= warm and "t0" not in marks:
-            marks["t0"], marks["s0"] = time.perf_counter(), tr.global_step
-        marks["t1"], marks["s1"] = time.perf_counter(), tr.global_step
+        base = PRESETS["paper"]
+        cfg = replace(base, env_id=env_id, stage1_steps=10**9, stage2_steps=0, stage3_steps=0,
+                      log_every=10**9, checkpoint_every=10**9, progress=False,
+                      tensorboard=False,
+                      td3=replace(base.td3, batch_size=batch, n_relabel=n_relabel, hidden=hidden,
+                                  learning_starts=warm, buffer_size=100_000, bf16=bf16))
+        self.run_dir = tempfile.mkdtemp(prefix="bench_td3_")
+        kw = _env_kwargs(env_id)
+        self.tr = Trainer(cfg, self.run_dir,
+                          env_fn=lambda: gym.make(env_id, disable_env_checker=True, **kw))
+        self.block(warm)
 
-    try:
-        tr = Trainer(cfg, run_dir, env_fn=env_fn)
-        tr.run(callback=cb)
-        tr.close()
-    finally:
-        shutil.rmtree(run_dir, ignore_errors=True)
-    return (marks["s1"] - marks["s0"]) / (marks["t1"] - marks["t0"])
+    def block(self, k: int) -> int:
+        tr = self.tr
+        start = tr.global_step
+        while tr.global_step < start + k:
+            if tr.need_reset:
+                tr._reset_episode()
+            tr._decision(1)
+        return tr.global_step - start
+
+    def close(self) -> None:
+        self.tr.close()
+        shutil.rmtree(self.run_dir, ignore_errors=True)
 
 
-def sb3(env_id: str, rows: int, hidden, updates: int, warm: int) -> float | None:
-    """Env steps/s of SB3 TD3 on the scalarised env (same rows per update), or None."""
-    try:
+class SB3:
+    """SB3 TD3 on the scalarised env, same network and rows per update, 1 update/step."""
+
+    def __init__(self, env_id: str, rows: int, hidden, warm: int):
+        import gymnasium as gym
         from stable_baselines3 import TD3
-        from stable_baselines3.common.callbacks import BaseCallback
+
+        from continuous.envs.wrappers import ScalarizeReward
+
+        env = ScalarizeReward(gym.make(env_id, disable_env_checker=True, **_env_kwargs(env_id)),
+                              [1.0, 1.0, 0.1, 1.0])
+        self.model = TD3("MlpPolicy", env, learning_rate=3e-4, buffer_size=100_000,
+                         learning_starts=warm, batch_size=rows, train_freq=1, gradient_steps=1,
+                         policy_kwargs={"net_arch": list(hidden)}, device="cpu", seed=0,
+                         verbose=0)
+        self.model.learn(total_timesteps=warm)
+
+    def block(self, k: int) -> int:
+        before = self.model.num_timesteps
+        self.model.learn(total_timesteps=k, reset_num_timesteps=False)
+        return self.model.num_timesteps - before
+
+
+def sb3_available() -> bool:
+    try:
+        import stable_baselines3  # noqa: F401
     except ImportError:
-        return None
-    import gymnasium as gym
-
-    from continuous.envs.wrappers import ScalarizeReward
-
-    kw = {"obs_dim": OBS} if env_id.startswith("continuous.testing") else {}
-    env = ScalarizeReward(gym.make(env_id, disable_env_checker=True, **kw), [1.0, 1.0, 0.1, 1.0])
-    marks = {}
-
-    class Timer(BaseCallback):
-        def _on_step(self) -> bool:
-            if self.num_timesteps >= warm and "t0" not in marks:
-                marks["t0"], marks["s0"] = time.perf_counter(), self.num_timesteps
-            marks["t1"], marks["s1"] = time.perf_counter(), self.num_timesteps
-            return True
-
-    model = TD3("MlpPolicy", env, learning_rate=3e-4, buffer_size=warm + updates + 10,
-                learning_starts=warm, batch_size=rows, train_freq=1, gradient_steps=1,
-                policy_kwargs={"net_arch": list(hidden)}, device="cpu", seed=0, verbose=0)
-    model.learn(total_timesteps=warm + updates, callback=Timer())
-    return (marks["s1"] - marks["s0"]) / (marks["t1"] - marks["t0"])
+        return False
+    return True
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--updates", type=int, default=150, help="timed updates per contender")
+    ap.add_argument("--updates", type=int, default=120, help="timed updates per contender")
+    ap.add_argument("--block", type=int, default=20,
+                    help="updates per turn; contenders take turns (fair under varying load)")
     ap.add_argument("--warm", type=int, default=300, help="random steps before updates")
     ap.add_argument("--batch", type=int, default=256, help="transitions per update")
     ap.add_argument("--relabel", type=int, default=3, help="extra z per transition")
@@ -175,32 +190,43 @@ def main(argv=None) -> int:
     hidden = tuple(int(h) for h in args.hidden.split(","))
     rows = args.batch * (1 + args.relabel)
     env_id = _env_id()
+    contenders = {
+        "bare": Bare(rows, hidden),
+        "ours": Ours(env_id, args.batch, args.relabel, hidden, args.warm),
+        "ours_bf16": Ours(env_id, args.batch, args.relabel, hidden, args.warm, bf16=True),
+    }
+    if not args.no_sb3 and sb3_available():
+        contenders["sb3"] = SB3(env_id, rows, hidden, args.warm)
+    done = dict.fromkeys(contenders, 0)
+    spent = dict.fromkeys(contenders, 0.0)
+    while min(done.values()) < args.updates:
+        for name, c in contenders.items():
+            t = time.perf_counter()
+            done[name] += c.block(args.block)
+            spent[name] += time.perf_counter() - t
+    rate = {k: done[k] / spent[k] for k in contenders}
+    for c in contenders.values():
+        if hasattr(c, "close"):
+            c.close()
     res = {"env": env_id, "rows": rows, "batch": args.batch, "n_relabel": args.relabel,
-           "hidden": list(hidden), "threads": args.threads, "updates": args.updates}
-    res["bare_updates_per_s"] = bare_td3(rows, hidden, args.updates)
-    res["ours_steps_per_s"] = ours(env_id, args.batch, args.relabel, hidden, args.updates,
-                                   args.warm)
-    res["ours_bf16_steps_per_s"] = ours(env_id, args.batch, args.relabel, hidden, args.updates,
-                                        args.warm, bf16=True)
-    res["sb3_steps_per_s"] = None if args.no_sb3 else sb3(env_id, rows, hidden, args.updates,
-                                                          args.warm)
-    res["bare_updates_per_s_again"] = bare_td3(rows, hidden, args.updates)
-    bare = 0.5 * (res["bare_updates_per_s"] + res["bare_updates_per_s_again"])
-    res["ours_vs_bare"] = res["ours_steps_per_s"] / bare
-    res["ours_bf16_vs_bare"] = res["ours_bf16_steps_per_s"] / bare
-    sb = res["sb3_steps_per_s"]
-    res["ours_vs_sb3"] = res["ours_steps_per_s"] / sb if sb else None
-    res["ours_bf16_vs_sb3"] = res["ours_bf16_steps_per_s"] / sb if sb else None
-    print(f"env {env_id}; {rows} rows/update ({args.batch} × (1 + {args.relabel})), "
-          f"hidden {hidden}, {args.threads} threads")
-    print(f"  bare TD3 loop       {res['bare_updates_per_s']:8.1f} updates/s "
-          f"(again at the end: {res['bare_updates_per_s_again']:.1f})")
-    print(f"  ours, Stage 1       {res['ours_steps_per_s']:8.1f} steps/s   "
-          f"ratio {res['ours_vs_bare']:.2f}× bare (goal ≥ 0.8)")
-    print(f"  ours, Stage 1, bf16 {res['ours_bf16_steps_per_s']:8.1f} steps/s   "
-          f"ratio {res['ours_bf16_vs_bare']:.2f}× bare (fp32)")
+           "hidden": list(hidden), "threads": args.threads, "updates": args.updates,
+           "rates_per_s": rate,
+           "ours_vs_bare": rate["ours"] / rate["bare"],
+           "ours_bf16_vs_bare": rate["ours_bf16"] / rate["bare"]}
+    sb = rate.get("sb3")
     if sb:
-        print(f"  SB3 TD3 scalarised  {sb:8.1f} steps/s   ours {res['ours_vs_sb3']:.2f}× SB3, "
+        res["ours_vs_sb3"] = rate["ours"] / sb
+        res["ours_bf16_vs_sb3"] = rate["ours_bf16"] / sb
+    print(f"env {env_id}; {rows} rows/update ({args.batch} × (1 + {args.relabel})), "
+          f"hidden {hidden}, {args.threads} thread(s), {args.updates} updates each in turns "
+          f"of {args.block}")
+    print(f"  bare TD3 update loop {rate['bare']:8.1f} updates/s")
+    print(f"  ours, Stage 1        {rate['ours']:8.1f} steps/s   {res['ours_vs_bare']:.2f}× bare "
+          f"(goal ≥ 0.8)")
+    print(f"  ours, Stage 1, bf16  {rate['ours_bf16']:8.1f} steps/s   "
+          f"{res['ours_bf16_vs_bare']:.2f}× bare (fp32)")
+    if sb:
+        print(f"  SB3 TD3, scalarised  {sb:8.1f} steps/s   ours {res['ours_vs_sb3']:.2f}×, "
               f"ours bf16 {res['ours_bf16_vs_sb3']:.2f}× SB3 (goal ≥ 1.5)")
     else:
         print("  SB3 not installed: skipped (pip install 'smorl[sb3]')")
