@@ -17,12 +17,19 @@ import pytest
 ROOT = Path(__file__).resolve().parents[2]
 
 _PROBE = """
-import numpy as np
+import warnings
+import gymnasium as gym
+from gymnasium.utils.env_checker import check_env
+import continuous
 from continuous.envs.point_obstacle import PointObstacleCorridorEnv
 env = PointObstacleCorridorEnv(render_mode="rgb_array", width=280, height=100)
 env.reset(seed=0)
 img = env.render()
 print("SHAPE", img.shape, img.dtype)
+with warnings.catch_warnings(record=True) as caught:
+    warnings.simplefilter("always")
+    check_env(gym.make(continuous.ENV_ID, render_mode="rgb_array", width=64, height=32).unwrapped)
+print("OTHER WARNINGS", sum("must be a float" not in str(w.message) for w in caught))
 """
 
 
@@ -42,6 +49,8 @@ def gl_backend(tmp_path_factory) -> str:
     for backend in ("egl", "osmesa"):
         res = _run(["-c", _PROBE], backend, cwd)
         if res.returncode == 0 and "SHAPE (100, 280, 3) uint8" in res.stdout:
+            # check_env's render check passed too: only the vector-reward warning is left.
+            assert "OTHER WARNINGS 0" in res.stdout, res.stdout
             return backend
         errors.append(f"{backend}: {(res.stderr or res.stdout).strip().splitlines()[-1:]}")
     pytest.skip("no headless OpenGL backend works here (" + "; ".join(errors) + ")")
