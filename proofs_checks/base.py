@@ -19,6 +19,8 @@ from typing import Any, Protocol
 #: project's own conventions/derivations (must pass; a failure is a bug somewhere).
 PAPER = "paper"
 CONVENTION = "convention"
+#: a statement of issue 5 tested as written (neither the paper's nor a convention).
+ISSUE = "issue"
 MEASUREMENT = "measurement"
 
 
@@ -33,7 +35,10 @@ class CheckResult:
         measured: the measured numbers (JSON-able: floats, ints, lists, short strings).
         tolerance: named tolerances the verdict used, e.g. ``{"objective_gap": 1e-7}``.
         passed: the verdict.
-        kind: :data:`PAPER`, :data:`CONVENTION` or :data:`MEASUREMENT`.
+        kind: :data:`PAPER` (the paper's claim, may honestly fail), :data:`CONVENTION`
+            (must pass: a failure is a bug), :data:`ISSUE` (a statement of issue 5 tested
+            as written) or :data:`MEASUREMENT` (numbers; passes when they were computed
+            to tolerance).
         instance_paths: saved ``.npz`` instances (counterexamples, witnesses).
         notes: why it passed or failed, in words.
         seconds: wall time of the check.

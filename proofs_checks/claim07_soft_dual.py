@@ -45,7 +45,7 @@ from proofs_checks._soft import (
     smdp_vector_values,
     soft_smdp,
 )
-from proofs_checks.base import CONVENTION, CheckResult
+from proofs_checks.base import ISSUE, CheckResult
 from smorl.boltzmann import entropy
 from tabular.gridworld import garnet
 from tabular.lp import solve_cmdp
@@ -295,13 +295,13 @@ def check(*, quick: bool = False, seed: int = 0, out_dir: Path | None = None) ->
                    "soft_gap": SOFT_GAP_TOL, "monotone": MONOTONE_TOL,
                    "randomised_nats": RANDOMISED_NATS, "limits": LIMIT_TOL, "q_tie": Q_TIE_TOL},
         passed=bool(passed),
-        kind=CONVENTION,
+        kind=ISSUE,
         notes=(
-            f"g' err {d_err:.1e}, soft gap {soft_gap:.1e}; binding b: H̄ {lo_b['H_mean']:.3f} "
-            f"(distinct-Q {lo_b['H_distinct_mean']:.3f}, {lo_b['randomised_states']} randomised "
-            f"states) at α=1e-7 = max-ent LP-optimal {mb['H_maxent_lp_optimal']:.3f}; at α=1e4 "
-            f"{mb['per_alpha'][-1]['H_mean']:.4f} = max-ent feasible {mb['H_maxent_feasible']:.4f}"
-            f" vs log|Z| {np.log(nz):.4f}"
-            + (f"; fails: {', '.join(failing)}" if failing else "")
+            ("" if passed else "fails as stated: " + "; ".join(failing) + " — ")
+            + f"binding b: H̄(α=1e-7) {lo_b['H_mean']:.3f} = max-ent LP-optimal "
+            f"{mb['H_maxent_lp_optimal']:.3f} ({lo_b['randomised_states']} randomised states), "
+            f"H̄(α=1e4) {mb['per_alpha'][-1]['H_mean']:.4f} = max-ent feasible "
+            f"{mb['H_maxent_feasible']:.4f} < log|Z| {np.log(nz):.4f}; dual: g' err {d_err:.1e}, "
+            f"soft gap {soft_gap:.1e}"
         ),
     )

@@ -10,8 +10,11 @@ its error is reported in its row), 2 on bad input.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import os
 import sys
 import traceback
+from collections.abc import Iterator
 from pathlib import Path
 
 from proofs_checks.base import CheckResult
@@ -76,8 +79,8 @@ def format_table(results: list[CheckResult]) -> str:
     lines = [f"{'claim':>5}  {'kind':<11} {'verdict':<7} {'sec':>6}  summary"]
     for r in results:
         summary = r.notes.replace("\n", " ")
-        if len(summary) > 110:
-            summary = summary[:107] + "..."
+        if len(summary) > 400:
+            summary = summary[:397] + "..."
         lines.append(f"{r.claim:>5}  {r.kind:<11} {r.verdict:<7} {r.seconds:>6.1f}  "
                      f"{r.title}: {summary}")
         for p in r.instance_paths:
@@ -85,6 +88,25 @@ def format_table(results: list[CheckResult]) -> str:
     n_fail = sum(not r.passed for r in results)
     lines.append(f"{len(results) - n_fail}/{len(results)} checks pass")
     return "\n".join(lines)
+
+
+@contextlib.contextmanager
+def _stdout_to_stderr() -> Iterator[None]:
+    """While the checks run, send file descriptor 1 to stderr, so that banners printed by
+    compiled solvers (HiGHS prints one) do not end up in the table on stdout."""
+    sys.stdout.flush()
+    try:
+        saved = os.dup(1)
+    except OSError:  # no real stdout (e.g. captured): nothing to protect
+        yield
+        return
+    try:
+        os.dup2(2, 1)
+        yield
+    finally:
+        sys.stdout.flush()
+        os.dup2(saved, 1)
+        os.close(saved)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -95,13 +117,16 @@ def run(args: argparse.Namespace) -> int:
     if out_dir.exists() and not out_dir.is_dir():
         raise InputError("exists and is not a directory", "--out-dir", str(out_dir))
     results = []
-    for n in claims:
-        print(f"smorl checks: claim {n} ...", file=sys.stderr, flush=True)
-        try:
-            res = run_check(n, quick=args.quick, seed=args.seed, out_dir=out_dir)
-        except Exception as exc:  # a crash is a failed check, reported in its row
-            res = _errored(n, exc)
-        results.append(res)
+    with _stdout_to_stderr():
+        for n in claims:
+            print(f"smorl checks: claim {n} ...", file=sys.stderr, flush=True)
+            try:
+                res = run_check(n, quick=args.quick, seed=args.seed, out_dir=out_dir)
+            except Exception as exc:  # a crash is a failed check, reported in its row
+                res = _errored(n, exc)
+            results.append(res)
+            print(f"smorl checks: claim {n} {res.verdict} ({res.seconds:.1f} s)",
+                  file=sys.stderr, flush=True)
     print(format_table(results))
     if args.json:
         write_json(args.json, {

@@ -93,3 +93,23 @@ def test_claim11_reports_q2_consistently():
     expected = m["H_near"] < m["H_open"] and drops["collision"] > 0 and (
         max(drops, key=drops.get) == "collision")
     assert r.passed == expected
+
+
+def test_hull_hypervolume_2d_hand_case():
+    from proofs_checks.claim09_front_order import hull_hypervolume_2d
+
+    # segment (0,2)–(2,0), ref (−1,−1): the box [−1,2]² (area 9) minus the triangle
+    # (0,2),(2,0),(2,2) above the segment (area 2) = 7
+    assert abs(hull_hypervolume_2d(np.array([[0.0, 2.0], [2.0, 0.0]]), np.array([-1, -1]))
+               - 7.0) < 1e-12
+
+
+def test_claim09_front_order():
+    r = run_check(9, quick=True)
+    assert r.passed, r.notes
+    for row in r.measured["instances"]:
+        hv = row["hv_exact"]
+        assert hv["fixed"] <= hv["switch"] + 1e-9 <= hv["lp"] + 2e-9
+        assert row["min_t_fixed_in_switch"] >= -1e-7 and row["min_t_switch_in_lp"] >= -1e-7
+        # every fixed option is itself a switching meta-policy: fixed HV is a lower bound
+        assert row["hv_gap_switch_minus_fixed"] >= -1e-9
