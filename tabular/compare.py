@@ -7,7 +7,15 @@
 
 The three hypervolumes are measured against **one** reference point,
 :func:`smorl.pareto.default_reference_point` of the union of the three fronts (10% of the
-range below the worst point in each objective), so they are comparable.
+range below the worst point in each objective), so they are comparable. Each is the
+volume of the region dominated by the front's *achievable set*: ``F_LP`` and ``F_switch``
+are polytopes (mixtures of policies are policies), so their hypervolume is that of the
+convex hull of the extreme points (:func:`hull_hypervolume`); ``F_fixed`` is a finite set
+of returns (one ``z`` for the whole episode), so its hypervolume is that of the points
+(:func:`smorl.pareto.hypervolume`). With these definitions
+``HV(F_fixed) ≤ HV(F_switch) ≤ HV(F_LP)`` follows from ``⊑``; the hypervolume of the
+extreme points alone is *not* monotone (a vertex of ``F_switch`` may lie inside a face of
+``F_LP``), and is reported as ``hypervolume_points``.
 
 "Rescued" scalarizations: grid points ``z`` whose fixed policy ``π_z`` violates the
 constraint, yet which the task-optimal feasible switching meta-policy (the LP optimum
@@ -21,6 +29,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial import ConvexHull, QhullError
 
 from smorl.pareto import default_reference_point, hypervolume
 from tabular.model import TabularCMDP
@@ -31,12 +40,50 @@ from tabular.planning import policy_return
 USE_TOL = 1e-9
 
 
+def hull_hypervolume(points: np.ndarray, reference_point: np.ndarray) -> float:
+    """Volume of ``{y ≥ ref : y ≤ q for some q ∈ conv(points)}`` (maximisation).
+
+    That set is the convex hull of the points with every subset of their coordinates
+    replaced by the reference's (each box ``[ref, q]`` is the hull of its corners, and
+    corners are linear in ``q``), so its volume is one Qhull call. Points not strictly
+    above the reference in every objective are dropped (exact when the reference lies
+    below all points, as the default one does).
+    """
+    pts = np.asarray(points, float)
+    ref = np.asarray(reference_point, float)
+    if pts.size == 0:
+        return 0.0
+    pts = pts.reshape(-1, ref.size)
+    pts = pts[np.all(pts > ref, axis=1)]
+    if len(pts) == 0:
+        return 0.0
+    k = ref.size
+    if k == 1:
+        return float(pts[:, 0].max() - ref[0])
+    masks = np.array(np.meshgrid(*([[False, True]] * k), indexing="ij")).reshape(k, -1).T
+    corners = np.where(masks[None, :, :], ref[None, None, :], pts[:, None, :]).reshape(-1, k)
+    corners = np.unique(corners, axis=0)
+    try:
+        return float(ConvexHull(corners).volume)
+    except QhullError:  # lower-dimensional: zero volume
+        return 0.0
+
+
 @dataclass(frozen=True)
 class FrontSummary:
-    """One front: ``points`` ``(n, k)`` (extreme points) and its ``hypervolume``."""
+    """One front: ``points`` ``(n, k)`` (extreme points) and its hypervolumes.
+
+    Attributes:
+        hypervolume: of the achievable set (module docstring).
+        hypervolume_points: of the extreme points alone.
+        hypervolume_hull: of their convex hull (for ``F_fixed``: mixtures of fixed ``z``
+            drawn once per episode).
+    """
 
     points: np.ndarray
     hypervolume: float
+    hypervolume_points: float
+    hypervolume_hull: float
     status: str
 
 
@@ -74,7 +121,9 @@ class Comparison:
         """The INTERFACE.md keys (``lp, fixed, switch, reference_point``) and extras."""
 
         def front(f: FrontSummary) -> dict:
-            return {"points": f.points, "hypervolume": f.hypervolume, "status": f.status}
+            return {"points": f.points, "hypervolume": f.hypervolume,
+                    "hypervolume_points": f.hypervolume_points,
+                    "hypervolume_hull": f.hypervolume_hull, "status": f.status}
 
         return {
             "objectives": self.objectives,
@@ -111,8 +160,13 @@ def compare_fronts(
     sets = [np.asarray(f.points, float).reshape(-1, obj.size) for f in (f_lp, f_fixed, f_switch)]
     nonempty = [s for s in sets if s.size]
     ref = default_reference_point(*nonempty) if nonempty else np.zeros(obj.size)
-    summaries = [FrontSummary(points=s, hypervolume=hypervolume(s, ref) if s.size else 0.0,
-                              status=f.status) for s, f in zip(sets, (f_lp, f_fixed, f_switch))]
+    summaries = []
+    for name, pts, f in zip(("lp", "fixed", "switch"), sets, (f_lp, f_fixed, f_switch)):
+        hv_pts = hypervolume(pts, ref) if pts.size else 0.0
+        hv_hull = hull_hypervolume(pts, ref)
+        summaries.append(FrontSummary(
+            points=pts, hypervolume=hv_pts if name == "fixed" else hv_hull,
+            hypervolume_points=hv_pts, hypervolume_hull=hv_hull, status=f.status))
 
     cost_u = np.array([-policy_return(cmdp, pi)[cmdp.cost_dims] for pi in models.policies])
     fixed_costs = cost_u[models.option_of_z].reshape(models.nz, cmdp.m)
