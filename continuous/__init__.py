@@ -12,4 +12,7 @@ if ENV_ID not in registry:
         id=ENV_ID,
         entry_point="continuous.envs.point_obstacle:PointObstacleCorridorEnv",
         max_episode_steps=1000,
+        # the passive checker warns on every make() that the reward is a vector (by design);
+        # the tests run gymnasium.utils.env_checker.check_env instead
+        disable_env_checker=True,
     )
