@@ -145,7 +145,7 @@ _BANNER_DONE = False
 def _new_highs():
     """A silent ``highspy.Highs``. HiGHS prints its banner to fd 1 on the first construction
     in a process; that would pollute a CLI's stdout, so the first one is built with fd 1
-    pointed at stderr."""
+    pointed at the null device."""
     import os
     import sys
 
@@ -157,12 +157,14 @@ def _new_highs():
     else:
         sys.stdout.flush()
         saved = os.dup(1)
+        null = os.open(os.devnull, os.O_WRONLY)
         try:
-            os.dup2(2, 1)
+            os.dup2(null, 1)
             h = highspy.Highs()
         finally:
             os.dup2(saved, 1)
             os.close(saved)
+            os.close(null)
         _BANNER_DONE = True
     h.setOptionValue("output_flag", False)
     return h
@@ -438,3 +440,40 @@ def _solve_cvxpy(cmdp, w, constrained) -> CMDPSolution:
         v = -v  # pick the sign that closes the primal–dual gap
     sol = _solution(cmdp, w, x.value, v, lam, t0, "cvxpy")
     return sol
+
+
+class WeightedLP:
+    """Many solves of one CMDP's occupancy LP with different weights ``w``.
+
+    One model build and one HiGHS session: each :meth:`solve` changes only the objective,
+    so HiGHS restarts from the previous optimal basis (the front oracle of
+    :mod:`tabular.fronts`). Constrained unless ``unconstrained`` (or ``m = 0``).
+    """
+
+    def __init__(self, cmdp: TabularCMDP, unconstrained: bool = False):
+        self.cmdp = cmdp
+        self.constrained = cmdp.m > 0 and not unconstrained
+        self.lp = build_occupancy_lp(cmdp)
+        self._R = cmdp.R.reshape(cmdp.S * cmdp.A, cmdp.d)
+        self._hs: _Highs | None = None
+        self.n_calls = 0
+
+    def solve(self, w) -> CMDPSolution:
+        """:func:`solve_cmdp` for weights ``w`` (``(d,)``), warm-started."""
+        t0 = time.perf_counter()
+        cmdp = self.cmdp
+        w = _weights(cmdp, w)
+        self.n_calls += 1
+        r = self._R @ w
+        if self._hs is None:
+            upper = cmdp.thresholds if self.constrained else np.full(cmdp.m, np.inf)
+            self._hs = _Highs(self.lp, -r, upper)
+        else:
+            self._hs.set_cost(-r)
+        status, x, y = self._hs.run_robust()
+        if status != "optimal":
+            self._hs = None  # a fresh session next time
+            return _solve_highs(cmdp, w, self.constrained, self.lp)
+        S, m = cmdp.S, cmdp.m
+        lam = np.maximum(-y[S:], 0.0) if self.constrained else np.zeros(m)
+        return _solution(cmdp, w, x, -y[:S], lam, t0, "highs-ds")
