@@ -16,7 +16,10 @@ exact meta-policy ``ω_λ*`` comes from :func:`tabular.meta.solve_meta`.
   and largest for ``k = collision``.
 
 Verdict: ``H(near) < H(open)`` **and** the collision marginal has the largest positive
-drop. A second temperature (``5×``) is reported without a verdict.
+drop. Reported without a verdict: a second temperature (``5×``), and the paper's proposed
+mechanism (§3.1: the penalty ``λ ψ_c`` spreads ``J_λ`` across ``z`` in critical states):
+the cost spread ``λ·std_z ψ_c(s, z)/α`` near vs open and its Spearman correlation with
+the entropy over visited states.
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+from scipy.stats import spearmanr
 
 from proofs_checks.base import PAPER, CheckResult
 from smorl.boltzmann import entropy
@@ -80,6 +84,12 @@ def _measure(cmdp: TabularCMDP, Z: np.ndarray, alpha: float) -> dict:
             hk, groups["open"])
         drops[name] = out[f"H_{name}_open"] - out[f"H_{name}_near"]
     out["marginal_drop_open_minus_near"] = drops
+    # the paper's mechanism (§3.1): entropy is low where λ·ψ_c differs much across z
+    spread = float(sol.lam[0]) * np.std(-sol.psi[:, :, int(cmdp.cost_dims[0])], axis=1) / alpha
+    out["cost_spread_near"], out["cost_spread_open"] = wmean(spread, groups["near"]), wmean(
+        spread, groups["open"])
+    out["spearman_entropy_vs_cost_spread"] = float(
+        spearmanr(sol.entropy[vis], spread[vis]).statistic)
     return out
 
 
@@ -115,6 +125,9 @@ def check(*, quick: bool = False, seed: int = 0, out_dir: Path | None = None) ->
         notes=(
             f"α={alpha:g}: H near {main['H_near']:.3f} vs open {main['H_open']:.3f}; marginal "
             f"drops open−near " + ", ".join(f"{k} {v:+.3f}" for k, v in drops.items())
+            + f"; cost spread near {main['cost_spread_near']:.2f} vs open "
+            f"{main['cost_spread_open']:.2f}, Spearman(H, spread) "
+            f"{main['spearman_entropy_vs_cost_spread']:+.2f}"
             + ("" if x5 is None else f"; α={5 * alpha:g}: H near {x5['H_near']:.3f} vs open "
                f"{x5['H_open']:.3f}, collision drop "
                f"{x5['marginal_drop_open_minus_near'][coll]:+.3f}")

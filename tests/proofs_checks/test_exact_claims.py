@@ -93,6 +93,9 @@ def test_claim11_reports_q2_consistently():
     expected = m["H_near"] < m["H_open"] and drops["collision"] > 0 and (
         max(drops, key=drops.get) == "collision")
     assert r.passed == expected
+    # next to obstacles the options' costs differ more (the states are constraint-critical)
+    assert m["cost_spread_near"] > m["cost_spread_open"] > 0
+    assert -1 <= m["spearman_entropy_vs_cost_spread"] <= 1
 
 
 def test_hull_hypervolume_2d_hand_case():
