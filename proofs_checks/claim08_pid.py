@@ -13,6 +13,9 @@ Three parts:
    policy iteration step, exact soft ``Q^π``); the cost fed to the controller is the
    exact ``C(π)``. Starting from the unconstrained soft optimum (cost above ``b``, as in
    the paper's Stage 3), the integral-only multiplier must converge to ``λ*``.
+   The same on the exact soft **meta-policy** (option SMDP of :mod:`tabular.options`,
+   best response ``ω_λ`` from :func:`tabular.meta.soft_solve` each update): the integral
+   multiplier must converge to ``λ*`` of :func:`tabular.meta.solve_meta`.
 3. *Stooke's claim.* With ``K_P > 0`` the cost overshoot is smaller. Overshoot =
    ``max_t (C_t − b)_+`` over the updates after the cost first reaches ``b`` (the
    re-violation of an oscillating loop); the total violation ``Σ_t (C_t − b)_+`` is
@@ -31,11 +34,15 @@ from proofs_checks.base import PAPER, CheckResult
 from smorl.boltzmann import boltzmann
 from smorl.pid import PIDConfig, PIDLagrangian
 from tabular.gridworld import garnet, set_binding_thresholds
+from tabular.meta import meta_costs, min_cost, soft_solve, solve_meta
+from tabular.options import option_models
 
 #: PID(K_P=K_D=0) vs projected gradient ascent, max abs difference.
 PGA_TOL = 1e-12
 #: |λ_T − λ*| / max(1, λ*) after the run.
 CONVERGENCE_TOL = 1e-6
+#: PID λ vs solve_meta's λ* (its root finder stops at |C − b| ≤ 1e-8).
+META_TOL = 1e-6
 #: bisection stops at this width.
 BISECT_TOL = 1e-12
 #: learner temperature, relative to rewards in [0, 1].
@@ -56,9 +63,39 @@ def _pga_part(rng: np.random.Generator) -> float:
     return err
 
 
+def _meta_part(rng: np.random.Generator, quick: bool) -> dict:
+    """PID (integral only) against the library's soft meta-policy λ*."""
+    cmdp = garnet(10 if quick else 15, 3, d=3, n_costs=1, gamma=0.9, rng=rng)
+    Z, K, alpha = rng.random((6, 3)), 3, 0.1
+    models = option_models(cmdp, Z, K)
+    # threshold halfway between the least switching cost and the cost of ω at λ = 0
+    c0 = float(meta_costs(cmdp, models, soft_solve(cmdp, models, alpha, 0.0).omega_u)[0][0])
+    c_min = float(min_cost(cmdp, models)[0])
+    cmdp = cmdp.with_thresholds([c_min + 0.5 * (c0 - c_min)])
+    models = option_models(cmdp, Z, K)
+    ref = solve_meta(cmdp, Z, K, alpha, models=models)
+    b = float(cmdp.thresholds[0])
+
+    def cost(lam: float) -> float:
+        sol = soft_solve(cmdp, models, alpha, np.array([lam]), tol=1e-12)
+        return float(meta_costs(cmdp, models, sol.omega_u)[0][0])
+
+    lam_star = float(ref.lam[0])
+    h = 1e-4 * max(1.0, lam_star)
+    slope = abs(cost(lam_star + h) - cost(max(0.0, lam_star - h))) / (
+        lam_star + h - max(0.0, lam_star - h))
+    pid = PIDLagrangian(PIDConfig(k_i=0.5 / slope), b)
+    lam = 0.0
+    for _ in range(60 if quick else 100):
+        lam = pid.update(cost(lam))
+    return {"status": ref.status, "lambda_star_solve_meta": lam_star, "lambda_pid": lam,
+            "rel_err": abs(lam - lam_star) / max(1.0, lam_star), "slope": slope}
+
+
 def check(*, quick: bool = False, seed: int = 0, out_dir: Path | None = None) -> CheckResult:
     rng = np.random.default_rng(seed)
     err_pga = _pga_part(rng)
+    meta = _meta_part(np.random.default_rng([seed, 8]), quick)
 
     cmdp = set_binding_thresholds(garnet(12 if quick else 20, 4, d=3, n_costs=1, gamma=0.9,
                                          rng=rng), 0.5)
@@ -117,7 +154,8 @@ def check(*, quick: bool = False, seed: int = 0, out_dir: Path | None = None) ->
             "first_feasible_update": first,
             "lambda_max": float(ls.max()),
         }
-    converged = max(r["lambda_rel_err"] for r in runs.values()) <= CONVERGENCE_TOL
+    converged = (max(r["lambda_rel_err"] for r in runs.values()) <= CONVERGENCE_TOL
+                 and meta["rel_err"] <= META_TOL and meta["lambda_star_solve_meta"] > 0)
     stooke = runs["kp0.5"]["overshoot"] < runs["kp0"]["overshoot"]
     sub = {"pga_equivalence": err_pga <= PGA_TOL, "converges_to_lambda_star": converged,
            "kp_reduces_overshoot": stooke}
@@ -131,11 +169,15 @@ def check(*, quick: bool = False, seed: int = 0, out_dir: Path | None = None) ->
             f"costs; K_I=η/s with s=|dC/dλ|={slope:.4g}; K_P in {{0, 0.5/s, 1/s}}."
         ),
         measured={"sub_verdicts": sub, "pga_max_abs_diff": err_pga, "lambda_star": lam_star,
-                  "slope_dC_dlambda": slope, "threshold": b, "cost_at_lambda0": c0, **runs},
-        tolerance={"pga": PGA_TOL, "lambda_rel": CONVERGENCE_TOL, "bisection": BISECT_TOL},
+                  "slope_dC_dlambda": slope, "threshold": b, "cost_at_lambda0": c0,
+                  "meta_policy": meta, **runs},
+        tolerance={"pga": PGA_TOL, "lambda_rel": CONVERGENCE_TOL, "bisection": BISECT_TOL,
+                   "meta_lambda_rel": META_TOL},
         passed=bool(passed),
         kind=PAPER,
         notes=(
+            f"λ_PID/λ* − 1: flat {runs['kp0']['lambda_rel_err']:.1e}, meta-policy "
+            f"{meta['rel_err']:.1e}; "
             f"overshoot {runs['kp0']['overshoot']:.3g} (K_P=0) vs "
             f"{runs['kp0.5']['overshoot']:.3g} (K_P=0.5/s), {runs['kp1']['overshoot']:.3g} "
             f"(K_P=1/s); total violation {runs['kp0']['total_violation']:.3g} vs "

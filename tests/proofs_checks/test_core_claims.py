@@ -59,6 +59,8 @@ def test_claim08_pid():
     assert m["lambda_star"] > 0
     for k in ("kp0", "kp0.5", "kp1"):
         assert abs(m[k]["lambda_final"] - m["lambda_star"]) < 1e-6 * max(1, m["lambda_star"])
+    assert m["meta_policy"]["status"] == "optimal"
+    assert m["meta_policy"]["rel_err"] < 1e-6  # PID λ → solve_meta's λ* on the meta-policy
     assert m["kp0"]["overshoot"] > 0  # integral-only control oscillates past b
     assert m["kp0.5"]["overshoot"] < m["kp0"]["overshoot"]
 
