@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -95,7 +95,6 @@ class Check:
     title: str
     fn: CheckFn
     kind: str = CONVENTION
-    needs: tuple[str, ...] = field(default_factory=tuple)
 
     def run(
         self, *, quick: bool = False, seed: int = 0, out_dir: Path | None = None
