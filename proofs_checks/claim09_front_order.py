@@ -16,10 +16,11 @@ the grid ``Z = {0, ½, 1}^3``, the three fronts come from
   objectives the exact hypervolume of a polytope front is the staircase of its extreme
   points plus the triangles under the edges between consecutive ones. ``F_fixed`` is a
   finite set (its staircase). Ordering ``HV_fixed ≤ HV_switch ≤ HV_LP`` is checked on
-  these exact values at the reference point of ``compare_fronts``; the hypervolume of
-  the extreme points alone (what ``compare_fronts`` reports) is listed too — it is *not*
-  monotone under ``⊑`` (many switch vertices along one LP edge add area), and the
-  number of instances where it inverts the order is reported.
+  these exact values at the reference point of ``compare_fronts``, and they are compared
+  with ``compare_fronts``' own ``hypervolume`` (a Qhull computation in any dimension).
+  The hypervolume of the extreme points alone (``hypervolume_points``) is listed too — it
+  is *not* monotone under ``⊑`` (many switch vertices along one LP edge add area), and
+  the number of instances where it inverts the order is reported.
 """
 
 from __future__ import annotations
@@ -41,6 +42,8 @@ from tabular.planning import canonical_option
 DOMINANCE_TOL = 1e-7
 #: |max_front w·p − LP(w)| relative.
 SUPPORT_TOL = 1e-7
+#: compare_fronts' hypervolume vs the exact 2-D value, relative to max(1, HV_LP).
+LIB_HV_TOL = 1e-9
 #: HV ordering may be violated by this (relative to HV_LP) from rounding.
 HV_TOL = 1e-9
 
@@ -101,7 +104,7 @@ def check(*, quick: bool = False, seed: int = 0, out_dir: Path | None = None) ->
     rng = np.random.default_rng([seed, 9])
     Z = product_grid(3, 3)
     rows = []
-    worst_dom = worst_sup = 0.0
+    worst_dom = worst_sup = worst_lib = 0.0
     hv_ok = True
     vertex_inversions = 0
     for cmdp, K in _instances(seed, quick):
@@ -133,7 +136,12 @@ def check(*, quick: bool = False, seed: int = 0, out_dir: Path | None = None) ->
               "lp": hull_hypervolume_2d(comp.lp.points, ref)}
         tol = HV_TOL * max(1.0, hv["lp"])
         ordered = hv["fixed"] <= hv["switch"] + tol and hv["switch"] <= hv["lp"] + tol
-        inverted = comp.switch.hypervolume > comp.lp.hypervolume + tol
+        pts_hv = {n: float(getattr(f, "hypervolume_points", f.hypervolume))
+                  for n, f in (("fixed", comp.fixed), ("switch", comp.switch), ("lp", comp.lp))}
+        lib_hv = {n: float(f.hypervolume)
+                  for n, f in (("fixed", comp.fixed), ("switch", comp.switch), ("lp", comp.lp))}
+        worst_lib = max(worst_lib, max(abs(lib_hv[n] - hv[n]) / max(1.0, hv["lp"]) for n in hv))
+        inverted = pts_hv["switch"] > pts_hv["lp"] + tol
         hv_ok &= ordered
         vertex_inversions += int(inverted)
         worst_dom = max(worst_dom, max(0.0, -dom_fixed), max(0.0, -dom_switch))
@@ -146,12 +154,12 @@ def check(*, quick: bool = False, seed: int = 0, out_dir: Path | None = None) ->
             "support_rel_err": sup, "reference_point": ref,
             "hv_exact": hv, "hv_gap_switch_minus_fixed": hv["switch"] - hv["fixed"],
             "hv_gap_lp_minus_switch": hv["lp"] - hv["switch"],
-            "hv_extreme_points": {"fixed": comp.fixed.hypervolume,
-                                  "switch": comp.switch.hypervolume, "lp": comp.lp.hypervolume},
+            "hv_compare_fronts": lib_hv, "hv_extreme_points_only": pts_hv,
             "rescued_z": len(comp.rescued)})
     sub = {"F_fixed ⊑ F_switch ⊑ F_LP (exact LPs)": worst_dom <= DOMINANCE_TOL,
            "fronts exact at random weights": worst_sup <= SUPPORT_TOL,
-           "exact HV ordered": bool(hv_ok)}
+           "exact HV ordered": bool(hv_ok),
+           "compare_fronts HV = exact HV": worst_lib <= LIB_HV_TOL}
     passed = all(sub.values())
     gaps = [(r["hv_gap_switch_minus_fixed"], r["hv_gap_lp_minus_switch"]) for r in rows]
     return CheckResult(
@@ -164,14 +172,16 @@ def check(*, quick: bool = False, seed: int = 0, out_dir: Path | None = None) ->
             "polytope hypervolumes at compare_fronts' reference point."
         ),
         measured={"sub_verdicts": sub, "max_dominance_violation": worst_dom,
-                  "max_support_rel_err": worst_sup,
+                  "max_support_rel_err": worst_sup, "max_rel_diff_hv_vs_compare": worst_lib,
                   "extreme_point_hv_inversions": vertex_inversions, "instances": rows},
-        tolerance={"dominance": DOMINANCE_TOL, "support": SUPPORT_TOL, "hv": HV_TOL},
+        tolerance={"dominance": DOMINANCE_TOL, "support": SUPPORT_TOL, "hv": HV_TOL,
+                   "hv_vs_compare": LIB_HV_TOL},
         passed=bool(passed),
         kind=CONVENTION,
         notes=(
             "HV gaps (switch−fixed, LP−switch): "
             + ", ".join(f"({a:.3g}, {c:.3g})" for a, c in gaps)
-            + f"; extreme-point HV has switch > LP in {vertex_inversions}/{len(rows)}"
+            + f"; compare_fronts HV vs exact {worst_lib:.1e}; HV of extreme points alone has "
+            f"switch > LP in {vertex_inversions}/{len(rows)}"
         ),
     )
