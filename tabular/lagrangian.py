@@ -1,0 +1,185 @@
+"""Exact one-constraint CMDP solver for large ``S``: the Lagrangian dual over ``λ``.
+
+For a deterministic policy ``π`` let ``T(π) = w·V(π)`` and ``C(π)`` its cost. The dual is
+
+    g(λ) = max_π T(π) − λ (C(π) − b) = max_π ℓ_π(λ),      λ ≥ 0,
+
+the upper envelope of finitely many lines ``ℓ_π`` (slope ``b − C(π)``); the maximiser at a
+given ``λ`` is found by policy iteration on the scalar reward ``w·r − λ c`` (Howard, exact
+sparse LU evaluations, warm-started from the previous policy). ``g`` is convex and
+piecewise linear and ``min_{λ≥0} g = `` the CMDP optimum (LP duality, MATH.md §2).
+
+Exact search (Eisner–Severance): keep ``π_lo`` with ``C > b`` (negative slope) and
+``π_hi`` with ``C ≤ b`` (slope ≥ 0). Their lines cross at
+
+    λ' = (T_lo − T_hi) / (C_lo − C_hi)    (≥ the λ at which π_lo was optimal, so ≥ 0).
+
+Solve the Lagrangian MDP at ``λ'``. If ``g(λ') = ℓ_lo(λ') (= ℓ_hi(λ'))`` up to
+``DUAL_TOL``, then both policies are optimal at ``λ'`` and the slopes ``b − C_lo < 0 ≤
+b − C_hi`` bracket 0, so ``0 ∈ ∂g(λ')``: ``λ* = λ'``. Otherwise the new policy ``π'`` lies
+strictly above both lines at ``λ'`` and replaces ``π_lo`` or ``π_hi`` by the sign of its
+slope (if ``C(π') = b`` it is optimal by itself). Each step adds a new line of the
+envelope, so the search ends after finitely many steps with ``λ*`` exact — no bisection
+tolerance. Start: ``π_lo`` optimal at ``λ = 0`` (if feasible it is the answer, ``λ* = 0``)
+and ``π_hi`` the cost-minimising policy (if ``C_min > b``: infeasible).
+
+**Ties at λ\\*.** Several policies may be optimal at ``λ*``, with costs on both sides of
+``b``; policy iteration returns one of them, which one is arbitrary, so no single
+deterministic policy can be trusted. The stopping rule only needs *some* optimal pair
+with ``C_lo > b ≥ C_hi``: any mixture of Lagrangian-optimal occupancies is
+Lagrangian-optimal (the Lagrangian is linear in ``x``), and the mixture
+
+    x = θ x_lo + (1 − θ) x_hi,    θ = (b − C_hi) / (C_lo − C_hi)
+
+has ``C(x) = b``, so complementary slackness holds and ``x`` is CMDP-optimal. The policy
+is read from the occupancy (``π = x / Σ_a x``), which realises exactly ``x``.
+
+Certificate: ``v`` (the Lagrangian values at ``λ*``) satisfies the Bellman optimality
+equation up to policy iteration's improvement threshold, so ``(v, λ*)`` is dual feasible
+and the reported gap ``μ·v + λ* b − w·V`` is the exactness check.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from tabular.model import TabularCMDP
+from tabular.planning import PI_IMPROVE_TOL, policy_from_occupancy
+
+#: Stop when ``g(λ') − ℓ(λ') ≤ DUAL_TOL · max(1, |g(λ')|)``.
+DUAL_TOL = 1e-11
+#: A policy is feasible if ``C ≤ b + FEAS_TOL · max(1, b)``.
+FEAS_TOL = 1e-10
+#: Cap on Eisner–Severance steps (each a warm-started policy iteration).
+MAX_STEPS = 200
+
+
+class _Evaluated:
+    """A deterministic policy with its LU, values ``v`` (scalar), ``T``, ``C`` and occupancy."""
+
+    def __init__(self, cmdp: TabularCMDP, acts: np.ndarray, v: np.ndarray, lu, w, k):
+        self.acts = acts
+        self.v = v
+        S = cmdp.S
+        d = lu.solve(np.asarray(cmdp.mu, float), trans="T")  # (I − γP_π)ᵀ d = μ
+        d = np.maximum(d, 0.0)
+        self.state_occ = d
+        Rp = cmdp.R[np.arange(S), acts]  # (S, d)
+        self.V = d @ Rp
+        self.task = float(w @ self.V)
+        self.cost = float(-self.V[k]) if k is not None else 0.0
+
+
+def _policy_iteration(cmdp: TabularCMDP, r: np.ndarray, acts: np.ndarray):
+    """Howard PI for scalar reward ``r`` (S, A) from ``acts``: (acts, v, lu)."""
+    S, A = cmdp.S, cmdp.A
+    idx = np.arange(S)
+    eye = sp.identity(S, format="csc")
+    acts = acts.copy()
+    for _ in range(10_000):
+        M = sp.csc_matrix(eye - cmdp.gamma * cmdp.P[idx * A + acts])
+        lu = spla.splu(M)
+        v = lu.solve(r[idx, acts])
+        q = r + cmdp.gamma * (cmdp.P @ v).reshape(S, A)
+        best = np.argmax(q, axis=1)
+        cur = q[idx, acts]
+        switch = q[idx, best] - cur > PI_IMPROVE_TOL * np.maximum(1.0, np.abs(cur))
+        if not np.any(switch):
+            return acts, v, lu
+        acts = np.where(switch, best, acts)
+    raise RuntimeError("policy iteration did not converge")
+
+
+def solve_lagrangian(cmdp: TabularCMDP, w=None, unconstrained: bool = False):
+    """Solve the CMDP (one constraint) exactly by the Lagrangian dual (module docstring).
+
+    Returns a :class:`tabular.lp.CMDPSolution` with ``method="lagrangian-pi"``; its
+    ``message`` reports the steps and the primal–dual gap.
+    """
+    from tabular.lp import CMDPSolution, _weights
+
+    t0 = time.perf_counter()
+    w = _weights(cmdp, w)
+    S, A, m = cmdp.S, cmdp.A, cmdp.m
+    constrained = m > 0 and not unconstrained
+    if constrained and m != 1:
+        raise ValueError("the Lagrangian method handles one constraint; use method='highs-ds'")
+    rw = cmdp.R @ w
+    k = int(cmdp.cost_dims[0]) if constrained else None
+    b = float(cmdp.thresholds[0]) if constrained else 0.0
+
+    def solve_at(lam: float, init: np.ndarray) -> tuple[_Evaluated, float]:
+        r = rw + lam * cmdp.R[:, :, k] if lam else rw
+        acts, v, lu = _policy_iteration(cmdp, r, init)
+        pol = _Evaluated(cmdp, acts, v, lu, w, k)
+        return pol, float(cmdp.mu @ v)
+
+    def result(occ, V, v, lam, steps, status="optimal", min_cost=None) -> CMDPSolution:
+        costs = -V[cmdp.cost_dims]
+        obj = float(w @ V)
+        gap = float(cmdp.mu @ v + lam * b - obj) if status == "optimal" else float("nan")
+        msg = f"{status}: {steps} policy iterations; primal-dual gap {gap:.3g}"
+        return CMDPSolution(
+            status=status,
+            message=msg,
+            objective=obj if status == "optimal" else float("nan"),
+            values=V,
+            costs=costs,
+            multipliers=np.full(m, lam if status == "optimal" else np.nan) if m else np.zeros(0),
+            policy=policy_from_occupancy(occ),
+            occupancy=occ,
+            state_duals=v,
+            min_cost=min_cost,
+            method="lagrangian-pi",
+            solve_time=time.perf_counter() - t0,
+        )
+
+    def occupancy(p: _Evaluated) -> np.ndarray:
+        x = np.zeros((S, A))
+        x[np.arange(S), p.acts] = p.state_occ
+        return x
+
+    p0, _ = solve_at(0.0, np.argmax(rw, axis=1))
+    if not constrained:
+        return result(occupancy(p0), p0.V, p0.v, 0.0, 1)
+    tol_b = FEAS_TOL * max(1.0, b)
+    if p0.cost <= b + tol_b:
+        return result(occupancy(p0), p0.V, p0.v, 0.0, 1)
+    # the cost-minimising policy (maximise −c = R[:, :, k])
+    acts_c, _, lu_c = _policy_iteration(cmdp, cmdp.R[:, :, k], p0.acts)
+    pc = _Evaluated(cmdp, acts_c, None, lu_c, w, k)
+    if pc.cost > b + tol_b:
+        return result(
+            occupancy(pc),
+            pc.V,
+            np.full(S, np.nan),
+            float("nan"),
+            2,
+            status="infeasible",
+            min_cost=np.array([pc.cost]),
+        )
+    lo, hi = p0, pc
+    steps = 2
+    for _ in range(MAX_STEPS):
+        lam = max(0.0, (lo.task - hi.task) / (lo.cost - hi.cost))
+        # warm start from the bracketing policy optimal at the nearer multiplier
+        p, g = solve_at(lam, lo.acts if hi is pc else hi.acts)
+        steps += 1
+        g += lam * b
+        ell = lo.task - lam * (lo.cost - b)
+        if g - ell <= DUAL_TOL * max(1.0, abs(g)):
+            theta = (b - hi.cost) / (lo.cost - hi.cost)
+            occ = theta * occupancy(lo) + (1 - theta) * occupancy(hi)
+            V = theta * lo.V + (1 - theta) * hi.V
+            return result(occ, V, p.v, lam, steps)
+        if p.cost > b + tol_b:
+            lo = p
+        elif p.cost >= b - tol_b:  # Lagrangian-optimal with C = b: optimal by itself
+            return result(occupancy(p), p.V, p.v, lam, steps)
+        else:
+            hi = p
+    raise RuntimeError(f"Lagrangian search did not finish in {MAX_STEPS} steps")
