@@ -16,7 +16,8 @@ exact meta-policy ``ω_λ*`` comes from :func:`tabular.meta.solve_meta`.
   and largest for ``k = collision``.
 
 Verdict: ``H(near) < H(open)`` **and** the collision marginal has the largest positive
-drop. Reported without a verdict: a second temperature (``5×``), and the paper's proposed
+drop. Reported without a verdict: a second temperature (``5×``), fully reactive options
+(``K = 1``), and the paper's proposed
 mechanism (§3.1: the penalty ``λ ψ_c`` spreads ``J_λ`` across ``z`` in critical states):
 the cost spread ``λ·std_z ψ_c(s, z)/α`` near vs open and its Spearman correlation with
 the entropy over visited states.
@@ -57,9 +58,9 @@ def _obstacle_masks(cmdp: TabularCMDP) -> tuple[np.ndarray, np.ndarray]:
     return near, ~close
 
 
-def _measure(cmdp: TabularCMDP, Z: np.ndarray, alpha: float) -> dict:
-    models = option_models(cmdp, Z, K_PAPER)
-    sol = solve_meta(cmdp, Z, K_PAPER, alpha, models=models)
+def _measure(cmdp: TabularCMDP, Z: np.ndarray, alpha: float, K: int = K_PAPER) -> dict:
+    models = option_models(cmdp, Z, K)
+    sol = solve_meta(cmdp, Z, K, alpha, models=models)
     occ = sol.decision_occupancy(cmdp, models)
     near, open_ = _obstacle_masks(cmdp)
     vis = occ > VISITED_TOL * occ.max()
@@ -107,6 +108,7 @@ def check(*, quick: bool = False, seed: int = 0, out_dir: Path | None = None) ->
         "drop largest along collision": bool(along)}, **main}
     if not quick:
         measured["alpha_x5"] = {"alpha": 5 * alpha, **_measure(cmdp, Z, 5 * alpha)}
+        measured["K1"] = {"alpha": alpha, "K": 1, **_measure(cmdp, Z, alpha, K=1)}
     passed = lower and along
     x5 = measured.get("alpha_x5")
     return CheckResult(
@@ -130,6 +132,9 @@ def check(*, quick: bool = False, seed: int = 0, out_dir: Path | None = None) ->
             f"{main['spearman_entropy_vs_cost_spread']:+.2f}"
             + ("" if x5 is None else f"; α={5 * alpha:g}: H near {x5['H_near']:.3f} vs open "
                f"{x5['H_open']:.3f}, collision drop "
-               f"{x5['marginal_drop_open_minus_near'][coll]:+.3f}")
+               f"{x5['marginal_drop_open_minus_near'][coll]:+.3f}; K=1: H near "
+               f"{measured['K1']['H_near']:.3f} vs open {measured['K1']['H_open']:.3f}, drops "
+               + ", ".join(f"{k} {v:+.3f}"
+                           for k, v in measured["K1"]["marginal_drop_open_minus_near"].items()))
         ),
     )
