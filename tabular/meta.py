@@ -54,6 +54,11 @@ ANDERSON_M = 10
 RESET_FACTOR = 2.0
 #: λ* is accepted when |C(ω_λ) − b| ≤ this (one constraint).
 LAMBDA_COST_TOL = 1e-8
+#: Bellman tolerance of the bracket-expansion solves of the λ search (their costs only
+#: need the right sign); the root-finding steps and the answer use ``TOL``.
+LOOSE_TOL = 1e-6
+#: A loose bracket point whose |C − b| is below this (relative) is re-solved exactly.
+LOOSE_MARGIN = 1e-3
 #: Largest λ tried before declaring that no finite λ reaches b.
 LAMBDA_MAX = 1e9
 
@@ -461,10 +466,11 @@ def solve_meta(
     b = cmdp.thresholds
     state: dict = {"v": None, "omega": None, "cv": None, "n": 0}
 
-    def solve_at(lv: np.ndarray):
+    def solve_at(lv: np.ndarray, loose: bool = False):
         state["n"] += 1
         if backup == "soft":
-            sol = soft_solve(cmdp, models, alpha, lv, v0=state["v"], tol=tol)
+            sol = soft_solve(cmdp, models, alpha, lv, v0=state["v"],
+                             tol=max(tol, LOOSE_TOL) if loose else tol)
             state["v"] = sol.v
         else:
             sol = paper_solve(cmdp, models, alpha, lv, omega0=state["omega"], warn=False)
@@ -498,8 +504,13 @@ def solve_meta(
     if m == 1:
         lo, hi = 0.0, 1.0
         cache: dict[float, tuple] = {0.0: (sol0, C0)}
+        loose: set[float] = set()  # bracket points solved to LOOSE_TOL only
         while True:
-            s_hi, C_hi = solve_at(np.array([hi]))
+            s_hi, C_hi = solve_at(np.array([hi]), loose=True)
+            if abs(C_hi[0] - b[0]) < LOOSE_MARGIN * max(1.0, b[0]):
+                s_hi, C_hi = solve_at(np.array([hi]))  # too close to call: solve exactly
+            else:
+                loose.add(hi)
             cache[hi] = (s_hi, C_hi)
             if C_hi[0] <= b[0]:
                 break
@@ -514,7 +525,8 @@ def solve_meta(
             return float(cache[x][1][0] - b[0])
 
         root = _bracketed_root(f, lo, f(lo), hi, f(hi), LAMBDA_COST_TOL)
-        f(root)
+        if root in loose or root not in cache:
+            cache[root] = solve_at(np.array([root]))
         sol, C = cache[root]
         return finish(np.array([root]), sol, "optimal",
                       f"λ* by bracketed root finding: C − b = {C[0] - b[0]:.3g}", mc)

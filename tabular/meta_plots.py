@@ -97,8 +97,7 @@ def plot_meta_policy(cmdp: TabularCMDP, sol, path: str | os.PathLike,
     fig = plt.figure(figsize=(fig_w, 2 * map_h + 3.0))
     gs = GridSpec(3, 4, figure=fig, height_ratios=[map_h, map_h, 2.6], hspace=0.42,
                   wspace=0.3)
-    cmap = plt.get_cmap("viridis").copy()
-    cmap.set_bad("#202020")
+    cmap = plt.get_cmap("viridis").with_extremes(bad="#202020")
     im = None
     for row, g in enumerate((1, 0)):
         ax = fig.add_subplot(gs[row, :])
@@ -209,19 +208,75 @@ def plot_alpha_sweep(cmdp: TabularCMDP, Z: np.ndarray, K: int, path: str | os.Pa
     return sweep
 
 
-def plot_compare(cmdp: TabularCMDP, res, path: str | os.PathLike) -> None:
-    """Plot (c): the three fronts of a :class:`tabular.compare.Comparison` in 2-D projections."""
-    from tabular.plots import plot_fronts
+def _upper_hull_2d(pts: np.ndarray) -> np.ndarray:
+    """The non-dominated (upper-right) part of the convex hull of 2-D points, by x."""
+    p = pts[np.lexsort((-pts[:, 1], -pts[:, 0]))]
+    hull: list[np.ndarray] = []
+    for q in p:  # monotone chain from right to left, keeping right turns
+        if hull and q[1] <= hull[-1][1]:
+            continue
+        while len(hull) >= 2:
+            a, b = hull[-2], hull[-1]
+            if (b[0] - a[0]) * (q[1] - a[1]) - (b[1] - a[1]) * (q[0] - a[0]) >= 0:
+                hull.pop()
+            else:
+                break
+        hull.append(q)
+    return np.array(hull[::-1])
 
-    names = [cmdp.reward_names[i] for i in res.objectives]
-    plot_fronts(
-        {"lp": res.lp.points, "switch": res.switch.points, "fixed": res.fixed.points},
-        names, path,
-        title=(f"F_LP ⊒ F_switch(Z, K={res.K}) ⊒ F_fixed(Z): hypervolume "
-               f"{res.lp.hypervolume:.4g} / {res.switch.hypervolume:.4g} / "
-               f"{res.fixed.hypervolume:.4g} (shared reference point)"),
-        reference_point=res.reference_point,
-    )
+
+FRONT_STYLE = {"lp": ("F_LP (all policies)", "o", "#1f77b4"),
+               "switch": ("F_switch (switch z every K steps)", "s", "#2ca02c"),
+               "fixed": ("F_fixed (one z per episode)", "^", "#d62728")}
+
+
+def plot_compare(cmdp: TabularCMDP, results, path: str | os.PathLike,
+                 units: str = "discounted return") -> None:
+    """Plot (c): the three fronts, one panel per comparison (e.g. per K) and per pair of
+    objectives; ``results`` is a :class:`tabular.compare.Comparison` or a list of them.
+
+    Markers are the extreme points; lines the non-dominated edge of their convex hull
+    (``F_fixed``: the staircase of its points, which cannot be mixed within an episode).
+    """
+    results = results if isinstance(results, list | tuple) else [results]
+    panels = []
+    for res in results:
+        k = len(res.objectives)
+        pairs = [(i, j) for i in range(k) for j in range(i + 1, k)] or [(0, 0)]
+        panels += [(res, i, j) for i, j in pairs]
+    fig, axes = plt.subplots(1, len(panels), figsize=(5.2 * len(panels), 4.4), squeeze=False)
+    for ax, (res, i, j) in zip(axes[0], panels):
+        oi, oj = res.objectives[i], res.objectives[j]
+        for name in ("lp", "switch", "fixed"):
+            f = getattr(res, name)
+            pts = np.asarray(f.points, float)
+            if not pts.size:
+                continue
+            label, marker, colour = FRONT_STYLE[name]
+            xy = pts[:, [i, j]]
+            ax.scatter(xy[:, 0], xy[:, 1], marker=marker, color=colour, s=30, edgecolor="k",
+                       linewidth=0.4, zorder=3, alpha=0.9,
+                       label=f"{label}: HV {f.hypervolume:.4g}")
+            if name == "fixed":
+                st = xy[np.argsort(-xy[:, 0])]
+                ys = np.maximum.accumulate(st[:, 1])
+                ax.step(st[:, 0], ys, where="post", color=colour, lw=1, alpha=0.7)
+            elif len(xy) > 1:
+                h = _upper_hull_2d(xy)
+                ax.plot(h[:, 0], h[:, 1], color=colour, lw=1.2, alpha=0.8)
+        ax.scatter(*res.reference_point[[i, j]], marker="x", color="grey",
+                   label="HV reference point", zorder=2)
+        ax.set_xlabel(f"{cmdp.reward_names[oi]} ({units})")
+        ax.set_ylabel(f"{cmdp.reward_names[oj]} ({units})")
+        ax.set_title(f"K = {res.K}: {len(res.rescued)} z infeasible as fixed but used "
+                     f"when switching", fontsize=9.5)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7.5, loc="lower left")
+    b = ", ".join(f"{v:g}" for v in cmdp.thresholds)
+    fig.suptitle(f"Feasible fronts (cost ≤ b = {b}) over {len(results[0].fixed_costs)} "
+                 f"scalarizations; HV against one shared reference point", fontsize=11)
+    fig.tight_layout()
+    _save(fig, path)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -236,16 +291,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--zgrid", type=int, default=3)
     p.add_argument("--K", type=int, default=5)
     p.add_argument("--alpha", type=float, default=0.2)
+    p.add_argument("--objectives", default="0,2", help="front objectives for plot (c)")
     a = p.parse_args(argv)
     cmdp = corridor()
     Z = product_grid(a.zgrid, cmdp.d)
     sol = solve_meta(cmdp, Z, a.K, a.alpha)
     plot_meta_policy(cmdp, sol, os.path.join(a.out, "meta_policy.png"))
     plot_alpha_sweep(cmdp, Z, a.K, os.path.join(a.out, "meta_alpha_sweep.png"))
-    try:
-        res = compare_fronts(cmdp, Z, a.K)
-    except ImportError:
-        return 0
+    obj = np.array([int(x) for x in a.objectives.split(",")])
+    res = [compare_fronts(cmdp, Z, K, objectives=obj) for K in (1, a.K)]
     plot_compare(cmdp, res, os.path.join(a.out, "meta_fronts.png"))
     return 0
 
