@@ -62,7 +62,7 @@ class EnsembleMLP(nn.Module):
         hp = torch.baddbmm(b, pair.unsqueeze(0).expand(n, -1, -1), w[:, s:])  # (n, N, h)
         x = (hp.view(n, B, m, -1) + hs.unsqueeze(2)).view(n, N, -1)
         if not rest:
-            return x
+            return x.float()
         return self._tail(torch.relu(x), rest, member, detach_params)
 
     def _tail(self, x, layers, member, detach_params):
@@ -72,9 +72,7 @@ class EnsembleMLP(nn.Module):
                 w, b = w[member : member + 1], b[member : member + 1]
             if detach_params:
                 w, b = w.detach(), b.detach()
-            x = torch.baddbmm(b, x, w)
-            if i < last:
-                x = torch.relu(x)
+            x = _layer(x, w, b, final=i == last)
         return x
 
     def forward(self, x: torch.Tensor, member: int | None = None,
@@ -92,10 +90,19 @@ class EnsembleMLP(nn.Module):
                 w, b = w.detach(), b.detach()
             if x.dim() == 2:
                 x = x.unsqueeze(0).expand(w.shape[0], -1, -1)
-            x = torch.baddbmm(b, x, w)
-            if i < last:
-                x = torch.relu(x)
+            x = _layer(x, w, b, final=i == last)
         return x
+
+
+def _layer(x: torch.Tensor, w: torch.Tensor, b: torch.Tensor, final: bool) -> torch.Tensor:
+    """One layer; under autocast the output layer still runs in fp32 (a bf16 output would
+    quantise values of a few hundred to steps of 2)."""
+    if not final:
+        return torch.relu(torch.baddbmm(b, x, w))
+    if not torch.is_autocast_enabled(x.device.type):
+        return torch.baddbmm(b, x, w)
+    with torch.autocast(device_type=x.device.type, enabled=False):
+        return torch.baddbmm(b, x.float(), w)
 
 
 def polyak(target: nn.Module, online: nn.Module, tau: float) -> None:

@@ -17,8 +17,8 @@ Relabeling: each of the ``B`` sampled transitions is paired with its own ``z`` a
 block of each first layer is computed once per transition, not once per pair.
 
 ``TD3Config.bf16`` runs the forward passes under bf16 autocast (on CPUs with AMX, e.g.
-Sapphire Rapids, the matmuls are ~4× faster); parameters, optimiser state, targets and
-losses stay fp32.
+Sapphire Rapids, the matmuls are ~4× faster); the output layers, parameters, optimiser
+state, targets and losses stay fp32.
 """
 
 from __future__ import annotations
