@@ -32,11 +32,12 @@ def solve_exact(M: list[list[Fraction]], rhs: list[list[Fraction]]) -> list[list
             if r != c and A[r][c] != 0:
                 f = A[r][c]
                 A[r] = [a - f * b for a, b in zip(A[r], A[c])]
-    return [row[n:n + k] for row in A]
+    return [row[n : n + k] for row in A]
 
 
-def exact_return(P: np.ndarray, R: np.ndarray, mu: np.ndarray, gamma: float, pi: np.ndarray,
-                 dims: list[int]) -> list[Fraction]:
+def exact_return(
+    P: np.ndarray, R: np.ndarray, mu: np.ndarray, gamma: float, pi: np.ndarray, dims: list[int]
+) -> list[Fraction]:
     """Exact ``μ·V^π`` for the reward dimensions ``dims``.
 
     ``P`` ``(S, A, S)``, ``R`` ``(S, A, d)``, ``μ`` ``(S,)``, ``π`` ``(S, A)`` (all floats,
@@ -56,8 +57,8 @@ def exact_return(P: np.ndarray, R: np.ndarray, mu: np.ndarray, gamma: float, pi:
             for t in np.nonzero(P[s, a])[0]:
                 row[int(t)] -= g * pif[s][a] * _frac(P[s, a, t])
         M.append(row)
-        rhs.append([sum((pif[s][a] * _frac(R[s, a, k]) for a in range(A)), Fraction(0))
-                    for k in dims])
+        rhs.append(
+            [sum((pif[s][a] * _frac(R[s, a, k]) for a in range(A)), Fraction(0)) for k in dims]
+        )
     V = solve_exact(M, rhs)
-    return [sum((_frac(mu[s]) * V[s][j] for s in range(S)), Fraction(0))
-            for j in range(len(dims))]
+    return [sum((_frac(mu[s]) * V[s][j] for s in range(S)), Fraction(0)) for j in range(len(dims))]

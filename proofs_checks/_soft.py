@@ -19,8 +19,14 @@ import numpy as np
 from smorl.boltzmann import boltzmann, entropy, soft_value
 
 
-def soft_vi(r: np.ndarray, P: np.ndarray, gamma: float, alpha: float, tol: float = 1e-12,
-            v0: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+def soft_vi(
+    r: np.ndarray,
+    P: np.ndarray,
+    gamma: float,
+    alpha: float,
+    tol: float = 1e-12,
+    v0: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
     """Soft value iteration. ``r`` ``(S, A)``, ``P`` ``(S, A, S)`` → ``(Q, π)``."""
     S = r.shape[0]
     v = np.zeros(S) if v0 is None else v0.copy()
@@ -43,8 +49,9 @@ def eval_dense(R: np.ndarray, P: np.ndarray, gamma: float, pi: np.ndarray) -> np
     return np.linalg.solve(np.eye(S) - gamma * Ppi, Rpi)
 
 
-def soft_q_of_policy(r: np.ndarray, P: np.ndarray, gamma: float, alpha: float,
-                     pi: np.ndarray) -> np.ndarray:
+def soft_q_of_policy(
+    r: np.ndarray, P: np.ndarray, gamma: float, alpha: float, pi: np.ndarray
+) -> np.ndarray:
     """Soft ``Q^π`` (entropy bonus at every decision) of a stochastic policy."""
     S = r.shape[0]
     Ppi = np.einsum("sa,sat->st", pi, P)
@@ -53,8 +60,9 @@ def soft_q_of_policy(r: np.ndarray, P: np.ndarray, gamma: float, alpha: float,
     return r + gamma * P @ v
 
 
-def option_models(cmdp_R: np.ndarray, cmdp_P: np.ndarray, gamma: float,
-                  options: np.ndarray, K: int) -> tuple[np.ndarray, np.ndarray]:
+def option_models(
+    cmdp_R: np.ndarray, cmdp_P: np.ndarray, gamma: float, options: np.ndarray, K: int
+) -> tuple[np.ndarray, np.ndarray]:
     """``R^K_z`` ``(nz, S, d)`` and ``P^K_z`` ``(nz, S, S)`` of option policies ``(nz, S, A)``.
 
     ``R^K_z = Σ_{k<K} γ^k P_z^k R_z`` (discounted inner sum, MATH.md §5), ``P^K_z = P_z^K``.
@@ -80,8 +88,14 @@ def smdp_arrays(RK: np.ndarray, PK: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     return np.transpose(RK, (1, 0, 2)), np.transpose(PK, (1, 0, 2))
 
 
-def soft_smdp(u: np.ndarray, PK: np.ndarray, gK: float, alpha: float, tol: float = 1e-12,
-              v0: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def soft_smdp(
+    u: np.ndarray,
+    PK: np.ndarray,
+    gK: float,
+    alpha: float,
+    tol: float = 1e-12,
+    v0: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Soft option-SMDP fixed point (MATH.md §6, soft).
 
     ``u`` ``(nz, S)``, ``P^K`` ``(nz, S, S)`` → ``(Q (nz, S), V (S,), ω (S, nz))``.
@@ -99,8 +113,7 @@ def soft_smdp(u: np.ndarray, PK: np.ndarray, gK: float, alpha: float, tol: float
     return q, soft_value(q, alpha, axis=0), boltzmann(q, alpha, axis=0).T
 
 
-def smdp_vector_values(RK: np.ndarray, PK: np.ndarray, gK: float,
-                       omega: np.ndarray) -> np.ndarray:
+def smdp_vector_values(RK: np.ndarray, PK: np.ndarray, gK: float, omega: np.ndarray) -> np.ndarray:
     """``ψ`` ``(nz, S, d)`` of the meta-policy ``ω`` ``(S, nz)``: ``ψ = R^K + γ^K P^K Ω ψ``.
 
     Solved through the state values: ``V = (I − γ^K P_ω)^{-1} R_ω``, ``ψ = R^K + γ^K P^K V``.
@@ -112,18 +125,25 @@ def smdp_vector_values(RK: np.ndarray, PK: np.ndarray, gK: float,
     return RK + gK * np.einsum("zst,td->zsd", PK, V)
 
 
-def decision_occupancy(mu: np.ndarray, PK: np.ndarray, gK: float,
-                       omega: np.ndarray) -> np.ndarray:
+def decision_occupancy(mu: np.ndarray, PK: np.ndarray, gK: float, omega: np.ndarray) -> np.ndarray:
     """Discounted decision-state occupancy ``d = (I − γ^K P_ω^T)^{-1} μ`` (sums to 1/(1−γ^K))."""
     S = mu.shape[0]
     P_om = np.einsum("sz,zst->st", omega, PK)
     return np.linalg.solve(np.eye(S) - gK * P_om.T, mu)
 
 
-def paper_fixed_point(RK: np.ndarray, PK: np.ndarray, gK: float, w: np.ndarray, alpha: float,
-                      log_mult: np.ndarray | None = None, omega0: np.ndarray | None = None,
-                      damping: float = 0.5, tol: float = 1e-10,
-                      max_iter: int = 20_000) -> tuple[np.ndarray, np.ndarray, float, int]:
+def paper_fixed_point(
+    RK: np.ndarray,
+    PK: np.ndarray,
+    gK: float,
+    w: np.ndarray,
+    alpha: float,
+    log_mult: np.ndarray | None = None,
+    omega0: np.ndarray | None = None,
+    damping: float = 0.5,
+    tol: float = 1e-10,
+    max_iter: int = 20_000,
+) -> tuple[np.ndarray, np.ndarray, float, int]:
     """The paper's fixed point ``ω = softmax(J^ω/α)``, ``J^ω = w·ψ^ω`` (MATH.md §6 "paper").
 
     Damped iteration ``ω ← (1 − η) ω + η softmax(J^ω/α)`` with ``J^ω`` evaluated exactly
@@ -153,8 +173,9 @@ def paper_fixed_point(RK: np.ndarray, PK: np.ndarray, gK: float, w: np.ndarray, 
     return omega, J, res, n
 
 
-def meta_return(RK: np.ndarray, PK: np.ndarray, gK: float, mu: np.ndarray,
-                omega: np.ndarray) -> np.ndarray:
+def meta_return(
+    RK: np.ndarray, PK: np.ndarray, gK: float, mu: np.ndarray, omega: np.ndarray
+) -> np.ndarray:
     """``μ·V^ω`` ``(d,)`` of a meta-policy over option classes ``ω`` ``(U, S)``."""
     S = mu.shape[0]
     P_om = np.einsum("us,ust->st", omega, PK)

@@ -16,10 +16,18 @@ import glob
 import os
 from collections.abc import Iterator
 
-_SET = ("scipy_openblas_set_num_threads64_", "scipy_openblas_set_num_threads",
-        "openblas_set_num_threads64_", "openblas_set_num_threads")
-_GET = ("scipy_openblas_get_num_threads64_", "scipy_openblas_get_num_threads",
-        "openblas_get_num_threads64_", "openblas_get_num_threads")
+_SET = (
+    "scipy_openblas_set_num_threads64_",
+    "scipy_openblas_set_num_threads",
+    "openblas_set_num_threads64_",
+    "openblas_set_num_threads",
+)
+_GET = (
+    "scipy_openblas_get_num_threads64_",
+    "scipy_openblas_get_num_threads",
+    "openblas_get_num_threads64_",
+    "openblas_get_num_threads",
+)
 
 
 def _libraries() -> list[tuple[ctypes.CDLL, str, str]]:
@@ -28,8 +36,7 @@ def _libraries() -> list[tuple[ctypes.CDLL, str, str]]:
 
     out = []
     for pkg in (numpy, scipy):
-        libs = os.path.join(os.path.dirname(os.path.dirname(pkg.__file__)),
-                            f"{pkg.__name__}.libs")
+        libs = os.path.join(os.path.dirname(os.path.dirname(pkg.__file__)), f"{pkg.__name__}.libs")
         for path in glob.glob(os.path.join(libs, "*openblas*.so*")):
             try:
                 lib = ctypes.CDLL(path)

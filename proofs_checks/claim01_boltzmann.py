@@ -67,8 +67,10 @@ def check(*, quick: bool = False, seed: int = 0, out_dir: Path | None = None) ->
             worst_beat = max(worst_beat, beat)
             worst_tv = max(worst_tv, tv)
             rows.append({"n": n, "alpha": float(a), "F_boltzmann": f_b, "F_cvxpy": v_c, "tv": tv})
-    passed = worst_gap <= OBJECTIVE_GAP_TOL and worst_closed <= CLOSED_FORM_TOL and (
-        worst_beat <= BEAT_TOL
+    passed = (
+        worst_gap <= OBJECTIVE_GAP_TOL
+        and worst_closed <= CLOSED_FORM_TOL
+        and (worst_beat <= BEAT_TOL)
     )
     return CheckResult(
         claim=1,
@@ -93,7 +95,9 @@ def check(*, quick: bool = False, seed: int = 0, out_dir: Path | None = None) ->
         },
         passed=bool(passed),
         kind=CONVENTION,
-        notes=(f"max rel gap to cvxpy {worst_gap:.1e}, cvxpy excess {worst_beat:.1e}, "
-               f"max TV {worst_tv:.1e}")
+        notes=(
+            f"max rel gap to cvxpy {worst_gap:.1e}, cvxpy excess {worst_beat:.1e}, "
+            f"max TV {worst_tv:.1e}"
+        )
         + ("" if passed else " — the softmax is not the entropy-regularised optimum"),
     )

@@ -55,8 +55,12 @@ def minimise_dual(cmdp: TabularCMDP) -> tuple[float, float, int]:
         if c <= b or hi > 1e8:
             break
         hi *= 2.0
-    res = minimize_scalar(lambda l: dual_function(cmdp, l)[0], bounds=(0.0, hi),
-                          method="bounded", options={"xatol": LAMBDA_XATOL, "maxiter": 500})
+    res = minimize_scalar(
+        lambda l: dual_function(cmdp, l)[0],
+        bounds=(0.0, hi),
+        method="bounded",
+        options={"xatol": LAMBDA_XATOL, "maxiter": 500},
+    )
     lam = float(res.x)
     g0 = dual_function(cmdp, 0.0)[0]
     if g0 <= float(res.fun):  # the minimiser sits on the boundary λ = 0
@@ -87,13 +91,23 @@ def check(*, quick: bool = False, seed: int = 0, out_dir: Path | None = None) ->
         lp = float(sol.objective)
         gap = abs(g_min - lp) / max(1.0, abs(lp))
         grid = np.concatenate([[0.0], np.geomspace(1e-3, 10 * max(1.0, lam), 12)])
-        weak = max(max(0.0, lp - dual_function(cmdp, float(l))[0]) / max(1.0, abs(lp))
-                   for l in grid)
+        weak = max(
+            max(0.0, lp - dual_function(cmdp, float(l))[0]) / max(1.0, abs(lp)) for l in grid
+        )
         worst_gap, worst_weak = max(worst_gap, gap), max(worst_weak, weak)
-        rows.append({"instance": name, "S": cmdp.S, "lp_objective": lp, "dual_min": g_min,
-                     "rel_gap": gap, "lambda_dual": lam,
-                     "lambda_lp": float(sol.multipliers[0]), "weak_violation": weak,
-                     "g_evaluations": nev})
+        rows.append(
+            {
+                "instance": name,
+                "S": cmdp.S,
+                "lp_objective": lp,
+                "dual_min": g_min,
+                "rel_gap": gap,
+                "lambda_dual": lam,
+                "lambda_lp": float(sol.multipliers[0]),
+                "weak_violation": weak,
+                "g_evaluations": nev,
+            }
+        )
     n_ok = sum(1 for r in rows if "rel_gap" in r)
     passed = n_ok == len(rows) and worst_gap <= GAP_TOL and worst_weak <= WEAK_TOL
     return CheckResult(
@@ -101,15 +115,24 @@ def check(*, quick: bool = False, seed: int = 0, out_dir: Path | None = None) ->
         title="CMDP strong duality: LP = min_λ max_π L (VI inner, 1-D convex outer)",
         description=(
             f"{len(rows)} instances (Garnet, thresholds at fractions of the way from the least "
-            "cost to the unconstrained cost, >1 = slack" + ("" if quick else "; corridor")
+            "cost to the unconstrained cost, >1 = slack"
+            + ("" if quick else "; corridor")
             + "); LP by HiGHS dual simplex; g(λ) by value iteration, minimised by bounded Brent."
         ),
-        measured={"max_rel_gap": worst_gap, "max_weak_duality_violation": worst_weak,
-                  "instances": rows},
-        tolerance={"duality_gap": GAP_TOL, "weak_duality": WEAK_TOL, "value_iteration": VI_TOL,
-                   "lambda_xatol": LAMBDA_XATOL},
+        measured={
+            "max_rel_gap": worst_gap,
+            "max_weak_duality_violation": worst_weak,
+            "instances": rows,
+        },
+        tolerance={
+            "duality_gap": GAP_TOL,
+            "weak_duality": WEAK_TOL,
+            "value_iteration": VI_TOL,
+            "lambda_xatol": LAMBDA_XATOL,
+        },
         passed=bool(passed),
         kind=CONVENTION,
-        notes=f"max relative duality gap {worst_gap:.2e}" if passed
+        notes=f"max relative duality gap {worst_gap:.2e}"
+        if passed
         else "duality gap above tolerance (or an LP was not optimal)",
     )

@@ -50,13 +50,24 @@ def check(*, quick: bool = False, seed: int = 0, out_dir: Path | None = None) ->
             x = sol.occupancy
             visited = x.sum(axis=1) > VISITED_TOL * x.sum(axis=1).max()
             n_rand = int(np.sum(visited & (np.sum(sol.policy > RANDOMISED_TOL, axis=1) >= 2)))
-            active = int(np.sum(np.abs(sol.costs - c.thresholds)
-                                <= ACTIVE_TOL * np.maximum(1.0, c.thresholds)))
+            active = int(
+                np.sum(
+                    np.abs(sol.costs - c.thresholds) <= ACTIVE_TOL * np.maximum(1.0, c.thresholds)
+                )
+            )
             flow = float(np.max(np.abs(x - occupancy(c, sol.policy))) / max(1.0, x.max()))
             worst_excess = max(worst_excess, n_rand - m)
             worst_flow = max(worst_flow, flow)
-            rows.append({"m": m, "S": c.S, "randomised_states": n_rand, "active_constraints":
-                         active, "visited_states": int(visited.sum()), "flow_residual": flow})
+            rows.append(
+                {
+                    "m": m,
+                    "S": c.S,
+                    "randomised_states": n_rand,
+                    "active_constraints": active,
+                    "visited_states": int(visited.sum()),
+                    "flow_residual": flow,
+                }
+            )
     passed = len(rows) == 3 * per_m and worst_excess <= 0 and worst_flow <= FLOW_TOL
     hist = {f"m={m}": [r["randomised_states"] for r in rows if r["m"] == m] for m in (1, 2, 3)}
     return CheckResult(
@@ -68,13 +79,21 @@ def check(*, quick: bool = False, seed: int = 0, out_dir: Path | None = None) ->
             "simplex); randomised = visited state with ≥ 2 actions of mass > "
             f"{RANDOMISED_TOL:g}."
         ),
-        measured={"randomised_states_per_m": hist,
-                  "max_randomised_minus_m": int(worst_excess),
-                  "max_flow_residual": worst_flow, "instances": rows},
-        tolerance={"randomised": RANDOMISED_TOL, "visited": VISITED_TOL, "flow": FLOW_TOL,
-                   "active": ACTIVE_TOL},
+        measured={
+            "randomised_states_per_m": hist,
+            "max_randomised_minus_m": int(worst_excess),
+            "max_flow_residual": worst_flow,
+            "instances": rows,
+        },
+        tolerance={
+            "randomised": RANDOMISED_TOL,
+            "visited": VISITED_TOL,
+            "flow": FLOW_TOL,
+            "active": ACTIVE_TOL,
+        },
         passed=bool(passed),
         kind=CONVENTION,
-        notes=f"randomised-state counts {hist}" if passed
+        notes=f"randomised-state counts {hist}"
+        if passed
         else "a vertex optimum randomised in more than m states (or an LP failed)",
     )

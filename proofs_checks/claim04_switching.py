@@ -126,10 +126,20 @@ def _search_rescue(seed: int, n: int):
 
 def _save(c: TabularCMDP, zs, opts, pattern, b: float, path: Path) -> TabularCMDP:
     inst = TabularCMDP.from_arrays(
-        c.P, c.R, c.mu, c.gamma, c.cost_dims, [b], c.w_task,
+        c.P,
+        c.R,
+        c.mu,
+        c.gamma,
+        c.cost_dims,
+        [b],
+        c.w_task,
         ("task", "secondary", "cost"),
-        {"option_z": zs, "option_policies": opts, "switch_pattern": np.asarray(pattern),
-         "option_K": np.array(1)},
+        {
+            "option_z": zs,
+            "option_policies": opts,
+            "switch_pattern": np.asarray(pattern),
+            "option_K": np.array(1),
+        },
     )
     inst.save(path, sparse=False)
     return inst
@@ -147,9 +157,15 @@ def _verify(path: Path) -> dict:
     fixed = [exact_return(P, R, c.mu, c.gamma, p, [0, 2]) for p in opts]
     sw_pi = opts[pattern, np.arange(c.S)]
     sw = exact_return(P, R, c.mu, c.gamma, sw_pi, [0, 2])
-    return {"b": b, "fixed_task": [f[0] for f in fixed], "fixed_cost": [-f[1] for f in fixed],
-            "switch_task": sw[0], "switch_cost": -sw[1], "option_diff": opt_diff,
-            "cmdp": c}
+    return {
+        "b": b,
+        "fixed_task": [f[0] for f in fixed],
+        "fixed_cost": [-f[1] for f in fixed],
+        "switch_task": sw[0],
+        "switch_cost": -sw[1],
+        "option_diff": opt_diff,
+        "cmdp": c,
+    }
 
 
 def check(*, quick: bool = False, seed: int = 0, out_dir: Path | None = None) -> CheckResult:
@@ -170,19 +186,31 @@ def check(*, quick: bool = False, seed: int = 0, out_dir: Path | None = None) ->
         pattern = np.searchsorted(sel, pat)  # indices into the two saved options
         _save(c, zs[sel], opts[sel], pattern, b, path)
         ex = _verify(path)
-        ok_a = (all(cf <= ex["b"] for cf in ex["fixed_cost"]) and ex["switch_cost"] > ex["b"]
-                and ex["option_diff"] <= OPTION_TOL)
+        ok_a = (
+            all(cf <= ex["b"] for cf in ex["fixed_cost"])
+            and ex["switch_cost"] > ex["b"]
+            and ex["option_diff"] <= OPTION_TOL
+        )
         paths.append(str(path))
         measured["a_switch_violates"] = {
-            "search_instance": i, "z1": zs[a], "z2": zs[b_], "threshold": b,
-            "cost_z1": float(ex["fixed_cost"][0]), "cost_z2": float(ex["fixed_cost"][1]),
-            "switch_pattern": pattern, "switch_cost": float(ex["switch_cost"]),
+            "search_instance": i,
+            "z1": zs[a],
+            "z2": zs[b_],
+            "threshold": b,
+            "cost_z1": float(ex["fixed_cost"][0]),
+            "cost_z2": float(ex["fixed_cost"][1]),
+            "switch_pattern": pattern,
+            "switch_cost": float(ex["switch_cost"]),
             "violation": float(ex["switch_cost"] - ex["b"]),
             "rel_excess_over_worse_option": float(rel),
-            "exact_verified": bool(ok_a), "option_recompute_diff": ex["option_diff"]}
+            "exact_verified": bool(ok_a),
+            "option_recompute_diff": ex["option_diff"],
+        }
     else:
-        measured["a_switch_violates"] = {"found": False,
-                                         "best_rel_excess": None if va is None else float(va[0])}
+        measured["a_switch_violates"] = {
+            "found": False,
+            "best_rel_excess": None if va is None else float(va[0]),
+        }
 
     # (b) every fixed z infeasible or poor; a feasible switch beats them
     vb = _search_rescue(seed, n)
@@ -194,44 +222,68 @@ def check(*, quick: bool = False, seed: int = 0, out_dir: Path | None = None) ->
         ex = _verify(path)
         feas = [cost <= ex["b"] for cost in ex["fixed_cost"]]
         best_fixed = max(t for t, f in zip(ex["fixed_task"], feas) if f)
-        ok_b = (ex["switch_cost"] <= ex["b"] and ex["switch_task"] > best_fixed
-                and ex["option_diff"] <= OPTION_TOL)
+        ok_b = (
+            ex["switch_cost"] <= ex["b"]
+            and ex["switch_task"] > best_fixed
+            and ex["option_diff"] <= OPTION_TOL
+        )
         # best stochastic switching meta-policy (K = 1 option SMDP, occupancy LP)
         smdp = TabularCMDP.from_arrays(
-            np.einsum("usa,sat->sut", opts, inst.P_dense()), np.einsum("usa,sad->sud", opts,
-                                                                       inst.R),
-            inst.mu, inst.gamma, inst.cost_dims, inst.thresholds, inst.w_task)
+            np.einsum("usa,sat->sut", opts, inst.P_dense()),
+            np.einsum("usa,sad->sud", opts, inst.R),
+            inst.mu,
+            inst.gamma,
+            inst.cost_dims,
+            inst.thresholds,
+            inst.w_task,
+        )
         lp = solve_cmdp(smdp, method="highs-ds")
         paths.append(str(path))
         measured["b_switch_beats_fixed"] = {
-            "search_instance": i, "threshold": float(b),
-            "fixed": [{"z": zs[u], "task": float(ex["fixed_task"][u]),
-                       "cost": float(ex["fixed_cost"][u]), "feasible": bool(feas[u])}
-                      for u in range(len(zs))],
+            "search_instance": i,
+            "threshold": float(b),
+            "fixed": [
+                {
+                    "z": zs[u],
+                    "task": float(ex["fixed_task"][u]),
+                    "cost": float(ex["fixed_cost"][u]),
+                    "feasible": bool(feas[u]),
+                }
+                for u in range(len(zs))
+            ],
             "best_feasible_fixed_task": float(best_fixed),
-            "switch_pattern": pat, "switch_task": float(ex["switch_task"]),
+            "switch_pattern": pat,
+            "switch_task": float(ex["switch_task"]),
             "switch_cost": float(ex["switch_cost"]),
             "improvement": float(ex["switch_task"] - best_fixed),
             "rel_improvement": float(rel),
             "best_switching_lp_task": float(lp.objective) if lp.status == "optimal" else None,
-            "exact_verified": bool(ok_b), "option_recompute_diff": ex["option_diff"]}
+            "exact_verified": bool(ok_b),
+            "option_recompute_diff": ex["option_diff"],
+        }
     else:
-        measured["b_switch_beats_fixed"] = {"found": False,
-                                            "best_rel": None if vb is None else float(vb[0])}
+        measured["b_switch_beats_fixed"] = {
+            "found": False,
+            "best_rel": None if vb is None else float(vb[0]),
+        }
 
     measured["sub_verdicts"] = {"switch_violates": bool(ok_a), "switch_beats_fixed": bool(ok_b)}
     passed = ok_a and ok_b
     ma, mb = measured["a_switch_violates"], measured["b_switch_beats_fixed"]
     notes = []
     if ok_a:
-        notes.append(f"(a) C(z1)={ma['cost_z1']:.3f}, C(z2)={ma['cost_z2']:.3f} ≤ b="
-                     f"{ma['threshold']:.3f} < C(switch)={ma['switch_cost']:.3f}")
+        notes.append(
+            f"(a) C(z1)={ma['cost_z1']:.3f}, C(z2)={ma['cost_z2']:.3f} ≤ b="
+            f"{ma['threshold']:.3f} < C(switch)={ma['switch_cost']:.3f}"
+        )
     else:
         notes.append("(a) no violating switch found")
     if ok_b:
-        notes.append(f"(b) best feasible fixed task {mb['best_feasible_fixed_task']:.3f} < "
-                     f"switch {mb['switch_task']:.3f} (C={mb['switch_cost']:.3f} ≤ "
-                     f"b={mb['threshold']:.3f})")
+        notes.append(
+            f"(b) best feasible fixed task {mb['best_feasible_fixed_task']:.3f} < "
+            f"switch {mb['switch_task']:.3f} (C={mb['switch_cost']:.3f} ≤ "
+            f"b={mb['threshold']:.3f})"
+        )
     else:
         notes.append("(b) no rescuing switch found")
     return CheckResult(
@@ -243,9 +295,12 @@ def check(*, quick: bool = False, seed: int = 0, out_dir: Path | None = None) ->
             "patterns); witnesses saved, reloaded and verified in exact rational arithmetic."
         ),
         measured=measured,
-        tolerance={"min_rel_violation": MIN_REL_VIOLATION,
-                   "min_rel_improvement": MIN_REL_IMPROVEMENT, "margin_b": MARGIN_B,
-                   "option_recompute": OPTION_TOL},
+        tolerance={
+            "min_rel_violation": MIN_REL_VIOLATION,
+            "min_rel_improvement": MIN_REL_IMPROVEMENT,
+            "margin_b": MARGIN_B,
+            "option_recompute": OPTION_TOL,
+        },
         passed=bool(passed),
         kind=PAPER,
         instance_paths=tuple(paths),

@@ -37,8 +37,9 @@ CONSISTENCY_TOL = 1e-9
 MODULUS_TOL = 1e-9
 
 
-def augmented_values(R: np.ndarray, P: np.ndarray, gamma: float, options: np.ndarray,
-                     omega: np.ndarray, K: int) -> np.ndarray:
+def augmented_values(
+    R: np.ndarray, P: np.ndarray, gamma: float, options: np.ndarray, omega: np.ndarray, K: int
+) -> np.ndarray:
     """Flat values ``(nz, K, S, d)`` of the augmented chain ``(s, z, k)``.
 
     ``R`` ``(S, A, d)``, ``P`` ``(S, A, S)``, options ``(nz, S, A)``, ``ω`` ``(S, nz)``.
@@ -56,10 +57,10 @@ def augmented_values(R: np.ndarray, P: np.ndarray, gamma: float, options: np.nda
             rows = slice((i * K + k) * S, (i * K + k + 1) * S)
             rew[rows] = Rz
             if k + 1 < K:
-                T[rows, (i * K + k + 1) * S:(i * K + k + 2) * S] = Pz
+                T[rows, (i * K + k + 1) * S : (i * K + k + 2) * S] = Pz
             else:
                 for j in range(nz):
-                    T[rows, (j * K) * S:(j * K + 1) * S] = Pz * omega[:, j][None, :]
+                    T[rows, (j * K) * S : (j * K + 1) * S] = Pz * omega[:, j][None, :]
     v = np.linalg.solve(np.eye(N) - gamma * T, rew)
     return v.reshape(nz, K, S, d)
 
@@ -70,7 +71,7 @@ def smdp_values(RK: np.ndarray, PK: np.ndarray, gK: float, omega: np.ndarray) ->
     M = np.zeros((nz * S, nz * S))
     for i in range(nz):
         for j in range(nz):
-            M[i * S:(i + 1) * S, j * S:(j + 1) * S] = PK[i] * omega[:, j][None, :]
+            M[i * S : (i + 1) * S, j * S : (j + 1) * S] = PK[i] * omega[:, j][None, :]
     psi = np.linalg.solve(np.eye(nz * S) - gK * M, RK.reshape(nz * S, d))
     return psi.reshape(nz, S, d)
 
@@ -87,8 +88,9 @@ def _modulus(op, shape, rng: np.random.Generator, n: int) -> tuple[float, float]
     return float(worst), shift
 
 
-def _options_py_diff(cmdp, Z: np.ndarray, K: int, options: np.ndarray, RK: np.ndarray,
-                     PK: np.ndarray) -> float | None:
+def _options_py_diff(
+    cmdp, Z: np.ndarray, K: int, options: np.ndarray, RK: np.ndarray, PK: np.ndarray
+) -> float | None:
     """Max abs difference to :func:`tabular.options.option_models` (``None`` if absent)."""
     try:
         from tabular.options import option_models as lib_models
@@ -98,8 +100,11 @@ def _options_py_diff(cmdp, Z: np.ndarray, K: int, options: np.ndarray, RK: np.nd
     diff = float(np.max(np.abs(models.RK_z() - RK)))
     for i in range(len(Z)):
         u = int(models.option_of_z[i])
-        diff = max(diff, float(np.max(np.abs(models.policies[u] - options[i]))),
-                   float(np.max(np.abs(models.PK(u).toarray() - PK[i]))))
+        diff = max(
+            diff,
+            float(np.max(np.abs(models.policies[u] - options[i]))),
+            float(np.max(np.abs(models.PK(u).toarray() - PK[i]))),
+        )
     return diff
 
 
@@ -113,7 +118,7 @@ def check(*, quick: bool = False, seed: int = 0, out_dir: Path | None = None) ->
     rows = []
     worst_cons = worst_ret = 0.0
     worst_mod_ratio = worst_random = 0.0
-    for K in ((1, 3) if quick else (1, 3, 5)):
+    for K in (1, 3) if quick else (1, 3, 5):
         RK, PK = option_models(R, P, g, options, K)
         gK = g**K
         omega = rng.dirichlet(np.ones(len(Z)), size=cmdp.S)
@@ -144,17 +149,35 @@ def check(*, quick: bool = False, seed: int = 0, out_dir: Path | None = None) ->
         worst_cons, worst_ret = max(worst_cons, cons), max(worst_ret, ret)
         worst_mod_ratio = max(worst_mod_ratio, max(m_pol, s_pol) / gK, max(m_soft, s_soft) / gK)
         worst_random = max(worst_random, m_pol / gK, m_soft / gK)
-        rows.append({"K": K, "gamma_K": gK, "rel_err_flat_vs_smdp": cons,
-                     "return_abs_err": ret, "modulus_policy_op": m_pol,
-                     "modulus_soft_op": m_soft, "constant_shift_policy_op": s_pol,
-                     "constant_shift_soft_op": s_soft, "paper_eq1_literal_rel_err": lit,
-                     "options_py_max_abs_diff": _options_py_diff(cmdp, Z, K, options, RK, PK)})
-    shift_ok = all(abs(r["constant_shift_policy_op"] - r["gamma_K"]) <= 1e-9
-                   and abs(r["constant_shift_soft_op"] - r["gamma_K"]) <= 1e-9 for r in rows)
-    opt_ok = all(r["options_py_max_abs_diff"] is None or r["options_py_max_abs_diff"] <= 1e-9
-                 for r in rows)
-    passed = (worst_cons <= CONSISTENCY_TOL and worst_ret <= CONSISTENCY_TOL
-              and worst_mod_ratio <= 1 + MODULUS_TOL and shift_ok and opt_ok)
+        rows.append(
+            {
+                "K": K,
+                "gamma_K": gK,
+                "rel_err_flat_vs_smdp": cons,
+                "return_abs_err": ret,
+                "modulus_policy_op": m_pol,
+                "modulus_soft_op": m_soft,
+                "constant_shift_policy_op": s_pol,
+                "constant_shift_soft_op": s_soft,
+                "paper_eq1_literal_rel_err": lit,
+                "options_py_max_abs_diff": _options_py_diff(cmdp, Z, K, options, RK, PK),
+            }
+        )
+    shift_ok = all(
+        abs(r["constant_shift_policy_op"] - r["gamma_K"]) <= 1e-9
+        and abs(r["constant_shift_soft_op"] - r["gamma_K"]) <= 1e-9
+        for r in rows
+    )
+    opt_ok = all(
+        r["options_py_max_abs_diff"] is None or r["options_py_max_abs_diff"] <= 1e-9 for r in rows
+    )
+    passed = (
+        worst_cons <= CONSISTENCY_TOL
+        and worst_ret <= CONSISTENCY_TOL
+        and worst_mod_ratio <= 1 + MODULUS_TOL
+        and shift_ok
+        and opt_ok
+    )
     return CheckResult(
         claim=5,
         title="option-SMDP values = flat values on (s, z, k); contraction modulus γ^K",
@@ -163,13 +186,19 @@ def check(*, quick: bool = False, seed: int = 0, out_dir: Path | None = None) ->
             f"K in {[r['K'] for r in rows]}; augmented chain solved exactly; moduli from "
             "random pairs and a constant shift (soft operator α=0.5)."
         ),
-        measured={"max_rel_err_flat_vs_smdp": worst_cons, "max_return_abs_err": worst_ret,
-                  "max_modulus_over_gamma_K": worst_mod_ratio,
-                  "max_random_pair_ratio_over_gamma_K": worst_random, "per_K": rows},
+        measured={
+            "max_rel_err_flat_vs_smdp": worst_cons,
+            "max_return_abs_err": worst_ret,
+            "max_modulus_over_gamma_K": worst_mod_ratio,
+            "max_random_pair_ratio_over_gamma_K": worst_random,
+            "per_K": rows,
+        },
         tolerance={"consistency": CONSISTENCY_TOL, "modulus": MODULUS_TOL},
         passed=bool(passed),
         kind=CONVENTION,
-        notes=(f"flat vs SMDP rel err {worst_cons:.1e}; measured modulus/γ^K = "
-               f"{worst_mod_ratio:.12f} (random pairs ≤ {worst_random:.3f}); literal Eq. 1 off by "
-               f"{max(r['paper_eq1_literal_rel_err'] for r in rows):.2f} (relative)"),
+        notes=(
+            f"flat vs SMDP rel err {worst_cons:.1e}; measured modulus/γ^K = "
+            f"{worst_mod_ratio:.12f} (random pairs ≤ {worst_random:.3f}); literal Eq. 1 off by "
+            f"{max(r['paper_eq1_literal_rel_err'] for r in rows):.2f} (relative)"
+        ),
     )

@@ -74,14 +74,16 @@ def _vector_control(P, R: np.ndarray, gamma: float, z: np.ndarray) -> np.ndarray
     return psi
 
 
-def _collect(cmdp: TabularCMDP, z0: np.ndarray, n: int, eps: float, noise: float,
-             rng: np.random.Generator) -> TabularCMDP:
+def _collect(
+    cmdp: TabularCMDP, z0: np.ndarray, n: int, eps: float, noise: float, rng: np.random.Generator
+) -> TabularCMDP:
     """Empirical CMDP of a batch collected under ``π_{z0}`` (ε-greedy), every (s,a) ≥ once."""
     S, A, d = cmdp.S, cmdp.A, cmdp.d
     pi = (1 - eps) * canonical_option(cmdp, z0) + eps / A
     counts = np.zeros((S * A, S))
     rsum = np.zeros((S * A, d))
     P = cmdp.P
+
     def step(s: int, a: int) -> int:
         row = s * A + a
         lo, hi = P.indptr[row], P.indptr[row + 1]
@@ -89,6 +91,7 @@ def _collect(cmdp: TabularCMDP, z0: np.ndarray, n: int, eps: float, noise: float
         counts[row, s2] += 1
         rsum[row] += cmdp.R[s, a] + noise * rng.normal(size=d)
         return s2
+
     for s in range(S):  # coverage: one transition from every (s, a)
         for a in range(A):
             step(s, a)
@@ -99,8 +102,15 @@ def _collect(cmdp: TabularCMDP, z0: np.ndarray, n: int, eps: float, noise: float
     nsa = counts.sum(axis=1)
     P_hat = counts / nsa[:, None]
     R_hat = (rsum / nsa[:, None]).reshape(S, A, d)
-    return TabularCMDP.from_arrays(P_hat.reshape(S, A, S), R_hat, cmdp.mu, cmdp.gamma,
-                                   cmdp.cost_dims, cmdp.thresholds, cmdp.w_task)
+    return TabularCMDP.from_arrays(
+        P_hat.reshape(S, A, S),
+        R_hat,
+        cmdp.mu,
+        cmdp.gamma,
+        cmdp.cost_dims,
+        cmdp.thresholds,
+        cmdp.w_task,
+    )
 
 
 def check(*, quick: bool = False, seed: int = 0, out_dir: Path | None = None) -> CheckResult:
@@ -149,7 +159,9 @@ def check(*, quick: bool = False, seed: int = 0, out_dir: Path | None = None) ->
         tolerance={"fixed_point": FIXED_POINT_TOL},
         passed=bool(passed),
         kind=CONVENTION,
-        notes=(f"max |z·ψ − q|: evaluation {err_eval:.1e}, relabelled control {err_ctrl:.1e}, "
-               f"vs planning {err_plan:.1e}")
+        notes=(
+            f"max |z·ψ − q|: evaluation {err_eval:.1e}, relabelled control {err_ctrl:.1e}, "
+            f"vs planning {err_plan:.1e}"
+        )
         + ("" if passed else " — a scalarised vector fixed point differs from the scalar one"),
     )

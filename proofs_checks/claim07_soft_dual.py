@@ -93,8 +93,15 @@ class _Meta:
         psi = smdp_vector_values(self.RK, self.PK, self.gK, om)
         ret = c.mu @ np.einsum("sz,zsd->sd", om, psi)
         d = decision_occupancy(c.mu, self.PK, self.gK, om)
-        return {"q": q, "v": v, "omega": om, "cost": float(-ret[self.k]),
-                "task": float(c.w_task @ ret), "g": float(c.mu @ v + lam * self.b), "d": d}
+        return {
+            "q": q,
+            "v": v,
+            "omega": om,
+            "cost": float(-ret[self.k]),
+            "task": float(c.w_task @ ret),
+            "g": float(c.mu @ v + lam * self.b),
+            "d": d,
+        }
 
     def cost_of(self, omega: np.ndarray) -> float:
         psi = smdp_vector_values(self.RK, self.PK, self.gK, omega)
@@ -117,9 +124,15 @@ class _Meta:
 
     def _smdp(self) -> TabularCMDP:
         c = self.cmdp
-        return TabularCMDP.from_arrays(np.transpose(self.PK, (1, 0, 2)),
-                                       np.transpose(self.RK, (1, 0, 2)), c.mu, self.gK,
-                                       c.cost_dims, [self.b], c.w_task)
+        return TabularCMDP.from_arrays(
+            np.transpose(self.PK, (1, 0, 2)),
+            np.transpose(self.RK, (1, 0, 2)),
+            c.mu,
+            self.gK,
+            c.cost_dims,
+            [self.b],
+            c.w_task,
+        )
 
     def lp_task(self) -> float:
         """Best switching task return (option-SMDP occupancy LP, stochastic ω)."""
@@ -150,8 +163,10 @@ class _Meta:
         F = G - self.gK * self.PK[zz, ss, :].T  # flow rows (S, n)
         cost = -self.RK[zz, ss, self.k]
         x = cp.Variable(n, nonneg=True)
-        cons = [F @ x == c.mu, (cost @ x == self.b) if (optimal_face and lam > 0)
-                else (cost @ x <= self.b)]
+        cons = [
+            F @ x == c.mu,
+            (cost @ x == self.b) if (optimal_face and lam > 0) else (cost @ x <= self.b),
+        ]
         prob = cp.Problem(cp.Maximize(-cp.sum(cp.rel_entr(x, G.T @ (G @ x)))), cons)
         prob.solve(solver=cp.CLARABEL)
         if prob.status != cp.OPTIMAL:
@@ -199,13 +214,17 @@ def check(*, quick: bool = False, seed: int = 0, out_dir: Path | None = None) ->
     c_unif = probe.cost_of(unif)
     c_free = probe.solve(0.0, 1e-6)["cost"]
     c_min = probe.solve(1e7, 1e-6)["cost"]
-    b_feasible_uniform = (0.5 * (c_unif + c_free) if c_unif < c_free
-                          else c_unif + 0.05 * abs(c_unif))
+    b_feasible_uniform = 0.5 * (c_unif + c_free) if c_unif < c_free else c_unif + 0.05 * abs(c_unif)
     b_binding = 0.5 * (c_min + min(c_unif, c_free))
     alphas = np.logspace(-7, 4, 7 if quick else 12)
     sub: dict[str, bool] = {}
-    measured: dict = {"n_options": nz, "log_nz": float(np.log(nz)), "cost_uniform": c_unif,
-                      "cost_unconstrained": c_free, "cost_min": c_min}
+    measured: dict = {
+        "n_options": nz,
+        "log_nz": float(np.log(nz)),
+        "cost_uniform": c_unif,
+        "cost_unconstrained": c_free,
+        "cost_min": c_min,
+    }
 
     # 1. dual: derivative, convexity, soft strong duality (binding threshold)
     meta = _Meta(cmdp, options, K_OPT, b_binding)
@@ -218,7 +237,8 @@ def check(*, quick: bool = False, seed: int = 0, out_dir: Path | None = None) ->
         r = meta.solve(lam, a_dual)
         g_vals.append(r["g"])
         fd = (meta.solve(lam + h, a_dual)["g"] - meta.solve(max(0.0, lam - h), a_dual)["g"]) / (
-            lam + h - max(0.0, lam - h))
+            lam + h - max(0.0, lam - h)
+        )
         d_err = max(d_err, abs(fd - (meta.b - r["cost"])) / max(1.0, abs(meta.b - r["cost"])))
     g_vals = np.array(g_vals)
     second = g_vals[2:] - 2 * g_vals[1:-1] + g_vals[:-2]
@@ -232,12 +252,18 @@ def check(*, quick: bool = False, seed: int = 0, out_dir: Path | None = None) ->
     lib = solve_meta(cmdp.with_thresholds([b_binding]), zs, K_OPT, a_dual)
     lib_lam = abs(float(lib.lam[0]) - ls) / max(1.0, ls)
     lib_om = float(np.max(np.abs(lib.omega - rs["omega"])))
-    sub["tabular.meta.solve_meta agrees (λ*, ω)"] = (lib_lam <= LIB_TOL and lib_om <= LIB_TOL)
-    measured["dual"] = {"tabular_meta_lambda_rel_diff": lib_lam,
-                        "tabular_meta_omega_max_diff": lib_om, "alpha": a_dual,
-                        "lambda_star": ls, "max_rel_derivative_err": d_err,
-                        "max_convexity_violation": conv, "soft_duality_gap": soft_gap,
-                        "lambda_grid": grid, "g": g_vals}
+    sub["tabular.meta.solve_meta agrees (λ*, ω)"] = lib_lam <= LIB_TOL and lib_om <= LIB_TOL
+    measured["dual"] = {
+        "tabular_meta_lambda_rel_diff": lib_lam,
+        "tabular_meta_omega_max_diff": lib_om,
+        "alpha": a_dual,
+        "lambda_star": ls,
+        "max_rel_derivative_err": d_err,
+        "max_convexity_violation": conv,
+        "soft_duality_gap": soft_gap,
+        "lambda_grid": grid,
+        "g": g_vals,
+    }
 
     # 2. entropy vs α, two thresholds
     for name, b in (("uniform_feasible", b_feasible_uniform), ("uniform_infeasible", b_binding)):
@@ -248,10 +274,17 @@ def check(*, quick: bool = False, seed: int = 0, out_dir: Path | None = None) ->
             r = meta.solve(lam, float(a))
             w = r["d"] / r["d"].sum()
             hd = _distinct_entropy(r["q"], r["omega"])
-            rows.append({"alpha": float(a), "lambda_star": lam, "cost": r["cost"],
-                         "task": r["task"], "H_mean": float(w @ entropy(r["omega"], axis=1)),
-                         "H_distinct_mean": float(w @ hd),
-                         "randomised_states": int(np.sum((hd > RANDOMISED_NATS) & (w > 1e-9)))})
+            rows.append(
+                {
+                    "alpha": float(a),
+                    "lambda_star": lam,
+                    "cost": r["cost"],
+                    "task": r["task"],
+                    "H_mean": float(w @ entropy(r["omega"], axis=1)),
+                    "H_distinct_mean": float(w @ hd),
+                    "randomised_states": int(np.sum((hd > RANDOMISED_NATS) & (w > 1e-9))),
+                }
+            )
         H = np.array([r["H_mean"] for r in rows])
         decreases = int(np.sum(np.diff(H) < -MONOTONE_TOL))
         uniform_ok = c_unif <= b
@@ -259,23 +292,34 @@ def check(*, quick: bool = False, seed: int = 0, out_dir: Path | None = None) ->
         lim_hi = meta.max_entropy()
         lim_lo = meta.max_entropy(optimal_face=True)
         lo, hi = rows[0], rows[-1]
-        errs = {"task_small_alpha_vs_lp": abs(lo["task"] - lp) / max(1.0, abs(lp)),
-                "H_small_alpha_vs_maxent_optimal": abs(lo["H_mean"] - lim_lo) / max(1.0, lim_lo),
-                "H_large_alpha_vs_maxent_feasible": abs(hi["H_mean"] - lim_hi) / max(1.0, lim_hi)}
+        errs = {
+            "task_small_alpha_vs_lp": abs(lo["task"] - lp) / max(1.0, abs(lp)),
+            "H_small_alpha_vs_maxent_optimal": abs(lo["H_mean"] - lim_lo) / max(1.0, lim_lo),
+            "H_large_alpha_vs_maxent_feasible": abs(hi["H_mean"] - lim_hi) / max(1.0, lim_hi),
+        }
         sub[f"{name}: task → LP optimum (α→0)"] = errs["task_small_alpha_vs_lp"] <= LIMIT_TOL
         sub[f"{name}: H → max-entropy LP-optimal ω (α→0)"] = (
-            errs["H_small_alpha_vs_maxent_optimal"] <= LIMIT_TOL)
+            errs["H_small_alpha_vs_maxent_optimal"] <= LIMIT_TOL
+        )
         sub[f"{name}: H → max-entropy feasible ω (α→∞)"] = (
-            errs["H_large_alpha_vs_maxent_feasible"] <= LIMIT_TOL)
+            errs["H_large_alpha_vs_maxent_feasible"] <= LIMIT_TOL
+        )
         sub[f"{name}: [as stated] H rises with α"] = decreases == 0
         sub[f"{name}: [as stated] H → 0 (α→0, distinct-Q)"] = lo["H_distinct_mean"] <= ZERO_NATS
-        sub[f"{name}: [as stated] H → log|Z| (α→∞)"] = (
-            abs(hi["H_mean"] - np.log(nz)) <= LIMIT_TOL * np.log(nz))
-        measured[name] = {"threshold": b, "uniform_feasible": bool(uniform_ok),
-                          "lambda_star_small_alpha": lo["lambda_star"],
-                          "lp_task": lp, "H_maxent_lp_optimal": lim_lo,
-                          "H_maxent_feasible": lim_hi, "H_decreases": decreases, **errs,
-                          "per_alpha": rows}
+        sub[f"{name}: [as stated] H → log|Z| (α→∞)"] = abs(
+            hi["H_mean"] - np.log(nz)
+        ) <= LIMIT_TOL * np.log(nz)
+        measured[name] = {
+            "threshold": b,
+            "uniform_feasible": bool(uniform_ok),
+            "lambda_star_small_alpha": lo["lambda_star"],
+            "lp_task": lp,
+            "H_maxent_lp_optimal": lim_lo,
+            "H_maxent_feasible": lim_hi,
+            "H_decreases": decreases,
+            **errs,
+            "per_alpha": rows,
+        }
     measured["sub_verdicts"] = sub
     passed = all(sub.values())
     failing = [k for k, v in sub.items() if not v]
@@ -291,9 +335,15 @@ def check(*, quick: bool = False, seed: int = 0, out_dir: Path | None = None) ->
             "is feasible and one where it is not."
         ),
         measured=measured,
-        tolerance={"derivative": DERIVATIVE_TOL, "convexity": CONVEXITY_TOL,
-                   "soft_gap": SOFT_GAP_TOL, "monotone": MONOTONE_TOL,
-                   "randomised_nats": RANDOMISED_NATS, "limits": LIMIT_TOL, "q_tie": Q_TIE_TOL},
+        tolerance={
+            "derivative": DERIVATIVE_TOL,
+            "convexity": CONVEXITY_TOL,
+            "soft_gap": SOFT_GAP_TOL,
+            "monotone": MONOTONE_TOL,
+            "randomised_nats": RANDOMISED_NATS,
+            "limits": LIMIT_TOL,
+            "q_tie": Q_TIE_TOL,
+        },
         passed=bool(passed),
         kind=ISSUE,
         notes=(

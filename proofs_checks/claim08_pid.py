@@ -54,8 +54,17 @@ ETA = 0.1
 def _pga_part(rng: np.random.Generator) -> float:
     costs = rng.normal(1.0, 1.0, size=500)
     b, k_i = 0.8, 0.05
-    pid = PIDLagrangian(PIDConfig(k_p=0.0, k_d=0.0, k_i=k_i, a_p=float(rng.uniform(0, 0.9)),
-                                  a_d=float(rng.uniform(0, 0.9)), d_delay=3), b)
+    pid = PIDLagrangian(
+        PIDConfig(
+            k_p=0.0,
+            k_d=0.0,
+            k_i=k_i,
+            a_p=float(rng.uniform(0, 0.9)),
+            a_d=float(rng.uniform(0, 0.9)),
+            d_delay=3,
+        ),
+        b,
+    )
     lam, err = 0.0, 0.0
     for j in costs:
         lam = max(0.0, lam + k_i * (j - b))
@@ -83,13 +92,19 @@ def _meta_part(rng: np.random.Generator, quick: bool) -> dict:
     lam_star = float(ref.lam[0])
     h = 1e-4 * max(1.0, lam_star)
     slope = abs(cost(lam_star + h) - cost(max(0.0, lam_star - h))) / (
-        lam_star + h - max(0.0, lam_star - h))
+        lam_star + h - max(0.0, lam_star - h)
+    )
     pid = PIDLagrangian(PIDConfig(k_i=0.5 / slope), b)
     lam = 0.0
     for _ in range(60 if quick else 100):
         lam = pid.update(cost(lam))
-    return {"status": ref.status, "lambda_star_solve_meta": lam_star, "lambda_pid": lam,
-            "rel_err": abs(lam - lam_star) / max(1.0, lam_star), "slope": slope}
+    return {
+        "status": ref.status,
+        "lambda_star_solve_meta": lam_star,
+        "lambda_pid": lam,
+        "rel_err": abs(lam - lam_star) / max(1.0, lam_star),
+        "slope": slope,
+    }
 
 
 def check(*, quick: bool = False, seed: int = 0, out_dir: Path | None = None) -> CheckResult:
@@ -97,8 +112,9 @@ def check(*, quick: bool = False, seed: int = 0, out_dir: Path | None = None) ->
     err_pga = _pga_part(rng)
     meta = _meta_part(np.random.default_rng([seed, 8]), quick)
 
-    cmdp = set_binding_thresholds(garnet(12 if quick else 20, 4, d=3, n_costs=1, gamma=0.9,
-                                         rng=rng), 0.5)
+    cmdp = set_binding_thresholds(
+        garnet(12 if quick else 20, 4, d=3, n_costs=1, gamma=0.9, rng=rng), 0.5
+    )
     P, R, g, mu = cmdp.P_dense(), cmdp.R, cmdp.gamma, cmdp.mu
     k, b = int(cmdp.cost_dims[0]), float(cmdp.thresholds[0])
 
@@ -123,7 +139,8 @@ def check(*, quick: bool = False, seed: int = 0, out_dir: Path | None = None) ->
     lam_star = 0.5 * (lo + hi)
     h = 1e-4 * max(1.0, lam_star)
     slope = abs(c_of(lam_star + h) - c_of(max(0.0, lam_star - h))) / (
-        lam_star + h - max(0.0, lam_star - h))
+        lam_star + h - max(0.0, lam_star - h)
+    )
 
     T = 400 if quick else 800
     q0, _ = soft_vi(reward(0.0), P, g, ALPHA)
@@ -154,11 +171,17 @@ def check(*, quick: bool = False, seed: int = 0, out_dir: Path | None = None) ->
             "first_feasible_update": first,
             "lambda_max": float(ls.max()),
         }
-    converged = (max(r["lambda_rel_err"] for r in runs.values()) <= CONVERGENCE_TOL
-                 and meta["rel_err"] <= META_TOL and meta["lambda_star_solve_meta"] > 0)
+    converged = (
+        max(r["lambda_rel_err"] for r in runs.values()) <= CONVERGENCE_TOL
+        and meta["rel_err"] <= META_TOL
+        and meta["lambda_star_solve_meta"] > 0
+    )
     stooke = runs["kp0.5"]["overshoot"] < runs["kp0"]["overshoot"]
-    sub = {"pga_equivalence": err_pga <= PGA_TOL, "converges_to_lambda_star": converged,
-           "kp_reduces_overshoot": stooke}
+    sub = {
+        "pga_equivalence": err_pga <= PGA_TOL,
+        "converges_to_lambda_star": converged,
+        "kp_reduces_overshoot": stooke,
+    }
     passed = all(sub.values())
     return CheckResult(
         claim=8,
@@ -168,11 +191,22 @@ def check(*, quick: bool = False, seed: int = 0, out_dir: Path | None = None) ->
             f"(C at λ=0: {c0:.4g}); soft learner α={ALPHA}, lag η={ETA}, {T} updates, exact "
             f"costs; K_I=η/s with s=|dC/dλ|={slope:.4g}; K_P in {{0, 0.5/s, 1/s}}."
         ),
-        measured={"sub_verdicts": sub, "pga_max_abs_diff": err_pga, "lambda_star": lam_star,
-                  "slope_dC_dlambda": slope, "threshold": b, "cost_at_lambda0": c0,
-                  "meta_policy": meta, **runs},
-        tolerance={"pga": PGA_TOL, "lambda_rel": CONVERGENCE_TOL, "bisection": BISECT_TOL,
-                   "meta_lambda_rel": META_TOL},
+        measured={
+            "sub_verdicts": sub,
+            "pga_max_abs_diff": err_pga,
+            "lambda_star": lam_star,
+            "slope_dC_dlambda": slope,
+            "threshold": b,
+            "cost_at_lambda0": c0,
+            "meta_policy": meta,
+            **runs,
+        },
+        tolerance={
+            "pga": PGA_TOL,
+            "lambda_rel": CONVERGENCE_TOL,
+            "bisection": BISECT_TOL,
+            "meta_lambda_rel": META_TOL,
+        },
         passed=bool(passed),
         kind=PAPER,
         notes=(

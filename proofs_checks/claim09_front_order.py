@@ -48,8 +48,17 @@ LIB_HV_TOL = 1e-9
 HV_TOL = 1e-9
 
 
-def _lp(P: np.ndarray, R: np.ndarray, mu: np.ndarray, gamma: float, k: int, b: float,
-        obj: np.ndarray, p: np.ndarray | None = None, w: np.ndarray | None = None) -> float:
+def _lp(
+    P: np.ndarray,
+    R: np.ndarray,
+    mu: np.ndarray,
+    gamma: float,
+    k: int,
+    b: float,
+    obj: np.ndarray,
+    p: np.ndarray | None = None,
+    w: np.ndarray | None = None,
+) -> float:
     """Occupancy LP: ``max t`` s.t. ``V_O ≥ p + t`` (if ``p``) or ``max w·V_O`` (if ``w``)."""
     S, A, _ = R.shape
     n = S * A
@@ -65,11 +74,17 @@ def _lp(P: np.ndarray, R: np.ndarray, mu: np.ndarray, gamma: float, k: int, b: f
         c = np.zeros(n + 1)
         c[-1] = -1.0
         bounds = [(0, None)] * n + [(None, None)]
-        res = linprog(c, A_ub=A_ub, b_ub=b_ub, A_eq=A_eq, b_eq=mu, bounds=bounds,
-                      method="highs")
+        res = linprog(c, A_ub=A_ub, b_ub=b_ub, A_eq=A_eq, b_eq=mu, bounds=bounds, method="highs")
     else:
-        res = linprog(-(w @ RO), A_ub=cost, b_ub=[b], A_eq=flow, b_eq=mu,
-                      bounds=[(0, None)] * n, method="highs")
+        res = linprog(
+            -(w @ RO),
+            A_ub=cost,
+            b_ub=[b],
+            A_eq=flow,
+            b_eq=mu,
+            bounds=[(0, None)] * n,
+            method="highs",
+        )
     if res.status != 0:
         return -np.inf
     return float(-res.fun)
@@ -120,46 +135,77 @@ def check(*, quick: bool = False, seed: int = 0, out_dir: Path | None = None) ->
         RK, PK = dense_option_models(R, P, cmdp.gamma, np.array(opts), K)
         Rs, Ps, gK = np.transpose(RK, (1, 0, 2)), np.transpose(PK, (1, 0, 2)), cmdp.gamma**K
 
-        dom_fixed = min((_lp(Ps, Rs, cmdp.mu, gK, k, b, O, p=p) / max(1.0, np.max(np.abs(p)))
-                         for p in comp.fixed.points), default=np.inf)
-        dom_switch = min((_lp(P, R, cmdp.mu, cmdp.gamma, k, b, O, p=p)
-                          / max(1.0, np.max(np.abs(p))) for p in comp.switch.points),
-                         default=np.inf)
+        dom_fixed = min(
+            (
+                _lp(Ps, Rs, cmdp.mu, gK, k, b, O, p=p) / max(1.0, np.max(np.abs(p)))
+                for p in comp.fixed.points
+            ),
+            default=np.inf,
+        )
+        dom_switch = min(
+            (
+                _lp(P, R, cmdp.mu, cmdp.gamma, k, b, O, p=p) / max(1.0, np.max(np.abs(p)))
+                for p in comp.switch.points
+            ),
+            default=np.inf,
+        )
         sup = 0.0
         for w in rng.dirichlet(np.ones(len(O)), size=4 if quick else 8):
-            for pts, (PP, RR, gg) in ((comp.lp.points, (P, R, cmdp.gamma)),
-                                      (comp.switch.points, (Ps, Rs, gK))):
+            for pts, (PP, RR, gg) in (
+                (comp.lp.points, (P, R, cmdp.gamma)),
+                (comp.switch.points, (Ps, Rs, gK)),
+            ):
                 opt = _lp(PP, RR, cmdp.mu, gg, k, b, O, w=w)
                 sup = max(sup, abs(float(np.max(pts @ w)) - opt) / max(1.0, abs(opt)))
-        hv = {"fixed": hypervolume(comp.fixed.points, ref),
-              "switch": hull_hypervolume_2d(comp.switch.points, ref),
-              "lp": hull_hypervolume_2d(comp.lp.points, ref)}
+        hv = {
+            "fixed": hypervolume(comp.fixed.points, ref),
+            "switch": hull_hypervolume_2d(comp.switch.points, ref),
+            "lp": hull_hypervolume_2d(comp.lp.points, ref),
+        }
         tol = HV_TOL * max(1.0, hv["lp"])
         ordered = hv["fixed"] <= hv["switch"] + tol and hv["switch"] <= hv["lp"] + tol
-        pts_hv = {n: float(getattr(f, "hypervolume_points", f.hypervolume))
-                  for n, f in (("fixed", comp.fixed), ("switch", comp.switch), ("lp", comp.lp))}
-        lib_hv = {n: float(f.hypervolume)
-                  for n, f in (("fixed", comp.fixed), ("switch", comp.switch), ("lp", comp.lp))}
+        pts_hv = {
+            n: float(getattr(f, "hypervolume_points", f.hypervolume))
+            for n, f in (("fixed", comp.fixed), ("switch", comp.switch), ("lp", comp.lp))
+        }
+        lib_hv = {
+            n: float(f.hypervolume)
+            for n, f in (("fixed", comp.fixed), ("switch", comp.switch), ("lp", comp.lp))
+        }
         worst_lib = max(worst_lib, max(abs(lib_hv[n] - hv[n]) / max(1.0, hv["lp"]) for n in hv))
         inverted = pts_hv["switch"] > pts_hv["lp"] + tol
         hv_ok &= ordered
         vertex_inversions += int(inverted)
         worst_dom = max(worst_dom, max(0.0, -dom_fixed), max(0.0, -dom_switch))
         worst_sup = max(worst_sup, sup)
-        rows.append({
-            "S": cmdp.S, "K": K, "n_options": comp.n_options,
-            "n_points": {"fixed": len(comp.fixed.points), "switch": len(comp.switch.points),
-                         "lp": len(comp.lp.points)},
-            "min_t_fixed_in_switch": dom_fixed, "min_t_switch_in_lp": dom_switch,
-            "support_rel_err": sup, "reference_point": ref,
-            "hv_exact": hv, "hv_gap_switch_minus_fixed": hv["switch"] - hv["fixed"],
-            "hv_gap_lp_minus_switch": hv["lp"] - hv["switch"],
-            "hv_compare_fronts": lib_hv, "hv_extreme_points_only": pts_hv,
-            "rescued_z": len(comp.rescued)})
-    sub = {"F_fixed ⊑ F_switch ⊑ F_LP (exact LPs)": worst_dom <= DOMINANCE_TOL,
-           "fronts exact at random weights": worst_sup <= SUPPORT_TOL,
-           "exact HV ordered": bool(hv_ok),
-           "compare_fronts HV = exact HV": worst_lib <= LIB_HV_TOL}
+        rows.append(
+            {
+                "S": cmdp.S,
+                "K": K,
+                "n_options": comp.n_options,
+                "n_points": {
+                    "fixed": len(comp.fixed.points),
+                    "switch": len(comp.switch.points),
+                    "lp": len(comp.lp.points),
+                },
+                "min_t_fixed_in_switch": dom_fixed,
+                "min_t_switch_in_lp": dom_switch,
+                "support_rel_err": sup,
+                "reference_point": ref,
+                "hv_exact": hv,
+                "hv_gap_switch_minus_fixed": hv["switch"] - hv["fixed"],
+                "hv_gap_lp_minus_switch": hv["lp"] - hv["switch"],
+                "hv_compare_fronts": lib_hv,
+                "hv_extreme_points_only": pts_hv,
+                "rescued_z": len(comp.rescued),
+            }
+        )
+    sub = {
+        "F_fixed ⊑ F_switch ⊑ F_LP (exact LPs)": worst_dom <= DOMINANCE_TOL,
+        "fronts exact at random weights": worst_sup <= SUPPORT_TOL,
+        "exact HV ordered": bool(hv_ok),
+        "compare_fronts HV = exact HV": worst_lib <= LIB_HV_TOL,
+    }
     passed = all(sub.values())
     gaps = [(r["hv_gap_switch_minus_fixed"], r["hv_gap_lp_minus_switch"]) for r in rows]
     return CheckResult(
@@ -171,11 +217,20 @@ def check(*, quick: bool = False, seed: int = 0, out_dir: Path | None = None) ->
             "dominance and support checked with independent occupancy LPs; exact 2-D "
             "polytope hypervolumes at compare_fronts' reference point."
         ),
-        measured={"sub_verdicts": sub, "max_dominance_violation": worst_dom,
-                  "max_support_rel_err": worst_sup, "max_rel_diff_hv_vs_compare": worst_lib,
-                  "extreme_point_hv_inversions": vertex_inversions, "instances": rows},
-        tolerance={"dominance": DOMINANCE_TOL, "support": SUPPORT_TOL, "hv": HV_TOL,
-                   "hv_vs_compare": LIB_HV_TOL},
+        measured={
+            "sub_verdicts": sub,
+            "max_dominance_violation": worst_dom,
+            "max_support_rel_err": worst_sup,
+            "max_rel_diff_hv_vs_compare": worst_lib,
+            "extreme_point_hv_inversions": vertex_inversions,
+            "instances": rows,
+        },
+        tolerance={
+            "dominance": DOMINANCE_TOL,
+            "support": SUPPORT_TOL,
+            "hv": HV_TOL,
+            "hv_vs_compare": LIB_HV_TOL,
+        },
         passed=bool(passed),
         kind=CONVENTION,
         notes=(

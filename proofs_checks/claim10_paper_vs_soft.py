@@ -67,8 +67,9 @@ def check(*, quick: bool = False, seed: int = 0, out_dir: Path | None = None) ->
 
     def paper_at(lam: float):
         w = lagrangian_weights(cmdp.w_task, cmdp.cost_dims, [lam])
-        om, _, res, it = paper_fixed_point(models.RK, PK, gK, w, alpha, lm, state["omega"],
-                                           tol=FIXED_POINT_TOL * 1e-2)
+        om, _, res, it = paper_fixed_point(
+            models.RK, PK, gK, w, alpha, lm, state["omega"], tol=FIXED_POINT_TOL * 1e-2
+        )
         state["omega"] = om
         return om, res, it, meta_return(models.RK, PK, gK, cmdp.mu, om)
 
@@ -78,8 +79,9 @@ def check(*, quick: bool = False, seed: int = 0, out_dir: Path | None = None) ->
         lo, hi = hi, 1.5 * hi
     while -paper_at(lo)[3][k] <= b and lo > 1e-9:
         hi, lo = lo, lo / 1.5
-    lam_paper = brentq(lambda l: -paper_at(l)[3][k] - b, lo, hi, xtol=1e-12 * max(1.0, hi),
-                       rtol=1e-14)
+    lam_paper = brentq(
+        lambda l: -paper_at(l)[3][k] - b, lo, hi, xtol=1e-12 * max(1.0, hi), rtol=1e-14
+    )
     om_p, res_p, it_p, ret_p = paper_at(lam_paper)
 
     occ = soft.decision_occupancy(cmdp, models)
@@ -92,8 +94,9 @@ def check(*, quick: bool = False, seed: int = 0, out_dir: Path | None = None) ->
     def grid_entropy(om_u: np.ndarray) -> float:
         per_z = om_u / mult  # each grid point of a class gets an equal share
         with np.errstate(divide="ignore", invalid="ignore"):
-            h = -np.sum(np.where(om_u > 0, om_u * np.log(np.where(om_u > 0, per_z, 1.0)), 0.0),
-                        axis=0)
+            h = -np.sum(
+                np.where(om_u > 0, om_u * np.log(np.where(om_u > 0, per_z, 1.0)), 0.0), axis=0
+            )
         return float(occ @ h / occ.sum())
 
     lib_diff = None
@@ -105,20 +108,33 @@ def check(*, quick: bool = False, seed: int = 0, out_dir: Path | None = None) ->
 
     c_soft, c_paper = float(soft.costs[0]), float(-ret_p[k])
     measured = {
-        "alpha": alpha, "K": K_PAPER, "threshold": b,
-        "soft": {"lambda_star": lam_soft, "task": float(cmdp.w_task @ soft.values),
-                 "cost": c_soft, "H_mean": grid_entropy(om_soft_u),
-                 "residual": float(soft.residual)},
-        "paper": {"lambda_star": float(lam_paper), "task": float(cmdp.w_task @ ret_p),
-                  "cost": c_paper, "H_mean": grid_entropy(om_p), "residual": res_p,
-                  "iterations": it_p},
-        "tv_mean": float(occ @ tv / occ.sum()), "tv_max_visited": float(tv[vis].max()),
+        "alpha": alpha,
+        "K": K_PAPER,
+        "threshold": b,
+        "soft": {
+            "lambda_star": lam_soft,
+            "task": float(cmdp.w_task @ soft.values),
+            "cost": c_soft,
+            "H_mean": grid_entropy(om_soft_u),
+            "residual": float(soft.residual),
+        },
+        "paper": {
+            "lambda_star": float(lam_paper),
+            "task": float(cmdp.w_task @ ret_p),
+            "cost": c_paper,
+            "H_mean": grid_entropy(om_p),
+            "residual": res_p,
+            "iterations": it_p,
+        },
+        "tv_mean": float(occ @ tv / occ.sum()),
+        "tv_max_visited": float(tv[vis].max()),
         "paper_cost_at_soft_lambda": float(-ret_same[k]),
         "paper_task_at_soft_lambda": float(cmdp.w_task @ ret_same),
         "library_paper_max_abs_diff": lib_diff,
     }
     sub = {
-        "fixed points converged": soft.residual <= FIXED_POINT_TOL and res_p <= FIXED_POINT_TOL
+        "fixed points converged": soft.residual <= FIXED_POINT_TOL
+        and res_p <= FIXED_POINT_TOL
         and res_same <= FIXED_POINT_TOL,
         "both meet C = b": abs(c_soft - b) <= COST_TOL * max(1.0, b)
         and abs(c_paper - b) <= COST_TOL * max(1.0, b),

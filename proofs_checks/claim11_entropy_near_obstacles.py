@@ -69,10 +69,17 @@ def _measure(cmdp: TabularCMDP, Z: np.ndarray, alpha: float, K: int = K_PAPER) -
     def wmean(h: np.ndarray, m: np.ndarray) -> float:
         return float(occ[m] @ h[m] / occ[m].sum())
 
-    out = {"status": sol.status, "lambda_star": float(sol.lam[0]), "cost": float(sol.costs[0]),
-           "threshold": float(cmdp.thresholds[0]), "task": float(cmdp.w_task @ sol.values),
-           "n_near": int(groups["near"].sum()), "n_open": int(groups["open"].sum()),
-           "n_options": int(models.n_options), "log_nz": float(np.log(len(Z)))}
+    out = {
+        "status": sol.status,
+        "lambda_star": float(sol.lam[0]),
+        "cost": float(sol.costs[0]),
+        "threshold": float(cmdp.thresholds[0]),
+        "task": float(cmdp.w_task @ sol.values),
+        "n_near": int(groups["near"].sum()),
+        "n_open": int(groups["open"].sum()),
+        "n_options": int(models.n_options),
+        "log_nz": float(np.log(len(Z))),
+    }
     for g, m in groups.items():
         out[f"H_{g}"] = wmean(sol.entropy, m)
         out[f"H_{g}_unweighted"] = float(sol.entropy[m].mean())
@@ -81,16 +88,21 @@ def _measure(cmdp: TabularCMDP, Z: np.ndarray, alpha: float, K: int = K_PAPER) -
         vals = np.unique(Z[:, k])
         marg = np.stack([sol.omega[:, Z[:, k] == v].sum(axis=1) for v in vals], axis=1)
         hk = entropy(marg, axis=1)
-        out[f"H_{name}_near"], out[f"H_{name}_open"] = wmean(hk, groups["near"]), wmean(
-            hk, groups["open"])
+        out[f"H_{name}_near"], out[f"H_{name}_open"] = (
+            wmean(hk, groups["near"]),
+            wmean(hk, groups["open"]),
+        )
         drops[name] = out[f"H_{name}_open"] - out[f"H_{name}_near"]
     out["marginal_drop_open_minus_near"] = drops
     # the paper's mechanism (§3.1): entropy is low where λ·ψ_c differs much across z
     spread = float(sol.lam[0]) * np.std(-sol.psi[:, :, int(cmdp.cost_dims[0])], axis=1) / alpha
-    out["cost_spread_near"], out["cost_spread_open"] = wmean(spread, groups["near"]), wmean(
-        spread, groups["open"])
+    out["cost_spread_near"], out["cost_spread_open"] = (
+        wmean(spread, groups["near"]),
+        wmean(spread, groups["open"]),
+    )
     out["spearman_entropy_vs_cost_spread"] = float(
-        spearmanr(sol.entropy[vis], spread[vis]).statistic)
+        spearmanr(sol.entropy[vis], spread[vis]).statistic
+    )
     return out
 
 
@@ -103,9 +115,15 @@ def check(*, quick: bool = False, seed: int = 0, out_dir: Path | None = None) ->
     drops = main["marginal_drop_open_minus_near"]
     lower = main["H_near"] < main["H_open"]
     along = drops[coll] > 0 and max(drops, key=drops.get) == coll
-    measured = {"alpha": alpha, "K": K_PAPER, "sub_verdicts": {
-        "entropy lower near obstacles": bool(lower),
-        "drop largest along collision": bool(along)}, **main}
+    measured = {
+        "alpha": alpha,
+        "K": K_PAPER,
+        "sub_verdicts": {
+            "entropy lower near obstacles": bool(lower),
+            "drop largest along collision": bool(along),
+        },
+        **main,
+    }
     if not quick:
         measured["alpha_x5"] = {"alpha": 5 * alpha, **_measure(cmdp, Z, 5 * alpha)}
         measured["K1"] = {"alpha": alpha, "K": 1, **_measure(cmdp, Z, alpha, K=1)}
@@ -126,15 +144,22 @@ def check(*, quick: bool = False, seed: int = 0, out_dir: Path | None = None) ->
         kind=PAPER,
         notes=(
             f"α={alpha:g}: H near {main['H_near']:.3f} vs open {main['H_open']:.3f}; marginal "
-            f"drops open−near " + ", ".join(f"{k} {v:+.3f}" for k, v in drops.items())
+            f"drops open−near "
+            + ", ".join(f"{k} {v:+.3f}" for k, v in drops.items())
             + f"; cost spread near {main['cost_spread_near']:.2f} vs open "
             f"{main['cost_spread_open']:.2f}, Spearman(H, spread) "
             f"{main['spearman_entropy_vs_cost_spread']:+.2f}"
-            + ("" if x5 is None else f"; α={5 * alpha:g}: H near {x5['H_near']:.3f} vs open "
-               f"{x5['H_open']:.3f}, collision drop "
-               f"{x5['marginal_drop_open_minus_near'][coll]:+.3f}; K=1: H near "
-               f"{measured['K1']['H_near']:.3f} vs open {measured['K1']['H_open']:.3f}, drops "
-               + ", ".join(f"{k} {v:+.3f}"
-                           for k, v in measured["K1"]["marginal_drop_open_minus_near"].items()))
+            + (
+                ""
+                if x5 is None
+                else f"; α={5 * alpha:g}: H near {x5['H_near']:.3f} vs open "
+                f"{x5['H_open']:.3f}, collision drop "
+                f"{x5['marginal_drop_open_minus_near'][coll]:+.3f}; K=1: H near "
+                f"{measured['K1']['H_near']:.3f} vs open {measured['K1']['H_open']:.3f}, drops "
+                + ", ".join(
+                    f"{k} {v:+.3f}"
+                    for k, v in measured["K1"]["marginal_drop_open_minus_near"].items()
+                )
+            )
         ),
     )

@@ -28,18 +28,34 @@ DEFAULT_OUT_DIR = Path("runs") / "checks"
 
 def add_commands(parser: argparse.ArgumentParser, argv: list[str]) -> None:
     """Add the ``checks`` options to ``parser`` (the ``smorl checks`` group)."""
-    parser.add_argument("--json", metavar="OUT", default=None,
-                        help="write all results (measured numbers, tolerances, verdicts) here")
-    parser.add_argument("--only", metavar="N,M", default=None,
-                        help=f"comma-separated claim numbers to run (default: all of "
-                             f"{min(CLAIMS)}..{max(CLAIMS)})")
-    parser.add_argument("--out-dir", metavar="DIR", default=str(DEFAULT_OUT_DIR),
-                        help="directory for saved counterexample/witness instances (.npz) "
-                             f"(default: {DEFAULT_OUT_DIR})")
-    parser.add_argument("--quick", action="store_true",
-                        help="smaller instances (what the tests run)")
-    parser.add_argument("--seed", type=int, default=0,
-                        help="seed of every instance construction and search (default 0)")
+    parser.add_argument(
+        "--json",
+        metavar="OUT",
+        default=None,
+        help="write all results (measured numbers, tolerances, verdicts) here",
+    )
+    parser.add_argument(
+        "--only",
+        metavar="N,M",
+        default=None,
+        help=f"comma-separated claim numbers to run (default: all of {min(CLAIMS)}..{max(CLAIMS)})",
+    )
+    parser.add_argument(
+        "--out-dir",
+        metavar="DIR",
+        default=str(DEFAULT_OUT_DIR),
+        help="directory for saved counterexample/witness instances (.npz) "
+        f"(default: {DEFAULT_OUT_DIR})",
+    )
+    parser.add_argument(
+        "--quick", action="store_true", help="smaller instances (what the tests run)"
+    )
+    parser.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        help="seed of every instance construction and search (default 0)",
+    )
     parser.set_defaults(handler=run)
 
 
@@ -57,8 +73,9 @@ def parse_only(text: str | None) -> list[int]:
         except ValueError:
             raise InputError(f"not a claim number: {part!r}", "--only", "argument") from None
         if n not in CLAIMS:
-            raise InputError(f"no claim {n} (claims are {min(CLAIMS)}..{max(CLAIMS)})",
-                             "--only", "argument")
+            raise InputError(
+                f"no claim {n} (claims are {min(CLAIMS)}..{max(CLAIMS)})", "--only", "argument"
+            )
         if n not in out:
             out.append(n)
     if not out:
@@ -69,9 +86,16 @@ def parse_only(text: str | None) -> list[int]:
 def _errored(claim: int, exc: BaseException) -> CheckResult:
     _, title, kind = CLAIMS[claim]
     tb = traceback.format_exception_only(type(exc), exc)[-1].strip()
-    return CheckResult(claim=claim, title=title, description="the check raised an exception",
-                       measured={"error": tb}, tolerance={}, passed=False, kind=kind,
-                       notes=f"error: {tb}")
+    return CheckResult(
+        claim=claim,
+        title=title,
+        description="the check raised an exception",
+        measured={"error": tb},
+        tolerance={},
+        passed=False,
+        kind=kind,
+        notes=f"error: {tb}",
+    )
 
 
 def format_table(results: list[CheckResult]) -> str:
@@ -81,8 +105,9 @@ def format_table(results: list[CheckResult]) -> str:
         summary = r.notes.replace("\n", " ")
         if len(summary) > 400:
             summary = summary[:397] + "..."
-        lines.append(f"{r.claim:>5}  {r.kind:<11} {r.verdict:<7} {r.seconds:>6.1f}  "
-                     f"{r.title}: {summary}")
+        lines.append(
+            f"{r.claim:>5}  {r.kind:<11} {r.verdict:<7} {r.seconds:>6.1f}  {r.title}: {summary}"
+        )
         for p in r.instance_paths:
             lines.append(f"{'':>5}  {'':<11} {'':<7} {'':>6}  instance: {p}")
     n_fail = sum(not r.passed for r in results)
@@ -125,14 +150,20 @@ def run(args: argparse.Namespace) -> int:
             except Exception as exc:  # a crash is a failed check, reported in its row
                 res = _errored(n, exc)
             results.append(res)
-            print(f"smorl checks: claim {n} {res.verdict} ({res.seconds:.1f} s)",
-                  file=sys.stderr, flush=True)
+            print(
+                f"smorl checks: claim {n} {res.verdict} ({res.seconds:.1f} s)",
+                file=sys.stderr,
+                flush=True,
+            )
     print(format_table(results))
     if args.json:
-        write_json(args.json, {
-            "all_passed": all(r.passed for r in results),
-            "quick": bool(args.quick),
-            "seed": args.seed,
-            "results": [r.to_dict() for r in results],
-        })
+        write_json(
+            args.json,
+            {
+                "all_passed": all(r.passed for r in results),
+                "quick": bool(args.quick),
+                "seed": args.seed,
+                "results": [r.to_dict() for r in results],
+            },
+        )
     return EXIT_OK if all(r.passed for r in results) else EXIT_FAILED_CHECK

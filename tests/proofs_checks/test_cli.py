@@ -21,8 +21,18 @@ def test_only_parsing():
 
 def test_checks_command_writes_json_and_exits_0(tmp_path, capsys):
     out = tmp_path / "checks.json"
-    rc = main(["checks", "--only", "1,6", "--quick", "--json", str(out),
-               "--out-dir", str(tmp_path / "inst")])
+    rc = main(
+        [
+            "checks",
+            "--only",
+            "1,6",
+            "--quick",
+            "--json",
+            str(out),
+            "--out-dir",
+            str(tmp_path / "inst"),
+        ]
+    )
     assert rc == 0
     table = capsys.readouterr().out
     assert "2/2 checks pass" in table

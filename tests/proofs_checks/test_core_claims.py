@@ -45,8 +45,11 @@ def test_claim03_randomised_states_at_most_m():
 def test_claim06_relabeling():
     r = run_check(6, quick=True)
     assert r.passed, r.notes
-    for k in ("max_abs_err_evaluation", "max_abs_err_relabelled_control",
-              "max_abs_err_vs_planning"):
+    for k in (
+        "max_abs_err_evaluation",
+        "max_abs_err_relabelled_control",
+        "max_abs_err_vs_planning",
+    ):
         assert r.measured[k] < 1e-8
 
 

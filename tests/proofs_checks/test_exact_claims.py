@@ -90,8 +90,11 @@ def test_claim11_reports_q2_consistently():
     assert m["n_near"] > 0 and m["n_open"] > 0
     assert abs(m["cost"] - m["threshold"]) < 1e-6  # ω_λ* meets the constraint
     assert 0 < m["H_near"] <= m["log_nz"] + 1e-9 and 0 < m["H_open"] <= m["log_nz"] + 1e-9
-    expected = m["H_near"] < m["H_open"] and drops["collision"] > 0 and (
-        max(drops, key=drops.get) == "collision")
+    expected = (
+        m["H_near"] < m["H_open"]
+        and drops["collision"] > 0
+        and (max(drops, key=drops.get) == "collision")
+    )
     assert r.passed == expected
     # next to obstacles the options' costs differ more (the states are constraint-critical)
     assert m["cost_spread_near"] > m["cost_spread_open"] > 0
@@ -103,8 +106,10 @@ def test_hull_hypervolume_2d_hand_case():
 
     # segment (0,2)–(2,0), ref (−1,−1): the box [−1,2]² (area 9) minus the triangle
     # (0,2),(2,0),(2,2) above the segment (area 2) = 7
-    assert abs(hull_hypervolume_2d(np.array([[0.0, 2.0], [2.0, 0.0]]), np.array([-1, -1]))
-               - 7.0) < 1e-12
+    assert (
+        abs(hull_hypervolume_2d(np.array([[0.0, 2.0], [2.0, 0.0]]), np.array([-1, -1])) - 7.0)
+        < 1e-12
+    )
 
 
 def test_claim09_front_order():
