@@ -3,22 +3,25 @@ the converse.
 
 (a) **Switching violates.** Two canonical options ``π_z1``, ``π_z2`` (MATH.md §4) that are
     each feasible (``C ≤ b``), and a state-dependent switch between them
-    (``z(s) ∈ {z1, z2}``, re-chosen every step, ``K = 1``) whose cost exceeds ``b``.
+    (``z(s) ∈ {z1, z2}`` re-chosen at each decision: every step, ``K = 1``, and every
+    ``K = 5`` steps as in the paper) whose cost exceeds ``b``.
 (b) **Switching rescues.** A grid ``Z`` of options and a threshold ``b`` where every
     fixed ``z`` is infeasible or has lower task return than a feasible switching
     meta-policy over the same options.
 
 Both are found by a seeded search over small Garnet CMDPs (``S = 5``, ``A = 3``,
 ``d = 3`` = task, secondary objective, cost; 4 random ``z ∈ [0, 1]^3``): every
-deterministic switching pattern ``σ : S → options`` is evaluated exactly (dense solve),
+deterministic switching pattern ``σ : S → options`` (the option chosen at a decision
+state) is evaluated on the option SMDP (dense solve; MATH.md §5),
 and the instance with the largest relative effect is kept. The threshold is placed
 halfway into the gap, so every inequality of the witness holds with a margin. The
 witness is then **verified exactly**: the instance is saved (``TabularCMDP.save``; extras
 ``option_z``, ``option_policies``, ``switch_pattern``, ``option_K``), reloaded with
 :func:`tabular.model.load_cmdp`, the options are recomputed by
 :func:`tabular.planning.canonical_option` and compared with the saved ones, and every
-cost/return of the witness is evaluated in exact rational arithmetic
-(:mod:`proofs_checks._exact`) and compared with ``b``. For (b) the best switching
+cost/return of the witness is evaluated in exact rational arithmetic (option models and
+the SMDP solve over the rationals, :func:`proofs_checks._exact.exact_switching_return`)
+and compared with ``b``. For (b) the best switching
 meta-policy of the option SMDP (occupancy LP, stochastic allowed) is reported too.
 """
 
@@ -31,7 +34,8 @@ from pathlib import Path
 
 import numpy as np
 
-from proofs_checks._exact import exact_return
+from proofs_checks._exact import exact_switching_return
+from proofs_checks._soft import option_models as dense_option_models
 from proofs_checks.base import PAPER, CheckResult
 from tabular.gridworld import garnet
 from tabular.lp import solve_cmdp
@@ -47,6 +51,8 @@ MARGIN_B = 0.02
 #: saved options vs recomputed canonical options.
 OPTION_TOL = 1e-12
 S_SEARCH, A_SEARCH, NZ_SEARCH = 5, 3, 4
+#: option lengths searched: every step, and the paper's K = 5.
+K_VALUES = (1, 5)
 
 
 def _instance(seed: int, i: int) -> tuple[TabularCMDP, np.ndarray, np.ndarray]:
@@ -67,28 +73,36 @@ def _patterns(U: int, S: int, allowed: tuple[int, ...] | None = None) -> np.ndar
     return np.array(list(itertools.product(vals, repeat=S)), dtype=int)
 
 
-def _evaluate(c: TabularCMDP, opts: np.ndarray, pats: np.ndarray) -> np.ndarray:
-    """Returns ``μ·V`` ``(n_patterns, d)`` of every switching pattern (batched solve)."""
-    P, R, S = c.P_dense(), c.R, c.S
-    pis = opts[pats, np.arange(S)[None, :]]  # (n, S, A)
-    Ppi = np.einsum("nsa,sat->nst", pis, P)
-    Rpi = np.einsum("nsa,sad->nsd", pis, R)
-    V = np.linalg.solve(np.eye(S)[None] - c.gamma * Ppi, Rpi)
+def _models(c: TabularCMDP, opts: np.ndarray, K: int) -> tuple[np.ndarray, np.ndarray]:
+    return dense_option_models(c.R, c.P_dense(), c.gamma, opts, K)
+
+
+def _evaluate(c: TabularCMDP, models, pats: np.ndarray, K: int) -> np.ndarray:
+    """``μ·V`` ``(n_patterns, d)`` of every switching pattern (batched SMDP solve)."""
+    RK, PK = models
+    S = c.S
+    Rp = RK[pats, np.arange(S)[None, :]]  # (n, S, d)
+    Pp = PK[pats, np.arange(S)[None, :]]  # (n, S, S)
+    V = np.linalg.solve(np.eye(S)[None] - c.gamma**K * Pp, Rp)
     return np.einsum("s,nsd->nd", c.mu, V)
 
 
-def _search_violation(seed: int, n: int):
+def _constant(U: int, S: int) -> np.ndarray:
+    return np.repeat(np.arange(U)[:, None], S, axis=1)
+
+
+def _search_violation(seed: int, n: int, K: int):
     best = None
     for i in range(n):
         c, zs, opts = _instance(seed, i)
         U = len(opts)
         if U < 2:
             continue
-        fixed = _evaluate(c, opts, np.repeat(np.arange(U)[:, None], c.S, axis=1))
-        cost_fixed = -fixed[:, 2]
+        models = _models(c, opts, K)
+        cost_fixed = -_evaluate(c, models, _constant(U, c.S), K)[:, 2]
         for a, b in itertools.combinations(range(U), 2):
             pats = _patterns(U, c.S, (a, b))
-            cost = -_evaluate(c, opts, pats)[:, 2]
+            cost = -_evaluate(c, models, pats, K)[:, 2]
             k = int(np.argmax(cost))
             top = max(cost_fixed[a], cost_fixed[b])
             rel = (cost[k] - top) / top
@@ -97,20 +111,21 @@ def _search_violation(seed: int, n: int):
     return best
 
 
-def _search_rescue(seed: int, n: int):
+def _search_rescue(seed: int, n: int, K: int):
     best = None
     for i in range(n):
         c, zs, opts = _instance(seed, i)
         U = len(opts)
         if U < 2:
             continue
-        fixed = _evaluate(c, opts, np.repeat(np.arange(U)[:, None], c.S, axis=1))
+        models = _models(c, opts, K)
+        fixed = _evaluate(c, models, _constant(U, c.S), K)
         cf, jf = -fixed[:, 2], fixed[:, 0]
         dc, dj = np.ptp(cf), np.max(np.abs(jf))
         if dc <= 0 or dj <= 0:
             continue
         pats = _patterns(U, c.S)
-        vals = _evaluate(c, opts, pats)
+        vals = _evaluate(c, models, pats, K)
         for k in range(len(pats)):
             if len(set(pats[k].tolist())) < 2:
                 continue
@@ -120,11 +135,11 @@ def _search_rescue(seed: int, n: int):
                 continue
             rel = (vals[k, 0] - jf[feas].max()) / dj
             if best is None or rel > best[0]:
-                best = (rel, i, c, zs, opts, pats[k], b, cf, jf, vals[k])
+                best = (rel, i, c, zs, opts, pats[k], b)
     return best
 
 
-def _save(c: TabularCMDP, zs, opts, pattern, b: float, path: Path) -> TabularCMDP:
+def _save(c: TabularCMDP, zs, opts, pattern, b: float, K: int, path: Path) -> TabularCMDP:
     inst = TabularCMDP.from_arrays(
         c.P,
         c.R,
@@ -138,7 +153,7 @@ def _save(c: TabularCMDP, zs, opts, pattern, b: float, path: Path) -> TabularCMD
             "option_z": zs,
             "option_policies": opts,
             "switch_pattern": np.asarray(pattern),
-            "option_K": np.array(1),
+            "option_K": np.array(K),
         },
     )
     inst.save(path, sparse=False)
@@ -150,15 +165,19 @@ def _verify(path: Path) -> dict:
     c = load_cmdp(path)
     zs, opts = c.extras["option_z"], c.extras["option_policies"]
     pattern = c.extras["switch_pattern"].astype(int)
+    K = int(c.extras["option_K"])
     recomputed = np.stack([canonical_option(c, z) for z in zs])
     opt_diff = float(np.max(np.abs(recomputed - opts)))
     P, R = c.P_dense(), c.R
     b = Fraction(float(c.thresholds[0]))
-    fixed = [exact_return(P, R, c.mu, c.gamma, p, [0, 2]) for p in opts]
-    sw_pi = opts[pattern, np.arange(c.S)]
-    sw = exact_return(P, R, c.mu, c.gamma, sw_pi, [0, 2])
+    fixed = [
+        exact_switching_return(P, R, c.mu, c.gamma, opts, np.full(c.S, u), K, [0, 2])
+        for u in range(len(opts))
+    ]
+    sw = exact_switching_return(P, R, c.mu, c.gamma, opts, pattern, K, [0, 2])
     return {
         "b": b,
+        "K": K,
         "fixed_task": [f[0] for f in fixed],
         "fixed_cost": [-f[1] for f in fixed],
         "switch_task": sw[0],
@@ -168,31 +187,31 @@ def _verify(path: Path) -> dict:
     }
 
 
-def check(*, quick: bool = False, seed: int = 0, out_dir: Path | None = None) -> CheckResult:
-    n = 15 if quick else 40
-    out = Path(out_dir) if out_dir is not None else Path(tempfile.mkdtemp(prefix="smorl_c4_"))
-    out.mkdir(parents=True, exist_ok=True)
-    measured: dict = {"instances_searched": n}
-    paths: list[str] = []
-
-    # (a) each option feasible, a switch between them violates
-    va = _search_violation(seed, n)
-    ok_a = False
-    if va is not None and va[0] >= MIN_REL_VIOLATION:
-        rel, i, c, zs, opts, (a, b_), pat, cfix, csw = va
-        b = float(max(cfix) + 0.5 * (csw - max(cfix)))
-        path = out / f"claim04_switch_violates_seed{seed}.npz"
-        sel = np.array([a, b_])
-        pattern = np.searchsorted(sel, pat)  # indices into the two saved options
-        _save(c, zs[sel], opts[sel], pattern, b, path)
-        ex = _verify(path)
-        ok_a = (
-            all(cf <= ex["b"] for cf in ex["fixed_cost"])
-            and ex["switch_cost"] > ex["b"]
-            and ex["option_diff"] <= OPTION_TOL
+def _part_a(seed: int, n: int, K: int, out: Path) -> tuple[bool, dict, str | None]:
+    """(a) each option feasible, a switch between them violates."""
+    va = _search_violation(seed, n, K)
+    if va is None or va[0] < MIN_REL_VIOLATION:
+        return (
+            False,
+            {"found": False, "best_rel_excess": None if va is None else float(va[0])},
+            None,
         )
-        paths.append(str(path))
-        measured["a_switch_violates"] = {
+    rel, i, c, zs, opts, (a, b_), pat, cfix, csw = va
+    b = float(max(cfix) + 0.5 * (csw - max(cfix)))
+    path = out / f"claim04_switch_violates_K{K}_seed{seed}.npz"
+    sel = np.array([a, b_])
+    pattern = np.searchsorted(sel, pat)  # indices into the two saved options
+    _save(c, zs[sel], opts[sel], pattern, b, K, path)
+    ex = _verify(path)
+    ok = (
+        all(cf <= ex["b"] for cf in ex["fixed_cost"])
+        and ex["switch_cost"] > ex["b"]
+        and ex["option_diff"] <= OPTION_TOL
+    )
+    return (
+        ok,
+        {
+            "K": K,
             "search_instance": i,
             "z1": zs[a],
             "z2": zs[b_],
@@ -203,43 +222,45 @@ def check(*, quick: bool = False, seed: int = 0, out_dir: Path | None = None) ->
             "switch_cost": float(ex["switch_cost"]),
             "violation": float(ex["switch_cost"] - ex["b"]),
             "rel_excess_over_worse_option": float(rel),
-            "exact_verified": bool(ok_a),
+            "exact_verified": bool(ok),
             "option_recompute_diff": ex["option_diff"],
-        }
-    else:
-        measured["a_switch_violates"] = {
-            "found": False,
-            "best_rel_excess": None if va is None else float(va[0]),
-        }
+        },
+        str(path),
+    )
 
-    # (b) every fixed z infeasible or poor; a feasible switch beats them
-    vb = _search_rescue(seed, n)
-    ok_b = False
-    if vb is not None and vb[0] >= MIN_REL_IMPROVEMENT:
-        rel, i, c, zs, opts, pat, b = vb[:7]
-        path = out / f"claim04_switch_beats_fixed_seed{seed}.npz"
-        inst = _save(c, zs, opts, pat, float(b), path)
-        ex = _verify(path)
-        feas = [cost <= ex["b"] for cost in ex["fixed_cost"]]
-        best_fixed = max(t for t, f in zip(ex["fixed_task"], feas) if f)
-        ok_b = (
-            ex["switch_cost"] <= ex["b"]
-            and ex["switch_task"] > best_fixed
-            and ex["option_diff"] <= OPTION_TOL
-        )
-        # best stochastic switching meta-policy (K = 1 option SMDP, occupancy LP)
-        smdp = TabularCMDP.from_arrays(
-            np.einsum("usa,sat->sut", opts, inst.P_dense()),
-            np.einsum("usa,sad->sud", opts, inst.R),
-            inst.mu,
-            inst.gamma,
-            inst.cost_dims,
-            inst.thresholds,
-            inst.w_task,
-        )
-        lp = solve_cmdp(smdp, method="highs-ds")
-        paths.append(str(path))
-        measured["b_switch_beats_fixed"] = {
+
+def _part_b(seed: int, n: int, K: int, out: Path) -> tuple[bool, dict, str | None]:
+    """(b) every fixed z infeasible or poor; a feasible switch beats them."""
+    vb = _search_rescue(seed, n, K)
+    if vb is None or vb[0] < MIN_REL_IMPROVEMENT:
+        return False, {"found": False, "best_rel": None if vb is None else float(vb[0])}, None
+    rel, i, c, zs, opts, pat, b = vb
+    path = out / f"claim04_switch_beats_fixed_K{K}_seed{seed}.npz"
+    inst = _save(c, zs, opts, pat, float(b), K, path)
+    ex = _verify(path)
+    feas = [cost <= ex["b"] for cost in ex["fixed_cost"]]
+    best_fixed = max(t for t, f in zip(ex["fixed_task"], feas) if f)
+    ok = (
+        ex["switch_cost"] <= ex["b"]
+        and ex["switch_task"] > best_fixed
+        and ex["option_diff"] <= OPTION_TOL
+    )
+    # best stochastic switching meta-policy (the option SMDP's occupancy LP)
+    RK, PK = _models(inst, opts, K)
+    smdp = TabularCMDP.from_arrays(
+        np.transpose(PK, (1, 0, 2)),
+        np.transpose(RK, (1, 0, 2)),
+        inst.mu,
+        inst.gamma**K,
+        inst.cost_dims,
+        inst.thresholds,
+        inst.w_task,
+    )
+    lp = solve_cmdp(smdp, method="highs-ds")
+    return (
+        ok,
+        {
+            "K": K,
             "search_instance": i,
             "threshold": float(b),
             "fixed": [
@@ -258,41 +279,55 @@ def check(*, quick: bool = False, seed: int = 0, out_dir: Path | None = None) ->
             "improvement": float(ex["switch_task"] - best_fixed),
             "rel_improvement": float(rel),
             "best_switching_lp_task": float(lp.objective) if lp.status == "optimal" else None,
-            "exact_verified": bool(ok_b),
+            "exact_verified": bool(ok),
             "option_recompute_diff": ex["option_diff"],
-        }
-    else:
-        measured["b_switch_beats_fixed"] = {
-            "found": False,
-            "best_rel": None if vb is None else float(vb[0]),
-        }
+        },
+        str(path),
+    )
 
-    measured["sub_verdicts"] = {"switch_violates": bool(ok_a), "switch_beats_fixed": bool(ok_b)}
-    passed = ok_a and ok_b
-    ma, mb = measured["a_switch_violates"], measured["b_switch_beats_fixed"]
+
+def check(*, quick: bool = False, seed: int = 0, out_dir: Path | None = None) -> CheckResult:
+    n = 15 if quick else 40
+    out = Path(out_dir) if out_dir is not None else Path(tempfile.mkdtemp(prefix="smorl_c4_"))
+    out.mkdir(parents=True, exist_ok=True)
+    measured: dict = {"instances_searched": n}
+    paths: list[str] = []
+    sub: dict[str, bool] = {}
     notes = []
-    if ok_a:
-        notes.append(
-            f"(a) C(z1)={ma['cost_z1']:.3f}, C(z2)={ma['cost_z2']:.3f} ≤ b="
-            f"{ma['threshold']:.3f} < C(switch)={ma['switch_cost']:.3f}"
-        )
-    else:
-        notes.append("(a) no violating switch found")
-    if ok_b:
-        notes.append(
-            f"(b) best feasible fixed task {mb['best_feasible_fixed_task']:.3f} < "
-            f"switch {mb['switch_task']:.3f} (C={mb['switch_cost']:.3f} ≤ "
-            f"b={mb['threshold']:.3f})"
-        )
-    else:
-        notes.append("(b) no rescuing switch found")
+    for K in K_VALUES:
+        ok_a, ma, pa = _part_a(seed, n, K, out)
+        ok_b, mb, pb = _part_b(seed, n, K, out)
+        paths += [p for p in (pa, pb) if p]
+        key = "" if K == 1 else f"_K{K}"
+        measured["a_switch_violates" + key] = ma
+        measured["b_switch_beats_fixed" + key] = mb
+        sub[f"K={K}: switch violates"] = bool(ok_a)
+        sub[f"K={K}: switch beats fixed"] = bool(ok_b)
+        if ok_a:
+            notes.append(
+                f"K={K} (a) C(z1)={ma['cost_z1']:.3f}, C(z2)={ma['cost_z2']:.3f} ≤ b="
+                f"{ma['threshold']:.3f} < C(switch)={ma['switch_cost']:.3f}"
+            )
+        else:
+            notes.append(f"K={K} (a) no violating switch found")
+        if ok_b:
+            notes.append(
+                f"K={K} (b) best feasible fixed task {mb['best_feasible_fixed_task']:.3f} < "
+                f"switch {mb['switch_task']:.3f} (C={mb['switch_cost']:.3f} ≤ "
+                f"b={mb['threshold']:.3f})"
+            )
+        else:
+            notes.append(f"K={K} (b) no rescuing switch found")
+    measured["sub_verdicts"] = sub
+    passed = all(sub.values())
     return CheckResult(
         claim=4,
         title="switching breaks stationary feasibility (and the converse)",
         description=(
             f"seeded search over {n} Garnet CMDPs (S={S_SEARCH}, A={A_SEARCH}, d=3, γ=0.9, "
-            f"{NZ_SEARCH} random z, canonical options, K=1, all deterministic switching "
-            "patterns); witnesses saved, reloaded and verified in exact rational arithmetic."
+            f"{NZ_SEARCH} random z, canonical options, K in {list(K_VALUES)}, all deterministic "
+            "switching patterns); witnesses saved, reloaded and verified in exact rational "
+            "arithmetic."
         ),
         measured=measured,
         tolerance={

@@ -33,7 +33,10 @@ def test_claim04_switching_counterexamples(tmp_path):
     assert b["switch_cost"] <= b["threshold"]
     assert b["switch_task"] > b["best_feasible_fixed_task"]
     assert b["best_switching_lp_task"] >= b["switch_task"] - 1e-9  # LP can only do better
-    assert len(r.instance_paths) == 2
+    assert len(r.instance_paths) == 4  # (a) and (b) for K = 1 and K = 5
+    assert all(r.measured["sub_verdicts"].values())
+    a5 = r.measured["a_switch_violates_K5"]
+    assert a5["K"] == 5 and max(a5["cost_z1"], a5["cost_z2"]) <= a5["threshold"] < a5["switch_cost"]
     # the saved instance reloads and reproduces the violation with float evaluation
     c = load_cmdp(r.instance_paths[0])
     opts, pat = c.extras["option_policies"], c.extras["switch_pattern"].astype(int)
