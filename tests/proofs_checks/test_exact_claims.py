@@ -124,3 +124,20 @@ def test_claim09_front_order():
         assert row["min_t_fixed_in_switch"] >= -1e-7 and row["min_t_switch_in_lp"] >= -1e-7
         # every fixed option is itself a switching meta-policy: fixed HV is a lower bound
         assert row["hv_gap_switch_minus_fixed"] >= -1e-9
+
+
+def test_exact_switching_return_equals_flat_augmented_chain():
+    from proofs_checks._exact import exact_switching_return
+    from proofs_checks.claim05_smdp import augmented_values
+    from tabular.gridworld import garnet
+
+    rng = np.random.default_rng(5)
+    c = garnet(5, 3, d=3, n_costs=1, gamma=0.9, rng=rng)
+    opts = np.stack([canonical_option(c, z) for z in rng.random((2, 3))])
+    pattern = np.array([0, 1, 1, 0, 1])
+    omega = np.eye(2)[pattern]  # deterministic meta-policy (S, nz)
+    for K in (1, 3):
+        exact = exact_switching_return(c.P_dense(), c.R, c.mu, c.gamma, opts, pattern, K, [0, 2])
+        aug = augmented_values(c.R, c.P_dense(), c.gamma, opts, omega, K)  # (nz, K, S, d)
+        flat = c.mu @ aug[pattern, 0, np.arange(c.S)]
+        np.testing.assert_allclose([float(x) for x in exact], flat[[0, 2]], rtol=1e-12)
