@@ -8,9 +8,13 @@ policies in force in Stage 3, ``entropy[s]`` is ``H(ω(·|s))`` and ``residual``
 TV distance (over visited decision states) between the actor and the Boltzmann policy of
 its own critic. Also: ``status, alpha, K, seed, low_level, thresholds, reward_names,
 sampled_costs, decision_visits, config`` and ``exact`` (``lambda, costs, omega_tv_visits,
-omega_tv_occupancy, tv_max, entropy``) from :func:`tabular.meta.solve_meta` unless
-``--no-exact``. Exit 3 when the exact solver finds no λ that reaches ``b`` (the JSON then
-has ``"status": "infeasible"`` and ``min_cost``); learning still runs and is reported.
+omega_tv_occupancy, tv_max, entropy``) from :func:`tabular.meta.solve_meta` on the
+canonical options unless ``--no-exact``; with a learned low level also
+``exact_on_learned_options`` (the same numbers against the exact meta-policy over the
+greedy options of the learned table, which differ from the canonical ones where the
+canonical option splits ties uniformly). Exit 3 when the exact solver finds no λ that
+reaches ``b`` (the JSON then has ``"status": "infeasible"`` and ``min_cost``); learning
+still runs and is reported.
 """
 
 from __future__ import annotations
@@ -82,8 +86,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="rounds per PID update (default 1)")
     p.add_argument("--actor-lr", type=positive_float("--actor-lr"), default=0.5,
                    help="actor step (applied as actor-lr/α times the gradient of Eq. 4)")
-    p.add_argument("--epsilon", type=_non_negative("--epsilon"), default=0.3,
-                   help="low-level ε-greedy exploration in Stages 1–2 (default 0.3)")
+    p.add_argument("--epsilon", type=_non_negative("--epsilon"), default=0.5,
+                   help="low-level ε-greedy exploration in Stages 1–2 (default 0.5)")
     p.add_argument("--no-exact", action="store_true",
                    help="skip the exact solve (no λ*, no TV in history or JSON)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -157,6 +161,17 @@ def run(args: argparse.Namespace) -> int:
         }
         if exact.min_cost is not None:
             out["min_cost"] = exact.min_cost
+        if cfg.low_level == "learned":
+            from tabular.learn import models_for_policies
+            from tabular.meta import solve_meta
+
+            mods = models_for_policies(cmdp, Z, cfg.K, res.option_policies)
+            own = solve_meta(cmdp, Z, cfg.K, cfg.alpha, backup=cfg.backup, models=mods)
+            if own.status == "optimal":
+                cc2 = cross_check(cmdp, res, own, exact_models=mods)
+                out["exact_on_learned_options"] = {
+                    "lambda": own.lam, "costs": own.costs, "omega_tv_visits": cc2.tv_visits,
+                    "omega_tv_occupancy": cc2.tv_occupancy, "tv_max": cc2.tv_max}
     else:
         from tabular.learn import models_for_policies, omega_per_option
         from tabular.meta import evaluate_meta

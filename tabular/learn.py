@@ -15,7 +15,9 @@ Stages (the step budget is split by ``stage_fractions``):
 2. **Joint, λ = 0.** ``z ~ ω(·|s)``; the low level keeps learning (ε-greedy); every
    option's SMDP transition ``(s, z, r^K, k, s', δ)`` (:class:`smorl.smdp.SMDPAccumulator`)
    goes to ``D_HL``, followed by critic and actor updates.
-3. **Constraints on, low level frozen** (greedy, no exploration, no updates). After every
+3. **Constraints on, low level frozen** (greedy, no exploration, no updates; with a
+   learned low level ``D_HL`` is emptied and the critic's step sizes restart, since the
+   options just changed — ``reset_high_at_stage3``). After every
    ``pid_period`` rounds the PID controller gets the mean sampled *discounted* episode
    cost ``Σ_t γ^t c_t`` of the episodes since its last update (an estimate of
    ``C(ω) = μ·ψ_c``, MATH.md §6; the truncation bias is at most ``γ^H c_max/(1−γ)``).
@@ -91,6 +93,10 @@ class LearnConfig:
     """Rounds per PID update (the cost estimate averages their episodes)."""
     log_every: int = 1
     """Rounds per ``history`` row."""
+    reset_high_at_stage3: bool = True
+    """With a learned low level, empty ``D_HL`` and restart the critic's step-size counts
+    when the low level freezes: the Stage-2 transitions came from other (still learning,
+    ε-greedy) options, so they are samples of a different SMDP."""
 
     def __post_init__(self) -> None:
         if int(self.K) != self.K or self.K < 1:
@@ -244,6 +250,9 @@ def learn(
         eps = config.low.epsilon if lo_learning else 0.0
         if stage < 3:
             lam = np.zeros(m)
+        elif rnd == n1 + n2 and not exact and config.reset_high_at_stage3:
+            hi_buf.size = hi_buf.pos = 0
+            tables.counts[:] = 0.0
         s = env.reset(rng, n)
         acc = SMDPAccumulator(gamma, d)
         disc_cost = np.zeros((n, m))
@@ -384,8 +393,14 @@ class CrossCheck:
         return {k: getattr(self, k) for k in self.__dataclass_fields__}
 
 
-def cross_check(cmdp: TabularCMDP, result: LearnResult, exact) -> CrossCheck:
-    """Compare a :class:`LearnResult` with the exact :class:`~tabular.meta.MetaSolution`."""
+def cross_check(cmdp: TabularCMDP, result: LearnResult, exact, exact_models=None) -> CrossCheck:
+    """Compare a :class:`LearnResult` with the exact :class:`~tabular.meta.MetaSolution`.
+
+    ``exact_models`` are the option models ``exact`` was solved on (default: the
+    canonical options, :func:`tabular.options.option_models`); pass
+    :func:`models_for_policies` of ``result.option_policies`` to compare a learned low
+    level's meta-policy with the exact optimum *over its own options*.
+    """
     from tabular.meta import evaluate_meta
     from tabular.options import option_models
 
@@ -394,7 +409,8 @@ def cross_check(cmdp: TabularCMDP, result: LearnResult, exact) -> CrossCheck:
     V, _ = evaluate_meta(models, omega_per_option(result.omega, models.option_of_z,
                                                   models.n_options))
     values = cmdp.mu @ V
-    exact_models = option_models(cmdp, result.z, cfg.K)
+    if exact_models is None:
+        exact_models = option_models(cmdp, result.z, cfg.K)
     occ = exact.decision_occupancy(cmdp, exact_models)
     visits = result.decision_visits
     tv = total_variation(result.omega, exact.omega, axis=1)

@@ -121,7 +121,7 @@ class LowLevelConfig:
     """``c = lr_scale·(1 − γ)``: the rescaled linear rate of Wainwright (2019)."""
     lr_min: float = 0.0
     """Floor on the step size (0 = pure Robbins–Monro)."""
-    epsilon: float = 0.3
+    epsilon: float = 0.5
     """ε-greedy exploration while the low level is learning (Stages 1–2)."""
     updates_per_step: int = 1
     """Replay updates per (vectorised) environment step."""

@@ -290,3 +290,23 @@ def test_cli_learn_bad_input_exits_2(tmp_path, capsys):
     assert rc == 2
     assert "--stages" in capsys.readouterr().err
     assert not out.exists()
+
+
+@pytest.mark.slow
+def test_full_three_stages_learned_low_level_matches_exact_over_its_own_options():
+    # All three stages with the learned low level. Where π_z has tied actions the learned
+    # greedy option picks one of them, so the reference is the exact meta-policy over the
+    # learned options (models_for_policies), as the CLI's exact_on_learned_options.
+    c = small_corridor()
+    cfg = LearnConfig(K=K_SMALL, alpha=ALPHA_SMALL, steps=1_200_000, n_envs=32, horizon=60,
+                      stage_fractions=(0.5, 0.1, 0.4), pid=PIDConfig(k_i=50.0),
+                      low=LowLevelConfig(epsilon=1.0, batch=256))
+    res = learn(c, Z_SMALL, cfg, np.random.default_rng(0))
+    mods = models_for_policies(c, Z_SMALL, K_SMALL, res.option_policies)
+    own = solve_meta(c, Z_SMALL, K_SMALL, ALPHA_SMALL, models=mods)
+    cc = cross_check(c, res, own, exact_models=mods)
+    print(f"learned low level: TV {cc.tv_visits:.4f}, λ {cc.lam} vs {cc.lam_exact}, "
+          f"cost {cc.costs} vs b {cc.thresholds}")
+    assert cc.tv_visits <= 0.05
+    assert abs(cc.lam[0] - cc.lam_exact[0]) <= 0.10 * cc.lam_exact[0]
+    assert abs(cc.costs[0] - cc.thresholds[0]) <= 0.05 * cc.thresholds[0]
