@@ -84,19 +84,20 @@ def test_resume_is_exact_mid_episode(tmp_path):
     assert steps == sorted(set(steps)) and steps[-1] == cfg.total_steps
 
 
-def test_sigint_checkpoints_and_resume_is_exact(tmp_path):
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_signal_checkpoints_and_resume_is_exact(tmp_path, sig):
     cfg = tiny(stage1_steps=100, stage2_steps=60, stage3_steps=140)
     a, b = tmp_path / "a", tmp_path / "b"
     train(cfg, a)
 
     def kill_at(trainer):
         if trainer.global_step >= 245 and trainer._stop_signal is None:
-            os.kill(os.getpid(), signal.SIGINT)
+            os.kill(os.getpid(), sig)
 
     r = train(cfg, b, callback=kill_at)
-    assert r.status == "interrupted" and "SIGINT" in r.message
+    assert r.status == "interrupted" and signal.Signals(sig).name in r.message
     assert r.step >= 245 and r.step < cfg.total_steps
-    # the interrupted run wrote logs past its checkpoint? No: logs up to the stop step only
+    assert read_csv(b / "progress.csv")[-1]["step"] <= r.step
     assert train(cfg, b, resume=True).status == "done"
     _assert_same_state(a, b)
 
