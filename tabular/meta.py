@@ -101,7 +101,14 @@ def _anderson(
         if len(F) >= 2:
             dF = np.diff(np.stack(F, axis=1), axis=1)
             dG = np.diff(np.stack(G, axis=1), axis=1)
-            coef, *_ = np.linalg.lstsq(dF, f.ravel(), rcond=None)
+            # least squares min ‖f − dF·c‖ by the (regularised) normal equations: dF has
+            # ≤ m columns, and LAPACK's SVD-based lstsq is far slower for tall thin dF
+            gram = dF.T @ dF
+            gram[np.diag_indices_from(gram)] += 1e-14 * np.trace(gram) + 1e-300
+            try:
+                coef = np.linalg.solve(gram, dF.T @ f.ravel())
+            except np.linalg.LinAlgError:
+                coef = np.zeros(dF.shape[1])
             x = (g.ravel() - dG @ coef).reshape(g.shape)
         else:
             x = g
