@@ -74,6 +74,10 @@ class _Evaluated:
         self.cost = float(-self.V[k]) if k is not None else 0.0
 
 
+#: Work counters of the last :func:`solve_lagrangian` call (reported in its message).
+STATS = {"lu": 0, "lu_time": 0.0}
+
+
 def _policy_iteration(cmdp: TabularCMDP, r: np.ndarray, acts: np.ndarray):
     """Howard PI for scalar reward ``r`` (S, A) from ``acts``: (acts, v, lu)."""
     S, A = cmdp.S, cmdp.A
@@ -81,8 +85,11 @@ def _policy_iteration(cmdp: TabularCMDP, r: np.ndarray, acts: np.ndarray):
     eye = sp.identity(S, format="csc")
     acts = acts.copy()
     for _ in range(10_000):
+        t = time.perf_counter()
         M = sp.csc_matrix(eye - cmdp.gamma * cmdp.P[idx * A + acts])
         lu = spla.splu(M)
+        STATS["lu"] += 1
+        STATS["lu_time"] += time.perf_counter() - t
         v = lu.solve(r[idx, acts])
         q = r + cmdp.gamma * (cmdp.P @ v).reshape(S, A)
         best = np.argmax(q, axis=1)
@@ -103,6 +110,7 @@ def solve_lagrangian(cmdp: TabularCMDP, w=None, unconstrained: bool = False):
     from tabular.lp import CMDPSolution, _weights
 
     t0 = time.perf_counter()
+    STATS.update(lu=0, lu_time=0.0)
     w = _weights(cmdp, w)
     S, A, m = cmdp.S, cmdp.A, cmdp.m
     constrained = m > 0 and not unconstrained
@@ -122,7 +130,10 @@ def solve_lagrangian(cmdp: TabularCMDP, w=None, unconstrained: bool = False):
         costs = -V[cmdp.cost_dims]
         obj = float(w @ V)
         gap = float(cmdp.mu @ v + lam * b - obj) if status == "optimal" else float("nan")
-        msg = f"{status}: {steps} policy iterations; primal-dual gap {gap:.3g}"
+        msg = (
+            f"{status}: {steps} policy iterations ({STATS['lu']} LU factorisations, "
+            f"{STATS['lu_time']:.1f} s); primal-dual gap {gap:.3g}"
+        )
         return CMDPSolution(
             status=status,
             message=msg,

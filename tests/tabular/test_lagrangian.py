@@ -1,0 +1,131 @@
+"""The exact Lagrangian method (tabular.lagrangian) against the occupancy LP."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import tabular.lp as lp_mod
+from tabular.gridworld import corridor, corridor_of_size, garnet, set_binding_thresholds
+from tabular.lp import solve_cmdp
+from tabular.model import TabularCMDP
+from tabular.planning import policy_return, value_iteration
+
+#: Objective, costs and values against the LP (relative to max(1, |objective|)).
+MATCH_TOL = 1e-7
+#: λ against the LP's dual (relative); λ is unique when the constraint binds generically.
+LAMBDA_TOL = 1e-6
+
+
+def _compare(cmdp, w=None):
+    a = solve_cmdp(cmdp, w, method="lagrangian-pi")
+    b = solve_cmdp(cmdp, w, method="highs-ds")
+    assert a.status == b.status == "optimal"
+    scale = max(1.0, abs(b.objective))
+    assert abs(a.objective - b.objective) <= MATCH_TOL * scale
+    np.testing.assert_allclose(a.costs, b.costs, atol=MATCH_TOL * scale)
+    np.testing.assert_allclose(a.multipliers, b.multipliers, rtol=LAMBDA_TOL, atol=1e-9)
+    # the returned (mixed) policy achieves the reported values, and is feasible
+    V = policy_return(cmdp, a.policy)
+    np.testing.assert_allclose(V, a.values, atol=MATCH_TOL * scale)
+    assert np.all(a.costs <= cmdp.thresholds + MATCH_TOL * scale)
+    # primal–dual certificate: μ·v + λ b = w·V
+    assert abs(cmdp.mu @ a.state_duals + cmdp.thresholds @ a.multipliers - a.objective) <= (
+        MATCH_TOL * scale
+    )
+    return a, b
+
+
+@pytest.mark.parametrize("n_states", [200, 600, 1500])
+def test_matches_lp_on_corridors(n_states):
+    cmdp = set_binding_thresholds(corridor_of_size(n_states, gamma=0.99), 0.5)
+    a, _ = _compare(cmdp)
+    assert a.multipliers[0] > 0
+
+
+def test_matches_lp_on_default_corridor():
+    _compare(corridor())
+
+
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 10_000), frac=st.floats(0.05, 0.95), S=st.integers(5, 40))
+def test_matches_lp_on_garnets(seed, frac, S):
+    rng = np.random.default_rng(seed)
+    cmdp = set_binding_thresholds(garnet(S, 3, d=3, n_costs=1, branching=3, rng=rng), frac)
+    w = rng.normal(size=3) if seed % 2 else None
+    if w is not None:
+        w[2] = 0.0
+    a = solve_cmdp(cmdp, w, method="lagrangian-pi")
+    b = solve_cmdp(cmdp, w, method="highs-ds")
+    assert a.status == b.status
+    if b.status == "optimal":
+        scale = max(1.0, abs(b.objective))
+        assert abs(a.objective - b.objective) <= MATCH_TOL * scale
+        assert np.all(a.costs <= cmdp.thresholds + MATCH_TOL * scale)
+        np.testing.assert_allclose(policy_return(cmdp, a.policy), a.values, atol=MATCH_TOL * scale)
+
+
+def _one_state(rewards, costs, b, gamma=0.5):
+    """One state, one action per (reward, cost) pair; V = r / (1 − γ)."""
+    A = len(rewards)
+    R = np.zeros((1, A, 2))
+    R[0, :, 0] = rewards
+    R[0, :, 1] = -np.asarray(costs, float)
+    return TabularCMDP.from_arrays(np.ones((1, A, 1)), R, [1.0], gamma, [1], [b])
+
+
+def test_tie_at_lambda_star_mixes_two_policies():
+    """Actions (task 1, cost 1) and (task 0, cost 0), γ = 1/2, b = 1 (discounted).
+
+    Deterministic returns: (2, 2) and (0, 0). At λ* = 1 the Lagrangian rewards
+    1 − λ·1 = 0 and 0 tie exactly, so policy iteration may return either; the optimum
+    mixes 50/50: task 1, cost 1, λ* = 1.
+    """
+    cmdp = _one_state([1.0, 0.0], [1.0, 0.0], 1.0)
+    a = solve_cmdp(cmdp, method="lagrangian-pi")
+    assert a.objective == pytest.approx(1.0, abs=1e-12)
+    np.testing.assert_allclose(a.multipliers, [1.0], atol=1e-12)
+    np.testing.assert_allclose(a.policy, [[0.5, 0.5]], atol=1e-12)
+
+
+def test_tie_at_lambda_zero():
+    """Two task-optimal actions at λ = 0, only one feasible: λ* = 0, no task lost.
+
+    Actions (1, cost 1), (1, cost 0), (0, cost 0), b = 0.5. Greedy picks action 0 (first
+    argmax, infeasible); the search must end at λ* = 0 with task 2 = 1/(1−γ).
+    """
+    cmdp = _one_state([1.0, 1.0, 0.0], [1.0, 0.0, 0.0], 0.5)
+    a = solve_cmdp(cmdp, method="lagrangian-pi")
+    b = solve_cmdp(cmdp, method="highs-ds")
+    assert a.objective == pytest.approx(2.0, abs=1e-12) == b.objective
+    np.testing.assert_allclose(a.multipliers, [0.0], atol=1e-12)
+    assert a.costs[0] <= 0.5 + 1e-12
+
+
+def test_tie_among_many_optimal_policies_on_a_grid():
+    """A corridor without slip has many equally good paths (ties everywhere)."""
+    cmdp = set_binding_thresholds(
+        corridor(length=10, width=4, n_obstacles=4, slip=0.0, gamma=0.9), 0.5
+    )
+    _compare(cmdp)
+
+
+def test_infeasible_and_unconstrained():
+    cmdp = corridor()
+    free = solve_cmdp(cmdp, method="lagrangian-pi", unconstrained=True)
+    vi = value_iteration(cmdp, cmdp.w_task, tol=1e-12)
+    assert free.objective == pytest.approx(cmdp.mu @ vi.v, rel=MATCH_TOL)
+    lp = solve_cmdp(cmdp.with_thresholds([0.0]), method="highs-ds")
+    lag = solve_cmdp(cmdp.with_thresholds([0.0]), method="lagrangian-pi")
+    assert lp.status == lag.status == "infeasible"
+    np.testing.assert_allclose(lag.min_cost, lp.min_cost, rtol=1e-6, atol=1e-12)
+
+
+def test_auto_routes_large_single_constraint(monkeypatch):
+    cmdp = set_binding_thresholds(corridor_of_size(300), 0.5)
+    monkeypatch.setattr(lp_mod, "AUTO_LAGRANGIAN_MIN_STATES", 100)
+    assert solve_cmdp(cmdp).method == "lagrangian-pi"
+    monkeypatch.setattr(lp_mod, "AUTO_LAGRANGIAN_MIN_STATES", 10_000)
+    assert solve_cmdp(cmdp).method == "highs-ds"
