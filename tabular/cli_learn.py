@@ -135,6 +135,17 @@ def run(args: argparse.Namespace) -> int:
 
         exact = solve_meta(cmdp, Z, args.K, args.alpha, backup=args.backup)
     ref = exact.omega if exact is not None and exact.status == "optimal" else None
+    own_ref: dict = {}
+
+    def reference_for_options(policies: np.ndarray) -> np.ndarray | None:
+        """Exact ω* over the frozen learned options (for the Stage-3 TV in history)."""
+        from tabular.learn import models_for_policies
+        from tabular.meta import solve_meta
+
+        mods = models_for_policies(cmdp, Z, cfg.K, policies)
+        own = solve_meta(cmdp, Z, cfg.K, cfg.alpha, backup=cfg.backup, models=mods)
+        own_ref.update(models=mods, solution=own)
+        return own.omega if own.status == "optimal" else None
 
     from tqdm import tqdm
 
@@ -142,7 +153,8 @@ def run(args: argparse.Namespace) -> int:
     with tqdm(total=total, unit="step", unit_scale=True, desc="smorl tabular learn",
               disable=True if args.no_progress else None, file=sys.stderr) as bar:
         res = learn(cmdp, Z, cfg, np.random.default_rng(args.seed), reference_omega=ref,
-                    progress=bar.update)
+                    progress=bar.update,
+                    reference_for_options=reference_for_options if exact is not None else None)
 
     from smorl.boltzmann import entropy
 
@@ -161,12 +173,8 @@ def run(args: argparse.Namespace) -> int:
         }
         if exact.min_cost is not None:
             out["min_cost"] = exact.min_cost
-        if cfg.low_level == "learned":
-            from tabular.learn import models_for_policies
-            from tabular.meta import solve_meta
-
-            mods = models_for_policies(cmdp, Z, cfg.K, res.option_policies)
-            own = solve_meta(cmdp, Z, cfg.K, cfg.alpha, backup=cfg.backup, models=mods)
+        if cfg.low_level == "learned" and own_ref:
+            mods, own = own_ref["models"], own_ref["solution"]
             if own.status == "optimal":
                 cc2 = cross_check(cmdp, res, own, exact_models=mods)
                 out["exact_on_learned_options"] = {
@@ -191,10 +199,12 @@ def run(args: argparse.Namespace) -> int:
         from tabular.learn_plots import plot_learning_curves
 
         ent_exact = out["exact"]["entropy"] if exact is not None else None
+        own = own_ref.get("solution")
         plot_learning_curves(
             res.history, args.plot,
             lam_exact=exact.lam if exact is not None else None, thresholds=b,
             entropy_exact=ent_exact,
+            lam_exact_own=own.lam if own is not None and own.status == "optimal" else None,
             title=f"Algorithm 1 with tables ({cfg.backup} backup, {cfg.low_level} low level, "
                   f"K={cfg.K}, α={cfg.alpha:g}) vs exact",
         )

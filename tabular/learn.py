@@ -196,6 +196,7 @@ def learn(
     rng: np.random.Generator,
     reference_omega: np.ndarray | None = None,
     progress: Callable[[int], None] | None = None,
+    reference_for_options: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> LearnResult:
     """Run the three stages of Algorithm 1 (module docstring).
 
@@ -207,6 +208,9 @@ def learn(
         reference_omega: optional exact ``ω*`` ``(S, nz)``; adds ``tv`` (visitation-weighted
             over each round's decision states) to ``history``.
         progress: called with the number of environment steps of every finished round.
+        reference_for_options: with a learned low level, called once when it freezes with
+            its greedy policies ``(nz, S, A)``; the returned ``(S, nz)`` (the exact ω* over
+            *those* options) replaces ``reference_omega`` for the Stage-3 ``tv``.
     """
     z = np.asarray(z, dtype=float)
     nz, d = z.shape
@@ -250,9 +254,12 @@ def learn(
         eps = config.low.epsilon if lo_learning else 0.0
         if stage < 3:
             lam = np.zeros(m)
-        elif rnd == n1 + n2 and not exact and config.reset_high_at_stage3:
-            hi_buf.size = hi_buf.pos = 0
-            tables.counts[:] = 0.0
+        elif rnd == n1 + n2 and not exact:
+            if config.reset_high_at_stage3:
+                hi_buf.size = hi_buf.pos = 0
+                tables.counts[:] = 0.0
+            if reference_for_options is not None:
+                reference_omega = reference_for_options(q_lo.policies())
         s = env.reset(rng, n)
         acc = SMDPAccumulator(gamma, d)
         disc_cost = np.zeros((n, m))

@@ -35,6 +35,7 @@ def plot_learning_curves(
     lam_exact: np.ndarray | None = None,
     thresholds: np.ndarray | None = None,
     entropy_exact: float | None = None,
+    lam_exact_own: np.ndarray | None = None,
     title: str = "Algorithm 1 (tables) vs the exact meta-policy",
 ) -> None:
     """Write the four learning-curve panels (module docstring) to ``path`` (PNG).
@@ -43,7 +44,9 @@ def plot_learning_curves(
         history: :attr:`tabular.learn.LearnResult.history` rows.
         lam_exact: ``(m,)`` exact ``λ*`` (dashed).
         thresholds: ``(m,)`` ``b`` (dashed).
-        entropy_exact: the exact ``ω*``'s entropy, weighted like the learned curve.
+        entropy_exact: the exact ``ω*``'s entropy (weighted by its decision occupancy).
+        lam_exact_own: ``(m,)`` exact ``λ*`` over the frozen *learned* options (dotted);
+            with it, the Stage-3 TV is measured against the exact ω* over those options.
     """
     steps = np.array([h["step"] for h in history], dtype=float)
     stages = np.array([h["stage"] for h in history])
@@ -59,7 +62,12 @@ def plot_learning_curves(
     for i in range(m):
         ax.plot(steps, lam[:, i], color=colours[i % 10], label=f"learned λ{i + 1}")
         if lam_exact is not None:
-            ax.axhline(lam_exact[i], color=colours[i % 10], ls="--", label=f"exact λ*{i + 1}")
+            ax.axhline(lam_exact[i], color=colours[i % 10], ls="--",
+                       label=f"exact λ*{i + 1}" + (" (canonical options)"
+                                                   if lam_exact_own is not None else ""))
+        if lam_exact_own is not None:
+            ax.axhline(lam_exact_own[i], color="k", ls=":",
+                       label=f"exact λ*{i + 1} (learned options)")
     ax.set_ylabel("Lagrange multiplier λ")
     ax.set_title("λ (PID, Stage 3) vs λ*")
 
@@ -86,7 +94,8 @@ def plot_learning_curves(
 
     ax = axes[1, 1]
     if np.any(np.isfinite(tv)):
-        ax.plot(steps, tv, label="TV(learned ω, exact ω*)")
+        ax.plot(steps, tv, label="TV(learned ω, exact ω*)" if lam_exact_own is None else
+                "TV to exact ω* (canonical options;\nStage 3: the learned options)")
         ax.axhline(0.05, color="k", ls="--", label="0.05 (test threshold)")
         ax.set_yscale("log")
     ax.set_ylabel("visit-weighted TV distance")
