@@ -209,3 +209,40 @@ def run_deep_check(cmdp: TabularCMDP, K: int, alpha: float, n_grid: int = 4,
         task_exact=float(cmdp.w_task @ values_star), entropy=H, entropy_exact=H_star,
         lam=lam, n_grid=n_grid, log_cell_volume=log_delta, updates=state.n_updates,
     )
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m tabular.learn_deep F.npz --K k --alpha a [--grid N] --json OUT``."""
+    import argparse
+    import sys
+
+    from smorl.io import write_json
+    from tabular.model import load_cmdp
+
+    p = argparse.ArgumentParser(prog="python -m tabular.learn_deep", description=__doc__.split(
+        "\n")[0])
+    p.add_argument("cmdp", metavar="F.npz")
+    p.add_argument("--K", type=int, required=True, help="steps per option")
+    p.add_argument("--alpha", type=float, required=True, help="entropy temperature α")
+    p.add_argument("--grid", type=int, default=3, help="cells per dimension N (default 3)")
+    p.add_argument("--decisions", type=int, default=10_000, help="high-level decisions")
+    p.add_argument("--horizon", type=int, default=60, help="episode length (truncation)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1)")
+    p.add_argument("--json", required=True, metavar="OUT")
+    args = p.parse_args(argv)
+    import torch
+
+    torch.set_num_threads(args.threads)
+    res = run_deep_check(load_cmdp(args.cmdp), args.K, args.alpha, n_grid=args.grid,
+                         decisions=args.decisions, horizon=args.horizon, seed=args.seed)
+    write_json(args.json, res.to_dict())
+    print(f"continuous meta-policy: F = {res.objective:.5g} vs exact {res.objective_exact:.5g} "
+          f"(paper fixed point {res.objective_paper:.5g}); cost {res.costs.tolist()} vs exact "
+          f"{res.costs_exact.tolist()} (b = {res.thresholds.tolist()}); entropy {res.entropy:.4g}"
+          f" vs {res.entropy_exact:.4g} nats", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
