@@ -23,10 +23,11 @@ def _stage_lines(ax, steps: np.ndarray, stages: np.ndarray) -> None:
     if len(stages):
         ax.text(steps[0], 1.0, f" stage {stages[0]}", transform=ax.get_xaxis_transform(),
                 va="top", ha="left", fontsize=7, color="0.4")
-    for i in np.flatnonzero(np.diff(stages)) + 1:
+    for k, i in enumerate(np.flatnonzero(np.diff(stages)) + 1):
         ax.axvline(steps[i - 1], color="0.6", lw=0.8, ls=":")
-        ax.text(steps[i - 1], 1.0, f" stage {stages[i]}", transform=ax.get_xaxis_transform(),
-                va="top", ha="left", fontsize=7, color="0.4")
+        ax.text(steps[i - 1], 0.995 - 0.05 * ((k + 1) % 2), f" stage {stages[i]}",
+                transform=ax.get_xaxis_transform(), va="top", ha="left", fontsize=7,
+                color="0.4")
 
 
 def plot_learning_curves(
