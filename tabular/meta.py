@@ -473,11 +473,11 @@ def solve_meta(
     b = cmdp.thresholds
     state: dict = {"v": None, "omega": None, "cv": None, "n": 0}
 
-    def solve_at(lv: np.ndarray, loose: bool = False):
+    def solve_at(lv: np.ndarray, loose: bool | float = False):
         state["n"] += 1
         if backup == "soft":
-            sol = soft_solve(cmdp, models, alpha, lv, v0=state["v"],
-                             tol=max(tol, LOOSE_TOL) if loose else tol)
+            t = loose if isinstance(loose, float) else (LOOSE_TOL if loose else tol)
+            sol = soft_solve(cmdp, models, alpha, lv, v0=state["v"], tol=max(tol, t))
             state["v"] = sol.v
         else:
             sol = paper_solve(cmdp, models, alpha, lv, omega0=state["omega"], warn=False)
@@ -526,9 +526,20 @@ def solve_meta(
                 return finish(np.array([lo]), cache[lo][0], "infeasible",
                               f"no λ ≤ {LAMBDA_MAX:g} reaches b with α = {alpha:g}", mc)
 
+        best = [min(abs(float(v[1][0] - b[0])) for v in cache.values())]
+
         def f(x: float) -> float:
             if x not in cache:
-                cache[x] = solve_at(np.array([x]))
+                # Bellman tolerance 1e-3 × the smallest |C − b| so far: early steps are
+                # cheap, and the steps that decide the root are solved to ``tol``
+                t = float(np.clip(1e-3 * best[0], tol, LOOSE_TOL))
+                cache[x] = solve_at(np.array([x]), loose=t)
+                fx = abs(float(cache[x][1][0] - b[0]))
+                if t > tol and fx <= 10 * LAMBDA_COST_TOL:
+                    cache[x] = solve_at(np.array([x]))
+                elif t > tol:
+                    loose.add(x)
+                best[0] = min(best[0], abs(float(cache[x][1][0] - b[0])))
             return float(cache[x][1][0] - b[0])
 
         root = _bracketed_root(f, lo, f(lo), hi, f(hi), LAMBDA_COST_TOL)
@@ -561,11 +572,13 @@ def alpha_sweep(cmdp: TabularCMDP, Z: np.ndarray, K: int, alphas: np.ndarray,
 
     Returns a dict of ``(len(alphas),)`` arrays: ``alpha``, ``lambda`` (first constraint,
     ``nan`` if infeasible), ``cost`` (first constraint), ``entropy_mean`` (decision-
-    occupancy weighted), ``entropy_min``, ``entropy_max``, ``task`` (``w_task·V``).
+    occupancy weighted), ``entropy_min``, ``entropy_max``, ``task`` (``w_task·V``) and
+    ``cost_lambda0`` (first constraint's cost of the unconstrained ``ω_0``).
     """
     models = option_models(cmdp, Z, K)
     out: dict[str, list] = {k: [] for k in ("alpha", "lambda", "cost", "entropy_mean",
-                                            "entropy_min", "entropy_max", "task")}
+                                            "entropy_min", "entropy_max", "task",
+                                            "cost_lambda0")}
     for a in alphas:
         sol = solve_meta(cmdp, Z, K, float(a), backup=backup, models=models)
         occ = sol.decision_occupancy(cmdp, models)
@@ -576,4 +589,9 @@ def alpha_sweep(cmdp: TabularCMDP, Z: np.ndarray, K: int, alphas: np.ndarray,
         out["entropy_min"].append(float(sol.entropy.min()))
         out["entropy_max"].append(float(sol.entropy.max()))
         out["task"].append(float(cmdp.w_task @ sol.values))
+        if cmdp.m:
+            free = soft_solve(cmdp, models, float(a), np.zeros(cmdp.m))
+            out["cost_lambda0"].append(float(meta_costs(cmdp, models, free.omega_u)[0][0]))
+        else:
+            out["cost_lambda0"].append(np.nan)
     return {k: np.array(v) for k, v in out.items()}

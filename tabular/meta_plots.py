@@ -93,7 +93,7 @@ def plot_meta_policy(cmdp: TabularCMDP, sol, path: str | os.PathLike,
     hmax = float(np.log(len(Z)))
     cells = marginal_cells(cmdp)
     fig_w = max(11.0, 0.95 * L + 1.5)
-    map_h = 0.8 * fig_w * W / L + 0.5
+    map_h = 0.6 * fig_w * W / L + 0.7
     fig = plt.figure(figsize=(fig_w, 2 * map_h + 3.0))
     gs = GridSpec(3, 4, figure=fig, height_ratios=[map_h, map_h, 2.6], hspace=0.42,
                   wspace=0.3)
@@ -180,7 +180,12 @@ def plot_alpha_sweep(cmdp: TabularCMDP, Z: np.ndarray, K: int, path: str | os.Pa
     ax.legend(fontsize=7.5)
     ax = axes[1]
     if cmdp.m:
+        if "cost_lambda0" in sweep:
+            ax.plot(a, sweep["cost_lambda0"], "v--", color="C4", ms=4,
+                    label="C(ω_0), unconstrained (λ = 0)")
         ax.plot(a, sweep["cost"], "o-", color="C3", label="C(ω_λ*)")
+        top = max(np.nanmax(sweep.get("cost_lambda0", sweep["cost"])), 2 * cmdp.thresholds[0])
+        ax.set_ylim(0, 1.08 * top)
         b0 = cmdp.thresholds[0]
         ax.axhline(b0, color="k", ls="--", lw=1, label=f"b = {b0:g}")
         ax.set_ylabel(f"discounted {cmdp.reward_names[cmdp.cost_dims[0]]} cost")
