@@ -1,0 +1,458 @@
+"""``smorl continuous sweep``: seeds × α (× any config field) in parallel, gathered in one place.
+
+::
+
+    smorl continuous sweep --preset paper --seeds 0,1,2 --alpha 2,0.2 \\
+        [--set td3.batch_size=128,256 …] [--workers n | --ray ADDRESS] --out DIR
+
+Every combination is one training run (``smorl continuous train`` semantics: the preset,
+then the ``--set`` overrides, seed and α) followed by an evaluation
+(``smorl continuous eval``). Layout of ``DIR``::
+
+    sweep.json          the plan and, per run, status / message / eval summary (rewritten
+                        atomically as runs finish)
+    runs/<name>/        each run's directory (config.json, progress.csv, tb/,
+                        checkpoints/, eval.json, eval_z.npz, result.json, worker.log)
+    figure3.png         Figure 3 of the finished runs (one group per α and --set value)
+    figure4.png         Figure 4 (when the env knows where its obstacles are)
+    summary.json        the numbers behind the figures (Q1 per run, Q2 per group)
+
+**Executors.** By default a local pool of ``--workers`` processes (default: CPU count),
+each run in its own ``python -m continuous.sweep --worker SPEC`` subprocess so that a
+crash takes down only that run. ``--ray ADDRESS`` submits one Ray task per run
+(``pip install 'smorl[ray]'``): ``local`` starts a private local instance, ``auto`` joins
+the cluster this machine belongs to, anything else is passed to ``ray.init(address=…)``.
+A Ray task returns the run's small files (not the checkpoints), and the driver writes
+them into ``DIR/runs/<name>/``, so the cluster needs no shared file system.
+
+**Failures.** A run that raises, exits non-zero or stops on a NaN is marked ``failed``
+in ``sweep.json`` with the tail of its log; the others go on and are plotted. The exit
+code is 0 if every run finished, 1 otherwise. Rerunning the same command skips finished
+runs and resumes interrupted ones from their checkpoints.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from smorl.errors import InputError
+
+#: Small files a run produces (what a Ray task sends back; checkpoints stay remote).
+RESULT_FILES = ("config.json", "progress.csv", "eval.json", "eval_z.npz", "result.json",
+                "worker.log")
+
+
+# ---------------------------------------------------------------- the plan
+
+
+def _floats(text: str, name: str) -> list[float]:
+    try:
+        vals = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise InputError(f"expected comma-separated numbers, got {text!r}", name,
+                         "argument") from None
+    if not vals:
+        raise InputError("needs at least one value", name, "argument")
+    return vals
+
+
+def _ints(text: str, name: str) -> list[int]:
+    vals = _floats(text, name)
+    if any(not v.is_integer() for v in vals):
+        raise InputError(f"expected comma-separated integers, got {text!r}", name, "argument")
+    return [int(v) for v in vals]
+
+
+def parse_sets(items: list[str]) -> list[tuple[str, list[str]]]:
+    """``["td3.batch_size=64,128", "log_every=100"]`` → ``[(field, [values…]), …]``.
+
+    Values are separated by ``,`` — except for tuple fields (``td3.hidden``,
+    ``meta.w_task``, …), whose values are separated by ``;`` (``td3.hidden=64,64;128,128``).
+    """
+    from continuous.config import flat_fields
+
+    tuple_fields = {n for n, _, default, _ in flat_fields() if isinstance(default, tuple)}
+    out = []
+    for item in items:
+        if "=" not in item:
+            raise InputError(f"expected FIELD=V1,V2,…, got {item!r}", "--set", "argument")
+        name, vals = item.split("=", 1)
+        name = name.strip()
+        sep = ";" if name in tuple_fields or ";" in vals else ","
+        values = [v.strip() for v in vals.split(sep) if v.strip()]
+        if not name or not values:
+            raise InputError(f"expected FIELD=V1,V2,…, got {item!r}", "--set", "argument")
+        out.append((name, values))
+    return out
+
+
+def _slug(v: str) -> str:
+    keep = "".join(c if c.isalnum() or c in ".-" else "_" for c in v)
+    return keep[:40]
+
+
+def plan(preset: str, seeds: list[int], alphas: list[float],
+         sets: list[tuple[str, list[str]]]) -> list[dict[str, Any]]:
+    """One spec per combination: ``{"name", "preset", "overrides", "grid"}``.
+
+    Every spec's config is built and validated here, so a typo fails before anything runs.
+    """
+    from continuous.config import PRESETS, override, validate
+
+    if preset not in PRESETS:
+        raise InputError(f"unknown preset (choose from {', '.join(sorted(PRESETS))})",
+                         "--preset", "argument")
+    varying = [(n, v) for n, v in sets if len(v) > 1]
+    fixed = {n: v[0] for n, v in sets if len(v) == 1}
+    specs = []
+    combos = itertools.product(alphas, *(v for _, v in varying), seeds)
+    for combo in combos:
+        alpha, *vals, seed = combo
+        grid = {"meta.alpha": alpha, **{n: val for (n, _), val in zip(varying, vals)}}
+        overrides = {"progress": "false", "torch_threads": "1", **fixed,
+                     **{n: val for (n, _), val in zip(varying, vals)},
+                     "meta.alpha": repr(alpha), "seed": str(seed)}
+        validate(override(PRESETS[preset], overrides))
+        name = "-".join([f"alpha{alpha:g}", *(f"{n.split('.')[-1]}{_slug(v)}"
+                                              for (n, _), v in zip(varying, vals)),
+                         f"seed{seed}"])
+        specs.append({"name": name, "preset": preset, "overrides": overrides, "grid": grid,
+                      "seed": seed})
+    names = [s["name"] for s in specs]
+    if len(set(names)) != len(names):
+        raise InputError("two combinations share a run name (repeated values?)", "--set",
+                         "argument")
+    return specs
+
+
+# ---------------------------------------------------------------- one run (in a worker)
+
+
+def run_one(spec: dict[str, Any], run_dir: str, episodes: int) -> dict[str, Any]:
+    """Train (or resume) and evaluate one run in ``run_dir``; writes and returns
+    ``result.json`` (``status``: ``done`` or ``failed``, ``message``, ``eval``)."""
+    from continuous import checkpoint as ckpt
+    from continuous.config import PRESETS, override, validate
+    from smorl.io import save_npz, write_json
+
+    rd = Path(run_dir)
+    rd.mkdir(parents=True, exist_ok=True)
+    t0 = time.time()
+    result: dict[str, Any] = {"name": spec["name"], "status": "failed", "message": "",
+                              "grid": spec["grid"]}
+    try:
+        from continuous.evaluate import evaluate
+        from continuous.trainer import train
+
+        cfg = validate(override(PRESETS[spec["preset"]], spec["overrides"]))
+        resume = ckpt.latest_checkpoint(rd) is not None
+        res = train(cfg, rd, resume=resume)
+        result["train"] = {"status": res.status, "step": res.step, "message": res.message,
+                           "resumed": resume}
+        if res.status != "done":
+            result["message"] = f"training {res.status}: {res.message}"
+        else:
+            summary, arrays = evaluate(rd, episodes=episodes, seed=0)
+            save_npz(rd / "eval_z.npz", **arrays)
+            summary["z_samples"] = str(rd / "eval_z.npz")
+            write_json(rd / "eval.json", summary)
+            result["eval"] = {k: summary[k] for k in ("task_return", "cost", "entropy")}
+            result["status"] = "done"
+            result["message"] = res.message
+    except Exception as exc:  # reported, never lost: the sweep goes on
+        import traceback
+
+        result["message"] = f"{type(exc).__name__}: {exc}"
+        result["traceback"] = traceback.format_exc()[-4000:]
+    result["seconds"] = round(time.time() - t0, 2)
+    write_json(rd / "result.json", result)
+    return result
+
+
+def _worker_main(spec_path: str) -> int:
+    spec = json.loads(Path(spec_path).read_text())
+    res = run_one(spec, spec["run_dir"], spec["episodes"])
+    return 0 if res["status"] == "done" else 1
+
+
+# ---------------------------------------------------------------- executors
+
+
+def _log_tail(path: Path, n: int = 12) -> str:
+    try:
+        lines = path.read_text(errors="replace").splitlines()
+    except OSError:
+        return ""
+    return "\n".join(lines[-n:])
+
+
+def run_local(jobs: list[dict], workers: int, on_done) -> None:
+    """Each job in its own subprocess, ``workers`` at a time (threads wait on them)."""
+    from concurrent.futures import ThreadPoolExecutor, as_completed
+
+    def one(job: dict) -> dict:
+        rd = Path(job["run_dir"])
+        rd.mkdir(parents=True, exist_ok=True)
+        spec_path = rd / "spec.json"
+        spec_path.write_text(json.dumps(job))
+        env = dict(os.environ)
+        env.setdefault("OMP_NUM_THREADS", "1")
+        env.setdefault("MKL_NUM_THREADS", "1")
+        with open(rd / "worker.log", "ab") as log:
+            proc = subprocess.run([sys.executable, "-m", "continuous.sweep", "--worker",
+                                   str(spec_path)], stdout=log, stderr=subprocess.STDOUT,
+                                  env=env, cwd=os.getcwd(), check=False)
+        res_path = rd / "result.json"
+        if res_path.exists():
+            res = json.loads(res_path.read_text())
+            if proc.returncode != 0 and res.get("status") == "done":
+                res["status"] = "failed"
+        else:
+            res = {"name": job["name"], "status": "failed", "grid": job["grid"]}
+        if res["status"] != "done" and not res.get("message"):
+            res["message"] = f"worker exited with code {proc.returncode}"
+        if res["status"] != "done":
+            res["log_tail"] = _log_tail(rd / "worker.log")
+        return res
+
+    with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
+        futs = {pool.submit(one, j): j for j in jobs}
+        for f in as_completed(futs):
+            j = futs[f]
+            try:
+                on_done(j, f.result())
+            except Exception as exc:  # the thread itself failed (e.g. cannot spawn)
+                on_done(j, {"name": j["name"], "status": "failed", "grid": j["grid"],
+                            "message": f"{type(exc).__name__}: {exc}"})
+
+
+def _ray_task(job: dict) -> dict:
+    """Runs inside a Ray worker: train + eval, then ship the small files back."""
+    import contextlib
+    import io
+
+    log = io.StringIO()
+    with contextlib.redirect_stderr(log), contextlib.redirect_stdout(log):
+        res = run_one(job, job["run_dir"], job["episodes"])
+    rd = Path(job["run_dir"])
+    (rd / "worker.log").write_text(log.getvalue())
+    files = {}
+    for name in RESULT_FILES:
+        p = rd / name
+        if p.exists():
+            files[name] = p.read_bytes()
+    return {"result": res, "files": files}
+
+
+def run_ray(jobs: list[dict], address: str, workers: int | None, on_done) -> None:
+    """One Ray task per job on ``address`` (``local``: a private local instance)."""
+    try:
+        import ray
+    except ImportError:
+        raise InputError("Ray is not installed (pip install 'smorl[ray]')", "--ray",
+                         "argument") from None
+    kwargs: dict[str, Any] = {"ignore_reinit_error": True, "log_to_driver": False,
+                              "include_dashboard": False}
+    started_here = address == "local"
+    if started_here:
+        if workers:
+            kwargs["num_cpus"] = workers
+        # a busy machine can take longer than Ray's defaults to start the raylet, its
+        # dashboard agent (15 s) and workers
+        for k, v in (("RAY_raylet_start_wait_time_s", "300"),
+                     ("RAY_agent_register_timeout_ms", "300000"),
+                     ("RAY_worker_register_timeout_seconds", "300")):
+            os.environ.setdefault(k, v)
+    else:
+        kwargs["address"] = address
+    try:
+        ray.init(**kwargs)
+    except Exception as exc:
+        raise InputError(f"cannot connect to Ray ({type(exc).__name__}: {exc})", "--ray",
+                         address) from None
+    try:
+        task = ray.remote(num_cpus=1, max_retries=0)(_ray_task)
+        pending = {task.remote(j): j for j in jobs}
+        while pending:
+            ready, _ = ray.wait(list(pending), num_returns=1)
+            ref = ready[0]
+            job = pending.pop(ref)
+            try:
+                out = ray.get(ref)
+            except Exception as exc:  # the task crashed (RayTaskError, WorkerCrashedError)
+                on_done(job, {"name": job["name"], "status": "failed", "grid": job["grid"],
+                              "message": f"{type(exc).__name__}: {str(exc)[-2000:]}"})
+                continue
+            rd = Path(job["run_dir"])
+            rd.mkdir(parents=True, exist_ok=True)
+            for name, blob in out["files"].items():
+                p = rd / name
+                if not p.exists() or p.read_bytes() != blob:
+                    from smorl.io import atomic_path
+
+                    with atomic_path(p) as tmp:
+                        tmp.write_bytes(blob)
+            res = out["result"]
+            if res["status"] != "done":
+                res["log_tail"] = _log_tail(rd / "worker.log")
+            on_done(job, res)
+    finally:
+        if started_here:
+            ray.shutdown()
+
+
+# ---------------------------------------------------------------- CLI
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from continuous.config import PRESETS
+
+    parser.add_argument("--preset", choices=sorted(PRESETS), default="paper",
+                        help="base configuration of every run (default paper)")
+    parser.add_argument("--seeds", default="0,1,2", help="comma-separated seeds (default 0,1,2)")
+    parser.add_argument("--alpha", default="2,0.2",
+                        help="comma-separated entropy coefficients α (default 2,0.2)")
+    parser.add_argument("--set", action="append", default=[], metavar="FIELD=V1,V2",
+                        help="a config field and its values (repeatable; one value = a fixed "
+                             "override; values of tuple fields are separated by ';', e.g. "
+                             "td3.hidden=64,64;128,128)")
+    ex = parser.add_mutually_exclusive_group()
+    ex.add_argument("--workers", type=int, default=None,
+                    help="local processes at a time (default: CPU count)")
+    ex.add_argument("--ray", default=None, metavar="ADDRESS",
+                    help="run on Ray: 'local' (start a local instance), 'auto' or an address")
+    parser.add_argument("--ray-cpus", type=int, default=None,
+                        help="CPUs of a --ray local instance (default: all)")
+    parser.add_argument("--out", default=None,
+                        help="sweep directory (default runs/sweeps/<preset>-<time>)")
+    parser.add_argument("--episodes", type=int, default=10,
+                        help="evaluation episodes per run (default 10)")
+    parser.add_argument("--smooth", type=int, default=1, help="Figure 3 smoothing (log rows)")
+    parser.add_argument("--dry-run", action="store_true", help="print the plan and exit")
+
+
+def run(args: argparse.Namespace) -> int:
+    from smorl.io import write_json
+
+    seeds = _ints(args.seeds, "--seeds")
+    alphas = _floats(args.alpha, "--alpha")
+    if len(set(seeds)) != len(seeds) or len(set(alphas)) != len(alphas):
+        raise InputError("repeated values", "--seeds/--alpha", "argument")
+    if args.episodes < 1:
+        raise InputError(f"must be >= 1, got {args.episodes}", "--episodes", "argument")
+    if args.workers is not None and args.workers < 1:
+        raise InputError(f"must be >= 1, got {args.workers}", "--workers", "argument")
+    sets = parse_sets(args.set)
+    specs = plan(args.preset, seeds, alphas, sets)
+    out = Path(args.out) if args.out else Path("runs/sweeps") / (
+        f"{args.preset}-{time.strftime('%Y%m%d-%H%M%S')}")
+    executor = f"ray:{args.ray}" if args.ray else f"local:{args.workers or os.cpu_count()}"
+    if args.dry_run:
+        for s in specs:
+            print(f"{s['name']}: {s['overrides']}")
+        print(f"{len(specs)} runs into {out} ({executor})", file=sys.stderr)
+        return 0
+    out.mkdir(parents=True, exist_ok=True)
+    state: dict[str, Any] = {
+        "preset": args.preset, "seeds": seeds, "alpha": alphas,
+        "set": {n: v for n, v in sets}, "executor": executor, "episodes": args.episodes,
+        "group_by": ["meta.alpha", *(n for n, v in sets if len(v) > 1)],
+        "runs": [],
+    }
+    old = {}
+    if (out / "sweep.json").exists():
+        with_prev = json.loads((out / "sweep.json").read_text())
+        old = {r["name"]: r for r in with_prev.get("runs", [])}
+    jobs = []
+    for s in specs:
+        rel = f"runs/{s['name']}"
+        prev = old.get(s["name"], {})
+        entry = {"name": s["name"], "dir": rel, "grid": s["grid"], "status": "pending"}
+        res_path = out / rel / "result.json"
+        if prev.get("status") == "done" and res_path.exists():
+            entry.update({k: prev[k] for k in ("status", "message", "eval") if k in prev})
+        else:
+            jobs.append({**s, "run_dir": str((out / rel).resolve()),
+                         "episodes": args.episodes})
+        state["runs"].append(entry)
+    write_json(out / "sweep.json", state)
+    skipped = len(specs) - len(jobs)
+    print(f"smorl continuous sweep: {len(jobs)} runs ({skipped} already done) into {out} "
+          f"on {executor}", file=sys.stderr)
+    by_name = {r["name"]: r for r in state["runs"]}
+
+    def on_done(job: dict, res: dict) -> None:
+        e = by_name[job["name"]]
+        e["status"] = res.get("status", "failed")
+        e["message"] = res.get("message", "")
+        for k in ("eval", "log_tail", "seconds"):
+            if k in res:
+                e[k] = res[k]
+        write_json(out / "sweep.json", state)
+        tail = "" if e["status"] == "done" else f": {e['message']}"
+        print(f"  [{e['status']}] {job['name']}{tail}", file=sys.stderr)
+
+    if jobs:
+        if args.ray:
+            run_ray(jobs, args.ray, args.ray_cpus, on_done)
+        else:
+            run_local(jobs, args.workers or os.cpu_count() or 1, on_done)
+    failed = [r for r in state["runs"] if r["status"] != "done"]
+    _print_table(state["runs"])
+    done_dirs = [str(out / r["dir"]) for r in state["runs"] if r["status"] == "done"]
+    if done_dirs:
+        _plots(out, done_dirs, state["group_by"], args.smooth)
+    if failed:
+        print(f"smorl continuous sweep: {len(failed)} of {len(state['runs'])} runs failed "
+              f"(see {out / 'sweep.json'})", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _print_table(runs: list[dict]) -> None:
+    print(f"{'run':<40} {'status':<8} {'return':>9} {'cost':>7} {'entropy':>8}")
+    for r in runs:
+        ev = r.get("eval") or {}
+        f = (lambda k, ev=ev: f"{ev[k]:.2f}" if k in ev else "-")  # noqa: E731
+        print(f"{r['name']:<40} {r['status']:<8} {f('task_return'):>9} {f('cost'):>7} "
+              f"{f('entropy'):>8}")
+
+
+def _plots(out: Path, dirs: list[str], group_by: list[str], smooth: int) -> None:
+    """Figure 3 (and 4 where possible) of the finished runs, plus their numbers."""
+    import warnings
+
+    from continuous.figures import figure3, figure4, q1_stats
+    from continuous.plot_cli import load_curves, load_zsamples
+    from smorl.io import write_json
+
+    paths = [Path(d) for d in dirs]
+    curves = [load_curves(p, group_by) for p in paths]
+    figure3(curves, str(out / "figure3.png"), smooth=smooth)
+    summary: dict[str, Any] = {"q1": {c.name: {"group": c.group, **q1_stats(c)}
+                                      for c in curves}}
+    try:
+        samples = load_zsamples(paths, group_by)
+    except InputError as exc:
+        warnings.warn(f"Figure 4 skipped: {exc.line()}", stacklevel=2)
+    else:
+        data = figure4(samples, str(out / "figure4.png"))
+        summary["q2"] = data.stats
+    write_json(out / "summary.json", summary)
+    print(f"smorl continuous sweep: figures in {out}", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    if len(sys.argv) == 3 and sys.argv[1] == "--worker":
+        sys.exit(_worker_main(sys.argv[2]))
+    print("usage: smorl continuous sweep … (python -m continuous.sweep --worker SPEC is "
+          "internal)", file=sys.stderr)
+    sys.exit(2)
