@@ -315,7 +315,7 @@ def learn(
     return LearnResult(
         config=config, z=z, omega=tables.omega(), lam=lam.copy(), tables=tables, q_lo=q_lo,
         option_policies=option_pols, history=history, decision_visits=visits3,
-        stage3_costs=np.array(stage3_costs).reshape(-1, m),
+        stage3_costs=np.array(stage3_costs, dtype=float).reshape(len(stage3_costs), m),
     )
 
 

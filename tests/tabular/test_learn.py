@@ -310,3 +310,18 @@ def test_full_three_stages_learned_low_level_matches_exact_over_its_own_options(
     assert cc.tv_visits <= 0.05
     assert abs(cc.lam[0] - cc.lam_exact[0]) <= 0.10 * cc.lam_exact[0]
     assert abs(cc.costs[0] - cc.thresholds[0]) <= 0.05 * cc.thresholds[0]
+
+
+def test_unconstrained_cmdp_runs_without_multipliers(tmp_path):
+    from smorl.cli import main
+
+    c = garnet(5, 2, d=2, n_costs=0, rng=np.random.default_rng(0))
+    f, out = tmp_path / "c.npz", tmp_path / "out.json"
+    c.save(f)
+    rc = main(["tabular", "learn", str(f), "--K", "2", "--alpha", "0.5", "--zgrid", "2",
+               "--seed", "0", "--steps", "2000", "--n-envs", "4", "--no-progress",
+               "--json", str(out)])
+    assert rc == 0
+    data = json.loads(out.read_text())
+    assert data["lambda"] == [] and data["costs"] == []
+    assert all(h["lambda"] == [] for h in data["history"])
