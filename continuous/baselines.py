@@ -1,0 +1,382 @@
+"""``smorl continuous baseline``: two baselines under the same budget and constraint.
+
+``td3-lagrangian`` — the single-policy CMDP answer
+    Flat TD3 (no meta-policy, no ``z``) maximising ``w_task·r − λ·c`` with ``λ`` from
+    the PID Lagrangian (``smorl.pid``, MATH.md §7) on the mean undiscounted episodic cost,
+    threshold ``b`` and gains from the config's ``pid`` section, active from the first
+    episode. Budget: the same total environment steps as the hierarchical run
+    (``stage1_steps + stage2_steps + stage3_steps``), the same networks, batch and update
+    ratio (``td3`` section). It *reuses* the low level's TD3 (``continuous.td3``) by
+    composition: the reward is the 2-vector ``r̃ = [w_task·r, −c]``, and every batch is
+    scalarised with the current ``z_λ = [1, λ]/(1 + λ)``, so ``z_λ·ψ`` is the Lagrangian
+    ``Q_task − λ Q_cost`` divided by ``1 + λ`` (same greedy action; twin-min on it) and the
+    two critic outputs are the reward and cost critics of a standard TD3-Lagrangian. No
+    relabeling (``z_λ`` is not a preference to generalise over); the actor also sees
+    ``z_λ`` as an input. The run directory holds ``baseline.json``, ``progress.csv``
+    (same keys as the hierarchical trainer, so ``smorl continuous plot`` draws it beside
+    it), TensorBoard events and a final checkpoint. Not resumable.
+
+``fixed-z RUN_DIR`` — the best fixed scalarisation for the frozen low level
+    Loads the trained low level of a hierarchical run (its latest checkpoint; in Stage 3
+    it is frozen) and runs it greedily with each ``z`` of a grid held fixed for whole
+    episodes (``--zgrid N``: ``linspace(0,1,N)^d``, or ``--z-file Z.npy``); all
+    ``(z, episode)`` pairs run in lockstep with one batched actor call per step, with the
+    same episode seeds for every ``z``. The best ``z`` is the one with the highest mean
+    task return among those whose mean episodic cost is ``≤ b`` (stationary
+    scalarisation, MATH.md §3 ``F_fixed``). Writes ``OUT/fixed_z.json`` (``status``,
+    ``best``, ``min_cost``, one row per ``z``); exit 3 with ``"status": "infeasible"`` if
+    no ``z`` is feasible.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from smorl.errors import EXIT_INFEASIBLE, InputError
+
+#: CSV keys of the flat baseline (a subset of the hierarchical trainer's, same names).
+FLAT_LOG_KEYS = [
+    "charts/episodic_task_return",
+    "charts/episodic_cost",
+    "charts/episodic_length",
+    "charts/episodes",
+    "charts/steps_per_s",
+    "lagrange/lambda",
+    "lagrange/measured_cost",
+    "losses/ll_critic",
+    "losses/ll_actor",
+]
+
+
+# ---------------------------------------------------------------- flat TD3-Lagrangian
+
+
+def z_lambda(lam: Any) -> Any:
+    """``[1, λ_1, …, λ_m] / (1 + Σλ)``: the scalarisation whose value is the Lagrangian."""
+    import numpy as np
+
+    lam = np.atleast_1d(np.asarray(lam, dtype=np.float64))
+    return np.concatenate([[1.0], lam]) / (1.0 + lam.sum())
+
+
+def train_td3_lagrangian(cfg, run_dir: str | Path, env_fn=None) -> dict[str, Any]:
+    """Train the flat baseline for ``cfg.total_steps`` env steps; returns a summary."""
+    import numpy as np
+    import torch
+
+    from continuous import checkpoint as ckpt
+    from continuous.config import to_dict, validate, validate_against_env
+    from continuous.logger import Logger
+    from continuous.replay import ReplayBuffer
+    from continuous.td3 import TD3Batch, make_td3, policy, td3_update
+    from continuous.trainer import env_dims, episode_seed, make_env
+    from smorl.io import write_json
+    from smorl.pid import PIDConfig, PIDLagrangianVector
+
+    cfg = validate(cfg)
+    run_dir = Path(run_dir)
+    if (run_dir / "baseline.json").exists() or ckpt.latest_checkpoint(run_dir) is not None:
+        raise InputError("already holds a run; choose another --out", "--out", str(run_dir))
+    if cfg.torch_threads:
+        torch.set_num_threads(cfg.torch_threads)
+    device = torch.device(cfg.device)
+    env = env_fn() if env_fn is not None else make_env(cfg.env_id)
+    obs_dim, act_dim, d = env_dims(env)
+    validate_against_env(cfg, d)
+    t, p = cfg.td3, cfg.pid
+    cost_dims = [int(k) for k in p.cost_dims]
+    m = len(cost_dims)
+    w_task = np.asarray(cfg.meta.w_task, dtype=np.float64)
+    low = env.action_space.low.astype(np.float64)
+    high = env.action_space.high.astype(np.float64)
+
+    rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, 1]))
+    tgen = torch.Generator(device=device)
+    tgen.manual_seed(cfg.seed)
+    init_gen = torch.Generator().manual_seed(cfg.seed + 1_000_003)
+    state = make_td3(obs_dim, 1 + m, act_dim, t, init_gen, device)
+    buf = ReplayBuffer(t.buffer_size, {
+        "obs": ((obs_dim,), np.float32), "act": ((act_dim,), np.float32),
+        "rew": ((1 + m,), np.float32), "next_obs": ((obs_dim,), np.float32),
+        "terminated": ((), np.float32)})
+    pid = PIDLagrangianVector(
+        PIDConfig(k_p=p.k_p, k_i=p.k_i, k_d=p.k_d, a_p=p.a_p, a_d=p.a_d, d_delay=p.d_delay,
+                  lambda_init=p.lambda_init,
+                  lambda_max=p.lambda_max if p.lambda_max > 0 else None),
+        np.array(p.thresholds))
+
+    run_dir.mkdir(parents=True, exist_ok=True)
+    label = "flat TD3-Lagrangian"
+    write_json(run_dir / "baseline.json", {
+        "method": "td3-lagrangian", "label": label, "total_steps": cfg.total_steps,
+        "threshold": float(p.thresholds[0]), "config": to_dict(cfg)})
+    logger = Logger(run_dir, FLAT_LOG_KEYS, cfg.tensorboard)
+
+    def tens(x):
+        return torch.as_tensor(x, device=device)
+
+    step, episode = 0, 0
+    window: list[list[float]] = []
+    next_log = cfg.log_every
+    t_last, s_last = time.perf_counter(), 0
+    returns, costs = [], []
+    try:
+        while step < cfg.total_steps:
+            obs, _ = env.reset(seed=episode_seed(cfg.seed, episode))
+            ep_task, ep_cost, ep_len = 0.0, np.zeros(m), 0
+            while True:
+                zl = z_lambda(pid.lam).astype(np.float32)
+                if step < t.learning_starts:
+                    a = rng.uniform(-1.0, 1.0, act_dim)
+                else:
+                    with torch.no_grad():
+                        o = tens(np.asarray(obs, dtype=np.float32)).view(1, -1)
+                        a = policy(state.actor, o, tens(zl).view(1, -1))[0].cpu().numpy()
+                    a = a.astype(np.float64)
+                    if t.expl_noise > 0:
+                        a = np.clip(a + rng.normal(0.0, t.expl_noise, act_dim), -1.0, 1.0)
+                env_a = (low + 0.5 * (a + 1.0) * (high - low)).astype(env.action_space.dtype)
+                next_obs, r, term, trunc, _ = env.step(env_a)
+                r = np.asarray(r, dtype=np.float64)
+                if not (np.all(np.isfinite(r)) and np.all(np.isfinite(next_obs))):
+                    raise FloatingPointError(f"non-finite reward or observation at step {step}")
+                rt = np.concatenate([[w_task @ r], r[cost_dims]])
+                buf.add(obs=obs, act=a, rew=rt, next_obs=next_obs, terminated=float(term))
+                ep_task += rt[0]
+                ep_cost -= r[cost_dims]
+                ep_len += 1
+                step += 1
+                obs = next_obs
+                if step > t.learning_starts:
+                    for _ in range(t.updates_per_step):
+                        idx = buf.sample_indices(rng, t.batch_size)
+                        b = buf.get(idx)
+                        zb = tens(np.broadcast_to(zl, (t.batch_size, 1 + m)).copy())
+                        batch = TD3Batch(tens(b["obs"]), zb, tens(b["act"]), tens(b["rew"]),
+                                         tens(b["next_obs"]), tens(b["terminated"]))
+                        info = td3_update(state, batch, None, t, tgen)
+                        logger.record("losses/ll_critic", info["critic_loss"])
+                        if "actor_loss" in info:
+                            logger.record("losses/ll_actor", info["actor_loss"])
+                if term or trunc or step >= cfg.total_steps:
+                    break
+                if step >= next_log:
+                    next_log = _dump(logger, step, episode, pid, cfg, t_last, s_last)
+                    t_last, s_last = time.perf_counter(), step
+            if term or trunc:
+                logger.record("charts/episodic_task_return", ep_task)
+                logger.record("charts/episodic_cost", ep_cost[0])
+                logger.record("charts/episodic_length", ep_len)
+                returns.append(float(ep_task))
+                costs.append(float(ep_cost[0]))
+                episode += 1
+                window.append(list(ep_cost))
+                if len(window) >= p.update_every:
+                    measured = np.mean(np.array(window), axis=0)
+                    pid.update(measured)
+                    logger.record("lagrange/measured_cost", float(measured[0]))
+                    window = []
+            if step >= next_log or step >= cfg.total_steps:
+                next_log = _dump(logger, step, episode, pid, cfg, t_last, s_last)
+                t_last, s_last = time.perf_counter(), step
+        ckpt.save_checkpoint(run_dir, step, {"td3": state.state_dict()}, {},
+                             {"global_step": step, "episode": episode,
+                              "pid": pid.state_dict()}, keep=1)
+    finally:
+        logger.close()
+        env.close()
+    summary = {"method": "td3-lagrangian", "steps": step, "episodes": episode,
+               "final_lambda": float(pid.lam[0]), "returns": returns, "costs": costs}
+    write_json(run_dir / "result.json", summary)
+    return summary
+
+
+def _dump(logger, step: int, episode: int, pid, cfg, t_last: float, s_last: int) -> int:
+    now = time.perf_counter()
+    logger.record("charts/episodes", episode)
+    logger.record("charts/steps_per_s", (step - s_last) / max(now - t_last, 1e-9))
+    logger.record("lagrange/lambda", float(pid.lam[0]))
+    logger.dump(step)
+    return (step // cfg.log_every + 1) * cfg.log_every
+
+
+# ---------------------------------------------------------------- best fixed z
+
+
+def evaluate_fixed_z(run_dir: str | Path, Z: Any, episodes: int = 2, seed: int = 0,
+                     device: str = "cpu", env_fn=None) -> dict[str, Any]:
+    """Mean task return and cost of the run's frozen low level under each fixed ``z``."""
+    import numpy as np
+    import torch
+
+    from continuous import checkpoint as ckpt
+    from continuous.evaluate import load_run
+    from continuous.td3 import make_td3, policy
+    from continuous.trainer import env_dims, make_env
+
+    cfg, path = load_run(run_dir, device)
+    envs = []
+    first = env_fn() if env_fn is not None else make_env(cfg.env_id)
+    obs_dim, act_dim, d = env_dims(first)
+    Z = np.asarray(Z, dtype=np.float32)
+    if Z.ndim != 2 or Z.shape[1] != d or np.any(Z < 0) or np.any(Z > 1):
+        raise InputError(f"z must have shape (n, {d}) with entries in [0, 1]", "Z", "argument")
+    td3 = make_td3(obs_dim, d, act_dim, cfg.td3, torch.Generator().manual_seed(0), device)
+    tensors, _, meta = ckpt.load_checkpoint(path, map_location=device)
+    td3.load_state_dict(tensors["td3"])
+    n = len(Z) * episodes
+    envs = [first] + [env_fn() if env_fn is not None else make_env(cfg.env_id)
+                      for _ in range(n - 1)]
+    zz = np.repeat(Z, episodes, axis=0)  # row i: z index i // episodes, episode i % episodes
+    obs = np.stack([e.reset(seed=int(np.random.SeedSequence([seed, 55, i % episodes])
+                                     .generate_state(1)[0]))[0] for i, e in enumerate(envs)])
+    low = first.action_space.low.astype(np.float64)
+    high = first.action_space.high.astype(np.float64)
+    w = np.asarray(cfg.meta.w_task)
+    k0 = int(cfg.pid.cost_dims[0])
+    total = np.zeros((n, d))
+    alive = np.ones(n, dtype=bool)
+    zt = torch.as_tensor(zz, device=device)
+    while alive.any():
+        idx = np.flatnonzero(alive)
+        with torch.no_grad():
+            o = torch.as_tensor(obs[idx].astype(np.float32), device=device)
+            a = policy(td3.actor, o, zt[idx]).cpu().numpy().astype(np.float64)
+        act = (low + 0.5 * (a + 1.0) * (high - low)).astype(first.action_space.dtype)
+        for j, i in enumerate(idx):
+            o2, r, term, trunc, _ = envs[i].step(act[j])
+            total[i] += np.asarray(r, dtype=np.float64)
+            obs[i] = o2
+            if term or trunc:
+                alive[i] = False
+    for e in envs:
+        e.close()
+    ret = (total @ w).reshape(len(Z), episodes)
+    cost = (-total[:, k0]).reshape(len(Z), episodes)
+    return {"run_dir": str(run_dir), "checkpoint": str(path), "step": meta["global_step"],
+            "threshold": float(cfg.pid.thresholds[0]), "episodes": episodes, "seed": seed,
+            "z": Z, "task_return": ret.mean(1), "cost": cost.mean(1),
+            "per_episode": {"task_return": ret, "cost": cost}}
+
+
+def best_fixed_z(res: dict[str, Any]) -> dict[str, Any]:
+    """Pick the best feasible ``z`` (highest mean task return with mean cost ≤ b)."""
+    import numpy as np
+
+    ret, cost, b = np.asarray(res["task_return"]), np.asarray(res["cost"]), res["threshold"]
+    feasible = cost <= b
+    out = {"status": "ok" if feasible.any() else "infeasible",
+           "n_feasible": int(feasible.sum()), "n_z": len(ret),
+           "min_cost": float(cost.min())}
+    i_min = int(np.argmin(cost))
+    out["min_cost_z"] = res["z"][i_min].tolist()
+    if feasible.any():
+        i = int(np.flatnonzero(feasible)[np.argmax(ret[feasible])])
+        out["best"] = {"z": res["z"][i].tolist(), "task_return": float(ret[i]),
+                       "cost": float(cost[i]), "index": i}
+    else:
+        out["best"] = None
+    i_un = int(np.argmax(ret))
+    out["best_unconstrained"] = {"z": res["z"][i_un].tolist(), "task_return": float(ret[i_un]),
+                                 "cost": float(cost[i_un])}
+    return out
+
+
+# ---------------------------------------------------------------- CLI
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    sub = parser.add_subparsers(dest="method", metavar="{td3-lagrangian,fixed-z}",
+                                parser_class=type(parser))
+    p = sub.add_parser("td3-lagrangian", help="flat TD3 with a PID-Lagrangian penalty",
+                       description="flat TD3 + PID Lagrangian on w_task·r − λ c, the same "
+                                   "budget (sum of the stage budgets) and constraint")
+    from continuous import train_cli
+
+    train_cli.add_arguments(p)
+    p = sub.add_parser("fixed-z", help="best fixed z for a run's frozen low level",
+                       description="evaluate a grid of fixed z with a trained low level; pick "
+                                   "the best feasible one")
+    p.add_argument("run_dir", metavar="RUN_DIR", help="a hierarchical training run")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--zgrid", type=int, default=3,
+                   help="product grid linspace(0,1,N)^d (default 3: 81 z for d = 4)")
+    g.add_argument("--z-file", default=None, metavar="Z.npy", help="(n, d) array of z")
+    p.add_argument("--episodes", type=int, default=2, help="episodes per z (default 2)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the evaluation episodes")
+    p.add_argument("--device", default="cpu", help="cpu or cuda")
+    p.add_argument("--out", required=True, metavar="DIR", help="writes DIR/fixed_z.json")
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.method is None:
+        raise InputError("choose td3-lagrangian or fixed-z", "method", "argument")
+    if args.method == "td3-lagrangian":
+        return _run_flat(args)
+    return _run_fixed(args)
+
+
+def _run_flat(args: argparse.Namespace) -> int:
+    from continuous.train_cli import build_config
+
+    if args.resume:
+        raise InputError("the flat baseline is not resumable", "--resume", "argument")
+    if args.out is None:
+        from continuous.config import PRESETS, override
+
+        cfg0 = override(PRESETS[args.preset], {"seed": str(args.seed or 0)})
+        args.out = f"runs/continuous/td3lag-{args.preset}-seed{cfg0.seed}"
+    cfg, out = build_config(args)
+    print(f"smorl continuous baseline td3-lagrangian: {out} ({cfg.total_steps} steps, seed "
+          f"{cfg.seed})", file=sys.stderr)
+    res = train_td3_lagrangian(cfg, out)
+    tail = res["returns"][-5:], res["costs"][-5:]
+    print(f"done: {res['steps']} steps, {res['episodes']} episodes, final λ "
+          f"{res['final_lambda']:.3f}; last returns {tail[0]}, costs {tail[1]}", file=sys.stderr)
+    return 0
+
+
+def _run_fixed(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from smorl.io import write_json
+    from smorl.zgrid import product_grid
+
+    if args.episodes < 1:
+        raise InputError(f"must be >= 1, got {args.episodes}", "--episodes", "argument")
+    from continuous.evaluate import load_run
+
+    cfg, _ = load_run(args.run_dir)
+    d = len(cfg.meta.w_task)
+    if args.z_file:
+        try:
+            Z = np.load(args.z_file, allow_pickle=False)
+        except (OSError, ValueError) as exc:
+            raise InputError(f"cannot read ({exc})", "--z-file", args.z_file) from None
+    else:
+        if args.zgrid < 2:
+            raise InputError(f"must be >= 2, got {args.zgrid}", "--zgrid", "argument")
+        Z = product_grid(args.zgrid, d)
+    res = evaluate_fixed_z(args.run_dir, Z, episodes=args.episodes, seed=args.seed,
+                           device=args.device)
+    pick = best_fixed_z(res)
+    table = [{"z": z.tolist(), "task_return": float(r), "cost": float(c)}
+             for z, r, c in zip(res["z"], res["task_return"], res["cost"])]
+    out = Path(args.out)
+    write_json(out / "fixed_z.json", {**pick, "run_dir": res["run_dir"],
+                                      "checkpoint": res["checkpoint"], "step": res["step"],
+                                      "threshold": res["threshold"], "episodes": args.episodes,
+                                      "seed": args.seed, "table": table})
+    if pick["best"] is None:
+        print(f"no fixed z is feasible (min cost {pick['min_cost']:.2f} > b = "
+              f"{res['threshold']:g}); wrote {out / 'fixed_z.json'}", file=sys.stderr)
+        return EXIT_INFEASIBLE
+    b = pick["best"]
+    print(f"best fixed z {np.round(b['z'], 3).tolist()}: task return {b['task_return']:.2f}, "
+          f"cost {b['cost']:.2f} ({pick['n_feasible']}/{pick['n_z']} feasible); wrote "
+          f"{out / 'fixed_z.json'}", file=sys.stderr)
+    return 0

@@ -1,0 +1,134 @@
+"""Baselines: flat TD3-Lagrangian and the best fixed ``z`` (smoke runs on tiny configs)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from continuous.baselines import best_fixed_z, z_lambda
+from smorl.cli import main
+
+TINY = ["--env_id", "continuous.testing:VectorPoint-v0", "--stage1_steps", "120",
+        "--stage2_steps", "60", "--stage3_steps", "120", "--log_every", "50",
+        "--checkpoint_every", "300", "--tensorboard", "false", "--no-progress",
+        "--td3.hidden", "16,16", "--td3.batch_size", "16", "--td3.learning_starts", "40",
+        "--meta.hidden", "16,16", "--meta.batch_size", "16", "--meta.learning_starts", "5",
+        "--pid.k_i", "0.5"]
+
+
+def test_z_lambda_scalarises_to_the_lagrangian():
+    # z_λ·[q, −c] = (q − λ c)/(1 + λ): same argmax as the Lagrangian q − λ c
+    lam = 3.0
+    z = z_lambda(lam)
+    assert np.allclose(z, [0.25, 0.75]) and z.sum() == pytest.approx(1.0)
+    q, negc = np.array([5.0, 2.0]), np.array([-1.0, -0.2])
+    lagr = q + lam * negc
+    assert np.allclose(z[0] * q + z[1] * negc, lagr / (1 + lam))
+    assert np.allclose(z_lambda(0.0), [1.0, 0.0])
+
+
+def test_td3_lagrangian_smoke(tmp_path):
+    out = tmp_path / "flat"
+    rc = main(["continuous", "baseline", "td3-lagrangian", "--preset", "smoke", "--seed", "0",
+               "--out", str(out), *TINY])
+    assert rc == 0
+    info = json.loads((out / "baseline.json").read_text())
+    assert info["total_steps"] == 300 and info["threshold"] == 2.0
+    res = json.loads((out / "result.json").read_text())
+    assert res["steps"] == 300
+    # 50-step episodes, VectorPoint terminates early only if it leaves the box
+    assert res["episodes"] >= 6
+    from continuous.logger import read_csv
+
+    rows = read_csv(out / "progress.csv")
+    assert rows[-1]["step"] == 300 and rows[-1]["charts/episodes"] == res["episodes"]
+    # λ follows the PID on the logged episodic costs: integral of k_i (J − b), projected
+    costs = res["costs"]
+    integral = 0.0
+    for c in costs:
+        integral = max(0.0, integral + 0.5 * (c - 2.0))
+    lam = max(0.0, 0.1 * (costs[-1] - 2.0) + integral)  # smoke: k_p 0.1, a_p 0
+    assert res["final_lambda"] == pytest.approx(min(lam, 100.0))
+    # the same seed twice gives identical numbers
+    out2 = tmp_path / "flat2"
+    assert main(["continuous", "baseline", "td3-lagrangian", "--preset", "smoke", "--seed",
+                 "0", "--out", str(out2), *TINY]) == 0
+    res2 = json.loads((out2 / "result.json").read_text())
+    assert res2["returns"] == res["returns"] and res2["costs"] == res["costs"]
+
+
+@pytest.fixture(scope="module")
+def trained_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("hier") / "run"
+    rc = main(["continuous", "train", "--preset", "smoke", "--seed", "0", "--out", str(out),
+               *TINY])
+    assert rc == 0
+    return out
+
+
+def test_fixed_z_smoke_and_best_is_feasible(trained_run, tmp_path):
+    out = tmp_path / "fz"
+    rc = main(["continuous", "baseline", "fixed-z", str(trained_run), "--zgrid", "2",
+               "--episodes", "2", "--out", str(out)])
+    data = json.loads((out / "fixed_z.json").read_text())
+    assert len(data["table"]) == 16  # 2^4 z
+    costs = np.array([r["cost"] for r in data["table"]])
+    rets = np.array([r["task_return"] for r in data["table"]])
+    assert data["min_cost"] == pytest.approx(costs.min())
+    if rc == 0:
+        feas = costs <= 2.0
+        assert data["best"]["task_return"] == pytest.approx(rets[feas].max())
+        assert data["best"]["cost"] <= 2.0
+    else:
+        assert rc == 3 and data["status"] == "infeasible" and costs.min() > 2.0
+
+
+def test_fixed_z_matches_a_direct_rollout(trained_run):
+    """Cross-check the lockstep batched evaluation against one plain episode loop."""
+    import torch
+
+    from continuous import checkpoint as ckpt
+    from continuous.baselines import evaluate_fixed_z
+    from continuous.evaluate import load_run
+    from continuous.td3 import make_td3, policy
+    from continuous.trainer import env_dims, make_env
+
+    z = np.array([[1.0, 0.5, 0.0, 1.0], [0.0, 1.0, 1.0, 0.0]], np.float32)
+    res = evaluate_fixed_z(trained_run, z, episodes=2, seed=3)
+    cfg, path = load_run(trained_run)
+    env = make_env(cfg.env_id)
+    o_dim, a_dim, d = env_dims(env)
+    td3 = make_td3(o_dim, d, a_dim, cfg.td3, torch.Generator().manual_seed(0))
+    td3.load_state_dict(ckpt.load_checkpoint(path)[0]["td3"])
+    for i, zi in enumerate(z):
+        for ep in range(2):
+            obs, _ = env.reset(seed=int(np.random.SeedSequence([3, 55, ep]).generate_state(1)[0]))
+            total = np.zeros(d)
+            while True:
+                with torch.no_grad():
+                    a = policy(td3.actor, torch.as_tensor(obs, dtype=torch.float32).view(1, -1),
+                               torch.as_tensor(zi).view(1, -1))[0].numpy()
+                obs, r, term, trunc, _ = env.step(a.astype(np.float32))
+                total += r
+                if term or trunc:
+                    break
+            assert res["per_episode"]["task_return"][i, ep] == pytest.approx(total[0])
+            assert res["per_episode"]["cost"][i, ep] == pytest.approx(-total[3])
+
+
+def test_best_fixed_z_rule():
+    res = {"z": np.eye(3), "task_return": np.array([5.0, 9.0, 7.0]),
+           "cost": np.array([1.0, 3.0, 2.0]), "threshold": 2.0}
+    pick = best_fixed_z(res)
+    assert pick["best"]["index"] == 2 and pick["n_feasible"] == 2  # z=1 is infeasible
+    assert pick["best_unconstrained"]["task_return"] == 9.0
+    res["cost"] = np.array([2.5, 3.0, 4.0])
+    pick = best_fixed_z(res)
+    assert pick["status"] == "infeasible" and pick["best"] is None
+    assert pick["min_cost"] == 2.5
+
+
+def test_baseline_needs_a_method(capsys):
+    assert main(["continuous", "baseline"]) == 2
