@@ -51,26 +51,30 @@ def _state_index(cmdp: TabularCMDP) -> np.ndarray:
     return idx
 
 
-def marginal_cells(cmdp: TabularCMDP) -> dict[str, int]:
-    """States for plot (b), heading right: ``"before obstacles"`` — the free cell just left
-    of the left-most obstacle (on its row); ``"open space"`` — the middle row of column 1."""
+def marginal_cells(cmdp: TabularCMDP, entropy: np.ndarray | None = None) -> dict[str, int]:
+    """The two states of plot (b), both heading right (towards the obstacle cluster).
+
+    ``"before obstacles"``: among the free cells one or two columns left of the left-most
+    obstacle column, the one where ``ω`` is most contracted (least ``entropy``; without
+    ``entropy``, the cell on the left-most obstacle's row). ``"open space"``: the free cell
+    of the same column farthest (Manhattan) from every obstacle.
+    """
     layout = np.asarray(cmdp.extras["layout"], bool)
     idx = _state_index(cmdp)
     W, L = layout.shape
-    out = {}
     ys, xs = np.nonzero(layout)
-    if xs.size:
-        j = int(np.argmin(xs))
-        x, y = xs[j] - 1, ys[j]
-        while x > 0 and layout[y, x]:
-            x -= 1
-        out["before obstacles"] = int(idx[1, y, x])
-    y_open = W // 2
-    x_open = 1 if L > 2 else 0
-    while layout[y_open, x_open] and x_open < L - 1:
-        x_open += 1
-    out["open space"] = int(idx[1, y_open, x_open])
-    return out
+    if not xs.size:
+        return {"open space": int(idx[1, W // 2, min(1, L - 1)])}
+    x0 = int(xs.min())
+    cand = [(y, x) for x in (x0 - 2, x0 - 1) if x >= 0 for y in range(W) if idx[1, y, x] >= 0]
+    if entropy is not None and cand:
+        y_b, x_b = min(cand, key=lambda c: entropy[idx[1, c[0], c[1]]])
+    else:
+        y_b, x_b = int(ys[np.argmin(xs)]), max(x0 - 1, 0)
+    dist = [(min(abs(y - yo) + abs(x_b - xo) for yo, xo in zip(ys, xs)), y)
+            for y in range(W) if idx[1, y, x_b] >= 0]
+    y_o = max(dist)[1]
+    return {"before obstacles": int(idx[1, y_b, x_b]), "open space": int(idx[1, y_o, x_b])}
 
 
 def _marginals(Z: np.ndarray, omega_s: np.ndarray, dim: int) -> tuple[np.ndarray, np.ndarray]:
@@ -91,9 +95,9 @@ def plot_meta_policy(cmdp: TabularCMDP, sol, path: str | os.PathLike,
     Z = np.asarray(sol.z)
     names = list(cmdp.reward_names)
     hmax = float(np.log(len(Z)))
-    cells = marginal_cells(cmdp)
+    cells = marginal_cells(cmdp, sol.entropy)
     fig_w = max(11.0, 0.95 * L + 1.5)
-    map_h = 0.6 * fig_w * W / L + 0.7
+    map_h = 0.42 * fig_w * W / L + 0.8
     fig = plt.figure(figsize=(fig_w, 2 * map_h + 3.0))
     gs = GridSpec(3, 4, figure=fig, height_ratios=[map_h, map_h, 2.6], hspace=0.42,
                   wspace=0.3)
@@ -148,7 +152,7 @@ def plot_meta_policy(cmdp: TabularCMDP, sol, path: str | os.PathLike,
         ax.set_ylim(0, 1)
         if dim == 0:
             ax.set_ylabel("marginal probability")
-            ax.legend(fontsize=7.5, loc="upper left")
+            ax.legend(fontsize=7.5, loc="upper right")
         ax.set_title(f"(b) marginal of z_{names[dim]}", fontsize=9.5)
         ax.grid(alpha=0.3, axis="y")
     lam = ", ".join(f"{v:.4g}" for v in np.atleast_1d(sol.lam))
@@ -194,7 +198,7 @@ def plot_alpha_sweep(cmdp: TabularCMDP, Z: np.ndarray, K: int, path: str | os.Pa
         ax2.set_ylabel("task return w_task·V (discounted)", color="C2")
         h1, l1 = ax.get_legend_handles_labels()
         h2, l2 = ax2.get_legend_handles_labels()
-        ax.legend(h1 + h2, l1 + l2, fontsize=7.5, loc="best")
+        ax.legend(h1 + h2, l1 + l2, fontsize=7.5, loc="center left")
     ax.set_title("cost and task return at λ*")
     ax = axes[2]
     lam = sweep["lambda"]
@@ -259,8 +263,9 @@ def plot_compare(cmdp: TabularCMDP, results, path: str | os.PathLike,
                 continue
             label, marker, colour = FRONT_STYLE[name]
             xy = pts[:, [i, j]]
-            ax.scatter(xy[:, 0], xy[:, 1], marker=marker, color=colour, s=30, edgecolor="k",
-                       linewidth=0.4, zorder=3, alpha=0.9,
+            ax.scatter(xy[:, 0], xy[:, 1], marker=marker, color=colour,
+                       s=60 if name == "fixed" else 30, edgecolor="k", linewidth=0.4,
+                       zorder=5 if name == "fixed" else 3, alpha=0.9,
                        label=f"{label}: HV {f.hypervolume:.4g}")
             if name == "fixed":
                 st = xy[np.argsort(-xy[:, 0])]
