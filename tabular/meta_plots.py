@@ -97,10 +97,10 @@ def plot_meta_policy(cmdp: TabularCMDP, sol, path: str | os.PathLike,
     hmax = float(np.log(len(Z)))
     cells = marginal_cells(cmdp, sol.entropy)
     fig_w = max(11.0, 0.95 * L + 1.5)
-    map_h = 0.42 * fig_w * W / L + 0.8
+    map_h = 0.56 * fig_w * W / L + 0.8
     fig = plt.figure(figsize=(fig_w, 2 * map_h + 3.0))
     gs = GridSpec(3, 4, figure=fig, height_ratios=[map_h, map_h, 2.6], hspace=0.42,
-                  wspace=0.3)
+                  wspace=0.3, top=1 - 0.75 / (2 * map_h + 3.0), bottom=0.05)
     cmap = plt.get_cmap("viridis").with_extremes(bad="#202020")
     im = None
     for row, g in enumerate((1, 0)):
@@ -146,8 +146,10 @@ def plot_meta_policy(cmdp: TabularCMDP, sol, path: str | os.PathLike,
         for j, (label, s) in enumerate(cells.items()):
             vals, marg = _marginals(Z, sol.omega[s], dim)
             step = np.min(np.diff(vals)) if vals.size > 1 else 1.0
+            x, y = np.asarray(cmdp.extras["state_xy"])[s]
             ax.bar(vals + (j - (len(cells) - 1) / 2) * width * step, marg, width=width * step,
-                   color=colours.get(label), label=label, edgecolor="k", linewidth=0.4)
+                   color=colours.get(label), label=f"{label} (x={x}, y={y})", edgecolor="k",
+                   linewidth=0.4)
         ax.set_xlabel(f"z_{names[dim]}")
         ax.set_ylim(0, 1)
         if dim == 0:
@@ -159,7 +161,8 @@ def plot_meta_policy(cmdp: TabularCMDP, sol, path: str | os.PathLike,
     fig.suptitle(title or f"Exact {sol.backup} meta-policy over {len(Z)} scalarizations: "
                  f"K = {sol.K}, α = {sol.alpha:g}, λ* = {lam}, cost C(ω) = "
                  f"{', '.join(f'{c:.4g}' for c in sol.costs)} (b = "
-                 f"{', '.join(f'{b:.4g}' for b in cmdp.thresholds)})", fontsize=11)
+                 f"{', '.join(f'{b:.4g}' for b in cmdp.thresholds)})", fontsize=11,
+                 y=1 - 0.12 / (2 * map_h + 3.0))
     _save(fig, path)
 
 
