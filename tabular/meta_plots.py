@@ -154,7 +154,8 @@ def plot_meta_policy(cmdp: TabularCMDP, sol, path: str | os.PathLike,
         ax.set_ylim(0, 1)
         if dim == 0:
             ax.set_ylabel("marginal probability")
-            ax.legend(fontsize=7.5, loc="upper right")
+        if dim == min(4, Z.shape[1]) - 1:
+            ax.legend(fontsize=7.5, loc="upper left")
         ax.set_title(f"(b) marginal of z_{names[dim]}", fontsize=9.5)
         ax.grid(alpha=0.3, axis="y")
     lam = ", ".join(f"{v:.4g}" for v in np.atleast_1d(sol.lam))
