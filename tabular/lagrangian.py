@@ -61,11 +61,11 @@ MAX_STEPS = 200
 class _Evaluated:
     """A deterministic policy with its LU, values ``v`` (scalar), ``T``, ``C`` and occupancy."""
 
-    def __init__(self, cmdp: TabularCMDP, acts: np.ndarray, v: np.ndarray, lu, w, k):
+    def __init__(self, cmdp: TabularCMDP, acts: np.ndarray, v, solver: _PolicySolver, w, k):
         self.acts = acts
         self.v = v
         S = cmdp.S
-        d = lu.solve(np.asarray(cmdp.mu, float), trans="T")  # (I − γP_π)ᵀ d = μ
+        d = solver.solve(acts, np.asarray(cmdp.mu, float), trans=True)  # (I − γP_π)ᵀ d = μ
         d = np.maximum(d, 0.0)
         self.state_occ = d
         Rp = cmdp.R[np.arange(S), acts]  # (S, d)
@@ -84,38 +84,91 @@ SPLU_OPTIONS = {
 }
 #: Value-iteration sweeps that warm-start the first (cold) policy iteration.
 WARM_SWEEPS = 300
+#: Linear solves must reach ``‖M y − f‖_∞ ≤ SOLVE_TOL · max(1, ‖f‖_∞)``.
+SOLVE_TOL = 1e-12
+#: Use GMRES preconditioned by the previous LU when at most this many states switched.
+LOWRANK_MAX_SWITCHED = 2000
+#: GMRES iterations before falling back to a new factorisation.
+GMRES_ITERS = 25
+#: Value-iteration sweeps (from the last Lagrangian values) before each search step's PI.
+STEP_SWEEPS = 0
 #: Work counters of the last :func:`solve_lagrangian` call (reported in its message).
-STATS = {"lu": 0, "lu_time": 0.0}
+STATS = {"lu": 0, "lu_time": 0.0, "gmres": 0}
 
 
-def _policy_iteration(cmdp: TabularCMDP, r: np.ndarray, acts: np.ndarray):
-    """Howard PI for scalar reward ``r`` (S, A) from ``acts``: (acts, v, lu)."""
-    S, A = cmdp.S, cmdp.A
-    idx = np.arange(S)
-    eye = sp.identity(S, format="csc")
-    acts = acts.copy()
-    for _ in range(10_000):
+class _PolicySolver:
+    """Solves ``(I − γP_π) y = f`` (or the transpose) for deterministic policies ``π``.
+
+    Keeps the sparse LU of the last factorised policy ``π_f``. A policy that differs from
+    ``π_f`` in at most ``LOWRANK_MAX_SWITCHED`` states differs by a low-rank term, so
+    GMRES preconditioned by the old LU converges in a few (cheap: two triangular solves
+    each) iterations; the true residual is checked, and if it is not below ``SOLVE_TOL``
+    the new policy is factorised instead. Exactness therefore never depends on GMRES.
+    """
+
+    def __init__(self, cmdp: TabularCMDP):
+        self.cmdp = cmdp
+        self.acts_f: np.ndarray | None = None
+        self.lu = None
+        self._idx = np.arange(cmdp.S)
+        self._eye = sp.identity(cmdp.S, format="csr")
+
+    def matrix(self, acts: np.ndarray) -> sp.csr_matrix:
+        c = self.cmdp
+        return sp.csr_matrix(self._eye - c.gamma * c.P[self._idx * c.A + acts])
+
+    def _factorise(self, acts: np.ndarray, M: sp.csr_matrix) -> None:
         t = time.perf_counter()
-        M = sp.csc_matrix(eye - cmdp.gamma * cmdp.P[idx * A + acts])
-        lu = spla.splu(M, **SPLU_OPTIONS)
+        self.lu = spla.splu(sp.csc_matrix(M), **SPLU_OPTIONS)
+        self.acts_f = acts.copy()
         STATS["lu"] += 1
         STATS["lu_time"] += time.perf_counter() - t
-        v = lu.solve(r[idx, acts])
+
+    def solve(self, acts: np.ndarray, f: np.ndarray, trans: bool = False) -> np.ndarray:
+        M = self.matrix(acts)
+        Mop = M.T if trans else M
+        mode = "T" if trans else "N"
+        tol = SOLVE_TOL * max(1.0, float(np.max(np.abs(f))))
+        if self.lu is not None:
+            n_sw = int(np.sum(acts != self.acts_f))
+            lu = self.lu
+            y0 = lu.solve(f, trans=mode)
+            if n_sw == 0:
+                return y0
+            if n_sw <= LOWRANK_MAX_SWITCHED:
+                pre = spla.LinearOperator(M.shape, matvec=lambda z: lu.solve(z, trans=mode))
+                y, _ = spla.gmres(
+                    Mop, f, x0=y0, rtol=1e-15, atol=0.5 * tol, restart=GMRES_ITERS, maxiter=1, M=pre
+                )
+                STATS["gmres"] += 1
+                if float(np.max(np.abs(Mop @ y - f))) <= tol:
+                    return y
+        self._factorise(acts, M)
+        return self.lu.solve(f, trans=mode)
+
+
+def _policy_iteration(cmdp: TabularCMDP, r: np.ndarray, acts: np.ndarray, solver: _PolicySolver):
+    """Howard PI for scalar reward ``r`` (S, A) from ``acts``: (acts, v)."""
+    S, A = cmdp.S, cmdp.A
+    idx = np.arange(S)
+    acts = acts.copy()
+    for _ in range(10_000):
+        v = solver.solve(acts, r[idx, acts])
         q = r + cmdp.gamma * (cmdp.P @ v).reshape(S, A)
         best = np.argmax(q, axis=1)
         cur = q[idx, acts]
         switch = q[idx, best] - cur > PI_IMPROVE_TOL * np.maximum(1.0, np.abs(cur))
         if not np.any(switch):
-            return acts, v, lu
+            return acts, v
         acts = np.where(switch, best, acts)
     raise RuntimeError("policy iteration did not converge")
 
 
-def _vi_warm_start(cmdp: TabularCMDP, r: np.ndarray, sweeps: int) -> np.ndarray:
-    """Greedy actions after ``sweeps`` value-iteration sweeps from 0 (cheap: one sparse
-    product each); only a starting point — policy iteration makes it exact."""
+def _vi_warm_start(cmdp: TabularCMDP, r: np.ndarray, sweeps: int, v0=None) -> np.ndarray:
+    """Greedy actions after ``sweeps`` value-iteration sweeps from ``v0`` (default 0; cheap:
+    one sparse product each); only a starting point — policy iteration makes it exact."""
     S, A = cmdp.S, cmdp.A
-    v = np.zeros(S)
+    v = np.zeros(S) if v0 is None else v0.copy()
     for _ in range(sweeps):
         v = (r + cmdp.gamma * (cmdp.P @ v).reshape(S, A)).max(axis=1)
     return np.argmax(r + cmdp.gamma * (cmdp.P @ v).reshape(S, A), axis=1)
@@ -130,7 +183,8 @@ def solve_lagrangian(cmdp: TabularCMDP, w=None, unconstrained: bool = False):
     from tabular.lp import CMDPSolution, _weights
 
     t0 = time.perf_counter()
-    STATS.update(lu=0, lu_time=0.0)
+    STATS.update(lu=0, lu_time=0.0, gmres=0)
+    solver = _PolicySolver(cmdp)
     w = _weights(cmdp, w)
     S, A, m = cmdp.S, cmdp.A, cmdp.m
     constrained = m > 0 and not unconstrained
@@ -140,10 +194,12 @@ def solve_lagrangian(cmdp: TabularCMDP, w=None, unconstrained: bool = False):
     k = int(cmdp.cost_dims[0]) if constrained else None
     b = float(cmdp.thresholds[0]) if constrained else 0.0
 
-    def solve_at(lam: float, init: np.ndarray) -> tuple[_Evaluated, float]:
+    def solve_at(lam: float, init: np.ndarray, v0=None) -> tuple[_Evaluated, float]:
         r = rw + lam * cmdp.R[:, :, k] if lam else rw
-        acts, v, lu = _policy_iteration(cmdp, r, init)
-        pol = _Evaluated(cmdp, acts, v, lu, w, k)
+        if v0 is not None and STEP_SWEEPS:
+            init = _vi_warm_start(cmdp, r, STEP_SWEEPS, v0)
+        acts, v = _policy_iteration(cmdp, r, init, solver)
+        pol = _Evaluated(cmdp, acts, v, solver, w, k)
         return pol, float(cmdp.mu @ v)
 
     def result(occ, V, v, lam, steps, status="optimal", min_cost=None) -> CMDPSolution:
@@ -152,7 +208,8 @@ def solve_lagrangian(cmdp: TabularCMDP, w=None, unconstrained: bool = False):
         gap = float(cmdp.mu @ v + lam * b - obj) if status == "optimal" else float("nan")
         msg = (
             f"{status}: {steps} policy iterations ({STATS['lu']} LU factorisations, "
-            f"{STATS['lu_time']:.1f} s); primal-dual gap {gap:.3g}"
+            f"{STATS['lu_time']:.1f} s; {STATS['gmres']} LU-preconditioned GMRES solves); "
+            f"primal-dual gap {gap:.3g}"
         )
         return CMDPSolution(
             status=status,
@@ -181,8 +238,8 @@ def solve_lagrangian(cmdp: TabularCMDP, w=None, unconstrained: bool = False):
     if p0.cost <= b + tol_b:
         return result(occupancy(p0), p0.V, p0.v, 0.0, 1)
     # the cost-minimising policy (maximise −c = R[:, :, k])
-    acts_c, _, lu_c = _policy_iteration(cmdp, cmdp.R[:, :, k], p0.acts)
-    pc = _Evaluated(cmdp, acts_c, None, lu_c, w, k)
+    acts_c, _ = _policy_iteration(cmdp, cmdp.R[:, :, k], p0.acts, solver)
+    pc = _Evaluated(cmdp, acts_c, None, solver, w, k)
     if pc.cost > b + tol_b:
         return result(
             occupancy(pc),
@@ -195,10 +252,12 @@ def solve_lagrangian(cmdp: TabularCMDP, w=None, unconstrained: bool = False):
         )
     lo, hi = p0, pc
     steps = 2
+    last_v = p0.v
     for _ in range(MAX_STEPS):
         lam = max(0.0, (lo.task - hi.task) / (lo.cost - hi.cost))
         # warm start from the bracketing policy optimal at the nearer multiplier
-        p, g = solve_at(lam, lo.acts if hi is pc else hi.acts)
+        p, g = solve_at(lam, lo.acts if hi is pc else hi.acts, last_v)
+        last_v = p.v
         steps += 1
         g += lam * b
         ell = lo.task - lam * (lo.cost - b)
