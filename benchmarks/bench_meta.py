@@ -15,7 +15,8 @@ stage is linear in nz): ``T_dense = nz·t_option + n_backups·nz·t_matvec``, wh
 ``n_backups`` is the number of backups the sparse solver actually used. Both are timed
 in the same run. Usage::
 
-    python -m benchmarks.bench_meta [--sizes 2000,10000] [--dense-max 2000]
+    python -m benchmarks.bench_meta [--sizes 1000,2000] [--dense-max 2500]   # default < 5 min
+    python -m benchmarks.bench_meta --sizes 2000,10000                      # the issue's sizes
 """
 
 from __future__ import annotations
@@ -104,7 +105,8 @@ def bench_size(n_states: int, K: int, alpha: float, dense_max: int, sample: int)
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--sizes", default="2000,10000")
+    p.add_argument("--sizes", default="1000,2000",
+                   help="comma-separated state counts (the full run: 2000,10000)")
     p.add_argument("--K", type=int, default=5)
     p.add_argument("--alpha", type=float, default=1.0)
     p.add_argument("--dense-max", type=int, default=2500)

@@ -48,6 +48,8 @@ from tabular.options import OptionModels, option_models
 BACKUPS = ("soft", "paper")
 #: Default Bellman-residual tolerance of the soft solve and of policy evaluation.
 TOL = 1e-9
+#: Residual tolerance of the cost evaluations in the λ search (value error ≤ tol/(1−γ^K)).
+COST_TOL = 1e-10
 #: Anderson acceleration memory.
 ANDERSON_M = 10
 #: Anderson restarts (plain backup) when the residual grows by more than this factor.
@@ -209,7 +211,7 @@ def evaluate_meta(
 def meta_costs(cmdp: TabularCMDP, models: OptionModels, omega_u: np.ndarray,
                v0: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """``C(ω) = −μ·V^ω[:, cost dims]`` ``(m,)`` and the cost-dim state values ``(S, m)``."""
-    V, _ = evaluate_meta(models, omega_u, cmdp.cost_dims, v0=v0)
+    V, _ = evaluate_meta(models, omega_u, cmdp.cost_dims, v0=v0, tol=COST_TOL)
     return -(cmdp.mu @ V), V
 
 
@@ -471,19 +473,23 @@ def solve_meta(
     models = option_models(cmdp, Z, K) if models is None else models
     m = cmdp.m
     b = cmdp.thresholds
-    state: dict = {"v": None, "omega": None, "cv": None, "n": 0}
+    state: dict = {"v": None, "omega": None, "cv": None, "n": 0, "lam": None}
 
     def solve_at(lv: np.ndarray, loose: bool | float = False):
         state["n"] += 1
         if backup == "soft":
             t = loose if isinstance(loose, float) else (LOOSE_TOL if loose else tol)
-            sol = soft_solve(cmdp, models, alpha, lv, v0=state["v"], tol=max(tol, t))
+            v0 = state["v"]
+            if v0 is not None and state["cv"] is not None:
+                # first-order warm start: ∂V_λ/∂λ_i is the value of reward dim k_i under ω_λ
+                v0 = v0 + state["cv"] @ (lv - state["lam"])
+            sol = soft_solve(cmdp, models, alpha, lv, v0=v0, tol=max(tol, t))
             state["v"] = sol.v
         else:
             sol = paper_solve(cmdp, models, alpha, lv, omega0=state["omega"], warn=False)
             state["omega"] = sol.omega_u
         C, cv = meta_costs(cmdp, models, sol.omega_u, v0=state["cv"])
-        state["cv"] = cv
+        state["cv"], state["lam"] = cv, np.array(lv, dtype=float)
         return sol, C
 
     def finish(lv, sol, status, message, mc=None):
