@@ -206,12 +206,13 @@ def figure3(runs: Sequence[RunCurves], out: str, smooth: int = 1,
                 handles.append(h)
                 labels.append(lab)
     if handles:
-        axes[1].legend(handles, labels, loc="upper right", fontsize=8, framealpha=0.85)
+        fig.legend(handles, labels, loc="upper center", ncol=min(len(labels), 3), fontsize=8,
+                   frameon=False, bbox_to_anchor=(0.5, 0.976))
     axes[-1].set_xlabel("environment steps")
     sm = f"; trailing mean over {smooth} log rows" if smooth > 1 else ""
     fig.suptitle(title or f"Training curves (line: mean, shaded: min–max over seeds{sm})",
-                 fontsize=10)
-    fig.tight_layout()
+                 fontsize=10, y=0.995)
+    fig.tight_layout(rect=(0, 0, 1, 0.965 if len(labels) <= 3 else 0.945))
     _save(fig, out, dpi)
     plt.close(fig)
     return data

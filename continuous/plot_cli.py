@@ -115,12 +115,39 @@ def load_curves(d: Path, group_by: list[str]):
     if not cfg_path.exists():
         raise InputError("no config.json or baseline.json next to progress.csv", "DIR", str(d))
     cfg = json.loads(cfg_path.read_text())
-    s1, s2, s3 = (int(cfg[f"stage{i}_steps"]) for i in (1, 2, 3))
+    bounds, total = stage_bounds(cfg, series.get("charts/stage"))
     thr = cfg.get("pid", {}).get("thresholds", [None])
-    return RunCurves(str(d), group_label(cfg, group_by), series, (s1, s1 + s2), s1 + s2 + s3,
+    return RunCurves(str(d), group_label(cfg, group_by), series, bounds, total,
                      float(thr[0]) if thr and thr[0] is not None else None,
                      episodes if episodes is None else (np.asarray(episodes[0]),
                                                         np.asarray(episodes[1])))
+
+
+def stage_bounds(cfg: dict, stage_series=None) -> tuple[tuple[int, int], int]:
+    """``((start of Stage 2, start of Stage 3), total steps)`` of a run.
+
+    From the config's budgets, checked against the logged ``charts/stage`` column: a run
+    resumed with other budgets keeps its original ``config.json``, so where a budget
+    boundary does not fall between the last row of one stage and the first row of the
+    next, the boundary is taken from the log (the last row of the earlier stage); the
+    total is the larger of the budget sum and the last logged step.
+    """
+    import numpy as np
+
+    s1, s2, s3 = (int(cfg[f"stage{i}_steps"]) for i in (1, 2, 3))
+    b2, b3, total = s1, s1 + s2, s1 + s2 + s3
+    if stage_series is None or not len(stage_series[0]):
+        return (b2, b3), total
+    steps, st = np.asarray(stage_series[0]), np.asarray(stage_series[1])
+
+    def fix(boundary: int, before: int) -> int:
+        earlier, later = steps[st <= before], steps[st > before]
+        if not later.size:
+            return boundary
+        lo = earlier.max() if earlier.size else 0
+        return boundary if lo <= boundary < later.min() else int(lo)
+
+    return (fix(b2, 1), fix(b3, 2)), max(total, int(steps.max()))
 
 
 def load_reference(paths: list[Path]):

@@ -241,3 +241,15 @@ def test_figure4_without_eval_samples_is_exit_2(runs, tmp_path, capsys):
     rc = main(["continuous", "plot", str(d), "--figure", "4", "--out", str(tmp_path / "x.png")])
     assert rc == 2
     assert "eval" in capsys.readouterr().err
+
+
+def test_stage_bounds_follow_the_log_when_budgets_changed_on_resume():
+    from continuous.plot_cli import stage_bounds
+
+    cfg = {"stage1_steps": 1000, "stage2_steps": 0, "stage3_steps": 0}  # original budgets
+    steps = np.arange(100, 3001, 100.0)
+    stage = np.where(steps <= 1000, 1, np.where(steps <= 1500, 2, 3))
+    assert stage_bounds(cfg, (steps, stage)) == ((1000, 1500), 3000)
+    cfg = {"stage1_steps": 1000, "stage2_steps": 500, "stage3_steps": 1500}  # consistent
+    assert stage_bounds(cfg, (steps, stage)) == ((1000, 1500), 3000)
+    assert stage_bounds(cfg, (steps[:5], stage[:5])) == ((1000, 1500), 3000)  # in progress
