@@ -569,6 +569,12 @@ def solve_meta(
     lv = np.maximum(res.x, 0.0)
     if not np.array_equal(last.get("x"), lv):
         g_and_grad(lv)
+    C_end, _ = meta_costs(cmdp, models, last["sol"].omega_u, v0=state["cv"])
+    if np.any(C_end - b > 1e-6 * np.maximum(1.0, b)):
+        # each constraint alone is reachable (checked above) but not all at once
+        return finish(lv, last["sol"], "infeasible",
+                      f"the dual diverges: no λ reaches all of b jointly ({res.message}); "
+                      "min_cost is per constraint", mc)
     return finish(lv, last["sol"], "optimal", f"dual minimisation: {res.message}", mc)
 
 
