@@ -6,6 +6,9 @@ STAMP := $(VENV)/.installed
 export MUJOCO_GL ?= egl
 export PYOPENGL_PLATFORM ?= egl
 export MPLBACKEND ?= Agg
+# one BLAS thread per process: on 2 shared cores, threaded BLAS on small matrices thrashes
+export OPENBLAS_NUM_THREADS ?= 1
+export OMP_NUM_THREADS ?= 1
 
 .PHONY: setup demo test lint bench clean slow
 

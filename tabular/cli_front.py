@@ -18,6 +18,9 @@ from smorl.io import write_json
 from smorl.pareto import default_reference_point, hypervolume
 from tabular.cli_common import add_cmdp_argument, load, parse_floats, parse_ints
 
+#: At most this many front points are printed as a table (all are in the JSON).
+MAX_ROWS = 20
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     add_cmdp_argument(p)
@@ -99,6 +102,9 @@ def run(args: argparse.Namespace) -> int:
     )
     header = " ".join(f"{n:>12s}" for n in names)
     print(header)
-    for p in res.points:
+    shown = res.points if len(res.points) <= MAX_ROWS else res.points[:MAX_ROWS]
+    for p in shown:
         print(" ".join(f"{v:12.5g}" for v in p))
+    if len(res.points) > MAX_ROWS:
+        print(f"... {len(res.points) - MAX_ROWS} more points in {args.json}")
     return 0

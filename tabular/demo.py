@@ -2,9 +2,12 @@
 
 1. ``smorl tabular grid`` — the corridor gridworld (12 × 7, 8 obstacle cells, b = 0.02);
 2. ``smorl tabular solve`` — the exact constrained optimum, with a policy/occupancy plot;
-3. ``smorl tabular front`` — the exact feasible Pareto front (extreme points, hypervolume);
-4. ``smorl tabular meta`` / ``compare`` — the exact Boltzmann meta-policy and the
-   fixed-vs-switching fronts (when those commands are available).
+3. ``smorl tabular front`` — the exact feasible Pareto front of goal vs energy (extreme
+   points, hypervolume). The default objectives (every non-cost dimension) give ~10^3
+   extreme points on this corridor and take minutes, so the demo shows the 2-D trade-off
+   (goal and progress are aligned here);
+4. ``smorl tabular meta`` — the exact Boltzmann meta-policy (K = 5, α ∈ {2, 0.2}, 3^4 z);
+5. ``smorl tabular compare`` — F_LP, F_fixed and F_switch for K ∈ {1, 5} over 2^4 z.
 
 Outputs go to ``out/demo/`` (override with ``SMORL_DEMO_DIR``); a summary table is printed.
 """
@@ -19,6 +22,9 @@ from pathlib import Path
 
 from smorl.cli import main as smorl
 
+#: goal vs energy: the corridor's 2-D trade-off
+OBJECTIVES = "0,2"
+
 
 def _run(argv: list[str]) -> tuple[int, float]:
     t = time.perf_counter()
@@ -27,46 +33,41 @@ def _run(argv: list[str]) -> tuple[int, float]:
     return rc, time.perf_counter() - t
 
 
+def _json(path: Path) -> dict:
+    return json.loads(path.read_text())
+
+
 def main() -> int:
     out = Path(os.environ.get("SMORL_DEMO_DIR", "out/demo"))
     out.mkdir(parents=True, exist_ok=True)
     f = str(out / "corridor.npz")
     rows: list[tuple[str, str, float]] = []
+    ok = (0, 3)  # 3 = infeasible, still a result
 
     rc, dt = _run(["tabular", "grid", "--out", f])
     if rc:
         return rc
     rows.append(("grid", f, dt))
 
-    rc, dt = _run(
-        [
-            "tabular",
-            "solve",
-            f,
-            "--json",
-            str(out / "solve.json"),
-            "--plot",
-            str(out / "policy.png"),
-        ]
-    )
-    if rc not in (0, 3):
+    argv = ["tabular", "solve", f, "--json", str(out / "solve.json")]
+    rc, dt = _run([*argv, "--plot", str(out / "policy.png")])
+    if rc not in ok:
         return rc
-    s = json.loads((out / "solve.json").read_text())
+    s = _json(out / "solve.json")
     rows.append(
         (
             "solve",
-            f"{s['status']}: goal value {s['values'][0]:.4f}, cost {s['costs'][0]:.4f} "
+            f"{s['status']}: goal {s['values'][0]:.4f}, cost {s['costs'][0]:.4f} "
             f"(b = {s['thresholds'][0]}), λ = {s['multipliers'][0]:.4f}",
             dt,
         )
     )
 
-    rc, dt = _run(
-        ["tabular", "front", f, "--json", str(out / "front.json"), "--plot", str(out / "front.png")]
-    )
-    if rc not in (0, 3):
+    argv = ["tabular", "front", f, "--objectives", OBJECTIVES, "--json", str(out / "front.json")]
+    rc, dt = _run([*argv, "--plot", str(out / "front.png")])
+    if rc not in ok:
         return rc
-    fr = json.loads((out / "front.json").read_text())
+    fr = _json(out / "front.json")
     rows.append(
         (
             "front",
@@ -76,84 +77,44 @@ def main() -> int:
         )
     )
 
-    from tabular.cli import COMMANDS
+    for alpha in (2.0, 0.2):
+        j = out / f"meta_K5_a{alpha}.json"
+        argv = ["tabular", "meta", f, "--K", "5", "--alpha", str(alpha), "--zgrid", "3"]
+        rc, dt = _run([*argv, "--json", str(j), "--plot", str(out / f"meta_K5_a{alpha}.png")])
+        if rc not in ok:
+            return rc
+        m = _json(j)
+        ent = sum(m["entropy"]) / len(m["entropy"])
+        rows.append(
+            (
+                f"meta K=5 α={alpha}",
+                f"λ* = {m['lambda'][0]:.4g}, cost {m['costs'][0]:.4g}, "
+                f"mean state entropy {ent:.3f} nats",
+                dt,
+            )
+        )
 
-    try:
-        import importlib
-
-        importlib.import_module(COMMANDS["meta"][0])
-        importlib.import_module(COMMANDS["compare"][0])
-        have_meta = True
-    except ModuleNotFoundError:
-        have_meta = False
-    if have_meta:
-        for K, alpha in ((5, 2.0), (5, 0.2)):
-            j = out / f"meta_K{K}_a{alpha}.json"
-            rc, dt = _run(
-                [
-                    "tabular",
-                    "meta",
-                    f,
-                    "--K",
-                    str(K),
-                    "--alpha",
-                    str(alpha),
-                    "--zgrid",
-                    "3",
-                    "--json",
-                    str(j),
-                    "--plot",
-                    str(out / f"meta_K{K}_a{alpha}.png"),
-                ]
+    for K in (1, 5):
+        j = out / f"compare_K{K}.json"
+        argv = ["tabular", "compare", f, "--K", str(K), "--zgrid", "2", "--objectives", OBJECTIVES]
+        rc, dt = _run([*argv, "--json", str(j), "--plot", str(out / f"compare_K{K}.png")])
+        if rc not in ok:
+            return rc
+        c = _json(j)
+        hv = {k: c[k]["hypervolume"] for k in ("lp", "switch", "fixed")}
+        rows.append(
+            (
+                f"compare K={K}",
+                f"HV  LP {hv['lp']:.4g}  switch {hv['switch']:.4g}  fixed {hv['fixed']:.4g}",
+                dt,
             )
-            if rc not in (0, 3):
-                return rc
-            m = json.loads(j.read_text())
-            ent = sum(m["entropy"]) / len(m["entropy"])
-            rows.append(
-                (
-                    f"meta K={K} α={alpha}",
-                    f"λ* = {m['lambda']}, cost {m['costs']}, mean entropy {ent:.3f} nats",
-                    dt,
-                )
-            )
-        for K in (1, 5):
-            j = out / f"compare_K{K}.json"
-            rc, dt = _run(
-                [
-                    "tabular",
-                    "compare",
-                    f,
-                    "--K",
-                    str(K),
-                    "--zgrid",
-                    "3",
-                    "--json",
-                    str(j),
-                    "--plot",
-                    str(out / f"compare_K{K}.png"),
-                ]
-            )
-            if rc not in (0, 3):
-                return rc
-            c = json.loads(j.read_text())
-            rows.append(
-                (
-                    f"compare K={K}",
-                    "HV  LP {:.4g}  switch {:.4g}  fixed {:.4g}".format(
-                        c["lp"]["hypervolume"],
-                        c["switch"]["hypervolume"],
-                        c["fixed"]["hypervolume"],
-                    ),
-                    dt,
-                )
-            )
+        )
 
     width = max(len(r[0]) for r in rows)
     print()
-    print(f"{'step':<{width}}  {'result':<78}  time")
+    print(f"{'step':<{width}}  {'result':<72}  time")
     for name, res, dt in rows:
-        print(f"{name:<{width}}  {res:<78}  {dt:5.2f} s")
+        print(f"{name:<{width}}  {res:<72}  {dt:5.1f} s")
     print(f"\nfiles in {out}/: " + ", ".join(sorted(p.name for p in out.iterdir())))
     return 0
 
