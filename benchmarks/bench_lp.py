@@ -17,6 +17,7 @@ takes > 240 s there), with its primal–dual certificate.
 from __future__ import annotations
 
 import argparse
+import os
 import time
 
 import numpy as np
@@ -82,6 +83,7 @@ def main(argv=None) -> None:
     ap.add_argument("--gamma", type=float, default=0.99)
     args = ap.parse_args(argv)
 
+    print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs (timings are wall)")
     print("## LP (highs-ds via highspy, build included) vs scipy linprog highs-ds")
     print(f"{'S':>7} {'scipy s':>9} {'ours s':>9} {'ratio':>6} {'|Δobj|':>9}")
     for n in args.sizes:
@@ -115,11 +117,13 @@ def main(argv=None) -> None:
         t = time.perf_counter()
         cmdp = instance(100_000, args.gamma)
         t_inst = time.perf_counter() - t
+        c0 = time.process_time()
         sol = solve_cmdp(cmdp)  # auto → lagrangian-pi
+        cpu = time.process_time() - c0
         gap = cmdp.mu @ sol.state_duals + cmdp.thresholds @ sol.multipliers - sol.objective
         print(
-            f"S={cmdp.S} method={sol.method} time={sol.solve_time:.1f} s "
-            f"(instance incl. unconstrained solve {t_inst:.1f} s)"
+            f"S={cmdp.S} method={sol.method} wall={sol.solve_time:.1f} s cpu={cpu:.1f} s "
+            f"(instance incl. unconstrained solve {t_inst:.1f} s wall)"
         )
         print(
             f"objective={sol.objective:.10g} lambda={sol.multipliers} cost={sol.costs} "
