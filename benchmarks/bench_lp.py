@@ -6,9 +6,10 @@
 Instances: ``corridor_of_size(S, gamma)`` (A = 5, d = 4, one constraint) with the
 threshold at half the cost of the unconstrained task-optimal policy (binding).
 
-Table 1 — LP wall time including the model build: ``solve_cmdp(method="highs-ds")``
-against the baseline ``scipy.optimize.linprog(method="highs-ds")`` on the same sparse LP
-built directly (both timed in this run; ratio = ours / baseline, goal ≤ 1.2).
+Table 1 — LP wall time (best of ``--repeat``, order alternated) including the model
+build: ``solve_cmdp(method="highs-ds")`` against the baseline
+``scipy.optimize.linprog(method="highs-ds")`` on the same sparse LP built directly
+(both timed in this run; ratio = ours / baseline, goal ≤ 1.2).
 Table 2 — the Lagrangian method (``method="lagrangian-pi"``) against the LP: time ratio
 and agreement of objective and λ. ``--large`` adds S = 10^5 (Lagrangian only; the LP
 takes > 240 s there), with its primal–dual certificate.
@@ -81,6 +82,7 @@ def main(argv=None) -> None:
     )
     ap.add_argument("--large", action="store_true", help="also S = 10^5 (Lagrangian)")
     ap.add_argument("--gamma", type=float, default=0.99)
+    ap.add_argument("--repeat", type=int, default=3, help="LP vs scipy: best of this many")
     args = ap.parse_args(argv)
 
     print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs (timings are wall)")
@@ -88,10 +90,19 @@ def main(argv=None) -> None:
     print(f"{'S':>7} {'scipy s':>9} {'ours s':>9} {'ratio':>6} {'|Δobj|':>9}")
     for n in args.sizes:
         cmdp = instance(n, args.gamma)
-        base_obj, base_t = scipy_baseline(cmdp)
-        sol = solve_cmdp(cmdp, method="highs-ds")
+        base_ts, our_ts = [], []
+        for rep in range(args.repeat):  # alternate the order; best of the repeats
+            if rep % 2 == 0:
+                base_obj, t_b = scipy_baseline(cmdp)
+                sol = solve_cmdp(cmdp, method="highs-ds")
+            else:
+                sol = solve_cmdp(cmdp, method="highs-ds")
+                base_obj, t_b = scipy_baseline(cmdp)
+            base_ts.append(t_b)
+            our_ts.append(sol.solve_time)
+        base_t, our_t = min(base_ts), min(our_ts)
         print(
-            f"{cmdp.S:>7} {base_t:>9.3f} {sol.solve_time:>9.3f} {sol.solve_time / base_t:>6.2f} "
+            f"{cmdp.S:>7} {base_t:>9.3f} {our_t:>9.3f} {our_t / base_t:>6.2f} "
             f"{abs(sol.objective - base_obj):>9.2e}",
             flush=True,
         )
