@@ -63,8 +63,8 @@ def run(args: argparse.Namespace) -> int:
           f"{np.round(res.reference_point, 4).tolist()}", file=sys.stderr)
     for name in ("lp", "fixed", "switch"):
         f = getattr(res, name)
-        print(f"  {name:6s} {len(f.points):4d} extreme points  hypervolume {f.hypervolume:.6g}",
-              file=sys.stderr)
+        print(f"  {name:6s} {len(f.points):4d} extreme points  hypervolume {f.hypervolume:.6g}"
+              f"  (of the hull: {f.hypervolume_hull:.6g})", file=sys.stderr)
     print(f"  rescued z (infeasible as fixed, used by the switching optimum): "
           f"{len(res.rescued)}", file=sys.stderr)
     return 0

@@ -7,15 +7,18 @@
 
 The three hypervolumes are measured against **one** reference point,
 :func:`smorl.pareto.default_reference_point` of the union of the three fronts (10% of the
-range below the worst point in each objective), so they are comparable. Each is the
-volume of the region dominated by the front's *achievable set*: ``F_LP`` and ``F_switch``
-are polytopes (mixtures of policies are policies), so their hypervolume is that of the
-convex hull of the extreme points (:func:`hull_hypervolume`); ``F_fixed`` is a finite set
-of returns (one ``z`` for the whole episode), so its hypervolume is that of the points
-(:func:`smorl.pareto.hypervolume`). With these definitions
-``HV(F_fixed) ≤ HV(F_switch) ≤ HV(F_LP)`` follows from ``⊑``; the hypervolume of the
-extreme points alone is *not* monotone (a vertex of ``F_switch`` may lie inside a face of
-``F_LP``), and is reported as ``hypervolume_points``.
+range below the worst point in each objective), so they are comparable.
+
+``hypervolume`` is the standard hypervolume indicator of the reported points
+(:func:`smorl.pareto.hypervolume`), the same quantity ``smorl tabular front`` reports and
+what an independent tool computes from ``points``. Because ``F_LP`` and ``F_switch`` are
+polytopes (mixtures of policies are policies), the volume dominated by their achievable
+set is that of the convex hull of the extreme points, ``hypervolume_hull``
+(:func:`hull_hypervolume`); only the hull volumes are guaranteed to be ordered,
+``HV_hull(F_fixed) ≤ HV_hull(F_switch) ≤ HV_hull(F_LP)``, by ``⊑``. The points-only
+indicator is *not* monotone: a vertex of ``F_switch`` may lie inside a face of ``F_LP``,
+so ``F_switch`` can score higher than ``F_LP`` on it. Compare fronts by
+``hypervolume_hull``.
 
 "Rescued" scalarizations: grid points ``z`` whose fixed policy ``π_z`` violates the
 constraint, yet which the task-optimal feasible switching meta-policy (the LP optimum
@@ -74,8 +77,8 @@ class FrontSummary:
     """One front: ``points`` ``(n, k)`` (extreme points) and its hypervolumes.
 
     Attributes:
-        hypervolume: of the achievable set (module docstring).
-        hypervolume_points: of the extreme points alone.
+        hypervolume: the hypervolume indicator of the extreme points (module docstring).
+        hypervolume_points: the same (kept for backward compatibility).
         hypervolume_hull: of their convex hull (for ``F_fixed``: mixtures of fixed ``z``
             drawn once per episode).
     """
@@ -161,11 +164,11 @@ def compare_fronts(
     nonempty = [s for s in sets if s.size]
     ref = default_reference_point(*nonempty) if nonempty else np.zeros(obj.size)
     summaries = []
-    for name, pts, f in zip(("lp", "fixed", "switch"), sets, (f_lp, f_fixed, f_switch)):
+    for pts, f in zip(sets, (f_lp, f_fixed, f_switch)):
         hv_pts = hypervolume(pts, ref) if pts.size else 0.0
         hv_hull = hull_hypervolume(pts, ref)
         summaries.append(FrontSummary(
-            points=pts, hypervolume=hv_pts if name == "fixed" else hv_hull,
+            points=pts, hypervolume=hv_pts,
             hypervolume_points=hv_pts, hypervolume_hull=hv_hull, status=f.status))
 
     cost_u = np.array([-policy_return(cmdp, pi)[cmdp.cost_dims] for pi in models.policies])

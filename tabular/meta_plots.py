@@ -270,7 +270,7 @@ def plot_compare(cmdp: TabularCMDP, results, path: str | os.PathLike,
             ax.scatter(xy[:, 0], xy[:, 1], marker=marker, color=colour,
                        s=60 if name == "fixed" else 30, edgecolor="k", linewidth=0.4,
                        zorder=5 if name == "fixed" else 3, alpha=0.9,
-                       label=f"{label}: HV {f.hypervolume:.4g}")
+                       label=f"{label}: HV {f.hypervolume:.4g} (hull {f.hypervolume_hull:.4g})")
             if name == "fixed":
                 st = xy[np.argsort(-xy[:, 0])]
                 ys = np.maximum.accumulate(st[:, 1])

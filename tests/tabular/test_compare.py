@@ -41,8 +41,9 @@ def test_fronts_nested(seed, K, nz, frac):
         assert dominated_by_hull(p, lp)
     tol = 1e-9 * max(1.0, res.lp.hypervolume)
     assert res.fixed.hypervolume <= res.fixed.hypervolume_hull + tol
-    assert res.fixed.hypervolume_hull <= res.switch.hypervolume + tol
-    assert res.switch.hypervolume <= res.lp.hypervolume + tol
+    assert res.fixed.hypervolume_hull <= res.switch.hypervolume_hull + tol
+    assert res.switch.hypervolume_hull <= res.lp.hypervolume_hull + tol
+    assert res.lp.hypervolume <= res.lp.hypervolume_hull + tol
 
 
 def test_hull_hypervolume_hand_derived():
