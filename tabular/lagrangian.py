@@ -86,8 +86,10 @@ SPLU_OPTIONS = {
 WARM_SWEEPS = 300
 #: Linear solves must reach ``‖M y − f‖_∞ ≤ SOLVE_TOL · max(1, ‖f‖_∞)``.
 SOLVE_TOL = 1e-12
-#: Use GMRES preconditioned by the previous LU when at most this many states switched.
-LOWRANK_MAX_SWITCHED = 2000
+#: Use GMRES preconditioned by the previous LU when at most this many states switched
+#: (0: off, the default — at S = 10^5 SuperLU's triangular solves made GMRES slower than
+#: refactorising: 239 s vs 152 s wall for the benchmark instance, measured under load).
+LOWRANK_MAX_SWITCHED = 0
 #: GMRES iterations before falling back to a new factorisation.
 GMRES_ITERS = 25
 #: Value-iteration sweeps (from the last Lagrangian values) before each search step's PI.
