@@ -127,17 +127,17 @@ class _PolicySolver:
         STATS["lu_time"] += time.perf_counter() - t
 
     def solve(self, acts: np.ndarray, f: np.ndarray, trans: bool = False) -> np.ndarray:
+        mode = "T" if trans else "N"
+        if self.lu is not None and np.array_equal(acts, self.acts_f):
+            return self.lu.solve(f, trans=mode)
         M = self.matrix(acts)
         Mop = M.T if trans else M
-        mode = "T" if trans else "N"
         tol = SOLVE_TOL * max(1.0, float(np.max(np.abs(f))))
         if self.lu is not None:
             n_sw = int(np.sum(acts != self.acts_f))
             lu = self.lu
-            y0 = lu.solve(f, trans=mode)
-            if n_sw == 0:
-                return y0
             if n_sw <= LOWRANK_MAX_SWITCHED:
+                y0 = lu.solve(f, trans=mode)
                 pre = spla.LinearOperator(M.shape, matvec=lambda z: lu.solve(z, trans=mode))
                 y, _ = spla.gmres(
                     Mop, f, x0=y0, rtol=1e-15, atol=0.5 * tol, restart=GMRES_ITERS, maxiter=1, M=pre

@@ -129,3 +129,13 @@ def test_auto_routes_large_single_constraint(monkeypatch):
     assert solve_cmdp(cmdp).method == "lagrangian-pi"
     monkeypatch.setattr(lp_mod, "AUTO_LAGRANGIAN_MIN_STATES", 10_000)
     assert solve_cmdp(cmdp).method == "highs-ds"
+
+
+def test_lu_preconditioned_gmres_path_is_exact(monkeypatch):
+    """The optional low-rank path (GMRES preconditioned by the previous LU) stays exact."""
+    import tabular.lagrangian as lag
+
+    monkeypatch.setattr(lag, "LOWRANK_MAX_SWITCHED", 300)
+    cmdp = set_binding_thresholds(corridor_of_size(600, gamma=0.99), 0.5)
+    _compare(cmdp)
+    assert lag.STATS["gmres"] > 0
