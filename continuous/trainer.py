@@ -44,6 +44,7 @@ from continuous.td3 import TD3Batch, make_td3, policy, td3_update
 from smorl.errors import InputError
 from smorl.io import write_json
 from smorl.pid import PIDConfig, PIDLagrangianVector
+from smorl.relabel import relabel_indices
 
 LOG_KEYS = [
     "charts/stage",
@@ -255,7 +256,7 @@ class Trainer:
         b = self.ll_buf.get(idx)
         extra = None
         if t.n_relabel > 0:
-            zidx = self.ll_buf.sample_indices(self.rng, (t.batch_size, t.n_relabel))
+            zidx = relabel_indices(self.rng, t.batch_size, self.ll_buf.size, t.n_relabel)
             extra = self._tensor(self.ll_buf.data["z"][zidx])
         batch = TD3Batch(*(self._tensor(b[k]) for k in
                            ("obs", "z", "act", "rew", "next_obs", "terminated")))
