@@ -92,8 +92,10 @@ SOLVE_TOL = 1e-12
 LOWRANK_MAX_SWITCHED = 0
 #: GMRES iterations before falling back to a new factorisation.
 GMRES_ITERS = 25
-#: Value-iteration sweeps (from the last Lagrangian values) before each search step's PI.
-STEP_SWEEPS = 0
+#: Value-iteration sweeps (from the last Lagrangian values, at the new λ) that pick the
+#: starting policy of each search step's PI. Measured at S = 10^5 in one run: 0 sweeps
+#: 187 LU factorisations, 61 s; 100 sweeps 97 LUs, 39 s; 300 sweeps 49 LUs, 40 s.
+STEP_SWEEPS = 100
 #: Work counters of the last :func:`solve_lagrangian` call (reported in its message).
 STATS = {"lu": 0, "lu_time": 0.0, "gmres": 0}
 
