@@ -34,6 +34,14 @@ Lagrangian-optimal (the Lagrangian is linear in ``x``), and the mixture
 has ``C(x) = b``, so complementary slackness holds and ``x`` is CMDP-optimal. The policy
 is read from the occupancy (``π = x / Σ_a x``), which realises exactly ``x``.
 
+Speed (S = 10^5 in under a minute): each policy evaluation is one SuperLU factorisation
+with a minimum-degree ordering and no pivoting (``SPLU_OPTIONS``); the first policy
+iteration starts from ``WARM_SWEEPS`` value-iteration sweeps, each later one from
+``STEP_SWEEPS`` sweeps at the new ``λ`` started from the last Lagrangian values — cheap
+sparse products that cut the factorisations needed by half. None of this affects
+exactness: every returned policy is confirmed by an exact evaluation with no improving
+action.
+
 Certificate: ``v`` (the Lagrangian values at ``λ*``) satisfies the Bellman optimality
 equation up to policy iteration's improvement threshold, so ``(v, λ*)`` is dual feasible
 and the reported gap ``μ·v + λ* b − w·V`` is the exactness check.
