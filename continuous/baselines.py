@@ -99,21 +99,42 @@ def train_td3_lagrangian(cfg, run_dir: str | Path, env_fn=None) -> dict[str, Any
     tgen.manual_seed(cfg.seed)
     init_gen = torch.Generator().manual_seed(cfg.seed + 1_000_003)
     state = make_td3(obs_dim, 1 + m, act_dim, t, init_gen, device)
-    buf = ReplayBuffer(t.buffer_size, {
-        "obs": ((obs_dim,), np.float32), "act": ((act_dim,), np.float32),
-        "rew": ((1 + m,), np.float32), "next_obs": ((obs_dim,), np.float32),
-        "terminated": ((), np.float32)})
+    buf = ReplayBuffer(
+        t.buffer_size,
+        {
+            "obs": ((obs_dim,), np.float32),
+            "act": ((act_dim,), np.float32),
+            "rew": ((1 + m,), np.float32),
+            "next_obs": ((obs_dim,), np.float32),
+            "terminated": ((), np.float32),
+        },
+    )
     pid = PIDLagrangianVector(
-        PIDConfig(k_p=p.k_p, k_i=p.k_i, k_d=p.k_d, a_p=p.a_p, a_d=p.a_d, d_delay=p.d_delay,
-                  lambda_init=p.lambda_init,
-                  lambda_max=p.lambda_max if p.lambda_max > 0 else None),
-        np.array(p.thresholds))
+        PIDConfig(
+            k_p=p.k_p,
+            k_i=p.k_i,
+            k_d=p.k_d,
+            a_p=p.a_p,
+            a_d=p.a_d,
+            d_delay=p.d_delay,
+            lambda_init=p.lambda_init,
+            lambda_max=p.lambda_max if p.lambda_max > 0 else None,
+        ),
+        np.array(p.thresholds),
+    )
 
     run_dir.mkdir(parents=True, exist_ok=True)
     label = "flat TD3-Lagrangian"
-    write_json(run_dir / "baseline.json", {
-        "method": "td3-lagrangian", "label": label, "total_steps": cfg.total_steps,
-        "threshold": float(p.thresholds[0]), "config": to_dict(cfg)})
+    write_json(
+        run_dir / "baseline.json",
+        {
+            "method": "td3-lagrangian",
+            "label": label,
+            "total_steps": cfg.total_steps,
+            "threshold": float(p.thresholds[0]),
+            "config": to_dict(cfg),
+        },
+    )
     logger = Logger(run_dir, FLAT_LOG_KEYS, cfg.tensorboard)
 
     def tens(x):
@@ -156,8 +177,14 @@ def train_td3_lagrangian(cfg, run_dir: str | Path, env_fn=None) -> dict[str, Any
                         idx = buf.sample_indices(rng, t.batch_size)
                         b = buf.get(idx)
                         zb = tens(np.broadcast_to(zl, (t.batch_size, 1 + m)).copy())
-                        batch = TD3Batch(tens(b["obs"]), zb, tens(b["act"]), tens(b["rew"]),
-                                         tens(b["next_obs"]), tens(b["terminated"]))
+                        batch = TD3Batch(
+                            tens(b["obs"]),
+                            zb,
+                            tens(b["act"]),
+                            tens(b["rew"]),
+                            tens(b["next_obs"]),
+                            tens(b["terminated"]),
+                        )
                         info = td3_update(state, batch, None, t, tgen)
                         logger.record("losses/ll_critic", info["critic_loss"])
                         if "actor_loss" in info:
@@ -183,14 +210,25 @@ def train_td3_lagrangian(cfg, run_dir: str | Path, env_fn=None) -> dict[str, Any
             if step >= next_log or step >= cfg.total_steps:
                 next_log = _dump(logger, step, episode, pid, cfg, t_last, s_last)
                 t_last, s_last = time.perf_counter(), step
-        ckpt.save_checkpoint(run_dir, step, {"td3": state.state_dict()}, {},
-                             {"global_step": step, "episode": episode,
-                              "pid": pid.state_dict()}, keep=1)
+        ckpt.save_checkpoint(
+            run_dir,
+            step,
+            {"td3": state.state_dict()},
+            {},
+            {"global_step": step, "episode": episode, "pid": pid.state_dict()},
+            keep=1,
+        )
     finally:
         logger.close()
         env.close()
-    summary = {"method": "td3-lagrangian", "steps": step, "episodes": episode,
-               "final_lambda": float(pid.lam[0]), "returns": returns, "costs": costs}
+    summary = {
+        "method": "td3-lagrangian",
+        "steps": step,
+        "episodes": episode,
+        "final_lambda": float(pid.lam[0]),
+        "returns": returns,
+        "costs": costs,
+    }
     write_json(run_dir / "result.json", summary)
     return summary
 
@@ -207,8 +245,9 @@ def _dump(logger, step: int, episode: int, pid, cfg, t_last: float, s_last: int)
 # ---------------------------------------------------------------- best fixed z
 
 
-def evaluate_fixed_z(run_dir: str | Path, Z: Any, episodes: int = 2, seed: int = 0,
-                     device: str = "cpu", env_fn=None) -> dict[str, Any]:
+def evaluate_fixed_z(
+    run_dir: str | Path, Z: Any, episodes: int = 2, seed: int = 0, device: str = "cpu", env_fn=None
+) -> dict[str, Any]:
     """Mean task return and cost of the run's frozen low level under each fixed ``z``."""
     import numpy as np
     import torch
@@ -229,11 +268,18 @@ def evaluate_fixed_z(run_dir: str | Path, Z: Any, episodes: int = 2, seed: int =
     tensors, _, meta = ckpt.load_checkpoint(path, map_location=device)
     td3.load_state_dict(tensors["td3"])
     n = len(Z) * episodes
-    envs = [first] + [env_fn() if env_fn is not None else make_env(cfg.env_id)
-                      for _ in range(n - 1)]
+    envs = [first] + [
+        env_fn() if env_fn is not None else make_env(cfg.env_id) for _ in range(n - 1)
+    ]
     zz = np.repeat(Z, episodes, axis=0)  # row i: z index i // episodes, episode i % episodes
-    obs = np.stack([e.reset(seed=int(np.random.SeedSequence([seed, 55, i % episodes])
-                                     .generate_state(1)[0]))[0] for i, e in enumerate(envs)])
+    obs = np.stack(
+        [
+            e.reset(
+                seed=int(np.random.SeedSequence([seed, 55, i % episodes]).generate_state(1)[0])
+            )[0]
+            for i, e in enumerate(envs)
+        ]
+    )
     low = first.action_space.low.astype(np.float64)
     high = first.action_space.high.astype(np.float64)
     w = np.asarray(cfg.meta.w_task)
@@ -257,10 +303,18 @@ def evaluate_fixed_z(run_dir: str | Path, Z: Any, episodes: int = 2, seed: int =
         e.close()
     ret = (total @ w).reshape(len(Z), episodes)
     cost = (-total[:, k0]).reshape(len(Z), episodes)
-    return {"run_dir": str(run_dir), "checkpoint": str(path), "step": meta["global_step"],
-            "threshold": float(cfg.pid.thresholds[0]), "episodes": episodes, "seed": seed,
-            "z": Z, "task_return": ret.mean(1), "cost": cost.mean(1),
-            "per_episode": {"task_return": ret, "cost": cost}}
+    return {
+        "run_dir": str(run_dir),
+        "checkpoint": str(path),
+        "step": meta["global_step"],
+        "threshold": float(cfg.pid.thresholds[0]),
+        "episodes": episodes,
+        "seed": seed,
+        "z": Z,
+        "task_return": ret.mean(1),
+        "cost": cost.mean(1),
+        "per_episode": {"task_return": ret, "cost": cost},
+    }
 
 
 def best_fixed_z(res: dict[str, Any]) -> dict[str, Any]:
@@ -269,20 +323,30 @@ def best_fixed_z(res: dict[str, Any]) -> dict[str, Any]:
 
     ret, cost, b = np.asarray(res["task_return"]), np.asarray(res["cost"]), res["threshold"]
     feasible = cost <= b
-    out = {"status": "ok" if feasible.any() else "infeasible",
-           "n_feasible": int(feasible.sum()), "n_z": len(ret),
-           "min_cost": float(cost.min())}
+    out = {
+        "status": "ok" if feasible.any() else "infeasible",
+        "n_feasible": int(feasible.sum()),
+        "n_z": len(ret),
+        "min_cost": float(cost.min()),
+    }
     i_min = int(np.argmin(cost))
     out["min_cost_z"] = res["z"][i_min].tolist()
     if feasible.any():
         i = int(np.flatnonzero(feasible)[np.argmax(ret[feasible])])
-        out["best"] = {"z": res["z"][i].tolist(), "task_return": float(ret[i]),
-                       "cost": float(cost[i]), "index": i}
+        out["best"] = {
+            "z": res["z"][i].tolist(),
+            "task_return": float(ret[i]),
+            "cost": float(cost[i]),
+            "index": i,
+        }
     else:
         out["best"] = None
     i_un = int(np.argmax(ret))
-    out["best_unconstrained"] = {"z": res["z"][i_un].tolist(), "task_return": float(ret[i_un]),
-                                 "cost": float(cost[i_un])}
+    out["best_unconstrained"] = {
+        "z": res["z"][i_un].tolist(),
+        "task_return": float(ret[i_un]),
+        "cost": float(cost[i_un]),
+    }
     return out
 
 
@@ -290,21 +354,32 @@ def best_fixed_z(res: dict[str, Any]) -> dict[str, Any]:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    sub = parser.add_subparsers(dest="method", metavar="{td3-lagrangian,fixed-z}",
-                                parser_class=type(parser))
-    p = sub.add_parser("td3-lagrangian", help="flat TD3 with a PID-Lagrangian penalty",
-                       description="flat TD3 + PID Lagrangian on w_task·r − λ c, the same "
-                                   "budget (sum of the stage budgets) and constraint")
+    sub = parser.add_subparsers(
+        dest="method", metavar="{td3-lagrangian,fixed-z}", parser_class=type(parser)
+    )
+    p = sub.add_parser(
+        "td3-lagrangian",
+        help="flat TD3 with a PID-Lagrangian penalty",
+        description="flat TD3 + PID Lagrangian on w_task·r − λ c, the same "
+        "budget (sum of the stage budgets) and constraint",
+    )
     from continuous import train_cli
 
     train_cli.add_arguments(p)
-    p = sub.add_parser("fixed-z", help="best fixed z for a run's frozen low level",
-                       description="evaluate a grid of fixed z with a trained low level; pick "
-                                   "the best feasible one")
+    p = sub.add_parser(
+        "fixed-z",
+        help="best fixed z for a run's frozen low level",
+        description="evaluate a grid of fixed z with a trained low level; pick "
+        "the best feasible one",
+    )
     p.add_argument("run_dir", metavar="RUN_DIR", help="a hierarchical training run")
     g = p.add_mutually_exclusive_group()
-    g.add_argument("--zgrid", type=int, default=3,
-                   help="product grid linspace(0,1,N)^d (default 3: 81 z for d = 4)")
+    g.add_argument(
+        "--zgrid",
+        type=int,
+        default=3,
+        help="product grid linspace(0,1,N)^d (default 3: 81 z for d = 4)",
+    )
     g.add_argument("--z-file", default=None, metavar="Z.npy", help="(n, d) array of z")
     p.add_argument("--episodes", type=int, default=2, help="episodes per z (default 2)")
     p.add_argument("--seed", type=int, default=0, help="seed of the evaluation episodes")
@@ -331,12 +406,18 @@ def _run_flat(args: argparse.Namespace) -> int:
         cfg0 = override(PRESETS[args.preset], {"seed": str(args.seed or 0)})
         args.out = f"runs/continuous/td3lag-{args.preset}-seed{cfg0.seed}"
     cfg, out = build_config(args)
-    print(f"smorl continuous baseline td3-lagrangian: {out} ({cfg.total_steps} steps, seed "
-          f"{cfg.seed})", file=sys.stderr)
+    print(
+        f"smorl continuous baseline td3-lagrangian: {out} ({cfg.total_steps} steps, seed "
+        f"{cfg.seed})",
+        file=sys.stderr,
+    )
     res = train_td3_lagrangian(cfg, out)
     tail = res["returns"][-5:], res["costs"][-5:]
-    print(f"done: {res['steps']} steps, {res['episodes']} episodes, final λ "
-          f"{res['final_lambda']:.3f}; last returns {tail[0]}, costs {tail[1]}", file=sys.stderr)
+    print(
+        f"done: {res['steps']} steps, {res['episodes']} episodes, final λ "
+        f"{res['final_lambda']:.3f}; last returns {tail[0]}, costs {tail[1]}",
+        file=sys.stderr,
+    )
     return 0
 
 
@@ -361,22 +442,40 @@ def _run_fixed(args: argparse.Namespace) -> int:
         if args.zgrid < 2:
             raise InputError(f"must be >= 2, got {args.zgrid}", "--zgrid", "argument")
         Z = product_grid(args.zgrid, d)
-    res = evaluate_fixed_z(args.run_dir, Z, episodes=args.episodes, seed=args.seed,
-                           device=args.device)
+    res = evaluate_fixed_z(
+        args.run_dir, Z, episodes=args.episodes, seed=args.seed, device=args.device
+    )
     pick = best_fixed_z(res)
-    table = [{"z": z.tolist(), "task_return": float(r), "cost": float(c)}
-             for z, r, c in zip(res["z"], res["task_return"], res["cost"])]
+    table = [
+        {"z": z.tolist(), "task_return": float(r), "cost": float(c)}
+        for z, r, c in zip(res["z"], res["task_return"], res["cost"])
+    ]
     out = Path(args.out)
-    write_json(out / "fixed_z.json", {**pick, "run_dir": res["run_dir"],
-                                      "checkpoint": res["checkpoint"], "step": res["step"],
-                                      "threshold": res["threshold"], "episodes": args.episodes,
-                                      "seed": args.seed, "table": table})
+    write_json(
+        out / "fixed_z.json",
+        {
+            **pick,
+            "run_dir": res["run_dir"],
+            "checkpoint": res["checkpoint"],
+            "step": res["step"],
+            "threshold": res["threshold"],
+            "episodes": args.episodes,
+            "seed": args.seed,
+            "table": table,
+        },
+    )
     if pick["best"] is None:
-        print(f"no fixed z is feasible (min cost {pick['min_cost']:.2f} > b = "
-              f"{res['threshold']:g}); wrote {out / 'fixed_z.json'}", file=sys.stderr)
+        print(
+            f"no fixed z is feasible (min cost {pick['min_cost']:.2f} > b = "
+            f"{res['threshold']:g}); wrote {out / 'fixed_z.json'}",
+            file=sys.stderr,
+        )
         return EXIT_INFEASIBLE
     b = pick["best"]
-    print(f"best fixed z {np.round(b['z'], 3).tolist()}: task return {b['task_return']:.2f}, "
-          f"cost {b['cost']:.2f} ({pick['n_feasible']}/{pick['n_z']} feasible); wrote "
-          f"{out / 'fixed_z.json'}", file=sys.stderr)
+    print(
+        f"best fixed z {np.round(b['z'], 3).tolist()}: task return {b['task_return']:.2f}, "
+        f"cost {b['cost']:.2f} ({pick['n_feasible']}/{pick['n_z']} feasible); wrote "
+        f"{out / 'fixed_z.json'}",
+        file=sys.stderr,
+    )
     return 0

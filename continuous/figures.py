@@ -135,8 +135,16 @@ def band(runs: Sequence[RunCurves], key: str, smooth: int = 1) -> Band | None:
     if grid.size == 0:  # the seeds' ranges do not overlap: fall back to the union
         grid = np.unique(np.concatenate([s for s, _ in sm]))
     per = np.stack([np.interp(grid, s, v) for s, v in sm])
-    return Band(have[0].group, key, grid, per.mean(0), per.min(0), per.max(0), per,
-                tuple(r.name for r in have))
+    return Band(
+        have[0].group,
+        key,
+        grid,
+        per.mean(0),
+        per.min(0),
+        per.max(0),
+        per,
+        tuple(r.name for r in have),
+    )
 
 
 def group_runs(runs: Sequence[RunCurves]) -> dict[str, list[RunCurves]]:
@@ -147,9 +155,14 @@ def group_runs(runs: Sequence[RunCurves]) -> dict[str, list[RunCurves]]:
     return out
 
 
-def figure3(runs: Sequence[RunCurves], out: str, smooth: int = 1,
-            references: Sequence[Reference] = (), title: str | None = None,
-            dpi: int = 150) -> Figure3Data:
+def figure3(
+    runs: Sequence[RunCurves],
+    out: str,
+    smooth: int = 1,
+    references: Sequence[Reference] = (),
+    title: str | None = None,
+    dpi: int = 150,
+) -> Figure3Data:
     """Draw Figure 3 into ``out`` (PNG); returns the arrays drawn."""
     import matplotlib
 
@@ -174,18 +187,35 @@ def figure3(runs: Sequence[RunCurves], out: str, smooth: int = 1,
             data.bands[key].append(b)
             color = _COLORS[g % len(_COLORS)]
             n = len(b.runs)
-            ax.plot(b.steps, b.mean, color=color, lw=1.6,
-                    label=f"{label} ({n} seed{'s' if n != 1 else ''})")
+            ax.plot(
+                b.steps,
+                b.mean,
+                color=color,
+                lw=1.6,
+                label=f"{label} ({n} seed{'s' if n != 1 else ''})",
+            )
             ax.fill_between(b.steps, b.lo, b.hi, color=color, alpha=0.22, lw=0)
         for j, ref in enumerate(references):
             if key in ref.values and data.stage_bounds is not None:
                 x0 = data.stage_bounds[1]
                 x1 = max((r.total_steps or x0) for r in hier)
-                ax.hlines(ref.values[key], x0, x1, colors=_COLORS[(len(groups) + j)
-                          % len(_COLORS)], linestyles="-.", lw=1.4, label=ref.label)
+                ax.hlines(
+                    ref.values[key],
+                    x0,
+                    x1,
+                    colors=_COLORS[(len(groups) + j) % len(_COLORS)],
+                    linestyles="-.",
+                    lw=1.4,
+                    label=ref.label,
+                )
         if key == "charts/episodic_cost" and data.threshold is not None:
-            ax.axhline(data.threshold, color="k", ls="--", lw=1.1,
-                       label=f"threshold b = {data.threshold:g}")
+            ax.axhline(
+                data.threshold,
+                color="k",
+                ls="--",
+                lw=1.1,
+                label=f"threshold b = {data.threshold:g}",
+            )
         ax.set_ylabel(ylabel)
         ax.grid(alpha=0.3)
         if data.stage_bounds is not None:
@@ -197,8 +227,16 @@ def figure3(runs: Sequence[RunCurves], out: str, smooth: int = 1,
         ax0 = axes[0]
         for x0, x1, name in ((0, s2, "Stage 1"), (s2, s3, "Stage 2"), (s3, end, "Stage 3")):
             if x1 > x0:
-                ax0.text((x0 + x1) / 2, 1.02, name, transform=ax0.get_xaxis_transform(),
-                         ha="center", va="bottom", fontsize=9, color="0.25")
+                ax0.text(
+                    (x0 + x1) / 2,
+                    1.02,
+                    name,
+                    transform=ax0.get_xaxis_transform(),
+                    ha="center",
+                    va="bottom",
+                    fontsize=9,
+                    color="0.25",
+                )
     handles, labels = [], []
     for ax in axes:
         for h, lab in zip(*ax.get_legend_handles_labels()):
@@ -206,12 +244,22 @@ def figure3(runs: Sequence[RunCurves], out: str, smooth: int = 1,
                 handles.append(h)
                 labels.append(lab)
     if handles:
-        fig.legend(handles, labels, loc="upper center", ncol=min(len(labels), 3), fontsize=8,
-                   frameon=False, bbox_to_anchor=(0.5, 0.976))
+        fig.legend(
+            handles,
+            labels,
+            loc="upper center",
+            ncol=min(len(labels), 3),
+            fontsize=8,
+            frameon=False,
+            bbox_to_anchor=(0.5, 0.976),
+        )
     axes[-1].set_xlabel("environment steps")
     sm = f"; trailing mean over {smooth} log rows" if smooth > 1 else ""
-    fig.suptitle(title or f"Training curves (line: mean, shaded: min–max over seeds{sm})",
-                 fontsize=10, y=0.995)
+    fig.suptitle(
+        title or f"Training curves (line: mean, shaded: min–max over seeds{sm})",
+        fontsize=10,
+        y=0.995,
+    )
     fig.tight_layout(rect=(0, 0, 1, 0.965 if len(labels) <= 3 else 0.945))
     _save(fig, out, dpi)
     plt.close(fig)
@@ -221,8 +269,9 @@ def figure3(runs: Sequence[RunCurves], out: str, smooth: int = 1,
 # ---------------------------------------------------------------- Q1 numbers
 
 
-def window_mean(steps: np.ndarray, values: np.ndarray, lo: float, hi: float,
-                weights: np.ndarray | None = None) -> float:
+def window_mean(
+    steps: np.ndarray, values: np.ndarray, lo: float, hi: float, weights: np.ndarray | None = None
+) -> float:
     """Mean of the values logged at steps in ``(lo, hi]`` (weighted if given); NaN if none."""
     m = (steps > lo) & (steps <= hi)
     if not np.any(m):
@@ -260,10 +309,10 @@ def q1_stats(run: RunCurves, frac: float = 0.2) -> dict[str, float]:
     end = run.total_steps
     w3 = (end - frac * (end - s3), end)
     w2 = (s3 - frac * (s3 - s2), s3)
-    out: dict[str, float] = {"threshold": run.threshold if run.threshold is not None
-                             else float("nan")}
-    for name, key in (("return", "charts/episodic_task_return"),
-                      ("cost", "charts/episodic_cost")):
+    out: dict[str, float] = {
+        "threshold": run.threshold if run.threshold is not None else float("nan")
+    }
+    for name, key in (("return", "charts/episodic_task_return"), ("cost", "charts/episodic_cost")):
         if key not in run.series:
             out[f"stage2_{name}"] = out[f"stage3_{name}"] = float("nan")
             continue
@@ -354,8 +403,9 @@ class Figure4Data:
     stats: dict[str, dict[str, float]] = field(default_factory=dict)
 
 
-def figure4(samples: Sequence[ZSamples], out: str, bins: int = 20, title: str | None = None,
-            dpi: int = 150) -> Figure4Data:
+def figure4(
+    samples: Sequence[ZSamples], out: str, bins: int = 20, title: str | None = None, dpi: int = 150
+) -> Figure4Data:
     """Draw Figure 4 into ``out``: rows = groups, columns = ``z`` dimensions."""
     import matplotlib
 
@@ -365,10 +415,13 @@ def figure4(samples: Sequence[ZSamples], out: str, bins: int = 20, title: str | 
     edges = np.linspace(0.0, 1.0, bins + 1)
     data = Figure4Data(edges)
     d = samples[0].z.shape[1]
-    fig, axes = plt.subplots(len(samples), d, figsize=(2.6 * d, 2.5 * len(samples) + 0.6),
-                             squeeze=False, sharex=True)
-    styles = {"before": ("#1f77b4", "before the obstacles"),
-              "after": ("#ff7f0e", "after the obstacles")}
+    fig, axes = plt.subplots(
+        len(samples), d, figsize=(2.6 * d, 2.5 * len(samples) + 0.6), squeeze=False, sharex=True
+    )
+    styles = {
+        "before": ("#1f77b4", "before the obstacles"),
+        "after": ("#ff7f0e", "after the obstacles"),
+    }
     for row, s in enumerate(samples):
         h = marginal_entropy(s.mu, s.log_std)
         data.hist[s.group], data.counts[s.group] = {}, {}
@@ -394,8 +447,16 @@ def figure4(samples: Sequence[ZSamples], out: str, bins: int = 20, title: str | 
             nm = s.names[k] if k < len(s.names) else f"z{k}"
             star = " (cost)" if k == s.cost_dim else ""
             ax.set_title(f"{s.group}: z[{nm}]{star}", fontsize=9)
-            ax.text(0.03, 0.96, "\n".join(notes[k]), transform=ax.transAxes, ha="left",
-                    va="top", fontsize=7, bbox={"fc": "white", "ec": "0.8", "alpha": 0.85})
+            ax.text(
+                0.03,
+                0.96,
+                "\n".join(notes[k]),
+                transform=ax.transAxes,
+                ha="left",
+                va="top",
+                fontsize=7,
+                bbox={"fc": "white", "ec": "0.8", "alpha": 0.85},
+            )
             ax.grid(alpha=0.25)
             if k == 0:
                 ax.set_ylabel(f"density\n(n: {nb} before, {na} after)", fontsize=8)
@@ -406,12 +467,23 @@ def figure4(samples: Sequence[ZSamples], out: str, bins: int = 20, title: str | 
             ax.set_ylim(0, 1.45 * top if top > 0 else 1.0)
     from matplotlib.patches import Patch
 
-    handles = [Patch(fc=c, ec=c, alpha=0.5, label=f"{lab} (dashed: mean)")
-               for c, lab in styles.values()]
-    fig.legend(handles=handles, loc="lower center", ncol=2, fontsize=8, frameon=False,
-               bbox_to_anchor=(0.5, 0.0))
-    fig.suptitle(title or "Meta-policy scalarisations before vs after the obstacle zone "
-                 "(eval decisions; H: exact marginal entropy, nats)", fontsize=10)
+    handles = [
+        Patch(fc=c, ec=c, alpha=0.5, label=f"{lab} (dashed: mean)") for c, lab in styles.values()
+    ]
+    fig.legend(
+        handles=handles,
+        loc="lower center",
+        ncol=2,
+        fontsize=8,
+        frameon=False,
+        bbox_to_anchor=(0.5, 0.0),
+    )
+    fig.suptitle(
+        title
+        or "Meta-policy scalarisations before vs after the obstacle zone "
+        "(eval decisions; H: exact marginal entropy, nats)",
+        fontsize=10,
+    )
     fig.tight_layout(rect=(0, 0.05, 1, 1))
     _save(fig, out, dpi)
     plt.close(fig)

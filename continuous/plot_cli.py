@@ -27,23 +27,41 @@ from smorl.errors import InputError
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("dirs", nargs="+", metavar="DIR",
-                        help="run, baseline, fixed-z or sweep directories")
+    parser.add_argument(
+        "dirs", nargs="+", metavar="DIR", help="run, baseline, fixed-z or sweep directories"
+    )
     parser.add_argument("--out", required=True, metavar="FIG.png", help="PNG to write")
-    parser.add_argument("--figure", type=int, choices=(3, 4), default=3,
-                        help="3: training curves (default); 4: z marginals before/after the "
-                             "obstacles")
-    parser.add_argument("--smooth", type=int, default=1, metavar="N",
-                        help="Figure 3: trailing mean over N log rows per seed (default 1)")
-    parser.add_argument("--group-by", default="meta.alpha", metavar="FIELDS",
-                        help="comma-separated dotted config fields that define a group "
-                             "(default meta.alpha)")
+    parser.add_argument(
+        "--figure",
+        type=int,
+        choices=(3, 4),
+        default=3,
+        help="3: training curves (default); 4: z marginals before/after the obstacles",
+    )
+    parser.add_argument(
+        "--smooth",
+        type=int,
+        default=1,
+        metavar="N",
+        help="Figure 3: trailing mean over N log rows per seed (default 1)",
+    )
+    parser.add_argument(
+        "--group-by",
+        default="meta.alpha",
+        metavar="FIELDS",
+        help="comma-separated dotted config fields that define a group (default meta.alpha)",
+    )
     parser.add_argument("--bins", type=int, default=20, help="Figure 4: histogram bins")
-    parser.add_argument("--last-frac", type=float, default=0.2,
-                        help="Figure 3 --json: fraction of each stage used for the Q1 numbers")
+    parser.add_argument(
+        "--last-frac",
+        type=float,
+        default=0.2,
+        help="Figure 3 --json: fraction of each stage used for the Q1 numbers",
+    )
     parser.add_argument("--title", default=None, help="figure title")
-    parser.add_argument("--json", default=None, metavar="OUT",
-                        help="also write the numbers behind the figure")
+    parser.add_argument(
+        "--json", default=None, metavar="OUT", help="also write the numbers behind the figure"
+    )
 
 
 # ---------------------------------------------------------------- loading
@@ -81,8 +99,13 @@ def group_label(cfg_dict: dict, fields: list[str]) -> str:
     parts = []
     for f in fields:
         v = _field(cfg_dict, f)
-        shown = ",".join(map(str, v)) if isinstance(v, list) else f"{v:g}" \
-            if isinstance(v, float) else str(v)
+        shown = (
+            ",".join(map(str, v))
+            if isinstance(v, list)
+            else f"{v:g}"
+            if isinstance(v, float)
+            else str(v)
+        )
         parts.append(f"α = {shown}" if f == "meta.alpha" else f"{f}={shown}")
     return ", ".join(parts)
 
@@ -109,18 +132,30 @@ def load_curves(d: Path, group_by: list[str]):
     episodes = series.get("charts/episodes")
     if (d / "baseline.json").exists():
         info = json.loads((d / "baseline.json").read_text())
-        return RunCurves(str(d), info.get("label", info.get("method", "baseline")), series,
-                         None, info.get("total_steps"), info.get("threshold"), episodes)
+        return RunCurves(
+            str(d),
+            info.get("label", info.get("method", "baseline")),
+            series,
+            None,
+            info.get("total_steps"),
+            info.get("threshold"),
+            episodes,
+        )
     cfg_path = d / "config.json"
     if not cfg_path.exists():
         raise InputError("no config.json or baseline.json next to progress.csv", "DIR", str(d))
     cfg = json.loads(cfg_path.read_text())
     bounds, total = stage_bounds(cfg, series.get("charts/stage"))
     thr = cfg.get("pid", {}).get("thresholds", [None])
-    return RunCurves(str(d), group_label(cfg, group_by), series, bounds, total,
-                     float(thr[0]) if thr and thr[0] is not None else None,
-                     episodes if episodes is None else (np.asarray(episodes[0]),
-                                                        np.asarray(episodes[1])))
+    return RunCurves(
+        str(d),
+        group_label(cfg, group_by),
+        series,
+        bounds,
+        total,
+        float(thr[0]) if thr and thr[0] is not None else None,
+        episodes if episodes is None else (np.asarray(episodes[0]), np.asarray(episodes[1])),
+    )
 
 
 def stage_bounds(cfg: dict, stage_series=None) -> tuple[tuple[int, int], int]:
@@ -166,9 +201,13 @@ def load_reference(paths: list[Path]):
         costs.append(best["cost"])
     if not rets:
         return None
-    return Reference(f"best fixed z, frozen low level ({len(rets)} run{'s' * (len(rets) > 1)})",
-                     {"charts/episodic_task_return": float(np.mean(rets)),
-                      "charts/episodic_cost": float(np.mean(costs))})
+    return Reference(
+        f"best fixed z, frozen low level ({len(rets)} run{'s' * (len(rets) > 1)})",
+        {
+            "charts/episodic_task_return": float(np.mean(rets)),
+            "charts/episodic_cost": float(np.mean(costs)),
+        },
+    )
 
 
 def eval_samples_path(d: Path) -> Path:
@@ -180,8 +219,9 @@ def eval_samples_path(d: Path) -> Path:
         z = json.loads(ej.read_text()).get("z_samples")
         if z and Path(z).exists():
             return Path(z)
-    raise InputError("no eval samples (run `smorl continuous eval DIR --json DIR/eval.json`)",
-                     "DIR", str(d))
+    raise InputError(
+        "no eval samples (run `smorl continuous eval DIR --json DIR/eval.json`)", "DIR", str(d)
+    )
 
 
 def load_zsamples(dirs: list[Path], group_by: list[str]):
@@ -207,24 +247,40 @@ def load_zsamples(dirs: list[Path], group_by: list[str]):
             envs[env_id] = _make_env(env_id, d)
         env = envs[env_id]
         if not hasattr(env, "phase"):
-            raise InputError("Figure 4 needs an env with phase() and near_obstacles() (the "
-                             "corridor)", "env_id", str(cfg_path))
+            raise InputError(
+                "Figure 4 needs an env with phase() and near_obstacles() (the corridor)",
+                "env_id",
+                str(cfg_path),
+            )
         xy = arr["obs"][:, :2].astype(float)
         goal = xy + arr["obs"][:, 4:6].astype(float)
         phase = np.asarray(env.phase(xy, goal))
         near = np.asarray(env.near_obstacles(xy))
-        g = pooled.setdefault(label, {"z": [], "phase": [], "near": [], "mu": [],
-                                      "log_std": []})
-        for k, v in (("z", arr["z"]), ("phase", phase), ("near", near), ("mu", arr["mu"]),
-                     ("log_std", arr["log_std"])):
+        g = pooled.setdefault(label, {"z": [], "phase": [], "near": [], "mu": [], "log_std": []})
+        for k, v in (
+            ("z", arr["z"]),
+            ("phase", phase),
+            ("near", near),
+            ("mu", arr["mu"]),
+            ("log_std", arr["log_std"]),
+        ):
             g[k].append(v)
         names = tuple(getattr(env, "reward_names", CORRIDOR_REWARD_NAMES))
         meta[label] = (names, int(cfg["pid"]["cost_dims"][0]))
     out = []
     for label, g in pooled.items():
         cat = {k: np.concatenate(v) for k, v in g.items()}
-        out.append(ZSamples(label, cat["z"], cat["phase"].astype(int), cat["near"].astype(bool),
-                            cat["mu"], cat["log_std"], *meta[label]))
+        out.append(
+            ZSamples(
+                label,
+                cat["z"],
+                cat["phase"].astype(int),
+                cat["near"].astype(bool),
+                cat["mu"],
+                cat["log_std"],
+                *meta[label],
+            )
+        )
     return out
 
 
@@ -256,36 +312,68 @@ def run(args: argparse.Namespace) -> int:
 
         curves = [load_curves(d, group_by) for d in runs_]
         if not curves:
-            raise InputError("Figure 3 needs at least one run with progress.csv", "DIR",
-                             ",".join(args.dirs))
+            raise InputError(
+                "Figure 3 needs at least one run with progress.csv", "DIR", ",".join(args.dirs)
+            )
         ref = load_reference(fixed) if fixed else None
-        data = figure3(curves, args.out, smooth=args.smooth, references=[ref] if ref else [],
-                       title=args.title)
-        print(f"smorl continuous plot: wrote {args.out} (Figure 3, {len(curves)} runs in "
-              f"{len({c.group for c in curves})} groups)", file=sys.stderr)
+        data = figure3(
+            curves, args.out, smooth=args.smooth, references=[ref] if ref else [], title=args.title
+        )
+        print(
+            f"smorl continuous plot: wrote {args.out} (Figure 3, {len(curves)} runs in "
+            f"{len({c.group for c in curves})} groups)",
+            file=sys.stderr,
+        )
         if args.json:
             per_run = {}
             for c in curves:
                 if c.stage_bounds is not None:
                     per_run[c.name] = {"group": c.group, **q1_stats(c, args.last_frac)}
-            write_json(args.json, {
-                "figure": 3, "out": args.out, "smooth": args.smooth,
-                "stage_bounds": data.stage_bounds, "threshold": data.threshold,
-                "q1": per_run,
-                "references": [{"label": r.label, **r.values} for r in data.references],
-                "bands": {k: [{"group": b.group, "runs": list(b.runs), "steps": b.steps,
-                               "mean": b.mean, "min": b.lo, "max": b.hi} for b in v]
-                          for k, v in data.bands.items()},
-            })
+            write_json(
+                args.json,
+                {
+                    "figure": 3,
+                    "out": args.out,
+                    "smooth": args.smooth,
+                    "stage_bounds": data.stage_bounds,
+                    "threshold": data.threshold,
+                    "q1": per_run,
+                    "references": [{"label": r.label, **r.values} for r in data.references],
+                    "bands": {
+                        k: [
+                            {
+                                "group": b.group,
+                                "runs": list(b.runs),
+                                "steps": b.steps,
+                                "mean": b.mean,
+                                "min": b.lo,
+                                "max": b.hi,
+                            }
+                            for b in v
+                        ]
+                        for k, v in data.bands.items()
+                    },
+                },
+            )
         return 0
     from continuous.figures import figure4
 
     samples = load_zsamples(runs_, group_by)
     data = figure4(samples, args.out, bins=args.bins, title=args.title)
-    print(f"smorl continuous plot: wrote {args.out} (Figure 4, {len(samples)} groups)",
-          file=sys.stderr)
+    print(
+        f"smorl continuous plot: wrote {args.out} (Figure 4, {len(samples)} groups)",
+        file=sys.stderr,
+    )
     if args.json:
-        write_json(args.json, {"figure": 4, "out": args.out, "edges": data.edges,
-                               "counts": data.counts, "q2": data.stats,
-                               "hist": data.hist})
+        write_json(
+            args.json,
+            {
+                "figure": 4,
+                "out": args.out,
+                "edges": data.edges,
+                "counts": data.counts,
+                "q2": data.stats,
+                "hist": data.hist,
+            },
+        )
     return 0

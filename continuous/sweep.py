@@ -46,8 +46,14 @@ from typing import Any
 from smorl.errors import InputError
 
 #: Small files a run produces (what a Ray task sends back; checkpoints stay remote).
-RESULT_FILES = ("config.json", "progress.csv", "eval.json", "eval_z.npz", "result.json",
-                "worker.log")
+RESULT_FILES = (
+    "config.json",
+    "progress.csv",
+    "eval.json",
+    "eval_z.npz",
+    "result.json",
+    "worker.log",
+)
 
 
 # ---------------------------------------------------------------- the plan
@@ -57,8 +63,9 @@ def _floats(text: str, name: str) -> list[float]:
     try:
         vals = [float(v) for v in text.split(",") if v.strip()]
     except ValueError:
-        raise InputError(f"expected comma-separated numbers, got {text!r}", name,
-                         "argument") from None
+        raise InputError(
+            f"expected comma-separated numbers, got {text!r}", name, "argument"
+        ) from None
     if not vals:
         raise InputError("needs at least one value", name, "argument")
     return vals
@@ -99,8 +106,9 @@ def _slug(v: str) -> str:
     return keep[:40]
 
 
-def plan(preset: str, seeds: list[int], alphas: list[float],
-         sets: list[tuple[str, list[str]]]) -> list[dict[str, Any]]:
+def plan(
+    preset: str, seeds: list[int], alphas: list[float], sets: list[tuple[str, list[str]]]
+) -> list[dict[str, Any]]:
     """One spec per combination: ``{"name", "preset", "overrides", "grid"}``.
 
     Every spec's config is built and validated here, so a typo fails before anything runs.
@@ -108,8 +116,9 @@ def plan(preset: str, seeds: list[int], alphas: list[float],
     from continuous.config import PRESETS, override, validate
 
     if preset not in PRESETS:
-        raise InputError(f"unknown preset (choose from {', '.join(sorted(PRESETS))})",
-                         "--preset", "argument")
+        raise InputError(
+            f"unknown preset (choose from {', '.join(sorted(PRESETS))})", "--preset", "argument"
+        )
     varying = [(n, v) for n, v in sets if len(v) > 1]
     fixed = {n: v[0] for n, v in sets if len(v) == 1}
     specs = []
@@ -117,19 +126,30 @@ def plan(preset: str, seeds: list[int], alphas: list[float],
     for combo in combos:
         alpha, *vals, seed = combo
         grid = {"meta.alpha": alpha, **{n: val for (n, _), val in zip(varying, vals)}}
-        overrides = {"progress": "false", "torch_threads": "1", **fixed,
-                     **{n: val for (n, _), val in zip(varying, vals)},
-                     "meta.alpha": repr(alpha), "seed": str(seed)}
+        overrides = {
+            "progress": "false",
+            "torch_threads": "1",
+            **fixed,
+            **{n: val for (n, _), val in zip(varying, vals)},
+            "meta.alpha": repr(alpha),
+            "seed": str(seed),
+        }
         validate(override(PRESETS[preset], overrides))
-        name = "-".join([f"alpha{alpha:g}", *(f"{n.split('.')[-1]}{_slug(v)}"
-                                              for (n, _), v in zip(varying, vals)),
-                         f"seed{seed}"])
-        specs.append({"name": name, "preset": preset, "overrides": overrides, "grid": grid,
-                      "seed": seed})
+        name = "-".join(
+            [
+                f"alpha{alpha:g}",
+                *(f"{n.split('.')[-1]}{_slug(v)}" for (n, _), v in zip(varying, vals)),
+                f"seed{seed}",
+            ]
+        )
+        specs.append(
+            {"name": name, "preset": preset, "overrides": overrides, "grid": grid, "seed": seed}
+        )
     names = [s["name"] for s in specs]
     if len(set(names)) != len(names):
-        raise InputError("two combinations share a run name (repeated values?)", "--set",
-                         "argument")
+        raise InputError(
+            "two combinations share a run name (repeated values?)", "--set", "argument"
+        )
     return specs
 
 
@@ -146,8 +166,12 @@ def run_one(spec: dict[str, Any], run_dir: str, episodes: int) -> dict[str, Any]
     rd = Path(run_dir)
     rd.mkdir(parents=True, exist_ok=True)
     t0 = time.time()
-    result: dict[str, Any] = {"name": spec["name"], "status": "failed", "message": "",
-                              "grid": spec["grid"]}
+    result: dict[str, Any] = {
+        "name": spec["name"],
+        "status": "failed",
+        "message": "",
+        "grid": spec["grid"],
+    }
     try:
         from continuous.evaluate import evaluate
         from continuous.trainer import train
@@ -155,8 +179,12 @@ def run_one(spec: dict[str, Any], run_dir: str, episodes: int) -> dict[str, Any]
         cfg = validate(override(PRESETS[spec["preset"]], spec["overrides"]))
         resume = ckpt.latest_checkpoint(rd) is not None
         res = train(cfg, rd, resume=resume)
-        result["train"] = {"status": res.status, "step": res.step, "message": res.message,
-                           "resumed": resume}
+        result["train"] = {
+            "status": res.status,
+            "step": res.step,
+            "message": res.message,
+            "resumed": resume,
+        }
         if res.status != "done":
             result["message"] = f"training {res.status}: {res.message}"
         else:
@@ -207,9 +235,14 @@ def run_local(jobs: list[dict], workers: int, on_done) -> None:
         env.setdefault("OMP_NUM_THREADS", "1")
         env.setdefault("MKL_NUM_THREADS", "1")
         with open(rd / "worker.log", "ab") as log:
-            proc = subprocess.run([sys.executable, "-m", "continuous.sweep", "--worker",
-                                   str(spec_path)], stdout=log, stderr=subprocess.STDOUT,
-                                  env=env, cwd=os.getcwd(), check=False)
+            proc = subprocess.run(
+                [sys.executable, "-m", "continuous.sweep", "--worker", str(spec_path)],
+                stdout=log,
+                stderr=subprocess.STDOUT,
+                env=env,
+                cwd=os.getcwd(),
+                check=False,
+            )
         res_path = rd / "result.json"
         if res_path.exists():
             res = json.loads(res_path.read_text())
@@ -230,8 +263,15 @@ def run_local(jobs: list[dict], workers: int, on_done) -> None:
             try:
                 on_done(j, f.result())
             except Exception as exc:  # the thread itself failed (e.g. cannot spawn)
-                on_done(j, {"name": j["name"], "status": "failed", "grid": j["grid"],
-                            "message": f"{type(exc).__name__}: {exc}"})
+                on_done(
+                    j,
+                    {
+                        "name": j["name"],
+                        "status": "failed",
+                        "grid": j["grid"],
+                        "message": f"{type(exc).__name__}: {exc}",
+                    },
+                )
 
 
 def _ray_task(job: dict) -> dict:
@@ -257,27 +297,34 @@ def run_ray(jobs: list[dict], address: str, workers: int | None, on_done) -> Non
     try:
         import ray
     except ImportError:
-        raise InputError("Ray is not installed (pip install 'smorl[ray]')", "--ray",
-                         "argument") from None
-    kwargs: dict[str, Any] = {"ignore_reinit_error": True, "log_to_driver": False,
-                              "include_dashboard": False}
+        raise InputError(
+            "Ray is not installed (pip install 'smorl[ray]')", "--ray", "argument"
+        ) from None
+    kwargs: dict[str, Any] = {
+        "ignore_reinit_error": True,
+        "log_to_driver": False,
+        "include_dashboard": False,
+    }
     started_here = address == "local"
     if started_here:
         if workers:
             kwargs["num_cpus"] = workers
         # a busy machine can take longer than Ray's defaults to start the raylet, its
         # dashboard agent (15 s) and workers
-        for k, v in (("RAY_raylet_start_wait_time_s", "300"),
-                     ("RAY_agent_register_timeout_ms", "300000"),
-                     ("RAY_worker_register_timeout_seconds", "300")):
+        for k, v in (
+            ("RAY_raylet_start_wait_time_s", "300"),
+            ("RAY_agent_register_timeout_ms", "300000"),
+            ("RAY_worker_register_timeout_seconds", "300"),
+        ):
             os.environ.setdefault(k, v)
     else:
         kwargs["address"] = address
     try:
         ray.init(**kwargs)
     except Exception as exc:
-        raise InputError(f"cannot connect to Ray ({type(exc).__name__}: {exc})", "--ray",
-                         address) from None
+        raise InputError(
+            f"cannot connect to Ray ({type(exc).__name__}: {exc})", "--ray", address
+        ) from None
     try:
         task = ray.remote(num_cpus=1, max_retries=0)(_ray_task)
         pending = {task.remote(j): j for j in jobs}
@@ -288,8 +335,15 @@ def run_ray(jobs: list[dict], address: str, workers: int | None, on_done) -> Non
             try:
                 out = ray.get(ref)
             except Exception as exc:  # the task crashed (RayTaskError, WorkerCrashedError)
-                on_done(job, {"name": job["name"], "status": "failed", "grid": job["grid"],
-                              "message": f"{type(exc).__name__}: {str(exc)[-2000:]}"})
+                on_done(
+                    job,
+                    {
+                        "name": job["name"],
+                        "status": "failed",
+                        "grid": job["grid"],
+                        "message": f"{type(exc).__name__}: {str(exc)[-2000:]}",
+                    },
+                )
                 continue
             rd = Path(job["run_dir"])
             rd.mkdir(parents=True, exist_ok=True)
@@ -315,26 +369,44 @@ def run_ray(jobs: list[dict], address: str, workers: int | None, on_done) -> Non
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     from continuous.config import PRESETS
 
-    parser.add_argument("--preset", choices=sorted(PRESETS), default="paper",
-                        help="base configuration of every run (default paper)")
+    parser.add_argument(
+        "--preset",
+        choices=sorted(PRESETS),
+        default="paper",
+        help="base configuration of every run (default paper)",
+    )
     parser.add_argument("--seeds", default="0,1,2", help="comma-separated seeds (default 0,1,2)")
-    parser.add_argument("--alpha", default="2,0.2",
-                        help="comma-separated entropy coefficients α (default 2,0.2)")
-    parser.add_argument("--set", action="append", default=[], metavar="FIELD=V1,V2",
-                        help="a config field and its values (repeatable; one value = a fixed "
-                             "override; values of tuple fields are separated by ';', e.g. "
-                             "td3.hidden=64,64;128,128)")
+    parser.add_argument(
+        "--alpha", default="2,0.2", help="comma-separated entropy coefficients α (default 2,0.2)"
+    )
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="FIELD=V1,V2",
+        help="a config field and its values (repeatable; one value = a fixed "
+        "override; values of tuple fields are separated by ';', e.g. "
+        "td3.hidden=64,64;128,128)",
+    )
     ex = parser.add_mutually_exclusive_group()
-    ex.add_argument("--workers", type=int, default=None,
-                    help="local processes at a time (default: CPU count)")
-    ex.add_argument("--ray", default=None, metavar="ADDRESS",
-                    help="run on Ray: 'local' (start a local instance), 'auto' or an address")
-    parser.add_argument("--ray-cpus", type=int, default=None,
-                        help="CPUs of a --ray local instance (default: all)")
-    parser.add_argument("--out", default=None,
-                        help="sweep directory (default runs/sweeps/<preset>-<time>)")
-    parser.add_argument("--episodes", type=int, default=10,
-                        help="evaluation episodes per run (default 10)")
+    ex.add_argument(
+        "--workers", type=int, default=None, help="local processes at a time (default: CPU count)"
+    )
+    ex.add_argument(
+        "--ray",
+        default=None,
+        metavar="ADDRESS",
+        help="run on Ray: 'local' (start a local instance), 'auto' or an address",
+    )
+    parser.add_argument(
+        "--ray-cpus", type=int, default=None, help="CPUs of a --ray local instance (default: all)"
+    )
+    parser.add_argument(
+        "--out", default=None, help="sweep directory (default runs/sweeps/<preset>-<time>)"
+    )
+    parser.add_argument(
+        "--episodes", type=int, default=10, help="evaluation episodes per run (default 10)"
+    )
     parser.add_argument("--smooth", type=int, default=1, help="Figure 3 smoothing (log rows)")
     parser.add_argument("--dry-run", action="store_true", help="print the plan and exit")
 
@@ -352,8 +424,11 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"must be >= 1, got {args.workers}", "--workers", "argument")
     sets = parse_sets(args.set)
     specs = plan(args.preset, seeds, alphas, sets)
-    out = Path(args.out) if args.out else Path("runs/sweeps") / (
-        f"{args.preset}-{time.strftime('%Y%m%d-%H%M%S')}")
+    out = (
+        Path(args.out)
+        if args.out
+        else Path("runs/sweeps") / (f"{args.preset}-{time.strftime('%Y%m%d-%H%M%S')}")
+    )
     executor = f"ray:{args.ray}" if args.ray else f"local:{args.workers or os.cpu_count()}"
     if args.dry_run:
         for s in specs:
@@ -362,8 +437,12 @@ def run(args: argparse.Namespace) -> int:
         return 0
     out.mkdir(parents=True, exist_ok=True)
     state: dict[str, Any] = {
-        "preset": args.preset, "seeds": seeds, "alpha": alphas,
-        "set": {n: v for n, v in sets}, "executor": executor, "episodes": args.episodes,
+        "preset": args.preset,
+        "seeds": seeds,
+        "alpha": alphas,
+        "set": {n: v for n, v in sets},
+        "executor": executor,
+        "episodes": args.episodes,
         "group_by": ["meta.alpha", *(n for n, v in sets if len(v) > 1)],
         "runs": [],
     }
@@ -380,13 +459,15 @@ def run(args: argparse.Namespace) -> int:
         if prev.get("status") == "done" and res_path.exists():
             entry.update({k: prev[k] for k in ("status", "message", "eval") if k in prev})
         else:
-            jobs.append({**s, "run_dir": str((out / rel).resolve()),
-                         "episodes": args.episodes})
+            jobs.append({**s, "run_dir": str((out / rel).resolve()), "episodes": args.episodes})
         state["runs"].append(entry)
     write_json(out / "sweep.json", state)
     skipped = len(specs) - len(jobs)
-    print(f"smorl continuous sweep: {len(jobs)} runs ({skipped} already done) into {out} "
-          f"on {executor}", file=sys.stderr)
+    print(
+        f"smorl continuous sweep: {len(jobs)} runs ({skipped} already done) into {out} "
+        f"on {executor}",
+        file=sys.stderr,
+    )
     by_name = {r["name"]: r for r in state["runs"]}
 
     def on_done(job: dict, res: dict) -> None:
@@ -411,8 +492,11 @@ def run(args: argparse.Namespace) -> int:
     if done_dirs:
         _plots(out, done_dirs, state["group_by"], args.smooth)
     if failed:
-        print(f"smorl continuous sweep: {len(failed)} of {len(state['runs'])} runs failed "
-              f"(see {out / 'sweep.json'})", file=sys.stderr)
+        print(
+            f"smorl continuous sweep: {len(failed)} of {len(state['runs'])} runs failed "
+            f"(see {out / 'sweep.json'})",
+            file=sys.stderr,
+        )
         return 1
     return 0
 
@@ -421,9 +505,11 @@ def _print_table(runs: list[dict]) -> None:
     print(f"{'run':<40} {'status':<8} {'return':>9} {'cost':>7} {'entropy':>8}")
     for r in runs:
         ev = r.get("eval") or {}
-        f = (lambda k, ev=ev: f"{ev[k]:.2f}" if k in ev else "-")  # noqa: E731
-        print(f"{r['name']:<40} {r['status']:<8} {f('task_return'):>9} {f('cost'):>7} "
-              f"{f('entropy'):>8}")
+        f = lambda k, ev=ev: f"{ev[k]:.2f}" if k in ev else "-"  # noqa: E731
+        print(
+            f"{r['name']:<40} {r['status']:<8} {f('task_return'):>9} {f('cost'):>7} "
+            f"{f('entropy'):>8}"
+        )
 
 
 def _plots(out: Path, dirs: list[str], group_by: list[str], smooth: int) -> None:
@@ -437,8 +523,7 @@ def _plots(out: Path, dirs: list[str], group_by: list[str], smooth: int) -> None
     paths = [Path(d) for d in dirs]
     curves = [load_curves(p, group_by) for p in paths]
     figure3(curves, str(out / "figure3.png"), smooth=smooth)
-    summary: dict[str, Any] = {"q1": {c.name: {"group": c.group, **q1_stats(c)}
-                                      for c in curves}}
+    summary: dict[str, Any] = {"q1": {c.name: {"group": c.group, **q1_stats(c)} for c in curves}}
     try:
         samples = load_zsamples(paths, group_by)
     except InputError as exc:
@@ -453,6 +538,8 @@ def _plots(out: Path, dirs: list[str], group_by: list[str], smooth: int) -> None
 if __name__ == "__main__":
     if len(sys.argv) == 3 and sys.argv[1] == "--worker":
         sys.exit(_worker_main(sys.argv[2]))
-    print("usage: smorl continuous sweep … (python -m continuous.sweep --worker SPEC is "
-          "internal)", file=sys.stderr)
+    print(
+        "usage: smorl continuous sweep … (python -m continuous.sweep --worker SPEC is internal)",
+        file=sys.stderr,
+    )
     sys.exit(2)

@@ -10,12 +10,37 @@ import pytest
 from continuous.baselines import best_fixed_z, z_lambda
 from smorl.cli import main
 
-TINY = ["--env_id", "continuous.testing:VectorPoint-v0", "--stage1_steps", "120",
-        "--stage2_steps", "60", "--stage3_steps", "120", "--log_every", "50",
-        "--checkpoint_every", "300", "--tensorboard", "false", "--no-progress",
-        "--td3.hidden", "16,16", "--td3.batch_size", "16", "--td3.learning_starts", "40",
-        "--meta.hidden", "16,16", "--meta.batch_size", "16", "--meta.learning_starts", "5",
-        "--pid.k_i", "0.5"]
+TINY = [
+    "--env_id",
+    "continuous.testing:VectorPoint-v0",
+    "--stage1_steps",
+    "120",
+    "--stage2_steps",
+    "60",
+    "--stage3_steps",
+    "120",
+    "--log_every",
+    "50",
+    "--checkpoint_every",
+    "300",
+    "--tensorboard",
+    "false",
+    "--no-progress",
+    "--td3.hidden",
+    "16,16",
+    "--td3.batch_size",
+    "16",
+    "--td3.learning_starts",
+    "40",
+    "--meta.hidden",
+    "16,16",
+    "--meta.batch_size",
+    "16",
+    "--meta.learning_starts",
+    "5",
+    "--pid.k_i",
+    "0.5",
+]
 
 
 def test_z_lambda_scalarises_to_the_lagrangian():
@@ -31,8 +56,20 @@ def test_z_lambda_scalarises_to_the_lagrangian():
 
 def test_td3_lagrangian_smoke(tmp_path):
     out = tmp_path / "flat"
-    rc = main(["continuous", "baseline", "td3-lagrangian", "--preset", "smoke", "--seed", "0",
-               "--out", str(out), *TINY])
+    rc = main(
+        [
+            "continuous",
+            "baseline",
+            "td3-lagrangian",
+            "--preset",
+            "smoke",
+            "--seed",
+            "0",
+            "--out",
+            str(out),
+            *TINY,
+        ]
+    )
     assert rc == 0
     info = json.loads((out / "baseline.json").read_text())
     assert info["total_steps"] == 300 and info["threshold"] == 2.0
@@ -53,8 +90,23 @@ def test_td3_lagrangian_smoke(tmp_path):
     assert res["final_lambda"] == pytest.approx(min(lam, 100.0))
     # the same seed twice gives identical numbers
     out2 = tmp_path / "flat2"
-    assert main(["continuous", "baseline", "td3-lagrangian", "--preset", "smoke", "--seed",
-                 "0", "--out", str(out2), *TINY]) == 0
+    assert (
+        main(
+            [
+                "continuous",
+                "baseline",
+                "td3-lagrangian",
+                "--preset",
+                "smoke",
+                "--seed",
+                "0",
+                "--out",
+                str(out2),
+                *TINY,
+            ]
+        )
+        == 0
+    )
     res2 = json.loads((out2 / "result.json").read_text())
     assert res2["returns"] == res["returns"] and res2["costs"] == res["costs"]
 
@@ -62,16 +114,27 @@ def test_td3_lagrangian_smoke(tmp_path):
 @pytest.fixture(scope="module")
 def trained_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("hier") / "run"
-    rc = main(["continuous", "train", "--preset", "smoke", "--seed", "0", "--out", str(out),
-               *TINY])
+    rc = main(["continuous", "train", "--preset", "smoke", "--seed", "0", "--out", str(out), *TINY])
     assert rc == 0
     return out
 
 
 def test_fixed_z_smoke_and_best_is_feasible(trained_run, tmp_path):
     out = tmp_path / "fz"
-    rc = main(["continuous", "baseline", "fixed-z", str(trained_run), "--zgrid", "2",
-               "--episodes", "2", "--out", str(out)])
+    rc = main(
+        [
+            "continuous",
+            "baseline",
+            "fixed-z",
+            str(trained_run),
+            "--zgrid",
+            "2",
+            "--episodes",
+            "2",
+            "--out",
+            str(out),
+        ]
+    )
     data = json.loads((out / "fixed_z.json").read_text())
     assert len(data["table"]) == 16  # 2^4 z
     costs = np.array([r["cost"] for r in data["table"]])
@@ -108,8 +171,11 @@ def test_fixed_z_matches_a_direct_rollout(trained_run):
             total = np.zeros(d)
             while True:
                 with torch.no_grad():
-                    a = policy(td3.actor, torch.as_tensor(obs, dtype=torch.float32).view(1, -1),
-                               torch.as_tensor(zi).view(1, -1))[0].numpy()
+                    a = policy(
+                        td3.actor,
+                        torch.as_tensor(obs, dtype=torch.float32).view(1, -1),
+                        torch.as_tensor(zi).view(1, -1),
+                    )[0].numpy()
                 obs, r, term, trunc, _ = env.step(a.astype(np.float32))
                 total += r
                 if term or trunc:
@@ -119,8 +185,12 @@ def test_fixed_z_matches_a_direct_rollout(trained_run):
 
 
 def test_best_fixed_z_rule():
-    res = {"z": np.eye(3), "task_return": np.array([5.0, 9.0, 7.0]),
-           "cost": np.array([1.0, 3.0, 2.0]), "threshold": 2.0}
+    res = {
+        "z": np.eye(3),
+        "task_return": np.array([5.0, 9.0, 7.0]),
+        "cost": np.array([1.0, 3.0, 2.0]),
+        "threshold": 2.0,
+    }
     pick = best_fixed_z(res)
     assert pick["best"]["index"] == 2 and pick["n_feasible"] == 2  # z=1 is infeasible
     assert pick["best_unconstrained"]["task_return"] == 9.0

@@ -26,8 +26,14 @@ from continuous.figures import (
 )
 from smorl.cli import main
 
-KEYS = ["charts/stage", "charts/episodic_task_return", "charts/episodic_cost",
-        "charts/episodes", "charts/meta_entropy", "lagrange/lambda"]
+KEYS = [
+    "charts/stage",
+    "charts/episodic_task_return",
+    "charts/episodic_cost",
+    "charts/episodes",
+    "charts/meta_entropy",
+    "lagrange/lambda",
+]
 S1, S2, S3 = 1000, 1000, 1000
 
 
@@ -191,8 +197,16 @@ def write_eval(path, rng, n: int = 400):
     z[:, 3] = np.where(before, 0.6 + 0.4 * z[:, 3], 0.4 * z[:, 3])
     mu = np.zeros((n, 4), np.float32)
     log_std = np.where(before[:, None], -1.0, 0.0) * np.ones((n, 4), np.float32)
-    np.savez(path / "eval_z.npz", obs=obs, z=z, log_prob=np.zeros(n), mu=mu, log_std=log_std,
-             episode=np.zeros(n, int), t=np.arange(n))
+    np.savez(
+        path / "eval_z.npz",
+        obs=obs,
+        z=z,
+        log_prob=np.zeros(n),
+        mu=mu,
+        log_std=log_std,
+        episode=np.zeros(n, int),
+        t=np.arange(n),
+    )
     return before, z, log_std
 
 
@@ -200,15 +214,30 @@ def test_figure4_cli_before_after_histograms(runs, tmp_path):
     rng = np.random.default_rng(1)
     truth = {d: write_eval(d, rng) for d in runs}
     out, js = tmp_path / "fig4.png", tmp_path / "fig4.json"
-    rc = main(["continuous", "plot", *map(str, runs), "--figure", "4", "--out", str(out),
-               "--json", str(js), "--bins", "10"])
+    rc = main(
+        [
+            "continuous",
+            "plot",
+            *map(str, runs),
+            "--figure",
+            "4",
+            "--out",
+            str(out),
+            "--json",
+            str(js),
+            "--bins",
+            "10",
+        ]
+    )
     assert rc == 0
     w, h = png_size(out)
     assert w > 800 and h > 400
     data = json.loads(js.read_text())
     edges = np.linspace(0, 1, 11)
-    for group, dirs in (("α = 2", [d for d in runs if "alpha2-" in d.name]),
-                        ("α = 0.2", [d for d in runs if "alpha0.2" in d.name])):
+    for group, dirs in (
+        ("α = 2", [d for d in runs if "alpha2-" in d.name]),
+        ("α = 0.2", [d for d in runs if "alpha0.2" in d.name]),
+    ):
         zs = np.concatenate([truth[d][1] for d in dirs])
         bef = np.concatenate([truth[d][0] for d in dirs])
         for phase, m in (("before", bef), ("after", ~bef)):
@@ -228,8 +257,16 @@ def test_figure4_function_returns_drawn_arrays(tmp_path):
     n = 50
     z = rng.random((n, 4))
     phase = np.array([0, 2] * (n // 2))
-    s = ZSamples("g", z, phase, np.zeros(n, bool), np.zeros((n, 4)), np.zeros((n, 4)),
-                 ("goal", "progress", "energy", "collision"), 3)
+    s = ZSamples(
+        "g",
+        z,
+        phase,
+        np.zeros(n, bool),
+        np.zeros((n, 4)),
+        np.zeros((n, 4)),
+        ("goal", "progress", "energy", "collision"),
+        3,
+    )
     data = figure4([s], str(tmp_path / "f4.png"), bins=5)
     exp = np.histogram(z[phase == 2, 1], np.linspace(0, 1, 6), density=True)[0]
     assert np.allclose(data.hist["g"]["after"][1], exp)

@@ -18,24 +18,43 @@ from smorl.errors import InputError
 
 TINY = [
     "env_id=continuous.testing:VectorPoint-v0",
-    "stage1_steps=150", "stage2_steps=150", "stage3_steps=150",
-    "log_every=50", "checkpoint_every=150", "tensorboard=false",
-    "td3.hidden=16,16", "td3.batch_size=16", "td3.learning_starts=50",
-    "meta.hidden=16,16", "meta.batch_size=16", "meta.learning_starts=10",
+    "stage1_steps=150",
+    "stage2_steps=150",
+    "stage3_steps=150",
+    "log_every=50",
+    "checkpoint_every=150",
+    "tensorboard=false",
+    "td3.hidden=16,16",
+    "td3.batch_size=16",
+    "td3.learning_starts=50",
+    "meta.hidden=16,16",
+    "meta.batch_size=16",
+    "meta.learning_starts=10",
 ]
 
 
 def sweep_args(out, *extra) -> list[str]:
-    args = ["continuous", "sweep", "--preset", "smoke", "--seeds", "0,1", "--alpha", "2,0.2",
-            "--out", str(out), "--episodes", "2"]
+    args = [
+        "continuous",
+        "sweep",
+        "--preset",
+        "smoke",
+        "--seeds",
+        "0,1",
+        "--alpha",
+        "2,0.2",
+        "--out",
+        str(out),
+        "--episodes",
+        "2",
+    ]
     for s in TINY:
         args += ["--set", s]
     return args + list(extra)
 
 
 def test_plan_is_the_product_and_validates_early():
-    specs = plan("smoke", [0, 1], [2.0, 0.2], parse_sets(["td3.batch_size=32,64",
-                                                          "log_every=100"]))
+    specs = plan("smoke", [0, 1], [2.0, 0.2], parse_sets(["td3.batch_size=32,64", "log_every=100"]))
     assert len(specs) == 8
     names = {s["name"] for s in specs}
     assert "alpha2-batch_size32-seed0" in names and "alpha0.2-batch_size64-seed1" in names
@@ -77,7 +96,8 @@ NAMES = ["alpha2-seed0", "alpha2-seed1", "alpha0.2-seed0", "alpha0.2-seed1"]
 
 def test_sweep_local_pool_gathers_and_resumes(tmp_path, capsys):
     out = tmp_path / "sw"
-    assert main(sweep_args(out, "--workers", "2")) == 0
+    with pytest.warns(UserWarning, match="Figure 4 skipped"):  # VectorPoint has no obstacles
+        assert main(sweep_args(out, "--workers", "2")) == 0
     check_sweep_dir(out, NAMES)
     table = capsys.readouterr().out
     assert all(n in table for n in NAMES)
@@ -86,24 +106,39 @@ def test_sweep_local_pool_gathers_and_resumes(tmp_path, capsys):
     b = np.genfromtxt(out / "runs/alpha0.2-seed0/progress.csv", delimiter=",", names=True)
     s1 = a["step"] <= 150
     assert np.allclose(a["lossesll_critic"][s1], b["lossesll_critic"][s1], equal_nan=True)
-    assert not np.allclose(a["lossesmeta_actor"][~s1], b["lossesmeta_actor"][~s1],
-                           equal_nan=True)
+    assert not np.allclose(a["lossesmeta_actor"][~s1], b["lossesmeta_actor"][~s1], equal_nan=True)
     # rerunning skips finished runs
     mtime = (out / "runs/alpha2-seed0/result.json").stat().st_mtime
-    assert main(sweep_args(out, "--workers", "2")) == 0
+    with pytest.warns(UserWarning, match="Figure 4 skipped"):
+        assert main(sweep_args(out, "--workers", "2")) == 0
     assert "0 runs (4 already done)" in capsys.readouterr().err
     assert (out / "runs/alpha2-seed0/result.json").stat().st_mtime == mtime
 
 
 def test_sweep_failed_run_is_reported_and_others_kept(tmp_path, capsys):
     out = tmp_path / "sw"
-    args = ["continuous", "sweep", "--preset", "smoke", "--seeds", "0", "--alpha", "2",
-            "--out", str(out), "--episodes", "1", "--workers", "2"]
+    args = [
+        "continuous",
+        "sweep",
+        "--preset",
+        "smoke",
+        "--seeds",
+        "0",
+        "--alpha",
+        "2",
+        "--out",
+        str(out),
+        "--episodes",
+        "1",
+        "--workers",
+        "2",
+    ]
     for s in TINY:
         if s.startswith("env_id="):
             s = "env_id=continuous.testing:VectorPoint-v0,continuous.testing:NoSuchEnv-v0"
         args += ["--set", s]
-    assert main(args) == 1
+    with pytest.warns(UserWarning, match="Figure 4 skipped"):
+        assert main(args) == 1
     state = json.loads((out / "sweep.json").read_text())
     st = {r["name"]: r for r in state["runs"]}
     ok = next(n for n in st if "VectorPoint" in n)
@@ -117,6 +152,7 @@ def test_sweep_failed_run_is_reported_and_others_kept(tmp_path, capsys):
 def test_sweep_on_local_ray(tmp_path):
     pytest.importorskip("ray")
     out = tmp_path / "sw"
-    assert main(sweep_args(out, "--ray", "local", "--ray-cpus", "2")) == 0
+    with pytest.warns(UserWarning, match="Figure 4 skipped"):
+        assert main(sweep_args(out, "--ray", "local", "--ray-cpus", "2")) == 0
     state = check_sweep_dir(out, NAMES)
     assert state["executor"] == "ray:local"
