@@ -17,8 +17,8 @@ the grid ``Z = {0, ½, 1}^3``, the three fronts come from
   points plus the triangles under the edges between consecutive ones. ``F_fixed`` is a
   finite set (its staircase). Ordering ``HV_fixed ≤ HV_switch ≤ HV_LP`` is checked on
   these exact values at the reference point of ``compare_fronts``, and they are compared
-  with ``compare_fronts``' own ``hypervolume`` (a Qhull computation in any dimension).
-  The hypervolume of the extreme points alone (``hypervolume_points``) is listed too — it
+  with ``compare_fronts``' own ``hypervolume_hull`` (a Qhull computation in any dimension).
+  The hypervolume indicator of the extreme points alone (``hypervolume``) is listed too — it
   is *not* monotone under ``⊑`` (many switch vertices along one LP edge add area), and
   the number of instances where it inverts the order is reported.
 """
@@ -165,11 +165,12 @@ def check(*, quick: bool = False, seed: int = 0, out_dir: Path | None = None) ->
         tol = HV_TOL * max(1.0, hv["lp"])
         ordered = hv["fixed"] <= hv["switch"] + tol and hv["switch"] <= hv["lp"] + tol
         pts_hv = {
-            n: float(getattr(f, "hypervolume_points", f.hypervolume))
+            n: float(f.hypervolume)
             for n, f in (("fixed", comp.fixed), ("switch", comp.switch), ("lp", comp.lp))
         }
+        # F_fixed is a finite set (points); F_LP and F_switch are polytopes (hull volume)
         lib_hv = {
-            n: float(f.hypervolume)
+            n: float(f.hypervolume if n == "fixed" else f.hypervolume_hull)
             for n, f in (("fixed", comp.fixed), ("switch", comp.switch), ("lp", comp.lp))
         }
         worst_lib = max(worst_lib, max(abs(lib_hv[n] - hv[n]) / max(1.0, hv["lp"]) for n in hv))
