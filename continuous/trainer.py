@@ -183,6 +183,7 @@ class Trainer:
         logger_state = None
         if resume:
             logger_state = self._load(latest)
+            self._record_resumed_config()
         else:
             self.run_dir.mkdir(parents=True, exist_ok=True)
             write_json(self.run_dir / "config.json", to_dict(cfg))
@@ -191,6 +192,21 @@ class Trainer:
         self._step_last = self.global_step
 
     # ------------------------------------------------------------ config on resume
+
+    def _record_resumed_config(self) -> None:
+        """Rewrite ``config.json`` with the resumed config (e.g. new stage budgets); the
+        replaced versions go to ``config_history.json`` with the step they applied up to."""
+        import json
+
+        path = self.run_dir / "config.json"
+        old, new = json.loads(path.read_text()), to_dict(self.cfg)
+        if old == new:
+            return
+        hist_path = self.run_dir / "config_history.json"
+        hist = json.loads(hist_path.read_text()) if hist_path.exists() else []
+        hist.append({"until_step": int(self.global_step), "config": old})
+        write_json(hist_path, hist)
+        write_json(path, new)
 
     def _resumed_config(self, given: TrainConfig) -> TrainConfig:
         import json

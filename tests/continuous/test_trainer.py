@@ -138,6 +138,12 @@ def test_stages_lambda_and_pid_round_trip(tmp_path):
     resumed = Trainer(replace(cfg, stage3_steps=400), tmp_path / "r", resume=True)
     assert resumed.pid.state_dict() == trainer.pid.state_dict()
     resumed.close()
+    # the new budget is recorded in config.json, the replaced config in the history
+    saved = json.loads((tmp_path / "r" / "config.json").read_text())
+    hist = json.loads((tmp_path / "r" / "config_history.json").read_text())
+    assert saved["stage3_steps"] == 400
+    assert hist[-1]["config"]["stage3_steps"] == cfg.stage3_steps
+    assert hist[-1]["until_step"] == trainer.global_step
     rows = read_csv(tmp_path / "r" / "progress.csv")
     for row in rows:  # λ = 0 before Stage 3
         if row["charts/stage"] < 3:
