@@ -17,7 +17,7 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install -q --upgrade pip
 	# torch is pinned to the CPU build on local disk (other versions pull multi-GB CUDA builds)
 	$(BIN)/pip install -q torch==2.13.0
-	$(BIN)/pip install -q -e '.[dev]'
+	$(BIN)/pip install -q -e '.[dev,ray]'
 	@$(BIN)/python -c "import mujoco, ctypes.util, sys; sys.exit(0)"
 	@(ldconfig -p | grep -q libEGL_mesa.so.0) || (command -v apt-get >/dev/null && (apt-get update -qq && apt-get install -y -qq libegl1 libegl-mesa0 libgl1-mesa-dri libosmesa6 >/dev/null) || echo "warning: could not install EGL/OSMesa; rendering tests will be skipped" >&2)
 	touch $(STAMP)
