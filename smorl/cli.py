@@ -30,6 +30,41 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_BAD_INPUT, f"{self.prog}: argument error: {message}\n")
 
 
+def add_lazy_commands(
+    parser: argparse.ArgumentParser,
+    argv: Sequence[str],
+    commands: dict[str, tuple[str, str]],
+    group: str,
+) -> None:
+    """Sub-commands of ``smorl GROUP``: ``commands`` maps name → (module, help).
+
+    Only the module of the chosen command (``argv[0]``) is imported; it exposes
+    ``add_arguments(parser)`` and ``run(args) -> int`` and keeps heavy imports (torch,
+    MuJoCo) inside ``run``, so ``--help`` stays fast.
+    """
+    sub = parser.add_subparsers(dest="command", metavar="{" + ",".join(commands) + "}",
+                                parser_class=type(parser))
+    chosen = argv[0] if argv and argv[0] in commands else None
+    for name, (module, help_) in commands.items():
+        p = sub.add_parser(name, help=help_, description=help_)
+        if name != chosen:
+            continue
+        try:
+            mod = importlib.import_module(module)
+        except ModuleNotFoundError as exc:
+            if exc.name != module:
+                raise
+            p.set_defaults(handler=lambda _a, n=name: _missing(group, n))
+            continue
+        mod.add_arguments(p)
+        p.set_defaults(handler=mod.run)
+
+
+def _missing(group: str, name: str) -> int:
+    print(f"smorl {group} {name}: not available in this installation", file=sys.stderr)
+    return EXIT_BAD_INPUT
+
+
 def build_parser(argv: Sequence[str]) -> argparse.ArgumentParser:
     parser = _Parser(prog="smorl", description=__doc__.split("\n")[0])
     sub = parser.add_subparsers(

@@ -6,8 +6,8 @@ A subcommand module exposes ``add_arguments(parser)`` and ``run(args) -> int``.
 from __future__ import annotations
 
 import argparse
-import importlib
-import sys
+
+from smorl.cli import add_lazy_commands
 
 #: subcommand → (module, help)
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -24,25 +24,4 @@ COMMANDS: dict[str, tuple[str, str]] = {
 
 
 def add_commands(parser: argparse.ArgumentParser, argv: list[str]) -> None:
-    sub = parser.add_subparsers(
-        dest="command", metavar="{" + ",".join(COMMANDS) + "}", parser_class=type(parser)
-    )
-    chosen = argv[0] if argv and argv[0] in COMMANDS else None
-    for name, (module, help_) in COMMANDS.items():
-        p = sub.add_parser(name, help=help_, description=help_)
-        if name != chosen:
-            continue
-        try:
-            mod = importlib.import_module(module)
-        except ModuleNotFoundError as exc:
-            if exc.name != module:
-                raise
-            p.set_defaults(handler=lambda _a, n=name: _missing(n))
-            continue
-        mod.add_arguments(p)
-        p.set_defaults(handler=mod.run)
-
-
-def _missing(name: str) -> int:
-    print(f"smorl tabular {name}: not implemented yet", file=sys.stderr)
-    return 2
+    add_lazy_commands(parser, argv, COMMANDS, "tabular")

@@ -327,11 +327,8 @@ def models_for_policies(cmdp: TabularCMDP, z: np.ndarray, K: int, policies: np.n
     ``K``-step models are those of :mod:`tabular.options`: ``R^K = Σ_{k<K} γ^k P^k R_π``,
     ``P^K = P_π^K``, kept for the distinct policies only.
     """
-    import scipy.sparse as sp
+    from tabular.options import models_from_policies
 
-    from tabular.options import OptionModels
-
-    z = np.asarray(z, dtype=float)
     keys: dict[bytes, int] = {}
     distinct: list[np.ndarray] = []
     option_of_z = np.empty(len(z), dtype=int)
@@ -341,25 +338,7 @@ def models_for_policies(cmdp: TabularCMDP, z: np.ndarray, K: int, policies: np.n
             keys[k] = len(distinct)
             distinct.append(pi)
         option_of_z[i] = keys[k]
-    pol = np.stack(distinct)
-    U, S, A = pol.shape
-    blocks = []
-    for u in range(U):
-        sel = sp.csr_matrix((pol[u].ravel(), (np.repeat(np.arange(S), A), np.arange(S * A))),
-                            shape=(S, S * A))
-        blocks.append((sel @ cmdp.P).tocsr())
-    B = sp.block_diag(blocks, format="csr")
-    R1 = np.einsum("usa,sad->usd", pol, cmdp.R)
-    X = R1.reshape(U * S, cmdp.d)
-    RK = X.copy()
-    disc = 1.0
-    for _ in range(K - 1):
-        X = B @ X
-        disc *= cmdp.gamma
-        RK += disc * X
-    return OptionModels(Z=z.copy(), K=int(K), gamma=cmdp.gamma, option_of_z=option_of_z,
-                        policies=pol, R1=R1, RK=RK.reshape(U, S, cmdp.d), B=B,
-                        mu=cmdp.mu.copy())
+    return models_from_policies(cmdp, z, K, np.stack(distinct), option_of_z)
 
 
 def omega_per_option(omega: np.ndarray, option_of_z: np.ndarray, n_options: int) -> np.ndarray:

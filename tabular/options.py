@@ -301,7 +301,23 @@ def option_models(cmdp: TabularCMDP, Z: np.ndarray, K: int) -> OptionModels:
     if key in per:
         return per[key]
     opts = option_policies(cmdp, Z)
-    pol = opts.policies
+    models = models_from_policies(cmdp, Z, K, opts.policies, opts.option_of_z,
+                                  n_evaluations=opts.n_evaluations)
+    per[key] = models
+    return models
+
+
+def models_from_policies(
+    cmdp: TabularCMDP, Z: np.ndarray, K: int, policies: np.ndarray, option_of_z: np.ndarray,
+    n_evaluations: int = 0,
+) -> OptionModels:
+    """The ``K``-step models of given distinct low-level policies (no cache).
+
+    ``policies`` ``(U, S, A)`` are the distinct options and ``option_of_z`` ``(nz,)`` maps
+    grid points to them; ``R^K_u = Σ_{k<K} γ^k P_u^k R_u`` by ``K − 1`` sparse products
+    with the block-diagonal one-step matrix ``B`` (``P^K`` itself is never stored).
+    """
+    pol = np.asarray(policies, dtype=float)
     U, S, _ = pol.shape
     B = _block_diag_transitions(cmdp, pol)
     R1 = np.einsum("usa,sad->usd", pol, cmdp.R)
@@ -312,13 +328,11 @@ def option_models(cmdp: TabularCMDP, Z: np.ndarray, K: int) -> OptionModels:
         X = B @ X
         disc *= cmdp.gamma
         RK += disc * X
-    models = OptionModels(
-        Z=Z.copy(), K=K, gamma=cmdp.gamma, option_of_z=opts.option_of_z, policies=pol,
-        R1=R1, RK=RK.reshape(U, S, cmdp.d), B=B, mu=cmdp.mu.copy(),
-        n_evaluations=opts.n_evaluations,
+    return OptionModels(
+        Z=np.array(Z, dtype=float), K=int(K), gamma=cmdp.gamma,
+        option_of_z=np.asarray(option_of_z, dtype=int), policies=pol, R1=R1,
+        RK=RK.reshape(U, S, cmdp.d), B=B, mu=cmdp.mu.copy(), n_evaluations=n_evaluations,
     )
-    per[key] = models
-    return models
 
 
 def option_smdp_cmdp(cmdp: TabularCMDP, models: OptionModels) -> TabularCMDP:
