@@ -101,11 +101,12 @@ def main() -> int:
         if rc not in ok:
             return rc
         c = _json(j)
-        hv = {k: c[k]["hypervolume"] for k in ("lp", "switch", "fixed")}
+        # the polytope volumes (ordered by ⊑); "hypervolume" is the points-only indicator
+        hv = {k: c[k]["hypervolume_hull"] for k in ("lp", "switch", "fixed")}
         rows.append(
             (
                 f"compare K={K}",
-                f"HV  LP {hv['lp']:.4g}  switch {hv['switch']:.4g}  fixed {hv['fixed']:.4g}",
+                f"hull HV  LP {hv['lp']:.4g}  switch {hv['switch']:.4g}  fixed {hv['fixed']:.4g}",
                 dt,
             )
         )
