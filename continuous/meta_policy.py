@@ -33,7 +33,7 @@ import torch
 import torch.nn.functional as F
 
 from continuous.config import MetaConfig
-from continuous.nets import EnsembleMLP, make_adam, polyak
+from continuous.nets import EnsembleMLP, ModuleState, make_adam, polyak
 from smorl.smdp import smdp_target
 
 LOG2 = math.log(2.0)
@@ -53,7 +53,7 @@ class MetaBatch(NamedTuple):
 
 
 @dataclass
-class MetaState:
+class MetaState(ModuleState):
     """Actor, twin vector critics, target critics, optimisers, update counter."""
 
     actor: EnsembleMLP
@@ -64,20 +64,7 @@ class MetaState:
     d: int
     n_updates: int = 0
 
-    def state_dict(self) -> dict:
-        return {
-            "actor": self.actor.state_dict(),
-            "critic": self.critic.state_dict(),
-            "critic_target": self.critic_target.state_dict(),
-            "actor_opt": self.actor_opt.state_dict(),
-            "critic_opt": self.critic_opt.state_dict(),
-            "n_updates": torch.tensor(self.n_updates),
-        }
-
-    def load_state_dict(self, state: dict) -> None:
-        for name in ("actor", "critic", "critic_target", "actor_opt", "critic_opt"):
-            getattr(self, name).load_state_dict(state[name])
-        self.n_updates = int(state["n_updates"])
+    PARTS = ("actor", "critic", "critic_target", "actor_opt", "critic_opt")
 
 
 def make_meta(obs_dim: int, d: int, cfg: MetaConfig, generator: torch.Generator,

@@ -116,3 +116,20 @@ def polyak(target: nn.Module, online: nn.Module, tau: float) -> None:
 def make_adam(params, lr: float) -> torch.optim.Optimizer:
     """Adam with the foreach implementation (deterministic on CPU)."""
     return torch.optim.Adam(params, lr=lr, foreach=True)
+
+
+class ModuleState:
+    """Mixin for the learner states: ``state_dict``/``load_state_dict`` over the modules
+    and optimisers named in ``PARTS`` plus the integer ``n_updates`` (checkpoints)."""
+
+    PARTS: tuple[str, ...] = ()
+
+    def state_dict(self) -> dict:
+        out = {name: getattr(self, name).state_dict() for name in self.PARTS}
+        out["n_updates"] = torch.tensor(self.n_updates)
+        return out
+
+    def load_state_dict(self, state: dict) -> None:
+        for name in self.PARTS:
+            getattr(self, name).load_state_dict(state[name])
+        self.n_updates = int(state["n_updates"])

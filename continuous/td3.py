@@ -29,7 +29,7 @@ from typing import NamedTuple
 import torch
 
 from continuous.config import TD3Config
-from continuous.nets import EnsembleMLP, make_adam, polyak
+from continuous.nets import EnsembleMLP, ModuleState, make_adam, polyak
 
 
 class TD3Batch(NamedTuple):
@@ -48,7 +48,7 @@ class TD3Batch(NamedTuple):
 
 
 @dataclass
-class TD3State:
+class TD3State(ModuleState):
     """Networks, targets, optimisers and the update counter of the low level."""
 
     actor: EnsembleMLP
@@ -59,22 +59,8 @@ class TD3State:
     critic_opt: torch.optim.Optimizer
     n_updates: int = 0
 
-    def state_dict(self) -> dict:
-        return {
-            "actor": self.actor.state_dict(),
-            "actor_target": self.actor_target.state_dict(),
-            "critic": self.critic.state_dict(),
-            "critic_target": self.critic_target.state_dict(),
-            "actor_opt": self.actor_opt.state_dict(),
-            "critic_opt": self.critic_opt.state_dict(),
-            "n_updates": torch.tensor(self.n_updates),
-        }
-
-    def load_state_dict(self, state: dict) -> None:
-        for name in ("actor", "actor_target", "critic", "critic_target", "actor_opt",
-                     "critic_opt"):
-            getattr(self, name).load_state_dict(state[name])
-        self.n_updates = int(state["n_updates"])
+    PARTS = ("actor", "actor_target", "critic", "critic_target", "actor_opt",
+             "critic_opt")
 
 
 def make_td3(obs_dim: int, z_dim: int, act_dim: int, cfg: TD3Config, generator: torch.Generator,
