@@ -75,7 +75,7 @@ def train_td3_lagrangian(cfg, run_dir: str | Path, env_fn=None) -> dict[str, Any
     from continuous.td3 import TD3Batch, make_td3, policy, td3_update
     from continuous.trainer import env_dims, episode_seed, make_env
     from smorl.io import write_json
-    from smorl.pid import PIDConfig, PIDLagrangianVector
+    from smorl.pid import PIDLagrangianVector
 
     cfg = validate(cfg)
     run_dir = Path(run_dir)
@@ -110,16 +110,7 @@ def train_td3_lagrangian(cfg, run_dir: str | Path, env_fn=None) -> dict[str, Any
         },
     )
     pid = PIDLagrangianVector(
-        PIDConfig(
-            k_p=p.k_p,
-            k_i=p.k_i,
-            k_d=p.k_d,
-            a_p=p.a_p,
-            a_d=p.a_d,
-            d_delay=p.d_delay,
-            lambda_init=p.lambda_init,
-            lambda_max=p.lambda_max if p.lambda_max > 0 else None,
-        ),
+        p.to_pid_config(),
         np.array(p.thresholds),
     )
 

@@ -36,6 +36,7 @@ from typing import Any
 
 from smorl.conventions import CORRIDOR_COST_DIMS, CORRIDOR_W_TASK
 from smorl.errors import InputError
+from smorl.pid import PIDConfig
 
 
 @dataclass(frozen=True)
@@ -133,6 +134,14 @@ class PIDSettings:
     """Cap on λ (a non-positive value means no cap)."""
     update_every: int = 1
     """Finished episodes per PID update (the update period)."""
+
+    def to_pid_config(self) -> PIDConfig:
+        """The controller's gains as :class:`smorl.pid.PIDConfig` (``lambda_max ≤ 0``: no cap)."""
+        return PIDConfig(
+            k_p=self.k_p, k_i=self.k_i, k_d=self.k_d, a_p=self.a_p, a_d=self.a_d,
+            d_delay=self.d_delay, lambda_init=self.lambda_init,
+            lambda_max=self.lambda_max if self.lambda_max > 0 else None,
+        )
 
 
 @dataclass(frozen=True)

@@ -43,7 +43,7 @@ from continuous.replay import ReplayBuffer
 from continuous.td3 import TD3Batch, make_td3, policy, td3_update
 from smorl.errors import InputError
 from smorl.io import write_json
-from smorl.pid import PIDConfig, PIDLagrangianVector
+from smorl.pid import PIDLagrangianVector
 from smorl.relabel import relabel_indices
 
 LOG_KEYS = [
@@ -152,10 +152,7 @@ class Trainer:
             "next_obs": ((o,), np.float32)})
         p = cfg.pid
         self.pid = PIDLagrangianVector(
-            PIDConfig(k_p=p.k_p, k_i=p.k_i, k_d=p.k_d, a_p=p.a_p, a_d=p.a_d, d_delay=p.d_delay,
-                      lambda_init=p.lambda_init,
-                      lambda_max=p.lambda_max if p.lambda_max > 0 else None),
-            np.array(p.thresholds))
+            p.to_pid_config(), np.array(p.thresholds))
         self.cost_dims = [int(k) for k in p.cost_dims]
         self.w_task_np = np.array(cfg.meta.w_task, dtype=np.float64)
         self.w_task = torch.tensor(cfg.meta.w_task, dtype=torch.float32, device=self.device)

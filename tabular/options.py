@@ -41,10 +41,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
 from tabular.model import TabularCMDP
-from tabular.planning import PI_IMPROVE_TOL, tie_policy
+from tabular.planning import PI_IMPROVE_TOL, evaluate_policy, tie_policy
 
 #: How many recently evaluated policies seed the next policy iteration.
 WARM_START_POOL = 64
@@ -200,15 +199,6 @@ _POLICY_CACHE: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 _MODEL_CACHE: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
-def _evaluate_vector(cmdp: TabularCMDP, acts: np.ndarray) -> np.ndarray:
-    """Exact vector value ``(S, d)`` of the deterministic policy ``acts`` (one sparse LU)."""
-    S, A = cmdp.S, cmdp.A
-    idx = np.arange(S)
-    Ppi = cmdp.P[idx * A + acts]
-    M = sp.csc_matrix(sp.identity(S, format="csc") - cmdp.gamma * Ppi)
-    return spla.splu(M).solve(np.ascontiguousarray(cmdp.R[idx, acts]))
-
-
 def option_policies(cmdp: TabularCMDP, Z: np.ndarray) -> OptionPolicies:
     """The canonical options ``π_z`` of every grid point, deduplicated (cached per (CMDP, Z)).
 
@@ -246,7 +236,7 @@ def option_policies(cmdp: TabularCMDP, Z: np.ndarray) -> OptionPolicies:
                 k = acts.tobytes()
                 Vv = next((V for kk, V in pool if kk == k), None)
                 if Vv is None:
-                    Vv = _evaluate_vector(cmdp, acts)
+                    Vv = evaluate_policy(cmdp, acts)
                     n_eval += 1
                     pool = [*pool[-(WARM_START_POOL - 1):], (k, Vv)]
                 q = rz + cmdp.gamma * (cmdp.P @ (Vv @ z)).reshape(S, A)
