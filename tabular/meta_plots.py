@@ -97,10 +97,10 @@ def plot_meta_policy(cmdp: TabularCMDP, sol, path: str | os.PathLike,
     hmax = float(np.log(len(Z)))
     cells = marginal_cells(cmdp, sol.entropy)
     fig_w = max(11.0, 0.95 * L + 1.5)
-    map_h = 0.56 * fig_w * W / L + 0.8
+    map_h = 0.8 * fig_w * W / L + 0.8
     fig = plt.figure(figsize=(fig_w, 2 * map_h + 3.0))
     gs = GridSpec(3, 4, figure=fig, height_ratios=[map_h, map_h, 2.6], hspace=0.42,
-                  wspace=0.3, top=1 - 0.75 / (2 * map_h + 3.0), bottom=0.05)
+                  wspace=0.3, top=1 - 0.75 / (2 * map_h + 3.0), bottom=0.06)
     cmap = plt.get_cmap("viridis").with_extremes(bad="#202020")
     im = None
     for row, g in enumerate((1, 0)):
@@ -154,8 +154,9 @@ def plot_meta_policy(cmdp: TabularCMDP, sol, path: str | os.PathLike,
         ax.set_ylim(0, 1)
         if dim == 0:
             ax.set_ylabel("marginal probability")
-        if dim == min(4, Z.shape[1]) - 1:
-            ax.legend(fontsize=7.5, loc="upper left")
+        if dim == 0:
+            fig.legend(*ax.get_legend_handles_labels(), loc="lower center", ncol=2, fontsize=8.5,
+                       frameon=False)
         ax.set_title(f"(b) marginal of z_{names[dim]}", fontsize=9.5)
         ax.grid(alpha=0.3, axis="y")
     lam = ", ".join(f"{v:.4g}" for v in np.atleast_1d(sol.lam))
