@@ -106,6 +106,10 @@ class MetaConfig:
     """Upper bound of the pre-squash Gaussian log-std."""
     w_task: tuple[float, ...] = CORRIDOR_W_TASK
     """Task weights w_task on the reward vector (paper: goal only)."""
+    backup: str = "paper"
+    """Critic target: ``paper`` (Eq. 1 as printed: no entropy term) or ``soft`` (SAC's: an
+    extra critic channel carries the discounted entropy bonus to go, so the actor's
+    fixed point is the optimum of Eq. 4)."""
 
 
 @dataclass(frozen=True)
@@ -134,6 +138,10 @@ class PIDSettings:
     """Cap on λ (a non-positive value means no cap)."""
     update_every: int = 1
     """Finished episodes per PID update (the update period)."""
+    measure: str = "undiscounted"
+    """Cost the PID measures per episode: ``undiscounted`` (Σ_t c_t, the paper's budget of
+    collisions per episode) or ``discounted`` (Σ_t γ^t c_t from the episode's start, the
+    CMDP constraint C(ω) ≤ b when episodes start from μ)."""
 
     def to_pid_config(self) -> PIDConfig:
         """The controller's gains as :class:`smorl.pid.PIDConfig` (``lambda_max ≤ 0``: no cap)."""
@@ -400,6 +408,8 @@ def validate(cfg: TrainConfig) -> TrainConfig:
         raise _bad("log_std_min must be < log_std_max", "meta.log_std_min")
     if not m.w_task or not all(math.isfinite(w) for w in m.w_task):
         raise _bad(f"must be finite numbers, got {m.w_task}", "meta.w_task")
+    if m.backup not in ("paper", "soft"):
+        raise _bad(f"must be 'paper' or 'soft', got {m.backup!r}", "meta.backup")
 
     p = cfg.pid
     if len(p.thresholds) != len(p.cost_dims):
@@ -418,6 +428,8 @@ def validate(cfg: TrainConfig) -> TrainConfig:
             raise _bad(f"must lie in [0, 1), got {v!r}", f"pid.{name}")
     pos_int("pid.d_delay", p.d_delay)
     pos_int("pid.update_every", p.update_every)
+    if p.measure not in ("undiscounted", "discounted"):
+        raise _bad(f"must be 'undiscounted' or 'discounted', got {p.measure!r}", "pid.measure")
     finite("pid.lambda_max", p.lambda_max)
     return cfg
 

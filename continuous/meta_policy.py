@@ -17,9 +17,18 @@ SMDP target (MATH.md §5; ``k`` = steps actually executed, ``δ`` = terminated):
     z' ~ ω(·|s'),   i* = argmin_i J_λ(s', z'; ψ_i^targ)
     y  = r^K + γ^k (1 − δ) ψ_{i*}^targ(s', z')          (smorl.smdp.smdp_target)
 
-carries no entropy term: this is the *paper* backup of MATH.md §6 (Eq. 1 as printed,
-with the bootstrap factor read as ``γ^k(1 − δ)``). **Actor loss**
-``E_s E_{z~ω}[α log ω(z|s) − min_i J_λ(s, z; ψ_i)]`` (Eq. 4), reparameterised, α fixed.
+``MetaConfig.backup`` picks the fixed point (MATH.md §6):
+
+- ``paper`` — the target above carries no entropy term (Eq. 1 as printed, with the
+  bootstrap factor read as ``γ^k(1 − δ)``).
+- ``soft`` — as SAC: each critic has one more output ``h(s, z)``, the discounted entropy
+  bonus *to go* (from the next decision on), with reward 0 and target
+  ``y_h = γ^k (1 − δ) (h^targ_{i*}(s', z') − α log ω(z'|s'))``; the critics' scalar value
+  is ``J_λ + h``. The actor's fixed point is then the optimum of Eq. 4, the soft
+  objective ``E[Σ_n γ^{t_n} (J_λ-reward_n + α H(ω(·|s_n)))]``.
+
+**Actor loss** ``E_s E_{z~ω}[α log ω(z|s) − min_i Q_i(s, z)]`` (Eq. 4), reparameterised,
+α fixed, with ``Q = J_λ`` (paper) or ``J_λ + h`` (soft).
 """
 
 from __future__ import annotations
@@ -67,11 +76,17 @@ class MetaState(ModuleState):
     PARTS = ("actor", "critic", "critic_target", "actor_opt", "critic_opt")
 
 
+def critic_dim(d: int, cfg: MetaConfig) -> int:
+    """Outputs per critic: ``d`` (paper backup) or ``d + 1`` (soft: + entropy to go)."""
+    return d + (cfg.backup == "soft")
+
+
 def make_meta(obs_dim: int, d: int, cfg: MetaConfig, generator: torch.Generator,
               device: torch.device | str = "cpu") -> MetaState:
     actor = EnsembleMLP(1, obs_dim, cfg.hidden, 2 * d, generator, device)
-    critic = EnsembleMLP(2, obs_dim + d, cfg.hidden, d, generator, device)
-    critic_t = EnsembleMLP(2, obs_dim + d, cfg.hidden, d, generator, device)
+    out = critic_dim(d, cfg)
+    critic = EnsembleMLP(2, obs_dim + d, cfg.hidden, out, generator, device)
+    critic_t = EnsembleMLP(2, obs_dim + d, cfg.hidden, out, generator, device)
     critic_t.load_state_dict(critic.state_dict())
     for p in critic_t.parameters():
         p.requires_grad_(False)
@@ -128,17 +143,29 @@ def lagrangian_scalarise(psi: torch.Tensor, w_task: torch.Tensor, cost_dims: lis
     return (psi * w_task).sum(-1) - ((psi_c - thresholds) * lam).sum(-1)
 
 
+def critic_value(q: torch.Tensor, d: int, w_task: torch.Tensor, cost_dims: list[int],
+                 lam: torch.Tensor, thresholds: torch.Tensor) -> torch.Tensor:
+    """The scalar value of critic outputs ``q (…, d[+1])``: ``J_λ`` (+ ``h``, soft backup)."""
+    j = lagrangian_scalarise(q[..., :d], w_task, cost_dims, lam, thresholds)
+    return j + q[..., d] if q.shape[-1] > d else j
+
+
 def meta_target(state: MetaState, batch: MetaBatch, cfg: MetaConfig, gamma: float,
                 w_task: torch.Tensor, cost_dims: list[int], lam: torch.Tensor,
                 thresholds: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
-    """SMDP vector target ``y`` of each decision, ``(B, d)`` (no gradient)."""
+    """SMDP target ``y`` of each decision, ``(B, d)`` or ``(B, d + 1)`` (soft; no gradient)."""
+    d = state.d
     with torch.no_grad():
-        z2, _ = sample(state, batch.next_obs, cfg, generator)
-        q2 = state.critic_target(torch.cat([batch.next_obs, z2], -1))  # (2, B, d)
-        j2 = lagrangian_scalarise(q2, w_task, cost_dims, lam, thresholds)  # (2, B)
+        z2, logp2 = sample(state, batch.next_obs, cfg, generator)
+        q2 = state.critic_target(torch.cat([batch.next_obs, z2], -1))  # (2, B, d[+1])
+        j2 = critic_value(q2, d, w_task, cost_dims, lam, thresholds)  # (2, B)
         idx = j2.argmin(0)
         nv = q2.gather(0, idx.view(1, -1, 1).expand(1, *q2.shape[1:])).squeeze(0)
-    y = smdp_target(batch.ret.cpu().numpy(), batch.steps.cpu().numpy(),
+        ret = batch.ret
+        if q2.shape[-1] > d:  # soft: entropy bonus of the next decision, reward 0 now
+            nv = torch.cat([nv[:, :d], (nv[:, d] - cfg.alpha * logp2).unsqueeze(-1)], -1)
+            ret = torch.cat([ret, torch.zeros_like(ret[:, :1])], -1)
+    y = smdp_target(ret.cpu().numpy(), batch.steps.cpu().numpy(),
                     batch.terminated.cpu().numpy(), nv.cpu().numpy(), gamma)
     return torch.as_tensor(y, dtype=batch.ret.dtype, device=batch.ret.device)
 
@@ -156,7 +183,7 @@ def meta_update(state: MetaState, batch: MetaBatch, cfg: MetaConfig, gamma: floa
 
     z, logp = sample(state, batch.obs, cfg, generator)
     qa = state.critic(torch.cat([batch.obs, z], -1), detach_params=True)
-    j = lagrangian_scalarise(qa, w_task, cost_dims, lam, thresholds).min(0).values
+    j = critic_value(qa, state.d, w_task, cost_dims, lam, thresholds).min(0).values
     actor_loss = (cfg.alpha * logp - j).mean()
     state.actor_opt.zero_grad(set_to_none=True)
     actor_loss.backward()

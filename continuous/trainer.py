@@ -111,7 +111,7 @@ class Trainer:
     """State holder of one run; :meth:`run` trains until done, interrupted or non-finite."""
 
     def __init__(self, cfg: TrainConfig, run_dir: str | Path, resume: bool = False,
-                 env_fn=None):
+                 env_fn=None, low_level=None):
         cfg = validate(cfg)
         self.run_dir = Path(run_dir)
         latest = ckpt.latest_checkpoint(self.run_dir)
@@ -157,8 +157,10 @@ class Trainer:
         self.w_task_np = np.array(cfg.meta.w_task, dtype=np.float64)
         self.w_task = torch.tensor(cfg.meta.w_task, dtype=torch.float32, device=self.device)
         self.thresholds = torch.tensor(p.thresholds, dtype=torch.float32, device=self.device)
-        self.option_env = OptionEnv(self.env, self._low_level, cfg.meta.K, cfg.td3.gamma,
-                                    self.d, on_step=self._on_step)
+        # a given low level is frozen: no low-level buffer, no TD3 updates in any stage
+        self.frozen_low_level = low_level
+        self.option_env = OptionEnv(self.env, low_level or self._low_level, cfg.meta.K,
+                                    cfg.td3.gamma, self.d, on_step=self._on_step)
 
         # counters and episode state
         self.global_step = 0
@@ -167,6 +169,7 @@ class Trainer:
         self.need_reset = True
         self.obs: np.ndarray | None = None
         self.ep_ret = np.zeros(d)
+        self.ep_disc_cost = np.zeros(len(self.cost_dims))  # Σ_t γ^t c_t of this episode
         self.ep_len = 0
         self.ep_actions: list[np.ndarray] = []
         self.pid_window: list[list[float]] = []
@@ -248,6 +251,11 @@ class Trainer:
             raise NonFiniteError(f"the env returned a non-finite reward or observation at step "
                                  f"{self.global_step}")
         stage = self.cfg.stage_of(self.global_step)
+        if self.cost_dims:
+            disc = self.cfg.td3.gamma ** self.ep_len
+            self.ep_disc_cost -= disc * np.asarray(rec.reward, dtype=float)[self.cost_dims]
+        if self.frozen_low_level is not None:
+            stage = 3  # nothing to store or train for a frozen low level
         if stage < 3:
             self.ll_buf.add(obs=rec.obs, z=rec.z, act=self._norm_action, rew=rec.reward,
                             next_obs=rec.next_obs, terminated=float(rec.terminated))
@@ -308,6 +316,7 @@ class Trainer:
     def _reset_episode(self) -> None:
         self.obs, _ = self.option_env.reset(seed=episode_seed(self.cfg.seed, self.episode))
         self.ep_ret = np.zeros(self.d)
+        self.ep_disc_cost = np.zeros(len(self.cost_dims))
         self.ep_len = 0
         self.ep_actions = []
         self.need_reset = False
@@ -316,10 +325,13 @@ class Trainer:
         task = float(self.w_task_np @ self.ep_ret)
         costs = [-float(self.ep_ret[k]) for k in self.cost_dims]
         self.logger.record("charts/episodic_task_return", task)
-        self.logger.record("charts/episodic_cost", costs[0])
+        if costs:
+            self.logger.record("charts/episodic_cost", costs[0])
         self.logger.record("charts/episodic_length", self.ep_len)
-        self.recent.append((task, costs[0]))
-        if self.cfg.stage_of(self.global_step - 1) == 3:
+        self.recent.append((task, costs[0] if costs else 0.0))
+        if costs and self.cfg.stage_of(self.global_step - 1) == 3:
+            if self.cfg.pid.measure == "discounted":
+                costs = [float(c) for c in self.ep_disc_cost]
             self.pid_window.append(costs)
             if len(self.pid_window) >= self.cfg.pid.update_every:
                 measured = np.mean(np.array(self.pid_window), axis=0)
@@ -421,7 +433,8 @@ class Trainer:
         self.logger.record("charts/stage", self.stage)
         self.logger.record("charts/episodes", self.episode)
         self.logger.record("charts/steps_per_s", sps)
-        self.logger.record("lagrange/lambda", float(self.lam[0]))
+        if self.cost_dims:
+            self.logger.record("lagrange/lambda", float(self.lam[0]))
         row = self.logger.dump(self.global_step)
         self.next_log = (self.global_step // self.cfg.log_every + 1) * self.cfg.log_every
         return row
@@ -432,7 +445,8 @@ class Trainer:
         if rec:
             out["ret"] = f"{np.mean([r for r, _ in rec]):.1f}"
             out["cost"] = f"{np.mean([c for _, c in rec]):.2f}"
-        out["lam"] = f"{self.lam[0]:.2f}"
+        if self.cost_dims:
+            out["lam"] = f"{self.lam[0]:.2f}"
         return out
 
     # ------------------------------------------------------------ signals
@@ -462,6 +476,7 @@ class Trainer:
         arrays.update({f"hl/{k}": v for k, v in self.hl_buf.state_dict().items()})
         arrays["obs"] = np.asarray(self.obs if self.obs is not None else np.zeros(0))
         arrays["ep_ret"] = self.ep_ret
+        arrays["ep_disc_cost"] = self.ep_disc_cost
         arrays["ep_actions"] = (np.stack(self.ep_actions) if self.ep_actions
                                 else np.zeros((0, self.act_dim)))
         meta = {
@@ -519,6 +534,8 @@ class Trainer:
         self.option_env._obs = obs
         self.obs = obs
         self.ep_ret = np.asarray(arrays["ep_ret"], dtype=np.float64).copy()
+        self.ep_disc_cost = np.asarray(arrays.get("ep_disc_cost", np.zeros(len(
+            self.cost_dims))), dtype=np.float64).copy()
         self.ep_len = ep_len
         self.ep_actions = [a for a in actions]
 
@@ -545,9 +562,9 @@ def _diff(a: dict, b: dict, prefix: str = "") -> list[str]:
 
 
 def train(cfg: TrainConfig, run_dir: str | Path, resume: bool = False, env_fn=None,
-          stop_at: int | None = None, callback=None) -> TrainResult:
+          stop_at: int | None = None, callback=None, low_level=None) -> TrainResult:
     """Build a :class:`Trainer` (fresh or from the run's latest checkpoint) and run it."""
-    trainer = Trainer(cfg, run_dir, resume=resume, env_fn=env_fn)
+    trainer = Trainer(cfg, run_dir, resume=resume, env_fn=env_fn, low_level=low_level)
     try:
         return trainer.run(stop_at=stop_at, callback=callback)
     finally:

@@ -6,7 +6,11 @@ Description
     episode only *truncates*, after ``horizon`` steps; the meta-policy then bootstraps.
 
 Action Space
-    ``Discrete(A)``.
+    ``Discrete(A)``; with ``action_mode="distribution"`` a probability vector
+    ``Box(0, 1, (A,))`` from which the env draws the action itself (with its own
+    ``np_random``). A stochastic policy then acts through a deterministic callable,
+    ``obs ↦ π(·|s)``, and an episode is reproduced exactly by its reset seed and the
+    vectors it was given (the continuous trainer's exact resumption needs that).
 
 Observation Space
     ``Box(0, 1, (S,))``: the one-hot encoding of the state (a network input); the state
@@ -27,7 +31,8 @@ Episode End
     Truncation at ``horizon`` steps; never terminates.
 
 Arguments
-    ``cmdp``, ``horizon`` (default 100).
+    ``cmdp``, ``horizon`` (default 100), ``action_mode`` (``"index"`` or
+    ``"distribution"``).
 
 Randomness only through ``self.np_random`` after ``super().reset(seed=seed)``.
 """
@@ -47,12 +52,18 @@ class TabularCMDPEnv(gym.Env):
 
     metadata: ClassVar[dict] = {"render_modes": []}
 
-    def __init__(self, cmdp: TabularCMDP, horizon: int = 100):
+    def __init__(self, cmdp: TabularCMDP, horizon: int = 100, action_mode: str = "index"):
         if horizon < 1:
             raise ValueError(f"horizon must be >= 1, got {horizon}")
+        if action_mode not in ("index", "distribution"):
+            raise ValueError(f"action_mode must be 'index' or 'distribution', got {action_mode!r}")
         self.cmdp = cmdp
         self.horizon = int(horizon)
-        self.action_space = gym.spaces.Discrete(cmdp.A)
+        self.action_mode = action_mode
+        if action_mode == "index":
+            self.action_space = gym.spaces.Discrete(cmdp.A)
+        else:
+            self.action_space = gym.spaces.Box(0.0, 1.0, (cmdp.A,), dtype=np.float64)
         self.observation_space = gym.spaces.Box(0.0, 1.0, (cmdp.S,), dtype=np.float32)
         lo = cmdp.R.min(axis=(0, 1)).astype(np.float32)
         hi = cmdp.R.max(axis=(0, 1)).astype(np.float32)
@@ -77,6 +88,11 @@ class TabularCMDPEnv(gym.Env):
         return self._obs(), {"state": self._state}
 
     def step(self, action):
+        if self.action_mode == "distribution":
+            p = np.asarray(action, dtype=float)
+            if p.shape != (self.cmdp.A,) or np.any(p < 0) or not np.isclose(p.sum(), 1.0):
+                raise ValueError(f"action must be a probability vector of length {self.cmdp.A}")
+            action = self.np_random.choice(self.cmdp.A, p=p / p.sum())
         a = int(action)
         if not 0 <= a < self.cmdp.A:
             raise ValueError(f"action must be in [0, {self.cmdp.A}), got {action}")

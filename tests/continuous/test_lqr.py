@@ -1,0 +1,146 @@
+"""The vector-reward LQR env and its closed-form answers; the LQR known-answer check."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from continuous.crosscheck_lqr import GAMMA, HELD_OUT_Z, evaluate_low_level, rollout_returns
+from continuous.envs.lqr import VectorLQREnv, discounted_lqr
+
+
+def test_riccati_solution_matches_value_iteration():
+    # independent: iterate the discounted Bellman (Riccati) map from P = 0 to convergence
+    env = VectorLQREnv()
+    for z in HELD_OUT_Z:
+        Q, R = env.weighted(z)
+        A, B = env.A, env.B
+        P = np.zeros_like(Q)
+        for _ in range(5000):
+            G = R + GAMMA * B.T @ P @ B
+            P = Q + GAMMA * A.T @ P @ A - GAMMA**2 * A.T @ P @ B @ np.linalg.solve(G, B.T @ P @ A)
+        sol = discounted_lqr(A, B, Q, R, GAMMA)
+        np.testing.assert_allclose(sol.P, P, rtol=1e-9, atol=1e-12)
+
+
+def test_channel_values_add_up_to_the_optimum_and_match_rollouts():
+    env = VectorLQREnv()
+    rng = np.random.default_rng(0)
+    x0 = env.sample_starts(rng, 16)
+    for z in HELD_OUT_Z:
+        opt = env.optimum(z, GAMMA)
+        M = env.channel_values(opt.K, GAMMA)
+        # z·V_i = V_z: the channels of the optimal policy add up to −xᵀP_z x
+        np.testing.assert_allclose(np.tensordot(z, M, 1), opt.P, rtol=1e-9, atol=1e-12)
+        G = rollout_returns(env, lambda x, _z, K=opt.K: -x @ K.T, x0, z, GAMMA)
+        np.testing.assert_allclose(G, -np.einsum("ni,kij,nj->nk", x0, M, x0), rtol=1e-6,
+                                   atol=1e-9)
+
+
+def test_optimum_beats_perturbed_gains():
+    # the LQR gain is optimal: any perturbation of K costs more from every start state
+    env = VectorLQREnv()
+    rng = np.random.default_rng(1)
+    x0 = env.sample_starts(rng, 64)
+    for z in HELD_OUT_Z:
+        opt = env.optimum(z, GAMMA)
+        best = np.einsum("ni,ij,nj->n", x0, opt.P, x0)
+        for _ in range(5):
+            K = opt.K + 0.05 * rng.standard_normal(opt.K.shape)
+            M = np.tensordot(z, env.channel_values(K, GAMMA), 1)
+            assert np.all(np.einsum("ni,ij,nj->n", x0, M, x0) >= best - 1e-10)
+
+
+def test_optimal_actions_and_states_stay_inside_bounds():
+    # the optimum is an interior one: no clipping of actions, no terminal boundary touched
+    env = VectorLQREnv()
+    corners = np.array([[p, v] for p in (-1.0, 1.0) for v in (-0.5, 0.5)])
+    zs = np.vstack([HELD_OUT_Z, np.random.default_rng(2).uniform(0, 1, (200, 3))])
+    for z in zs:
+        K = env.optimum(z, GAMMA).K
+        x = corners.copy()
+        for _ in range(200):
+            u = -x @ K.T
+            assert np.abs(u).max() < env.u_max
+            x = x @ env.A.T + u @ env.B.T
+            assert np.abs(x).max() < env.bound
+
+
+def test_env_step_rewards_terminal_and_truncation():
+    env = VectorLQREnv(horizon=7)
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (2,) and env.reward_space.shape == (3,)
+    x = env._x.copy()
+    o2, r, term, trunc, info = env.step(np.array([0.5], np.float32))
+    u = np.array([0.5])
+    np.testing.assert_allclose(r, env.rewards(x, u), rtol=1e-6)
+    np.testing.assert_allclose(o2, env.A @ x + env.B @ u, rtol=1e-6)
+    np.testing.assert_allclose([info[k] for k in ("position", "velocity", "effort")], r)
+    assert not term and not trunc
+    for _ in range(6):
+        *_, term, trunc, _ = env.step(np.zeros(1, np.float32))
+    assert trunc and not term
+    # leaving the box terminates, with the hand-over value as terminal reward
+    env.reset(seed=1)
+    env._x = np.array([2.99, 2.0])
+    x = env._x.copy()
+    _, r, term, _, _ = env.step(np.array([3.0], np.float32))
+    x2 = env.A @ x + env.B @ np.array([3.0])
+    assert term
+    np.testing.assert_allclose(
+        r, env.rewards(x, np.array([3.0])) - np.einsum("i,kij,j->k", x2, env.M_ref, x2),
+        rtol=1e-5)
+
+
+def test_terminal_value_never_beats_continuing_optimally():
+    # z·(−x'ᵀ M_ref x') = V_z^{K_ref}(x') ≤ V*_z(x') for every z and x'
+    env = VectorLQREnv()
+    rng = np.random.default_rng(3)
+    xs = rng.uniform(-4, 4, (100, 2))
+    for z in np.vstack([HELD_OUT_Z, rng.uniform(0.01, 1, (50, 3))]):
+        P = env.optimum(z, GAMMA).P
+        hand = np.einsum("ni,ij,nj->n", xs, np.tensordot(z, env.M_ref, 1), xs)
+        opt = np.einsum("ni,ij,nj->n", xs, P, xs)
+        assert np.all(hand >= opt - 1e-9)
+
+
+def test_evaluate_low_level_on_the_exact_policy_reports_ratio_one():
+    # feed the evaluation an 'actor' that is the exact optimum per z and a 'critic' that is
+    # the exact per-channel value: every error must be ~0 and the ratio 1
+    import torch
+
+    env = VectorLQREnv()
+    K = {tuple(z): env.optimum(z, GAMMA).K for z in HELD_OUT_Z}
+    M = {k: env.channel_values(v, GAMMA) for k, v in K.items()}
+
+    class Actor:
+        def __call__(self, x):
+            obs, z = x[:, :2].double().numpy(), x[:, 2:5].double().numpy()
+            key = tuple(z[0].astype(float).round(6))
+            Kz = next(v for k, v in K.items() if np.allclose(k, key))
+            u = -obs @ Kz.T / env.u_max
+            return torch.as_tensor(np.arctanh(np.clip(u, -0.999999, 0.999999))).float()[None]
+
+    class Critic:
+        def __call__(self, x):
+            obs, z = x[:, :2].double().numpy(), x[:, 2:5].double().numpy()
+            Mz = next(v for k, v in M.items() if np.allclose(k, z[0]))
+            vals = -np.einsum("ni,kij,nj->nk", obs, Mz, obs)
+            return torch.as_tensor(np.stack([vals, vals])).float()
+
+    class State:
+        actor, critic = Actor(), Critic()
+
+    res = evaluate_low_level(State(), env, n_starts=32)
+    np.testing.assert_allclose(res["return_ratio"], 1.0, atol=1e-4)
+    assert res["critic_error"].max() < 1e-4 and res["channel_error"].max() < 1e-3
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_slow_td3_reaches_the_lqr_optimum(seed):
+    from continuous.crosscheck_lqr import format_check, run_lqr_check
+
+    res = run_lqr_check(seed=seed)
+    print(format_check(res))
+    assert res.passed(), format_check(res)
