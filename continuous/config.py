@@ -71,6 +71,12 @@ class TD3Config:
     """Environment steps of uniformly random actions before the first update."""
     updates_per_step: int = 1
     """Gradient updates per environment step (the update-to-data ratio)."""
+    activation: str = "relu"
+    """Hidden nonlinearity of the actor and critics: ``relu`` (TD3's), ``silu`` or ``elu``
+    (smooth: the critic's action gradient is continuous)."""
+    target: str = "min"
+    """Bootstrap of the twin critics: ``min`` (TD3's clipped double Q: the vector of the
+    critic whose ``z·ψ`` is lower) or ``mean`` (their average: no selection bias)."""
     bf16: bool = False
     """Run the update's forward passes under bf16 autocast (fp32 weights; ~4× faster matmuls
     on CPUs with AMX)."""
@@ -106,6 +112,9 @@ class MetaConfig:
     """Upper bound of the pre-squash Gaussian log-std."""
     w_task: tuple[float, ...] = CORRIDOR_W_TASK
     """Task weights w_task on the reward vector (paper: goal only)."""
+    activation: str = "relu"
+    """Hidden nonlinearity of the actor and critics: ``relu``, ``silu`` or ``elu`` (smooth:
+    the critic's gradient in ``z``, which the reparameterised actor climbs, is continuous)."""
     backup: str = "paper"
     """Critic target: ``paper`` (Eq. 1 as printed: no entropy term) or ``soft`` (SAC's: an
     extra critic channel carries the discounted entropy bonus to go, so the actor's
@@ -389,6 +398,10 @@ def validate(cfg: TrainConfig) -> TrainConfig:
     pos_int("td3.buffer_size", t.buffer_size)
     pos_int("td3.learning_starts", t.learning_starts, 0)
     pos_int("td3.updates_per_step", t.updates_per_step, 0)
+    if t.target not in ("min", "mean"):
+        raise _bad(f"must be min or mean, got {t.target!r}", "td3.target")
+    if t.activation not in ("relu", "silu", "elu"):
+        raise _bad(f"must be relu, silu or elu, got {t.activation!r}", "td3.activation")
 
     m = cfg.meta
     if not m.hidden or any(h < 1 for h in m.hidden):
@@ -408,6 +421,8 @@ def validate(cfg: TrainConfig) -> TrainConfig:
         raise _bad("log_std_min must be < log_std_max", "meta.log_std_min")
     if not m.w_task or not all(math.isfinite(w) for w in m.w_task):
         raise _bad(f"must be finite numbers, got {m.w_task}", "meta.w_task")
+    if m.activation not in ("relu", "silu", "elu"):
+        raise _bad(f"must be relu, silu or elu, got {m.activation!r}", "meta.activation")
     if m.backup not in ("paper", "soft"):
         raise _bad(f"must be 'paper' or 'soft', got {m.backup!r}", "meta.backup")
 

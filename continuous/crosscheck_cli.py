@@ -31,7 +31,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "(default 0)")
     parser.add_argument("--steps", type=int, default=None,
                         help="env steps of each training run (default: the check's full "
-                             "budget; lqr 60000, meta 150000)")
+                             "budget; lqr 40000, meta 90000)")
     parser.add_argument("--no-relabel", action="store_true",
                         help="lqr: train without preference relabeling (the ablation)")
     parser.add_argument("--backup", default="soft,paper",
@@ -54,7 +54,7 @@ def run(args: argparse.Namespace) -> int:
     if args.which == "lqr":
         from continuous.crosscheck_lqr import format_check, run_lqr_check
 
-        steps = args.steps or 60_000
+        steps = args.steps or 40_000
         for seed in args.seeds:
             r = run_lqr_check(steps, seed, 0 if args.no_relabel else 3)
             print(format_check(r), file=sys.stderr)
@@ -79,7 +79,7 @@ def run(args: argparse.Namespace) -> int:
         for m in modes:
             if m not in ("fixed", "pid"):
                 raise InputError(f"must be fixed or pid, got {m!r}", "--mode", "command line")
-        steps = args.steps or 150_000
+        steps = args.steps or 90_000
         cmdp = check_cmdp()
         runs = []
         for b in backups:

@@ -59,12 +59,25 @@ CHANNEL_FLOOR = 0.1
 THRESHOLDS = {"return_ratio": 0.97, "critic_error": 0.05, "channel_error": 0.10}
 
 
-def lqr_config(steps: int = 60_000, seed: int = 0, n_relabel: int = 3,
-               hidden: tuple[int, ...] = (128, 128), **td3: object) -> TrainConfig:
-    """The Stage-1-only run of the check (every other field at the trainer's defaults)."""
+#: Env steps of the full check (Stage 1 only).
+STEPS = 40_000
+
+
+def lqr_config(steps: int = STEPS, seed: int = 0, n_relabel: int = 3,
+               hidden: tuple[int, ...] = (64, 64), **td3: object) -> TrainConfig:
+    """The Stage-1-only run of the check.
+
+    Differences from the trainer's TD3 defaults, each measured on this check (README,
+    "Known answers"): ``activation = silu`` (a ReLU critic's action gradient is piecewise
+    constant: at one fixed z ReLU reached 0.88 of the optimum after 30 k steps and 0.81
+    after 80 k, SiLU 0.998 after 30 k); target smoothing ``policy_noise = 0.02``,
+    ``noise_clip = 0.05`` (TD3's 0.2 adds ``9·σ²`` per step to the effort channel's
+    target, a bias of ~14 over the horizon); learning rates 1e-3 (3e-4 was slower).
+    """
     t = TD3Config(hidden=hidden, gamma=GAMMA, batch_size=256, n_relabel=n_relabel,
                   buffer_size=max(steps, 1), learning_starts=min(2_000, steps),
-                  expl_noise=0.1)
+                  expl_noise=0.1, activation="silu", policy_noise=0.02, noise_clip=0.05,
+                  actor_lr=1e-3, critic_lr=1e-3)
     t = replace(t, **td3)
     return TrainConfig(
         env_id="smorl/VectorLQR-v0", seed=seed, stage1_steps=steps, stage2_steps=0,
@@ -119,7 +132,7 @@ class LQRCheck:
 
 def rollout_returns(env, act_fn, x0: np.ndarray, z: np.ndarray, gamma: float,
                     horizon: int = EVAL_HORIZON) -> np.ndarray:
-    """Per-channel discounted returns ``(n, 3)`` of ``u = act_fn(x, z)`` from ``x0 (n, 4)``.
+    """Per-channel discounted returns ``(n, 3)`` of ``u = act_fn(x, z)`` from ``x0 (n, 2·axes)``.
 
     Vectorised over start states, on the env's exact dynamics with its action clipping.
     """
@@ -160,7 +173,8 @@ def evaluate_low_level(td3_state, env, z_set: np.ndarray = HELD_OUT_Z, seed: int
         Gf = rollout_returns(env, lambda x, _z, K=fixed_K: -x @ K.T, x0, z, gamma)
         with torch.no_grad():
             o = torch.as_tensor(x0, dtype=torch.float32)
-            zt = torch.as_tensor(np.broadcast_to(z, (len(x0), 3)).copy(), dtype=torch.float32)
+            zt = torch.as_tensor(np.broadcast_to(z, (len(x0), len(z))).copy(),
+                                 dtype=torch.float32)
             a = policy(td3_state.actor, o, zt)
             psi = critic_values(td3_state.critic, o, zt, a)[0].double().numpy()  # critic 1
         rows.append((cost_opt, float(np.mean(-(G @ z))), float(np.mean(psi @ z)),
@@ -183,7 +197,7 @@ def evaluate_low_level(td3_state, env, z_set: np.ndarray = HELD_OUT_Z, seed: int
     }
 
 
-def run_lqr_check(steps: int = 60_000, seed: int = 0, n_relabel: int = 3,
+def run_lqr_check(steps: int = STEPS, seed: int = 0, n_relabel: int = 3,
                   run_dir: str | Path | None = None, **td3: object) -> LQRCheck:
     """Train the low level on the LQR env with the corridor's trainer and compare it."""
     import tempfile

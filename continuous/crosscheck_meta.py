@@ -518,7 +518,7 @@ def decision_occupancy(fam: GaussianFamily, theta) -> np.ndarray:
     return np.linalg.solve((np.eye(S) - fam.opts.discount * P).T, fam.opts.cmdp.mu)
 
 
-def learned_theta(trainer, S: int, d: int):
+def learned_theta(meta_state, meta_cfg, S: int):
     """The actor's ``(μ, raw log σ)`` at each state's one-hot observation, ``(S, 2d)``.
 
     The raw part is mapped back through the actor's log σ squash, so the family evaluates
@@ -528,14 +528,14 @@ def learned_theta(trainer, S: int, d: int):
     from continuous.meta_policy import gaussian_params
 
     with torch.no_grad():
-        mu, log_std = gaussian_params(trainer.meta, torch.eye(S), trainer.cfg.meta)
-    lo, hi = trainer.cfg.meta.log_std_min, trainer.cfg.meta.log_std_max
+        mu, log_std = gaussian_params(meta_state, torch.eye(S), meta_cfg)
+    lo, hi = meta_cfg.log_std_min, meta_cfg.log_std_max
     x = (2.0 * (log_std.double() - lo) / (hi - lo) - 1.0).clamp(-1 + 1e-15, 1 - 1e-15)
     return torch.cat([mu.double(), torch.atanh(x)], -1)
 
 
 def run_meta_check(backup: str = "soft", mode: str = "fixed", seed: int = 0,
-                   steps: int = 150_000, K: int = 3, alpha: float = 0.05, horizon: int = 100,
+                   steps: int = 90_000, K: int = 3, alpha: float = 0.05, horizon: int = 100,
                    reference: ExactReference | None = None, run_dir: str | Path | None = None,
                    cmdp: TabularCMDP | None = None, return_theta: bool = False,
                    **meta: object) -> MetaCheck:
@@ -579,7 +579,7 @@ def run_meta_check(backup: str = "soft", mode: str = "fixed", seed: int = 0,
             result = trainer.run(callback=cb)
             if result.status != "done":
                 raise RuntimeError(f"meta training did not finish: {result.message}")
-            theta = learned_theta(trainer, cmdp.S, cmdp.d)
+            theta = learned_theta(trainer.meta, trainer.cfg.meta, cmdp.S)
         finally:
             trainer.close()
     lam_run = ref.lam_star if mode == "fixed" else float(np.mean(

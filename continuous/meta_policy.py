@@ -83,10 +83,11 @@ def critic_dim(d: int, cfg: MetaConfig) -> int:
 
 def make_meta(obs_dim: int, d: int, cfg: MetaConfig, generator: torch.Generator,
               device: torch.device | str = "cpu") -> MetaState:
-    actor = EnsembleMLP(1, obs_dim, cfg.hidden, 2 * d, generator, device)
+    f = cfg.activation
+    actor = EnsembleMLP(1, obs_dim, cfg.hidden, 2 * d, generator, device, f)
     out = critic_dim(d, cfg)
-    critic = EnsembleMLP(2, obs_dim + d, cfg.hidden, out, generator, device)
-    critic_t = EnsembleMLP(2, obs_dim + d, cfg.hidden, out, generator, device)
+    critic = EnsembleMLP(2, obs_dim + d, cfg.hidden, out, generator, device, f)
+    critic_t = EnsembleMLP(2, obs_dim + d, cfg.hidden, out, generator, device, f)
     critic_t.load_state_dict(critic.state_dict())
     for p in critic_t.parameters():
         p.requires_grad_(False)

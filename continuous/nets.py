@@ -22,8 +22,12 @@ class EnsembleMLP(nn.Module):
     """
 
     def __init__(self, n: int, in_dim: int, hidden: tuple[int, ...], out_dim: int,
-                 generator: torch.Generator, device: torch.device | str = "cpu"):
+                 generator: torch.Generator, device: torch.device | str = "cpu",
+                 activation: str = "relu"):
         super().__init__()
+        if activation not in ACTIVATIONS:
+            raise ValueError(f"activation must be one of {sorted(ACTIVATIONS)}, got {activation!r}")
+        self.act = ACTIVATIONS[activation]
         dims = [in_dim, *hidden, out_dim]
         self.n = n
         self.weights = nn.ParameterList()
@@ -63,7 +67,7 @@ class EnsembleMLP(nn.Module):
         x = (hp.view(n, B, m, -1) + hs.unsqueeze(2)).view(n, N, -1)
         if not rest:
             return x.float()
-        return self._tail(torch.relu(x), rest, member, detach_params)
+        return self._tail(self.act(x), rest, member, detach_params)
 
     def _tail(self, x, layers, member, detach_params):
         last = len(layers) - 1
@@ -72,7 +76,7 @@ class EnsembleMLP(nn.Module):
                 w, b = w[member : member + 1], b[member : member + 1]
             if detach_params:
                 w, b = w.detach(), b.detach()
-            x = _layer(x, w, b, final=i == last)
+            x = _layer(x, w, b, final=i == last, act=self.act)
         return x
 
     def forward(self, x: torch.Tensor, member: int | None = None,
@@ -90,15 +94,21 @@ class EnsembleMLP(nn.Module):
                 w, b = w.detach(), b.detach()
             if x.dim() == 2:
                 x = x.unsqueeze(0).expand(w.shape[0], -1, -1)
-            x = _layer(x, w, b, final=i == last)
+            x = _layer(x, w, b, final=i == last, act=self.act)
         return x
 
 
-def _layer(x: torch.Tensor, w: torch.Tensor, b: torch.Tensor, final: bool) -> torch.Tensor:
+#: Hidden-layer nonlinearities (``relu`` is TD3's; ``silu`` gives a smooth critic, whose
+#: action gradient — what the actor climbs — is continuous).
+ACTIVATIONS = {"relu": torch.relu, "silu": torch.nn.functional.silu, "elu": torch.nn.functional.elu}
+
+
+def _layer(x: torch.Tensor, w: torch.Tensor, b: torch.Tensor, final: bool,
+           act=torch.relu) -> torch.Tensor:
     """One layer; under autocast the output layer still runs in fp32 (a bf16 output would
     quantise values of a few hundred to steps of 2)."""
     if not final:
-        return torch.relu(torch.baddbmm(b, x, w))
+        return act(torch.baddbmm(b, x, w))
     if not torch.is_autocast_enabled(x.device.type):
         return torch.baddbmm(b, x, w)
     with torch.autocast(device_type=x.device.type, enabled=False):

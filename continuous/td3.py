@@ -7,6 +7,9 @@ pairs ``(s, z̃, a, r, s', δ)`` (``δ`` = terminated; truncation bootstraps)::
     ã      = clip(π_targ(s', z̃) + clip(ε, −c, c), −1, 1),   ε ~ N(0, σ²)
     i*     = argmin_i  z̃·ψ_i^targ(s', z̃, ã)                 (twin-min on the scalarised value)
     y      = r + γ (1 − δ) ψ_{i*}^targ(s', z̃, ã)             (the chosen critic's whole vector)
+
+(``TD3Config.target = "mean"`` bootstraps from ``½ Σ_i ψ_i^targ`` instead: no selection,
+hence none of the min's underestimation, which compounds over ``1/(1 − γ)`` steps.)
     L_ψ    = Σ_i mean ‖ψ_i(s, z̃, a) − y‖²
     L_π    = −mean z̃·ψ_1(s, z̃, π(s, z̃))                     (every ``policy_delay`` updates)
 
@@ -66,10 +69,12 @@ class TD3State(ModuleState):
 def make_td3(obs_dim: int, z_dim: int, act_dim: int, cfg: TD3Config, generator: torch.Generator,
              device: torch.device | str = "cpu") -> TD3State:
     """Fresh networks (weights drawn from ``generator``), targets as copies."""
-    actor = EnsembleMLP(1, obs_dim + z_dim, cfg.hidden, act_dim, generator, device)
-    critic = EnsembleMLP(2, obs_dim + z_dim + act_dim, cfg.hidden, z_dim, generator, device)
-    actor_t = EnsembleMLP(1, obs_dim + z_dim, cfg.hidden, act_dim, generator, device)
-    critic_t = EnsembleMLP(2, obs_dim + z_dim + act_dim, cfg.hidden, z_dim, generator, device)
+    f = cfg.activation
+    actor = EnsembleMLP(1, obs_dim + z_dim, cfg.hidden, act_dim, generator, device, f)
+    critic = EnsembleMLP(2, obs_dim + z_dim + act_dim, cfg.hidden, z_dim, generator, device, f)
+    actor_t = EnsembleMLP(1, obs_dim + z_dim, cfg.hidden, act_dim, generator, device, f)
+    critic_t = EnsembleMLP(2, obs_dim + z_dim + act_dim, cfg.hidden, z_dim, generator, device,
+                           f)
     actor_t.load_state_dict(actor.state_dict())
     critic_t.load_state_dict(critic.state_dict())
     for p in (*actor_t.parameters(), *critic_t.parameters()):
@@ -142,7 +147,8 @@ def vector_target(state: TD3State, batch: TD3Batch, cfg: TD3Config,
         a2 = (policy(state.actor_target, batch.next_obs, batch.z) + noise).clamp(-1.0, 1.0)
         q2 = critic_values(state.critic_target, batch.next_obs, batch.z, a2)
         boot = cfg.gamma * (1.0 - batch.terminated).unsqueeze(-1)
-        return batch.rew + boot * twin_min_vector(q2, batch.z)
+        nxt = q2.mean(0) if cfg.target == "mean" else twin_min_vector(q2, batch.z)
+        return batch.rew + boot * nxt
 
 
 def _autocast(x: torch.Tensor, cfg: TD3Config):

@@ -1,8 +1,9 @@
 """A vector-reward linear–quadratic regulator whose optimum is known for every ``z``.
 
 Description
-    A 2-D point mass (double integrator) sampled at ``dt``: state ``x = [p_x, p_y, v_x,
-    v_y]``, action ``u`` (an acceleration), exact zero-order-hold dynamics::
+    A point mass (double integrator) on ``axes`` independent axes (default 1; 2 gives the
+    planar point mass), sampled at ``dt``: state ``x = [p, v]`` (positions, then
+    velocities), action ``u`` (an acceleration), exact zero-order-hold dynamics::
 
         x' = A x + B u,   A = [[I, dt·I], [0, I]],   B = [[dt²/2·I], [dt·I]]
 
@@ -12,8 +13,8 @@ Description
     ============  =========================  ===================
     channel       ``Q_i``                    ``R_i``
     ============  =========================  ===================
-    ``position``  ``diag(1, 1, 0, 0)``       ``ρ·I``
-    ``velocity``  ``diag(0, 0, 1, 1)``       ``ρ·I``
+    ``position``  ``diag(I, 0)``             ``ρ·I``
+    ``velocity``  ``diag(0, I)``             ``ρ·I``
     ``effort``    ``0``                      ``I``
     ============  =========================  ===================
 
@@ -24,22 +25,23 @@ Description
     The optimal policy of ``max E[Σ_t γ^t z·r_t]`` is linear, ``u = −K_z x``, with value
     ``−xᵀP_z x`` (:func:`discounted_lqr`); each channel's value under any linear policy
     solves a discounted Lyapunov equation (:func:`channel_values`). This is the
-    known-answer problem for the TD3 low level (``continuous.crosscheck``).
+    known-answer problem for the TD3 low level (``continuous.crosscheck_lqr``).
 
 Action Space
-    ``Box(−u_max, u_max, (2,))``; ``u_max`` (default 3) is chosen so that the optimal
-    action ``−K_z x_0`` stays inside the box for every start state and every ``z`` of
-    the held-out set used by the cross-check (tested).
+    ``Box(−u_max, u_max, (axes,))``; ``u_max`` (default 3) is chosen so that the optimal
+    action ``−K_z x_t`` stays inside the box along every optimal trajectory from the
+    start distribution, for the held-out ``z`` of the cross-check and 200 random ``z``
+    (tested): the optimum is never clipped.
 
 Observation Space
-    ``Box(−inf, inf, (4,))``: the state ``x`` itself.
+    ``Box(−inf, inf, (2·axes,))``: the state ``x`` itself.
 
 Rewards
     ``[position, velocity, effort]`` as an ``ndarray`` (MO-Gymnasium convention, with a
     ``reward_space`` attribute); each component by name in ``info``.
 
 Starting State
-    ``p ~ U[−1, 1]²``, ``v ~ U[−0.5, 0.5]²``.
+    ``p ~ U[−1, 1]^axes``, ``v ~ U[−0.5, 0.5]^axes``.
 
 Episode End
     Truncates after ``horizon`` steps (default 50; the learner bootstraps on truncation,
@@ -57,7 +59,8 @@ Episode End
 
 Arguments
     ``dt`` (0.1), ``rho`` (0.1), ``u_max`` (3.0), ``horizon`` (50), ``bound`` (3.0),
-    ``gamma`` (0.95: the discount of the hand-over values, which must be the learner's).
+    ``gamma`` (0.95: the discount of the hand-over values, which must be the learner's),
+    ``axes`` (1 or 2).
 
 Randomness only through ``self.np_random`` after ``super().reset(seed=seed)``.
 """

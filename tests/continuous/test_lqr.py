@@ -144,3 +144,35 @@ def test_slow_td3_reaches_the_lqr_optimum(seed):
     res = run_lqr_check(seed=seed)
     print(format_check(res))
     assert res.passed(), format_check(res)
+
+
+#: The quick run (make test): 10 k Stage-1 steps, no relabeling (half the update cost).
+#: Loose thresholds, measured on seed 0 (see the test); a z-blind low level fails them.
+QUICK_STEPS = 10_000
+QUICK_RATIO = 0.85  # mean over the held-out z (measured 0.907)
+QUICK_HARD = 0.75  # at z = (.05, 1, .05) (measured 0.815; the best z-blind gain: 0.669)
+
+
+def _quick(monkeypatch=None, blind=False):
+    from continuous.crosscheck_lqr import run_lqr_check
+
+    if blind:  # break the z-conditioning: every network sees z = 0
+        import continuous.td3 as td3
+
+        orig_p, orig_c = td3.policy, td3.critic_values
+        monkeypatch.setattr(td3, "policy", lambda a, o, z: orig_p(a, o, z * 0.0))
+        monkeypatch.setattr(td3, "critic_values",
+                            lambda c, o, z, a, **kw: orig_c(c, o, z * 0.0, a, **kw))
+    return run_lqr_check(QUICK_STEPS, seed=0, n_relabel=0)
+
+
+def test_quick_td3_beats_the_z_blind_optimum_and_a_z_blind_learner_fails(monkeypatch):
+    # where z moves the optimum most, a z-conditioned low level must beat the best z-blind
+    # linear gain; a learner whose networks ignore z cannot
+    res = _quick()
+    print("quick LQR:", np.round(res.return_ratio, 3), np.round(res.cost_learned, 3))
+    hard = 1  # z = (.05, 1, .05): the best z-blind linear gain reaches 0.67 of the optimum
+    assert res.return_ratio[hard] >= QUICK_HARD and res.return_ratio.mean() >= QUICK_RATIO, res
+    bad = _quick(monkeypatch, blind=True)
+    print("z-blind LQR:", np.round(bad.return_ratio, 3), np.round(bad.cost_learned, 3))
+    assert bad.return_ratio[hard] < QUICK_HARD or bad.return_ratio.mean() < QUICK_RATIO, bad

@@ -118,3 +118,31 @@ def test_actor_loss_hand_derived_and_update_runs():
                        torch.tensor([0.0]), torch.tensor([2.0]), g)
     assert abs(info["actor_loss"] - float(0.5 * logp.mean() - 2.0)) < 1e-5
     assert abs(info["entropy"] + float(logp.mean())) < 1e-5
+
+
+def test_soft_backup_carries_the_entropy_to_go_in_an_extra_channel():
+    # soft: critics have d + 1 outputs; y_h = γ^k (1 − δ)(h_targ(s', z') − α log ω(z'|s')),
+    # the reward part of h is 0, and the twin-min is on J_λ + h
+    state, cfg = _meta(alpha=0.7, backup="soft")
+    assert state.critic.weights[-1].shape[-1] == D + 1
+    c0, c1 = [1.0, 0.0, 0.0, -1.0, 0.2], [0.5, 0.0, 0.0, 0.0, 0.1]
+    _constant_critic(state.critic_target, [c0, c1])
+    gamma = 0.9
+    ret = torch.tensor([[1.0, 2.0, 3.0, -1.0]] * 3)
+    batch = MetaBatch(torch.zeros(3, OBS), torch.rand(3, D), ret,
+                      steps=torch.tensor([5.0, 2.0, 2.0]),
+                      terminated=torch.tensor([0.0, 1.0, 0.0]), next_obs=torch.zeros(3, OBS))
+    w, b = torch.tensor([1.0, 0, 0, 0]), torch.tensor([2.0])
+    y = meta_target(state, batch, cfg, gamma, w, [3], torch.tensor([0.0]), b,
+                    torch.Generator().manual_seed(0))
+    # the same z' draw: sample with the same generator state
+    _, logp2 = sample(state, batch.next_obs, cfg, torch.Generator().manual_seed(0))
+    # λ = 0: J + h = 1.2 for c0, 0.6 for c1 → c1
+    boot = torch.tensor([gamma**5, 0.0, gamma**2]).unsqueeze(-1)
+    nv = torch.tensor(c1).expand(3, -1).clone()
+    nv[:, D] = nv[:, D] - cfg.alpha * logp2
+    expect = torch.cat([ret, torch.zeros(3, 1)], -1) + boot * nv
+    torch.testing.assert_close(y, expect)
+    # the paper backup has no such channel
+    paper, _ = _meta()
+    assert paper.critic.weights[-1].shape[-1] == D

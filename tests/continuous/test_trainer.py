@@ -260,3 +260,41 @@ def test_smoke_preset_is_within_budget():
     s = PRESETS["smoke"]
     assert s.total_steps <= 10_000 and validate(s) is s
     assert PRESETS["paper"].meta.alpha == 2.0 and PRESETS["paper"].pid.thresholds == (2.0,)
+
+
+def test_frozen_low_level_and_discounted_pid_measure(tmp_path):
+    # a CMDP whose cost is 1 on every step: the discounted episodic cost of an episode of H
+    # steps from the start is exactly (1 − γ^H)/(1 − γ); with K_I = 1, K_P = 0 the first PID
+    # update gives λ = max(0, J − b)
+    from tabular.gym_env import TabularCMDPEnv
+    from tabular.model import TabularCMDP
+
+    S, A, gamma, H = 2, 2, 0.9, 12
+    P = np.full((S, A, S), 0.5)
+    R = np.zeros((S, A, 2))
+    R[..., 0] = 1.0
+    R[..., 1] = -1.0
+    cmdp = TabularCMDP.from_arrays(P, R, np.array([1.0, 0.0]), gamma, [1], [0.5])
+    calls = []
+
+    def low_level(obs, z):
+        calls.append(np.asarray(z).copy())
+        return np.array([0.5, 0.5])
+
+    cfg = replace(tiny(), env_id="tabular", stage1_steps=0, stage2_steps=0, stage3_steps=3 * H,
+                  log_every=H, td3=replace(tiny().td3, gamma=gamma),
+                  meta=replace(tiny().meta, w_task=(1.0, 0.0), K=3),
+                  pid=PIDSettings(cost_dims=(1,), thresholds=(0.5,), k_p=0.0, k_i=1.0,
+                                  measure="discounted"))
+    tr = Trainer(cfg, tmp_path / "r", env_fn=lambda: TabularCMDPEnv(cmdp, H, "distribution"),
+                 low_level=low_level)
+    lams = []
+    tr.run(callback=lambda t: lams.append(float(t.pid.lam[0])))
+    tr.close()
+    J = (1 - gamma**H) / (1 - gamma)
+    assert len(calls) == 3 * H  # the given low level acted on every step
+    assert tr.ll_buf.size == 0  # and nothing was stored for TD3
+    rows = read_csv(tmp_path / "r" / "progress.csv")
+    measured = [r["lagrange/measured_cost"] for r in rows if np.isfinite(r["lagrange/measured_cost"])]
+    np.testing.assert_allclose(measured, J, rtol=1e-6)
+    assert lams[-1] == pytest.approx(3 * (J - 0.5), rel=1e-6)  # three updates of K_I·(J − b)

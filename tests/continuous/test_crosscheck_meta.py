@@ -1,0 +1,185 @@
+"""The exact side of the meta-policy known-answer check, and a quick learned run."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from continuous.config import MetaConfig
+from continuous.crosscheck_meta import (
+    GaussianFamily,
+    SmoothOptions,
+    best_in_family,
+    check_cmdp,
+    evaluate_cells,
+    family_cost,
+    family_lambda_star,
+    paper_fixed_point,
+    soft_optimum,
+    tent_weights,
+)
+from continuous.meta_policy import log_prob_u, make_meta, sample
+from smorl.zgrid import product_grid
+from tabular.options import option_models, option_policies
+
+K, ALPHA = 3, 0.05
+
+
+@pytest.fixture(scope="module")
+def opts():
+    return SmoothOptions(check_cmdp(), K, n_fine=40)
+
+
+@pytest.fixture(scope="module")
+def fam(opts):
+    return GaussianFamily(opts, -5.0, 2.0)
+
+
+def test_tent_weights_are_a_partition_of_unity_and_hit_vertices():
+    rng = np.random.default_rng(0)
+    z = rng.uniform(0, 1, (200, 2))
+    W = tent_weights(z, 3)
+    assert np.all(W >= 0) and np.allclose(W.sum(1), 1.0)
+    # reproduces z itself (multilinear interpolation of the identity)
+    np.testing.assert_allclose(W @ product_grid(3, 2), z, atol=1e-12)
+    np.testing.assert_allclose(tent_weights(product_grid(3, 2), 3), np.eye(9), atol=1e-12)
+
+
+def test_models_at_vertices_equal_the_option_models_of_the_tabular_solver(opts):
+    # independent computation: tabular.options builds the K-step models of canonical options
+    cmdp = opts.cmdp
+    V = product_grid(3, 2)
+    RK, PK = opts.models(V)
+    ref = option_models(cmdp, V, K)
+    pols = option_policies(cmdp, V)
+    for i in range(len(V)):
+        np.testing.assert_allclose(opts.policy(V[i]), pols.policies[pols.option_of_z[i]])
+        u = ref.option_of_z[i]
+        np.testing.assert_allclose(RK[i], ref.RK[u], atol=1e-12)
+        np.testing.assert_allclose(PK[i], ref.PK(u).toarray(), atol=1e-12)
+
+
+def test_cell_probabilities_and_entropy_match_the_learners_sampler(opts, fam):
+    # the exact family evaluates the very distribution continuous.meta_policy samples
+    S, d = opts.cmdp.S, 2
+    gen = torch.Generator().manual_seed(0)
+    cfg = MetaConfig(hidden=(8,), w_task=(1.0, 0.0))
+    state = make_meta(S, d, cfg, gen)
+    obs = torch.eye(S)[[3, 7]]
+    n = 200_000
+    with torch.no_grad():
+        z, logp = sample(state, obs.repeat_interleave(n, 0), cfg, gen)
+    from continuous.crosscheck_meta import learned_theta
+
+    theta = learned_theta(state, cfg, S)[[3, 7]]
+    probs, H = fam.parts(theta)
+    N = opts.n_fine
+    for k in range(2):
+        zk = z[k * n:(k + 1) * n].numpy()
+        j = np.minimum((zk * N).astype(int), N - 1)
+        hist = np.bincount(j[:, 0] * N + j[:, 1], minlength=N * N) / n
+        tv = 0.5 * np.abs(hist - probs[k].numpy()).sum()
+        assert tv < 0.02, tv
+        # entropy: Monte Carlo mean of −log ω at the learner's samples
+        mc = float(-logp[k * n:(k + 1) * n].mean())
+        assert abs(mc - float(H[k])) < 0.02, (mc, float(H[k]))
+
+
+def test_family_evaluation_agrees_with_cell_evaluation(opts, fam):
+    rng = np.random.default_rng(1)
+    theta = torch.as_tensor(rng.normal(0, 0.7, (opts.cmdp.S, 4)))
+    with torch.no_grad():
+        F, V, J = fam.evaluate(theta, 10.0, ALPHA)
+        probs, H = fam.parts(theta)
+    vals = evaluate_cells(opts, probs.numpy())
+    np.testing.assert_allclose(opts.cmdp.mu @ V.numpy(), vals["values"], rtol=1e-10)
+    # F = μ·J + α · Σ_s occ(s) H(s) (the entropy bonus once per decision)
+    from continuous.crosscheck_meta import decision_occupancy
+
+    occ = decision_occupancy(fam, theta)
+    expect = opts.cmdp.mu @ J.numpy() + ALPHA * occ @ H.numpy()
+    assert abs(float(F) - expect) < 1e-10
+
+
+def test_soft_optimum_is_a_boltzmann_fixed_point_and_dominates_the_family(opts, fam):
+    lam = 10.0
+    sol = soft_optimum(opts, lam, ALPHA)
+    from scipy.special import logsumexp
+
+    u = opts.RK @ opts.weights(lam)
+    Q = u + opts.discount * opts.PK @ sol["V"]
+    np.testing.assert_allclose(sol["V"], ALPHA * (logsumexp(Q / ALPHA, 0) + opts.log_cell),
+                               atol=1e-10)
+    theta = best_in_family(fam, lam, ALPHA)
+    with torch.no_grad():
+        F_fam = float(fam.evaluate(theta, lam, ALPHA)[0])
+    assert sol["F"] >= F_fam - 1e-9  # all densities ⊇ squashed Gaussians
+    # and the family optimum is a local optimum: random perturbations do not improve it
+    rng = np.random.default_rng(2)
+    for _ in range(5):
+        pert = theta + 0.05 * torch.as_tensor(rng.standard_normal(theta.shape))
+        with torch.no_grad():
+            assert float(fam.evaluate(pert, lam, ALPHA)[0]) <= F_fam + 1e-9
+
+
+def test_lambda_star_meets_the_threshold_for_both_backups(fam):
+    b = float(fam.opts.cmdp.thresholds[0])
+    for backup in ("soft", "paper"):
+        lam, theta = family_lambda_star(fam, ALPHA, backup)
+        assert lam > 0
+        assert abs(family_cost(fam, theta, lam, ALPHA) - b) <= 1e-5 * b
+    th, res = paper_fixed_point(fam, lam, ALPHA)
+    assert res < 1e-6
+
+
+def _quick(backup="soft", **kw):
+    from continuous.crosscheck_meta import exact_reference, run_meta_check
+
+    cmdp = check_cmdp()
+    key = ("quick", backup)
+    if key not in _REFS:
+        _REFS[key] = exact_reference(cmdp, K, ALPHA, backup, n_fine=40)
+    return run_meta_check(backup, "fixed", 0, 15_000, reference=_REFS[key], cmdp=cmdp, **kw)
+
+
+#: Loose thresholds of the quick run (15 k steps, seed 0): measured errors 0.052 / 0.23;
+#: with the sign of λ flipped 13 / 22.
+QUICK = {"objective": 0.08, "cost": 0.35}
+
+
+def test_quick_meta_check_reaches_the_exact_optimum_and_a_sign_error_fails(monkeypatch):
+    res = _quick()
+    print("quick meta:", res.objective_error, res.cost_error)
+    assert res.objective_error <= QUICK["objective"], res
+    assert res.cost_error <= QUICK["cost"], res
+    # the same run with the sign of λ flipped in the learner's J_λ must fail the check
+    import continuous.meta_policy as mp
+
+    orig = mp.lagrangian_scalarise
+    monkeypatch.setattr(mp, "lagrangian_scalarise",
+                        lambda psi, w, c, lam, b: orig(psi, w, c, -lam, b))
+    bad = _quick()
+    print("sign-flipped meta:", bad.objective_error, bad.cost_error)
+    assert bad.objective_error > QUICK["objective"] or bad.cost_error > QUICK["cost"], bad
+    assert math.isfinite(bad.cost)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("backup", ["soft", "paper"])
+@pytest.mark.parametrize("mode", ["fixed", "pid"])
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_slow_meta_policy_reaches_the_exact_optimum(backup, mode, seed):
+    from continuous.crosscheck_meta import exact_reference, format_check, run_meta_check
+
+    cmdp = check_cmdp()
+    if backup not in _REFS:
+        _REFS[backup] = exact_reference(cmdp, K, ALPHA, backup)
+    ref = _REFS[backup]
+    res = run_meta_check(backup, mode, seed, reference=ref, cmdp=cmdp)
+    assert res.passed(), format_check(res)
+
+
+_REFS: dict = {}
