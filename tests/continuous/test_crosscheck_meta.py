@@ -21,7 +21,7 @@ from continuous.crosscheck_meta import (
     soft_optimum,
     tent_weights,
 )
-from continuous.meta_policy import log_prob_u, make_meta, sample
+from continuous.meta_policy import make_meta, sample
 from smorl.zgrid import product_grid
 from tabular.options import option_models, option_policies
 
@@ -131,7 +131,7 @@ def test_lambda_star_meets_the_threshold_for_both_backups(fam):
         lam, theta = family_lambda_star(fam, ALPHA, backup)
         assert lam > 0
         assert abs(family_cost(fam, theta, lam, ALPHA) - b) <= 1e-5 * b
-    th, res = paper_fixed_point(fam, lam, ALPHA)
+    _, res = paper_fixed_point(fam, lam, ALPHA)
     assert res < 1e-6
 
 

@@ -295,6 +295,7 @@ def test_frozen_low_level_and_discounted_pid_measure(tmp_path):
     assert len(calls) == 3 * H  # the given low level acted on every step
     assert tr.ll_buf.size == 0  # and nothing was stored for TD3
     rows = read_csv(tmp_path / "r" / "progress.csv")
-    measured = [r["lagrange/measured_cost"] for r in rows if np.isfinite(r["lagrange/measured_cost"])]
+    measured = [r["lagrange/measured_cost"] for r in rows
+                if np.isfinite(r["lagrange/measured_cost"])]
     np.testing.assert_allclose(measured, J, rtol=1e-6)
     assert lams[-1] == pytest.approx(3 * (J - 0.5), rel=1e-6)  # three updates of K_I·(J − b)
