@@ -25,23 +25,27 @@ def plot_lqr(results, path: str | Path) -> None:
     ax.plot(x, results[0].cost_fixed, "s", mfc="none", color="0.5", ms=8,
             label="best z-blind gain (LQR of z=(½,½,½))")
     for r in results:
-        ax.plot(x, r.cost_learned, "o", alpha=0.8,
+        ax.plot(x, r.cost_learned, "o" if r.n_relabel else "x", alpha=0.8,
                 label=f"learned, seed {r.seed} ({'relabel' if r.n_relabel else 'no relabel'})")
     ax.set_xticks(x, [np.array2string(zz, precision=2, separator=",") for zz in z],
                   rotation=25, fontsize=8)
     ax.set_xlabel("held-out z = (position, velocity, effort)")
     ax.set_ylabel("discounted cost from the start states (lower is better)")
     ax.set_title("TD3 low level vs closed-form LQR")
-    ax.legend(fontsize=7)
+    top = max(float(np.max(results[0].cost_fixed)), *(float(r.cost_learned.max()) for r in results))
+    ax.set_ylim(0, top * 1.55)
+    ax.legend(fontsize=6.5, loc="upper center", ncol=2)
     ax = axes[1]
     for r in results:
-        ax.plot(x, r.return_ratio, "o-", label=f"seed {r.seed}")
+        ax.plot(x, r.return_ratio, "o-" if r.n_relabel else "x--",
+                label=f"seed {r.seed}{'' if r.n_relabel else ', no relabel'}")
     ax.axhline(0.97, color="r", ls="--", label="pass: 0.97")
     ax.set_xticks(x, [np.array2string(zz, precision=2, separator=",") for zz in z],
                   rotation=25, fontsize=8)
     ax.set_xlabel("held-out z")
     ax.set_ylabel("optimal cost / learned cost")
-    ax.set_ylim(0, 1.05)
+    lo = min(float(min(r.return_ratio.min() for r in results)), 0.97)
+    ax.set_ylim(lo - 0.02, 1.005)
     ax.set_title(f"return ratio after {results[0].steps} steps")
     ax.legend(fontsize=7)
     fig.tight_layout()
@@ -71,24 +75,27 @@ def plot_meta_densities(runs, path: str | Path, states: tuple[int, ...] | None =
         states = tuple(int(s) for s in np.argsort(-occ)[:3])
     soft = soft_optimum(ref0.opts, ref0.lam_star, r0.alpha)["omega"]
     N = ref0.opts.n_fine
-    fig, axes = plt.subplots(len(states), 3, figsize=(10, 3.1 * len(states)), squeeze=False)
+    fig, axes = plt.subplots(len(states), 3, figsize=(11, 3.4 * len(states)), squeeze=False,
+                             layout="constrained")
     with torch.no_grad():
         learned, _ = ref0.fam.parts(th0)
         target, _ = ref0.fam.parts(ref0.theta_star)
-    cols = [(learned.numpy(), f"learned ({r0.backup}, {r0.mode}, seed {r0.seed})"),
+    cols = [(learned.numpy(), f"learned ({r0.backup} backup, λ = λ*, seed {r0.seed})"),
             (target.numpy(), "best squashed Gaussian (exact)"),
-            (soft, "soft optimum, all densities (exact)")]
+            (soft, "soft optimum over all densities (exact)")]
     for i, s in enumerate(states):
         vmax = max(c[0][s].max() for c in cols) * N * N
         for j, (om, title) in enumerate(cols):
             ax = axes[i, j]
             im = ax.imshow(om[s].reshape(N, N).T * N * N, origin="lower", extent=(0, 1, 0, 1),
                            vmin=0, vmax=vmax, cmap="viridis", aspect="equal")
-            ax.set_title(f"state {s}: {title}", fontsize=8)
+            if i == 0:
+                ax.set_title(title, fontsize=9)
             ax.set_xlabel("$z_{goal}$")
-            ax.set_ylabel("$z_{collision}$")
-        fig.colorbar(im, ax=axes[i, :].tolist(), shrink=0.8, label="density ω(z|s)")
-    fig.suptitle(f"meta-policy densities at λ* = {ref0.lam_star:.3g}, α = {r0.alpha}")
+            ax.set_ylabel(f"state {s}\n$z_{{collision}}$" if j == 0 else "$z_{collision}$")
+        fig.colorbar(im, ax=axes[i, :].tolist(), shrink=0.9, label="density ω(z|s)")
+    fig.suptitle(f"meta-policy densities in the 3 most visited states (λ* = {ref0.lam_star:.3g},"
+                 f" α = {r0.alpha}, K = {r0.K})")
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=110, format="png")
     plt.close(fig)
