@@ -76,16 +76,20 @@ def _constant_critic(critic, values):
         critic._layers[-1][1][:, 0, :] = torch.tensor(values, dtype=torch.float32)
 
 
-def test_smdp_target_termination_vs_truncation_and_lagrangian_twin_min():
-    state, cfg = _meta()
-    c0, c1 = [1.0, 0.0, 0.0, -1.0], [0.5, 0.0, 0.0, 0.0]
-    _constant_critic(state.critic_target, [c0, c1])
-    gamma = 0.9
+def _three_decisions():
+    """γ, returns, and a batch of a full option, a terminated and a truncated 2-step one."""
     ret = torch.tensor([[1.0, 2.0, 3.0, -1.0]] * 3)
     batch = MetaBatch(torch.zeros(3, OBS), torch.rand(3, D), ret,
                       steps=torch.tensor([5.0, 2.0, 2.0]),
                       terminated=torch.tensor([0.0, 1.0, 0.0]), next_obs=torch.zeros(3, OBS))
-    w, b = torch.tensor([1.0, 0, 0, 0]), torch.tensor([2.0])
+    return 0.9, ret, batch, torch.tensor([1.0, 0, 0, 0]), torch.tensor([2.0])
+
+
+def test_smdp_target_termination_vs_truncation_and_lagrangian_twin_min():
+    state, cfg = _meta()
+    c0, c1 = [1.0, 0.0, 0.0, -1.0], [0.5, 0.0, 0.0, 0.0]
+    _constant_critic(state.critic_target, [c0, c1])
+    gamma, ret, batch, w, b = _three_decisions()
     g = torch.Generator().manual_seed(0)
     # λ = 0: J(c0) = 1 > J(c1) = 0.5 → bootstrap with c1
     y = meta_target(state, batch, cfg, gamma, w, [3], torch.tensor([0.0]), b, g)
@@ -127,12 +131,7 @@ def test_soft_backup_carries_the_entropy_to_go_in_an_extra_channel():
     assert state.critic.weights[-1].shape[-1] == D + 1
     c0, c1 = [1.0, 0.0, 0.0, -1.0, 0.2], [0.5, 0.0, 0.0, 0.0, 0.1]
     _constant_critic(state.critic_target, [c0, c1])
-    gamma = 0.9
-    ret = torch.tensor([[1.0, 2.0, 3.0, -1.0]] * 3)
-    batch = MetaBatch(torch.zeros(3, OBS), torch.rand(3, D), ret,
-                      steps=torch.tensor([5.0, 2.0, 2.0]),
-                      terminated=torch.tensor([0.0, 1.0, 0.0]), next_obs=torch.zeros(3, OBS))
-    w, b = torch.tensor([1.0, 0, 0, 0]), torch.tensor([2.0])
+    gamma, ret, batch, w, b = _three_decisions()
     y = meta_target(state, batch, cfg, gamma, w, [3], torch.tensor([0.0]), b,
                     torch.Generator().manual_seed(0))
     # the same z' draw: sample with the same generator state
