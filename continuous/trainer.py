@@ -250,13 +250,12 @@ class Trainer:
         if not (np.all(np.isfinite(rec.reward)) and np.all(np.isfinite(rec.next_obs))):
             raise NonFiniteError(f"the env returned a non-finite reward or observation at step "
                                  f"{self.global_step}")
-        stage = self.cfg.stage_of(self.global_step)
+        # the low level learns in Stages 1–2, unless it was given (frozen)
+        train_low = self.cfg.stage_of(self.global_step) < 3 and self.frozen_low_level is None
         if self.cost_dims:
             disc = self.cfg.td3.gamma ** self.ep_len
             self.ep_disc_cost -= disc * np.asarray(rec.reward, dtype=float)[self.cost_dims]
-        if self.frozen_low_level is not None:
-            stage = 3  # nothing to store or train for a frozen low level
-        if stage < 3:
+        if train_low:
             self.ll_buf.add(obs=rec.obs, z=rec.z, act=self._norm_action, rew=rec.reward,
                             next_obs=rec.next_obs, terminated=float(rec.terminated))
         self.ep_actions.append(np.asarray(rec.action))
@@ -264,7 +263,7 @@ class Trainer:
         self.ep_len += 1
         self.global_step += 1
         t = self.cfg.td3
-        if stage < 3 and self.global_step > t.learning_starts:
+        if train_low and self.global_step > t.learning_starts:
             for _ in range(t.updates_per_step):
                 self._ll_update()
 

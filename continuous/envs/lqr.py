@@ -146,9 +146,9 @@ class VectorLQREnv(gym.Env):
         self.reward_space = gym.spaces.Box(-np.inf, 0.0, (3,), np.float32)
         self.bound = float(bound)
         #: per-channel terminal values (the hand-over controller of the docstring)
-        self.Z_REF = np.full(3, 0.5)
+        self.z_ref = np.full(3, 0.5)
         self.gamma = float(gamma)
-        self.M_ref = self.channel_values(self.optimum(self.Z_REF, self.gamma).K, self.gamma)
+        self.M_ref = self.channel_values(self.optimum(self.z_ref, self.gamma).K, self.gamma)
         self._x = np.zeros(2 * n)
         self._t = 0
 
