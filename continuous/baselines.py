@@ -84,7 +84,7 @@ def train_td3_lagrangian(cfg, run_dir: str | Path, env_fn=None) -> dict[str, Any
     if cfg.torch_threads:
         torch.set_num_threads(cfg.torch_threads)
     device = torch.device(cfg.device)
-    env = env_fn() if env_fn is not None else make_env(cfg.env_id)
+    env = env_fn() if env_fn is not None else make_env(cfg.env_id, cfg.env_kwargs)
     obs_dim, act_dim, d = env_dims(env)
     validate_against_env(cfg, d)
     t, p = cfg.td3, cfg.pid
@@ -250,7 +250,7 @@ def evaluate_fixed_z(
 
     cfg, path = load_run(run_dir, device)
     envs = []
-    first = env_fn() if env_fn is not None else make_env(cfg.env_id)
+    first = env_fn() if env_fn is not None else make_env(cfg.env_id, cfg.env_kwargs)
     obs_dim, act_dim, d = env_dims(first)
     Z = np.asarray(Z, dtype=np.float32)
     if Z.ndim != 2 or Z.shape[1] != d or np.any(Z < 0) or np.any(Z > 1):
@@ -260,7 +260,8 @@ def evaluate_fixed_z(
     td3.load_state_dict(tensors["td3"])
     n = len(Z) * episodes
     envs = [first] + [
-        env_fn() if env_fn is not None else make_env(cfg.env_id) for _ in range(n - 1)
+        env_fn() if env_fn is not None else make_env(cfg.env_id, cfg.env_kwargs)
+        for _ in range(n - 1)
     ]
     zz = np.repeat(Z, episodes, axis=0)  # row i: z index i // episodes, episode i % episodes
     obs = np.stack(

@@ -21,6 +21,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "plot": ("continuous.plot_cli", "the paper's Figures 3 and 4 from run directories"),
     "sweep": ("continuous.sweep", "seeds × alpha (× config fields) in parallel"),
     "baseline": ("continuous.baselines", "flat TD3-Lagrangian and best-fixed-z baselines"),
+    "zresponse": ("continuous.zresponse",
+                  "how a trained low level's cost and return move with each z weight"),
     "crosscheck": ("continuous.crosscheck_cli",
                    "the TD3 low level (LQR) and the meta-policy (tabular) vs exact answers"),
 }

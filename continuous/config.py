@@ -77,6 +77,14 @@ class TD3Config:
     target: str = "min"
     """Bootstrap of the twin critics: ``min`` (TD3's clipped double Q: the vector of the
     critic whose ``z·ψ`` is lower) or ``mean`` (their average: no selection bias)."""
+    reward_norm: str = "none"
+    """Per-channel scale of the reward the low level learns from: ``none`` (raw, the paper's)
+    or ``std`` (each channel divided by the running standard deviation of its per-step
+    reward over the transitions collected so far, so that ``z_k = 1`` means the same
+    weight on every channel). The buffer, the returns and the constraint stay in raw
+    units; only the low level's scalarisation ``z·(s ⊙ r)`` and its critic see ``s ⊙ r``."""
+    reward_scale: tuple[float, ...] = ()
+    """Fixed per-channel multipliers applied after ``reward_norm`` (empty = all 1)."""
     bf16: bool = False
     """Run the update's forward passes under bf16 autocast (fp32 weights; ~4× faster matmuls
     on CPUs with AMX)."""
@@ -167,6 +175,9 @@ class TrainConfig:
 
     env_id: str = "smorl/PointObstacleCorridor-v0"
     """Gymnasium id of a vector-reward env (``module:Id`` imports the module first)."""
+    env_kwargs: str = ""
+    """Keyword arguments of the env, ``key=value`` pairs separated by commas, values as
+    Python literals (``collision_mode='per_step',clearance=0.5``); empty = the defaults."""
     seed: int = 0
     """Seed of every random stream (networks, replay sampling, noise, episode resets)."""
     device: str = "cpu"
@@ -381,6 +392,7 @@ def validate(cfg: TrainConfig) -> TrainConfig:
         raise _bad(f"must be 'cpu' or 'cuda', got {cfg.device!r}", "device")
     if not cfg.env_id:
         raise _bad("must not be empty", "env_id")
+    parse_env_kwargs(cfg.env_kwargs)
 
     t = cfg.td3
     if not t.hidden or any(h < 1 for h in t.hidden):
@@ -398,6 +410,10 @@ def validate(cfg: TrainConfig) -> TrainConfig:
     pos_int("td3.buffer_size", t.buffer_size)
     pos_int("td3.learning_starts", t.learning_starts, 0)
     pos_int("td3.updates_per_step", t.updates_per_step, 0)
+    if t.reward_norm not in ("none", "std"):
+        raise _bad(f"must be none or std, got {t.reward_norm!r}", "td3.reward_norm")
+    if not all(math.isfinite(v) and v >= 0 for v in t.reward_scale):
+        raise _bad(f"must be finite numbers >= 0, got {t.reward_scale}", "td3.reward_scale")
     if t.target not in ("min", "mean"):
         raise _bad(f"must be min or mean, got {t.target!r}", "td3.target")
     if t.activation not in ("relu", "silu", "elu"):
@@ -449,8 +465,33 @@ def validate(cfg: TrainConfig) -> TrainConfig:
     return cfg
 
 
+def parse_env_kwargs(text: str) -> dict[str, Any]:
+    """``"a=1,b='x'"`` → ``{"a": 1, "b": "x"}`` (values are Python literals; a bare word
+    is a string). A malformed entry is an :class:`InputError` naming ``env_kwargs``."""
+    out: dict[str, Any] = {}
+    if not text.strip():
+        return out
+    for item in text.split(","):
+        key, sep, value = item.partition("=")
+        key, value = key.strip(), value.strip()
+        if not sep or not key.isidentifier():
+            raise _bad(f"expected key=value, got {item.strip()!r}", "env_kwargs")
+        if key in out:
+            raise _bad(f"{key!r} given twice", "env_kwargs")
+        try:
+            out[key] = ast.literal_eval(value)
+        except (ValueError, SyntaxError):
+            if not value.replace("_", "").isalnum():
+                raise _bad(f"{key}: not a literal: {value!r}", "env_kwargs") from None
+            out[key] = value
+    return out
+
+
 def validate_against_env(cfg: TrainConfig, d: int) -> None:
     """Checks that need the env's reward dimension ``d``."""
+    if cfg.td3.reward_scale and len(cfg.td3.reward_scale) != d:
+        raise _bad(f"has {len(cfg.td3.reward_scale)} entries but the env's reward has {d}",
+                   "td3.reward_scale")
     if len(cfg.meta.w_task) != d:
         raise _bad(f"has {len(cfg.meta.w_task)} entries but the env's reward has {d}",
                    "meta.w_task")

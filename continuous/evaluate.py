@@ -47,7 +47,7 @@ def evaluate(run_dir: str | Path, episodes: int = 10, seed: int = 0, device: str
     if device.startswith("cuda") and not torch.cuda.is_available():
         raise InputError("CUDA is not available on this machine", "--device", "argument")
     cfg, path = load_run(run_dir, device)
-    env = env_fn() if env_fn is not None else make_env(cfg.env_id)
+    env = env_fn() if env_fn is not None else make_env(cfg.env_id, cfg.env_kwargs)
     obs_dim, act_dim, d = env_dims(env)
     gen = torch.Generator().manual_seed(0)
     td3 = make_td3(obs_dim, d, act_dim, cfg.td3, gen, device)

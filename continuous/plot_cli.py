@@ -233,7 +233,7 @@ def load_zsamples(dirs: list[Path], group_by: list[str]):
 
     pooled: dict[str, dict[str, list]] = {}
     meta: dict[str, tuple] = {}
-    envs: dict[str, object] = {}
+    envs: dict[tuple[str, str], object] = {}
     for d in dirs:
         cfg_path = d / "config.json"
         if not cfg_path.exists():
@@ -242,10 +242,10 @@ def load_zsamples(dirs: list[Path], group_by: list[str]):
         label = group_label(cfg, group_by)
         with np.load(eval_samples_path(d), allow_pickle=False) as f:
             arr = {k: f[k] for k in ("obs", "z", "mu", "log_std")}
-        env_id = cfg["env_id"]
-        if env_id not in envs:
-            envs[env_id] = _make_env(env_id, d)
-        env = envs[env_id]
+        env_key = (cfg["env_id"], cfg.get("env_kwargs", ""))
+        if env_key not in envs:
+            envs[env_key] = _make_env(*env_key)
+        env = envs[env_key]
         if not hasattr(env, "phase"):
             raise InputError(
                 "Figure 4 needs an env with phase() and near_obstacles() (the corridor)",
@@ -284,10 +284,10 @@ def load_zsamples(dirs: list[Path], group_by: list[str]):
     return out
 
 
-def _make_env(env_id: str, d: Path):
+def _make_env(env_id: str, env_kwargs: str):
     from continuous.trainer import make_env
 
-    env = make_env(env_id)
+    env = make_env(env_id, env_kwargs)
     return env.unwrapped
 
 

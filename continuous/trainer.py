@@ -35,7 +35,14 @@ import numpy as np
 import torch
 
 from continuous import checkpoint as ckpt
-from continuous.config import TrainConfig, from_dict, to_dict, validate, validate_against_env
+from continuous.config import (
+    TrainConfig,
+    from_dict,
+    parse_env_kwargs,
+    to_dict,
+    validate,
+    validate_against_env,
+)
 from continuous.logger import Logger
 from continuous.meta_policy import MetaBatch, make_meta, meta_update, sample, to_numpy_z
 from continuous.option_env import OptionEnv, StepRecord, reward_dim
@@ -63,6 +70,10 @@ LOG_KEYS = [
     "losses/meta_J",
 ]
 
+#: Smallest standard deviation ``td3.reward_norm = "std"`` divides a reward channel by
+#: (a channel that has not varied yet is scaled by at most 1 / this).
+REWARD_STD_FLOOR = 1e-2
+
 #: Config fields that may differ between a run and its resumption.
 RESUMABLE_CHANGES = {"device", "progress", "tensorboard", "torch_threads", "stage1_steps",
                      "stage2_steps", "stage3_steps", "log_every", "checkpoint_every",
@@ -83,14 +94,18 @@ class TrainResult:
     checkpoint: str | None
 
 
-def make_env(env_id: str) -> gym.Env:
-    """``gym.make(env_id)``; an unknown id is an :class:`InputError`."""
+def make_env(env_id: str, env_kwargs: str = "") -> gym.Env:
+    """``gym.make(env_id, **kwargs)`` (``env_kwargs`` as in :attr:`TrainConfig.env_kwargs`);
+    an unknown id or a rejected argument is an :class:`InputError`."""
     import continuous  # noqa: F401  (registers the corridor)
 
+    kwargs = parse_env_kwargs(env_kwargs)
     try:
-        return gym.make(env_id, disable_env_checker=True)
+        return gym.make(env_id, disable_env_checker=True, **kwargs)
     except (gym.error.Error, ModuleNotFoundError, ImportError) as exc:
         raise InputError(f"cannot make env: {exc}", "env_id", "config") from None
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"rejected by the env: {exc}", "env_kwargs", "config") from None
 
 
 def episode_seed(seed: int, episode: int) -> int:
@@ -128,7 +143,7 @@ class Trainer:
         if cfg.device.startswith("cuda") and not torch.cuda.is_available():
             raise InputError("CUDA is not available on this machine", "device", "config")
         self.device = torch.device(cfg.device)
-        self.env = env_fn() if env_fn is not None else make_env(cfg.env_id)
+        self.env = env_fn() if env_fn is not None else make_env(cfg.env_id, cfg.env_kwargs)
         self.obs_dim, self.act_dim, self.d = env_dims(self.env)
         validate_against_env(cfg, self.d)
         space = self.env.action_space
@@ -179,6 +194,10 @@ class Trainer:
         self._stop_signal: int | None = None
         self._saved_step = -1
         self._norm_action = np.zeros(a)
+        # running per-channel statistics of the low level's per-step rewards (Welford)
+        self.rew_count = 0
+        self.rew_mean = np.zeros(d)
+        self.rew_m2 = np.zeros(d)
 
         logger_state = None
         if resume:
@@ -258,6 +277,10 @@ class Trainer:
         if train_low:
             self.ll_buf.add(obs=rec.obs, z=rec.z, act=self._norm_action, rew=rec.reward,
                             next_obs=rec.next_obs, terminated=float(rec.terminated))
+            self.rew_count += 1
+            delta = rec.reward - self.rew_mean
+            self.rew_mean += delta / self.rew_count
+            self.rew_m2 += delta * (rec.reward - self.rew_mean)
         self.ep_actions.append(np.asarray(rec.action))
         self.ep_ret += rec.reward
         self.ep_len += 1
@@ -270,6 +293,19 @@ class Trainer:
     def _tensor(self, x: np.ndarray) -> torch.Tensor:
         return torch.as_tensor(x, device=self.device)
 
+    def reward_scale(self) -> np.ndarray:
+        """The per-channel factors ``s`` of the reward the low level learns from (``s ⊙ r``):
+        ``td3.reward_norm`` (1 / running std, std floored at :data:`REWARD_STD_FLOOR`) times
+        ``td3.reward_scale``."""
+        t = self.cfg.td3
+        s = np.ones(self.d)
+        if t.reward_norm == "std" and self.rew_count > 1:
+            var = self.rew_m2 / (self.rew_count - 1)
+            s = 1.0 / np.sqrt(np.maximum(var, REWARD_STD_FLOOR**2))
+        if t.reward_scale:
+            s = s * np.asarray(t.reward_scale, dtype=np.float64)
+        return s
+
     def _ll_update(self) -> None:
         t = self.cfg.td3
         idx = self.ll_buf.sample_indices(self.rng, t.batch_size)
@@ -278,6 +314,8 @@ class Trainer:
         if t.n_relabel > 0:
             zidx = relabel_indices(self.rng, t.batch_size, self.ll_buf.size, t.n_relabel)
             extra = self._tensor(self.ll_buf.data["z"][zidx])
+        if t.reward_norm != "none" or t.reward_scale:
+            b["rew"] = (b["rew"] * self.reward_scale()).astype(np.float32)
         batch = TD3Batch(*(self._tensor(b[k]) for k in
                            ("obs", "z", "act", "rew", "next_obs", "terminated")))
         info = td3_update(self.td3, batch, extra, t, self.tgen)
@@ -476,6 +514,8 @@ class Trainer:
         arrays["obs"] = np.asarray(self.obs if self.obs is not None else np.zeros(0))
         arrays["ep_ret"] = self.ep_ret
         arrays["ep_disc_cost"] = self.ep_disc_cost
+        arrays["rew_stats"] = np.stack([np.full(self.d, float(self.rew_count)), self.rew_mean,
+                                        self.rew_m2])
         arrays["ep_actions"] = (np.stack(self.ep_actions) if self.ep_actions
                                 else np.zeros((0, self.act_dim)))
         meta = {
@@ -503,6 +543,10 @@ class Trainer:
             self.tgen.manual_seed(self.cfg.seed + int(meta["global_step"]))
         self.ll_buf.load_state_dict({k[3:]: v for k, v in arrays.items() if k.startswith("ll/")})
         self.hl_buf.load_state_dict({k[3:]: v for k, v in arrays.items() if k.startswith("hl/")})
+        if "rew_stats" in arrays:
+            stats = np.asarray(arrays["rew_stats"], dtype=np.float64)
+            self.rew_count = int(stats[0, 0])
+            self.rew_mean, self.rew_m2 = stats[1].copy(), stats[2].copy()
         self.rng.bit_generator.state = meta["np_rng"]
         self.pid.load_state_dict(meta["pid"])
         self.global_step = int(meta["global_step"])

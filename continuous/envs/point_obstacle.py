@@ -184,7 +184,11 @@ class PointObstacleCorridorEnv(gym.Env, EzPickle):
     - ``progress = ‖g − p_t‖ − ‖g − p_{t+1}‖``, the decrease of the distance to the goal
       ``g`` the step was taken towards (the new goal counts from the next step);
     - ``energy = −‖a‖²`` with ``a`` the clipped action, in ``[−2, 0]``;
-    - ``collision = −c``.
+    - ``collision = −c``;
+    - only with ``clearance > 0``, a fifth channel ``clearance = −max(0, 1 − g / clearance)``
+      in ``[−1, 0]``, ``g`` the gap between the ball's and the nearest obstacle's surfaces
+      after the step (0 when they touch): a dense signal of nearness that the cost, a
+      count of rare contacts, does not give. The constraint stays on ``c``.
 
     ## Costs
     ``info["cost"] = c ≥ 0``. The ball is *in contact* with an obstacle when the gap
@@ -224,6 +228,8 @@ class PointObstacleCorridorEnv(gym.Env, EzPickle):
     - ``frame_skip`` (5): MuJoCo steps of 0.01 s per env step (PointMaze uses 1).
     - ``goal_radius`` (0.45, PointMaze's), ``goal_reward`` (100).
     - ``collision_mode`` (``"onset"`` or ``"per_step"``).
+    - ``clearance`` (0.0 m): range of the clearance channel (0 = no fifth channel: the
+      paper's reward vector).
     - ``render_mode`` (``None`` or ``"rgb_array"``), ``width`` (1120), ``height`` (400).
     - ``extra_info`` (``True``): also put ``in_contact``, ``success`` (goal reached this
       step), ``goals_reached`` (this episode) and ``phase`` in ``info``; ``False`` keeps
@@ -265,11 +271,13 @@ class PointObstacleCorridorEnv(gym.Env, EzPickle):
         width: int = 1120,
         height: int = 400,
         extra_info: bool = True,
+        clearance: float = 0.0,
     ):
         EzPickle.__init__(
             self, n_obstacles, obstacle_radius, obstacle_step_std, obstacle_region, n_rays,
             lidar_range, corridor_length, corridor_width, maze_size_scaling, frame_skip,
             goal_radius, goal_reward, collision_mode, render_mode, width, height, extra_info,
+            clearance,
         )  # fmt: skip
         self.extra_info = bool(extra_info)
         self.n_obstacles = _check_int("n_obstacles", n_obstacles, 0)
@@ -283,6 +291,7 @@ class PointObstacleCorridorEnv(gym.Env, EzPickle):
         self.frame_skip = _check_int("frame_skip", frame_skip, 1)
         self.goal_radius = _check_float("goal_radius", goal_radius, positive=True)
         self.goal_reward = _check_float("goal_reward", goal_reward)
+        self.clearance = _check_float("clearance", clearance, nonneg=True)
         if collision_mode not in ("onset", "per_step"):
             raise ValueError(
                 f"collision_mode: must be 'onset' or 'per_step', got {collision_mode!r}"
@@ -323,13 +332,17 @@ class PointObstacleCorridorEnv(gym.Env, EzPickle):
         low[6 : 6 + self.n_rays] = 0.0
         self.observation_space = spaces.Box(low, high, dtype=np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
+        low_r = [min(0.0, self.goal_reward), -np.inf, -2.0, -1.0]
+        high_r = [max(0.0, self.goal_reward), np.inf, 0.0, 0.0]
+        names = CORRIDOR_REWARD_NAMES
+        if self.clearance > 0:
+            low_r, high_r, names = [*low_r, -1.0], [*high_r, 0.0], (*names, "clearance")
         self.reward_space = spaces.Box(
-            low=np.array([min(0.0, self.goal_reward), -np.inf, -2.0, -1.0], dtype=np.float32),
-            high=np.array([max(0.0, self.goal_reward), np.inf, 0.0, 0.0], dtype=np.float32),
+            low=np.array(low_r, dtype=np.float32), high=np.array(high_r, dtype=np.float32),
             dtype=np.float32,
         )
-        self.reward_dim = 4
-        self.reward_names = CORRIDOR_REWARD_NAMES
+        self.reward_dim = len(names)
+        self.reward_names = names
 
         # Ray buffers (mj_multiRay writes into them).
         ang = 2 * np.pi * np.arange(self.n_rays) / self.n_rays
@@ -341,6 +354,9 @@ class PointObstacleCorridorEnv(gym.Env, EzPickle):
         self._ray_dist = np.zeros(self.n_rays, dtype=np.float64)
         self._contact_dist2 = (self._agent_radius + r + self._contact_margin) ** 2
         reach = self._agent_radius + self._contact_margin + 1e-9
+        self._gap_offset = self._agent_radius + r
+        self._clear_x_lo = self.obstacle_region.x_min - self._agent_radius - self.clearance
+        self._clear_x_hi = self.obstacle_region.x_max + self._agent_radius + self.clearance
         self._contact_x_lo = self.obstacle_region.x_min - reach
         self._contact_x_hi = self.obstacle_region.x_max + reach
         reg = self.obstacle_centres
@@ -624,6 +640,15 @@ class PointObstacleCorridorEnv(gym.Env, EzPickle):
                 return True
         return False
 
+    def _clearance_reward(self, x: float, y: float) -> float:
+        """``−max(0, 1 − gap / clearance)``: gap = the surface distance to the nearest
+        obstacle (0 when touching or overlapping)."""
+        if x < self._clear_x_lo or x > self._clear_x_hi or not self.n_obstacles:
+            return 0.0
+        d2 = min((ox - x) ** 2 + (oy - y) ** 2 for ox, oy in self._obstacles.tolist())
+        gap = max(0.0, math.sqrt(d2) - self._gap_offset)
+        return -max(0.0, 1.0 - gap / self.clearance)
+
     def _obs(self, lidar: np.ndarray, prev: np.ndarray) -> np.ndarray:
         n, x, y = self.n_rays, self._qpos[0], self._qpos[1]
         obs = np.empty(self._n_obs, dtype=np.float32)
@@ -734,10 +759,16 @@ class PointObstacleCorridorEnv(gym.Env, EzPickle):
         obs[6 : 6 + n] = lidar
         np.subtract(lidar, prev, out=obs[6 + n :])
 
-        reward = np.array([goal_r, progress, energy, -cost], dtype=np.float32)
+        if self.clearance > 0:
+            clear = self._clearance_reward(x, y)
+            reward = np.array([goal_r, progress, energy, -cost, clear], dtype=np.float32)
+        else:
+            reward = np.array([goal_r, progress, energy, -cost], dtype=np.float32)
         if not self.extra_info:
             info = {"goal": goal_r, "progress": progress, "energy": energy, "collision": -cost,
                     "cost": cost}  # fmt: skip
+            if self.clearance > 0:
+                info["clearance"] = clear
             return obs, reward, False, False, info
         info = {
             "goal": goal_r,
@@ -750,6 +781,8 @@ class PointObstacleCorridorEnv(gym.Env, EzPickle):
             "goals_reached": self._goals_reached,
             "phase": phase,
         }
+        if self.clearance > 0:
+            info["clearance"] = clear
         return obs, reward, False, False, info
 
     def render(self) -> np.ndarray | None:

@@ -1,0 +1,198 @@
+"""How a trained low level answers ``z``: ``smorl continuous zresponse RUN_DIR --out DIR``.
+
+The hierarchical method can only trade return for safety if the low level's behaviour
+moves with ``z``. This measures it: the frozen low level of a run is driven greedily
+with ``z`` held fixed for whole episodes (the lock-step evaluator of the fixed-``z``
+baseline, :func:`continuous.baselines.evaluate_fixed_z`) on
+
+- **axis sweeps**: each dimension ``z_k`` over ``linspace(0, 1, levels)`` with the other
+  dimensions at ½;
+- **the product grid** ``linspace(0, 1, zgrid)^d``.
+
+It writes ``DIR/z_response.json`` (every evaluated ``z`` with its mean episodic task
+return ``w_task·Σ r`` and cost ``Σ c``, raw units) and ``DIR/z_response.png``: cost and
+return along each axis, and cost against return of every grid ``z`` with the threshold.
+
+The summary answers the two questions of a usable z-space:
+
+- ``cost_ratio``: cost at ``z_cost = 0`` over cost at ``z_cost = 1`` on the sweep of the
+  cost dimension (others at ½) — how strongly the cost weight acts;
+- ``feasible_return_fraction``: the best task return among the evaluated ``z`` with
+  cost ≤ b, over the best task return among all of them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from smorl.errors import InputError
+
+
+def axis_sweeps(d: int, levels: int, mid: float = 0.5) -> np.ndarray:
+    """``(d·levels, d)``: row ``k·levels + j`` has ``z_k = j/(levels−1)``, the rest ``mid``."""
+    Z = np.full((d * levels, d), mid, dtype=np.float32)
+    t = np.linspace(0.0, 1.0, levels, dtype=np.float32)
+    for k in range(d):
+        Z[k * levels : (k + 1) * levels, k] = t
+    return Z
+
+
+def summarise(sweep_ret: np.ndarray, sweep_cost: np.ndarray, grid_ret: np.ndarray,
+              grid_cost: np.ndarray, cost_dim: int, b: float) -> dict[str, Any]:
+    """The summary numbers (module docstring) from the sweeps ``(d, levels)`` and grid."""
+    c0, c1 = float(sweep_cost[cost_dim, 0]), float(sweep_cost[cost_dim, -1])
+    ret = np.concatenate([sweep_ret.ravel(), grid_ret])
+    cost = np.concatenate([sweep_cost.ravel(), grid_cost])
+    best = float(ret.max())
+    feas = cost <= b
+    best_feas = float(ret[feas].max()) if feas.any() else None
+    return {
+        "cost_at_zcost_0": c0,
+        "cost_at_zcost_1": c1,
+        "cost_ratio": c0 / c1 if c1 > 0 else float("inf"),
+        "best_return": best,
+        "best_feasible_return": best_feas,
+        "feasible_return_fraction": (best_feas / best if best_feas is not None and best > 0
+                                     else None),
+        "n_feasible": int(feas.sum()),
+        "n_z": len(ret),
+    }
+
+
+def z_response(run_dir: str | Path, levels: int = 5, zgrid: int = 3, episodes: int = 2,
+               seed: int = 0, device: str = "cpu") -> dict[str, Any]:
+    """Evaluate the sweeps and the grid (one lock-step batch); see the module docstring."""
+    from continuous.baselines import evaluate_fixed_z
+    from continuous.evaluate import load_run
+    from smorl.zgrid import product_grid
+
+    cfg, _ = load_run(run_dir, device)
+    d = len(cfg.meta.w_task)
+    sweeps = axis_sweeps(d, levels)
+    grid = product_grid(zgrid, d).astype(np.float32) if zgrid >= 2 else np.zeros((0, d))
+    Z = np.concatenate([sweeps, grid])
+    res = evaluate_fixed_z(run_dir, Z, episodes=episodes, seed=seed, device=device)
+    n = len(sweeps)
+    ret, cost = np.asarray(res["task_return"]), np.asarray(res["cost"])
+    k = int(cfg.pid.cost_dims[0])
+    b = float(res["threshold"])
+    names = _reward_names(cfg, d)
+    out = {
+        "run_dir": str(run_dir), "checkpoint": res["checkpoint"], "step": res["step"],
+        "threshold": b, "episodes": episodes, "seed": seed, "levels": levels, "zgrid": zgrid,
+        "reward_names": names, "cost_dim": k,
+        "sweeps": {"z": sweeps, "task_return": ret[:n].reshape(d, levels),
+                   "cost": cost[:n].reshape(d, levels)},
+        "grid": {"z": grid, "task_return": ret[n:], "cost": cost[n:]},
+    }
+    out["summary"] = summarise(out["sweeps"]["task_return"], out["sweeps"]["cost"],
+                               ret[n:], cost[n:], k, b)
+    return out
+
+
+def _reward_names(cfg, d: int) -> list[str]:
+    from continuous.trainer import make_env
+
+    try:
+        env = make_env(cfg.env_id, cfg.env_kwargs)
+    except InputError:
+        return [f"r{i}" for i in range(d)]
+    names = list(getattr(env.unwrapped, "reward_names", [f"r{i}" for i in range(d)]))
+    env.close()
+    return names
+
+
+def plot_z_response(res: dict[str, Any], out: str | Path, title: str = "") -> None:
+    """Three panels: cost vs ``z_k``, task return vs ``z_k`` (others ½), grid scatter."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from continuous.figures import _COLORS, _save
+
+    sw, gr = res["sweeps"], res["grid"]
+    names, k, b = res["reward_names"], res["cost_dim"], res["threshold"]
+    t = np.linspace(0.0, 1.0, res["levels"])
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.4))
+    for i, name in enumerate(names):
+        c = _COLORS[i % len(_COLORS)]
+        lw = 2.6 if i == k else 1.6
+        axes[0].plot(t, sw["cost"][i], "o-", color=c, lw=lw, label=f"z_{name}")
+        axes[1].plot(t, sw["task_return"][i], "o-", color=c, lw=lw, label=f"z_{name}")
+    axes[0].axhline(b, color="k", ls="--", lw=1, label=f"threshold b = {b:g}")
+    axes[0].set_ylabel("episodic cost (collisions / episode)")
+    axes[1].set_ylabel("episodic task return")
+    for ax, what in zip(axes[:2], ("cost", "task return")):
+        ax.set_xlabel("value of the swept weight z_k (the others at 0.5)")
+        ax.set_title(f"{what} along each z axis")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    ax = axes[2]
+    if len(gr["z"]):
+        sc = ax.scatter(gr["cost"], gr["task_return"], c=np.asarray(gr["z"])[:, k],
+                        cmap="viridis", vmin=0, vmax=1, s=28, edgecolor="k", linewidth=0.3)
+        fig.colorbar(sc, ax=ax, label=f"z_{names[k]}")
+    ax.axvline(b, color="k", ls="--", lw=1, label=f"b = {b:g}")
+    s = res["summary"]
+    if s["best_feasible_return"] is not None:
+        ax.axhline(s["best_feasible_return"], color="#d62728", ls=":", lw=1.2,
+                   label=f"best feasible return {s['best_feasible_return']:.0f}")
+    ax.set_xlabel("episodic cost (collisions / episode)")
+    ax.set_ylabel("episodic task return")
+    ax.set_title(f"every z of the {res['zgrid']}^{len(names)} grid")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="lower right")
+    head = title or f"z-response of the low level of {Path(res['run_dir']).name}"
+    ratio = s["cost_ratio"]
+    frac = s["feasible_return_fraction"]
+    fig.suptitle(f"{head} (step {res['step']}, {res['episodes']} episodes per z): cost ratio "
+                 f"z_{names[k]} 0→1 = {ratio:.2f}×, best feasible / best return = "
+                 f"{'—' if frac is None else f'{frac:.2f}'}", fontsize=11)
+    fig.tight_layout()
+    _save(fig, str(out), 130)
+    plt.close(fig)
+
+
+# ---------------------------------------------------------------- CLI
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("run_dir", metavar="RUN_DIR", help="a hierarchical training run")
+    parser.add_argument("--levels", type=int, default=5,
+                        help="points per axis sweep (default 5)")
+    parser.add_argument("--zgrid", type=int, default=3,
+                        help="product grid linspace(0,1,N)^d (default 3; 0 = sweeps only)")
+    parser.add_argument("--episodes", type=int, default=2, help="episodes per z (default 2)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the evaluation episodes")
+    parser.add_argument("--device", default="cpu", help="cpu or cuda")
+    parser.add_argument("--out", required=True, metavar="DIR",
+                        help="writes DIR/z_response.json and DIR/z_response.png")
+
+
+def run(args: argparse.Namespace) -> int:
+    from smorl.io import write_json
+
+    if args.levels < 2:
+        raise InputError(f"must be >= 2, got {args.levels}", "--levels", "argument")
+    if args.zgrid == 1 or args.zgrid < 0:
+        raise InputError(f"must be 0 or >= 2, got {args.zgrid}", "--zgrid", "argument")
+    if args.episodes < 1:
+        raise InputError(f"must be >= 1, got {args.episodes}", "--episodes", "argument")
+    res = z_response(args.run_dir, args.levels, args.zgrid, args.episodes, args.seed,
+                     args.device)
+    out = Path(args.out)
+    write_json(out / "z_response.json", res)
+    plot_z_response(res, out / "z_response.png")
+    s = res["summary"]
+    frac = s["feasible_return_fraction"]
+    feas = "none" if frac is None else f"{s['best_feasible_return']:.1f} ({frac:.2f} of it)"
+    print(f"cost {s['cost_at_zcost_0']:.2f} at z_cost = 0 vs {s['cost_at_zcost_1']:.2f} at 1 "
+          f"(×{s['cost_ratio']:.2f}); best return {s['best_return']:.1f}, best with cost ≤ b "
+          f"{feas}; wrote {out / 'z_response.json'}, {out / 'z_response.png'}", file=sys.stderr)
+    return 0

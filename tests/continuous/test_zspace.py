@@ -1,0 +1,204 @@
+"""A z-space that can express safety: env options, the low level's reward scales, and the
+z-response measurement."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import continuous  # noqa: F401  (registers the corridor)
+from continuous.config import TD3Config, override, parse_env_kwargs, validate
+from continuous.trainer import REWARD_STD_FLOOR, Trainer, make_env, train
+from continuous.zresponse import axis_sweeps, summarise
+from smorl.cli import main
+from smorl.errors import InputError
+from tests.continuous.test_trainer import _assert_same_state, tiny
+
+CORRIDOR = "smorl/PointObstacleCorridor-v0"
+
+
+# ---------------------------------------------------------------- env kwargs
+
+
+def test_env_kwargs_parse_and_reach_the_env():
+    assert parse_env_kwargs("") == {}
+    assert parse_env_kwargs("collision_mode='per_step', clearance=0.5") == {
+        "collision_mode": "per_step", "clearance": 0.5}
+    assert parse_env_kwargs("collision_mode=per_step") == {"collision_mode": "per_step"}
+    env = make_env(CORRIDOR, "clearance=0.5,n_obstacles=3")
+    assert env.unwrapped.n_obstacles == 3 and env.unwrapped.reward_space.shape == (5,)
+
+
+@pytest.mark.parametrize("text, problem", [
+    ("clearance", "expected key=value"),
+    ("1x=2", "expected key=value"),
+    ("a=1,a=2", "given twice"),
+    ("a=(1", "not a literal"),
+])
+def test_env_kwargs_malformed(text, problem):
+    with pytest.raises(InputError, match=problem) as exc:
+        validate(override(tiny(), {"env_kwargs": text}))
+    assert exc.value.field == "env_kwargs"
+
+
+def test_env_kwargs_rejected_by_the_env_is_exit_2(tmp_path, capsys):
+    code = main(["continuous", "train", "--preset", "smoke", "--env_kwargs", "clearance=-1",
+                 "--out", str(tmp_path / "r"), "--no-progress"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and "env_kwargs" in err[-1] and "clearance" in err[-1]
+    code = main(["continuous", "train", "--preset", "smoke", "--env_kwargs", "bogus=1",
+                 "--out", str(tmp_path / "s"), "--no-progress"])
+    assert code == 2 and "bogus" in capsys.readouterr().err
+
+
+# ---------------------------------------------------------------- clearance channel
+
+
+def _rollout(env, actions, seed):
+    env.reset(seed=seed, options={"start_end": 0, "start_xy": (-3.4, 0.0)})
+    out = []
+    for a in actions:
+        _, r, *_, info = env.step(a)
+        out.append((np.asarray(r, dtype=float), info))
+    return out
+
+
+def test_clearance_channel_values_and_paper_channels_unchanged():
+    rng = np.random.default_rng(0)
+    actions = np.clip(rng.normal([0.6, 0.0], 0.5, (300, 2)), -1, 1).astype(np.float32)
+    paper = gym.make(CORRIDOR, disable_env_checker=True).unwrapped
+    clear = gym.make(CORRIDOR, clearance=0.5, disable_env_checker=True).unwrapped
+    a, b = _rollout(paper, actions, 3), _rollout(clear, actions, 3)
+    assert clear.reward_names[-1] == "clearance" and len(b[0][0]) == 5
+    seen_contact = seen_near = seen_far = False
+    for (ra, _), (rb, info) in zip(a, b):
+        np.testing.assert_array_equal(ra, rb[:4])  # the paper's channels are untouched
+        c = rb[4]
+        assert -1.0 <= c <= 0.0 and np.float32(info["clearance"]) == np.float32(c)
+        if info["in_contact"]:
+            assert c == pytest.approx(-1.0, abs=0.02)
+            seen_contact = True
+        elif c < 0:
+            seen_near = True
+        else:
+            seen_far = True
+    assert seen_near and seen_far, "the rollout must pass near obstacles and away from them"
+    assert seen_contact or seen_near
+
+
+def test_clearance_gap_matches_geometry():
+    env = gym.make(CORRIDOR, clearance=0.5, obstacle_step_std=0.0,
+                   disable_env_checker=True).unwrapped
+    env.reset(seed=0)
+    env.set_obstacles(np.tile([[0.0, 0.0]], (env.n_obstacles, 1)))
+    reach = env._agent_radius + env.obstacle_radius
+    for gap, want in ((0.0, -1.0), (0.25, -0.5), (0.5, 0.0), (0.8, 0.0)):
+        assert env._clearance_reward(reach + gap, 0.0) == pytest.approx(want)
+
+
+# ---------------------------------------------------------------- reward scales
+
+
+def _capture_batches(trainer, monkeypatch):
+    import continuous.trainer as tr
+
+    seen = []
+    real = tr.td3_update
+
+    def spy(state, batch, extra, cfg, gen):
+        seen.append(batch.rew.clone())
+        return real(state, batch, extra, cfg, gen)
+
+    monkeypatch.setattr(tr, "td3_update", spy)
+    return seen
+
+
+def test_reward_norm_std_is_the_buffers_std_and_scales_batches_only(tmp_path, monkeypatch):
+    cfg = tiny(stage2_steps=0, stage3_steps=0,
+               td3=replace(tiny().td3, reward_norm="std", reward_scale=(1.0, 2.0, 1.0, 3.0)))
+    t = Trainer(cfg, tmp_path / "r")
+    seen = _capture_batches(t, monkeypatch)
+    t.run()
+    rew = t.ll_buf.data["rew"][: t.ll_buf.size].astype(np.float64)
+    std = rew.std(0, ddof=1)
+    np.testing.assert_allclose(t.rew_mean, rew.mean(0), rtol=1e-6, atol=1e-9)
+    want = np.array([1.0, 2.0, 1.0, 3.0]) / np.maximum(std, REWARD_STD_FLOOR)
+    np.testing.assert_allclose(t.reward_scale(), want, rtol=1e-6)
+    # the last update (after the last transition was counted) saw buffer rows times the
+    # final scale; the buffer itself stays raw
+    last = seen[-1].numpy().astype(np.float64) / t.reward_scale()
+    dist = np.abs(last[:, None, :] - rew[None]).max(-1).min(1)
+    assert len(last) == cfg.td3.batch_size and dist.max() < 1e-5
+    assert not np.allclose(seen[-1].numpy(), last)
+    t.close()
+
+
+def test_reward_norm_changes_learning_and_resumes_exactly(tmp_path):
+    cfg = tiny(td3=replace(tiny().td3, reward_norm="std"))
+    a, b, c = tmp_path / "a", tmp_path / "b", tmp_path / "c"
+    assert train(cfg, a).status == "done"
+    assert train(cfg, b, stop_at=130).status == "interrupted"
+    assert train(cfg, b, resume=True).status == "done"
+    _assert_same_state(a, b)
+    train(tiny(), c)  # raw rewards: a different run
+    from continuous.checkpoint import latest_checkpoint, load_checkpoint
+
+    ta = load_checkpoint(latest_checkpoint(a))[0]["td3"]["critic"]
+    tc = load_checkpoint(latest_checkpoint(c))[0]["td3"]["critic"]
+    assert any(not np.array_equal(ta[k].numpy(), tc[k].numpy()) for k in ta)
+
+
+@pytest.mark.parametrize("updates, field", [
+    ({"td3.reward_norm": "minmax"}, "td3.reward_norm"),
+    ({"td3.reward_scale": "1,-1,1,1"}, "td3.reward_scale"),
+])
+def test_reward_scale_bad_values(updates, field):
+    with pytest.raises(InputError) as exc:
+        validate(override(tiny(), updates))
+    assert exc.value.field == field
+
+
+def test_reward_scale_length_checked_against_env(tmp_path):
+    with pytest.raises(InputError, match="reward_scale"):
+        Trainer(tiny(td3=replace(TD3Config(), reward_scale=(1.0, 2.0))), tmp_path / "x")
+
+
+# ---------------------------------------------------------------- z-response
+
+
+def test_axis_sweeps_and_summary():
+    Z = axis_sweeps(3, 4)
+    assert Z.shape == (12, 3)
+    np.testing.assert_allclose(Z[4:8, 1], np.linspace(0, 1, 4))
+    assert np.all(Z[4:8, [0, 2]] == 0.5)
+    sweep_cost = np.array([[5.0, 5, 5], [10.0, 4, 1]])
+    sweep_ret = np.array([[100.0, 100, 100], [900.0, 500, 300]])
+    s = summarise(sweep_ret, sweep_cost, np.array([1000.0, 400.0]), np.array([12.0, 2.0]),
+                  cost_dim=1, b=2.0)
+    assert s["cost_ratio"] == pytest.approx(10.0)
+    assert s["best_return"] == 1000.0 and s["best_feasible_return"] == 400.0
+    assert s["feasible_return_fraction"] == pytest.approx(0.4) and s["n_feasible"] == 2
+
+
+def test_zresponse_cli_on_a_trained_run(tmp_path, capsys):
+    from tests.continuous.test_baselines import TINY
+
+    run = tmp_path / "run"
+    assert main(["continuous", "train", "--preset", "smoke", "--out", str(run), *TINY]) == 0
+    out = tmp_path / "zr"
+    rc = main(["continuous", "zresponse", str(run), "--levels", "3", "--zgrid", "2",
+               "--episodes", "1", "--out", str(out)])
+    assert rc == 0
+    res = json.loads((out / "z_response.json").read_text())
+    assert np.asarray(res["sweeps"]["cost"]).shape == (4, 3)
+    assert len(res["grid"]["cost"]) == 16 and (out / "z_response.png").stat().st_size > 10_000
+    # the sweep point with z = (½, ½, ½, ½) appears on every axis: same episodes, same numbers
+    mids = np.asarray(res["sweeps"]["task_return"])[:, 1]
+    assert np.all(mids == mids[0])
+    assert "cost" in capsys.readouterr().err
+    assert main(["continuous", "zresponse", str(run), "--levels", "1", "--out",
+                 str(out)]) == 2
