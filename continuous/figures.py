@@ -495,3 +495,73 @@ def _save(fig, out: str, dpi: int) -> None:
 
     with atomic_path(out, suffix=".png") as tmp:
         fig.savefig(tmp, dpi=dpi, format="png")
+
+
+# ---------------------------------------------------------------- meta-policy dynamics
+
+
+def figure_meta_dynamics(
+    runs: Sequence[RunCurves],
+    out: str,
+    names: Sequence[str] | None = None,
+    smooth: int = 1,
+    title: str | None = None,
+    dpi: int = 130,
+) -> dict[str, dict[str, list[float]]]:
+    """Does the meta-policy answer λ? Four panels over env steps, one line style per run:
+    λ; episodic cost with the threshold; the meta-policy's entropy (single-sample
+    ``−log ω(z|s)`` averaged per log window); the mean chosen ``z_k`` per dimension.
+    Returns the series drawn (``{run: {key: values}}``, steps under ``"step/<key>"``)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    styles = ("-", "--", ":", "-.")
+    fig, axes = plt.subplots(4, 1, figsize=(8.5, 10.5), sharex=True)
+    drawn: dict[str, dict[str, list[float]]] = {}
+    panels = (("lagrange/lambda", "λ (Lagrange multiplier)"),
+              ("charts/episodic_cost", "episodic cost"),
+              ("charts/meta_entropy", "meta-policy entropy (nats)"))
+    for r_i, run in enumerate(runs):
+        ls = styles[r_i % len(styles)]
+        label = run.group if len(runs) == 1 else f"{run.group}: {run.name}"
+        mine = drawn.setdefault(run.name, {})
+        for ax, (key, _) in zip(axes[:3], panels):
+            if key not in run.series:
+                continue
+            s, v = run.series[key]
+            v = trailing_mean(v, smooth)
+            ax.plot(s, v, ls, color=_COLORS[r_i % len(_COLORS)], lw=1.5, label=label)
+            mine[key], mine["step/" + key] = v.tolist(), s.tolist()
+        zkeys = sorted(k for k in run.series if k.startswith("meta/z_mean_"))
+        for k in zkeys:
+            j = int(k.rsplit("_", 1)[1])
+            s, v = run.series[k]
+            v = trailing_mean(v, smooth)
+            nm = names[j] if names is not None and j < len(names) else f"z_{j}"
+            axes[3].plot(s, v, ls, color=_COLORS[j % len(_COLORS)], lw=1.5,
+                         label=f"z_{nm}" if r_i == 0 else None)
+            mine[k], mine["step/" + k] = v.tolist(), s.tolist()
+    thr = next((r.threshold for r in runs if r.threshold is not None), None)
+    if thr is not None:
+        axes[1].axhline(thr, color="k", ls="--", lw=1, label=f"threshold b = {thr:g}")
+    for ax, (_, ylabel) in zip(axes[:3], panels):
+        ax.set_ylabel(ylabel)
+    axes[3].set_ylabel("mean chosen z_k")
+    axes[3].set_ylim(-0.02, 1.02)
+    axes[3].set_xlabel("environment steps")
+    bounds = next((r.stage_bounds for r in runs if r.stage_bounds is not None), None)
+    for ax in axes:
+        if bounds is not None:
+            for x in bounds:
+                ax.axvline(x, color="0.4", ls=":", lw=1)
+        ax.grid(alpha=0.3)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=8, loc="best")
+    axes[0].set_title(title or "meta-policy dynamics: λ, cost, entropy and chosen z "
+                      "(dotted: stage boundaries)")
+    fig.tight_layout()
+    _save(fig, out, dpi)
+    plt.close(fig)
+    return drawn

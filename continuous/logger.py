@@ -29,6 +29,12 @@ class Logger:
         self._counts: dict[str, int] = {}
         self.last_step = -1
         self.csv_path = self.run_dir / "progress.csv"
+        self._lenient = False
+        if resume_state is not None and list(resume_state.get("keys", self.keys)) != self.keys:
+            # a run logged by an older version: keep its columns, drop the newer keys
+            self.keys = list(resume_state["keys"])
+            self._known = set(self.keys)
+            self._lenient = True
         if resume_state is not None:
             self.load_state_dict(resume_state)
             self._truncate_csv(self.last_step)
@@ -50,6 +56,8 @@ class Logger:
     def record(self, key: str, value: float) -> None:
         """Add one value for ``key`` to the current window (averaged at dump)."""
         if key not in self._known:
+            if self._lenient:
+                return
             raise KeyError(f"unknown log key {key!r}")
         self._sums[key] = self._sums.get(key, 0.0) + float(value)
         self._counts[key] = self._counts.get(key, 0) + 1

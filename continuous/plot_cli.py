@@ -33,10 +33,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, metavar="FIG.png", help="PNG to write")
     parser.add_argument(
         "--figure",
-        type=int,
-        choices=(3, 4),
-        default=3,
-        help="3: training curves (default); 4: z marginals before/after the obstacles",
+        choices=("3", "4", "meta"),
+        default="3",
+        help="3: training curves (default); 4: z marginals before/after the obstacles; "
+        "meta: λ, cost, meta-policy entropy and mean chosen z over training",
     )
     parser.add_argument(
         "--smooth",
@@ -307,7 +307,24 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("no runs found", "DIR", ",".join(args.dirs))
     fixed = [d for d in dirs if (d / "fixed_z.json").exists()]
     runs_ = [d for d in dirs if d not in fixed]
-    if args.figure == 3:
+    if str(args.figure) == "meta":
+        from continuous.figures import figure_meta_dynamics
+
+        curves = [load_curves(d, group_by) for d in runs_]
+        if not curves:
+            raise InputError("needs at least one run with progress.csv", "DIR",
+                             ",".join(args.dirs))
+        cfg0 = json.loads((runs_[0] / "config.json").read_text())
+        names = tuple(getattr(_make_env(cfg0["env_id"], cfg0.get("env_kwargs", "")),
+                              "reward_names", ())) or None
+        data = figure_meta_dynamics(curves, args.out, names, smooth=args.smooth,
+                                    title=args.title)
+        print(f"smorl continuous plot: wrote {args.out} (meta-policy dynamics, {len(curves)} "
+              f"runs)", file=sys.stderr)
+        if args.json:
+            write_json(args.json, {"figure": "meta", "out": args.out, "series": data})
+        return 0
+    if str(args.figure) == "3":
         from continuous.figures import figure3, q1_stats
 
         curves = [load_curves(d, group_by) for d in runs_]

@@ -69,6 +69,7 @@ LOG_KEYS = [
     "losses/meta_actor",
     "losses/meta_J",
 ]
+# followed by one "meta/z_mean_k" per reward dimension k (the mean z chosen in the window)
 
 #: Smallest standard deviation ``td3.reward_norm = "std"`` divides a reward channel by
 #: (a channel that has not varied yet is scaled by at most 1 / this).
@@ -206,7 +207,9 @@ class Trainer:
         else:
             self.run_dir.mkdir(parents=True, exist_ok=True)
             write_json(self.run_dir / "config.json", to_dict(cfg))
-        self.logger = Logger(self.run_dir, LOG_KEYS, cfg.tensorboard, logger_state)
+        self._z_keys = [f"meta/z_mean_{k}" for k in range(self.d)]
+        self.logger = Logger(self.run_dir, LOG_KEYS + self._z_keys, cfg.tensorboard,
+                             logger_state)
         self._t_last = time.perf_counter()
         self._step_last = self.global_step
 
@@ -341,12 +344,16 @@ class Trainer:
     def _choose_z(self, stage: int) -> np.ndarray:
         if stage == 1:
             self.logger.record("charts/meta_entropy", 0.0)  # H(U[0,1]^d) = 0 nats
-            return self.rng.random(self.d).astype(np.float32)
-        with torch.no_grad():
-            o = torch.as_tensor(np.asarray(self.obs, dtype=np.float32), device=self.device)
-            z, logp = sample(self.meta, o.view(1, -1), self.cfg.meta, self.tgen)
-        self.logger.record("charts/meta_entropy", -float(logp[0]))
-        return to_numpy_z(z[0])
+            z = self.rng.random(self.d).astype(np.float32)
+        else:
+            with torch.no_grad():
+                o = torch.as_tensor(np.asarray(self.obs, dtype=np.float32), device=self.device)
+                zt, logp = sample(self.meta, o.view(1, -1), self.cfg.meta, self.tgen)
+            self.logger.record("charts/meta_entropy", -float(logp[0]))
+            z = to_numpy_z(zt[0])
+        for key, v in zip(self._z_keys, z.tolist()):
+            self.logger.record(key, v)
+        return z
 
     # ------------------------------------------------------------ episodes
 

@@ -202,3 +202,45 @@ def test_zresponse_cli_on_a_trained_run(tmp_path, capsys):
     assert "cost" in capsys.readouterr().err
     assert main(["continuous", "zresponse", str(run), "--levels", "1", "--out",
                  str(out)]) == 2
+
+
+# ---------------------------------------------------------------- meta-policy dynamics
+
+
+def test_z_means_logged_and_meta_figure(tmp_path, capsys):
+    from continuous.logger import read_csv
+
+    run = tmp_path / "run"
+    assert train(tiny(), run).status == "done"
+    rows = read_csv(run / "progress.csv")
+    cfg = tiny()
+    s1 = [r for r in rows if r["step"] <= cfg.stage1_steps]
+    z1 = np.array([[r[f"meta/z_mean_{k}"] for k in range(4)] for r in s1])
+    assert np.all((z1 > 0.2) & (z1 < 0.8))  # Stage 1: z ~ U[0,1]^4, window means near ½
+    later = [r for r in rows if r["step"] > cfg.stage1_steps]
+    assert all(r["meta/z_mean_0"] is not None for r in later)
+    out = tmp_path / "meta.png"
+    rc = main(["continuous", "plot", str(run), "--figure", "meta", "--out", str(out),
+               "--json", str(tmp_path / "meta.json")])
+    assert rc == 0 and out.stat().st_size > 10_000
+    data = json.loads((tmp_path / "meta.json").read_text())["series"][str(run)]
+    assert data["meta/z_mean_2"] == [r["meta/z_mean_2"] for r in rows]
+    assert len(data["lagrange/lambda"]) == len(rows)
+
+
+def test_logger_resumes_a_run_with_fewer_columns(tmp_path):
+    from continuous.logger import Logger, read_csv
+
+    old = Logger(tmp_path, ["a"], tensorboard=False)
+    old.record("a", 1.0)
+    old.dump(10)
+    state = old.state_dict()
+    old.close()
+    new = Logger(tmp_path, ["a", "b"], tensorboard=False, resume_state=state)
+    new.record("a", 2.0)
+    new.record("b", 3.0)  # a newer key: dropped, the CSV keeps its columns
+    new.dump(20)
+    new.close()
+    assert read_csv(tmp_path / "progress.csv") == [{"step": 10, "a": 1.0}, {"step": 20, "a": 2.0}]
+    with pytest.raises(KeyError):
+        Logger(tmp_path, ["a"], tensorboard=False).record("b", 1.0)
