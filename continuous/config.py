@@ -85,6 +85,10 @@ class TD3Config:
     units; only the low level's scalarisation ``z·(s ⊙ r)`` and its critic see ``s ⊙ r``."""
     reward_scale: tuple[float, ...] = ()
     """Fixed per-channel multipliers applied after ``reward_norm`` (empty = all 1)."""
+    z_gain: float = 1.0
+    """The actor and critics see ``z_gain · z`` (the first layers' inputs): with 4 weights
+    beside a 70-dim observation of metres and m/s, ``z`` otherwise moves the
+    pre-activations little, and the learned behaviour hardly depends on it."""
     bf16: bool = False
     """Run the update's forward passes under bf16 autocast (fp32 weights; ~4× faster matmuls
     on CPUs with AMX)."""
@@ -410,6 +414,7 @@ def validate(cfg: TrainConfig) -> TrainConfig:
     pos_int("td3.buffer_size", t.buffer_size)
     pos_int("td3.learning_starts", t.learning_starts, 0)
     pos_int("td3.updates_per_step", t.updates_per_step, 0)
+    positive("td3.z_gain", t.z_gain)
     if t.reward_norm not in ("none", "std"):
         raise _bad(f"must be none or std, got {t.reward_norm!r}", "td3.reward_norm")
     if not all(math.isfinite(v) and v >= 0 for v in t.reward_scale):

@@ -75,6 +75,8 @@ def make_td3(obs_dim: int, z_dim: int, act_dim: int, cfg: TD3Config, generator: 
     actor_t = EnsembleMLP(1, obs_dim + z_dim, cfg.hidden, act_dim, generator, device, f)
     critic_t = EnsembleMLP(2, obs_dim + z_dim + act_dim, cfg.hidden, z_dim, generator, device,
                            f)
+    for net in (actor, critic, actor_t, critic_t):
+        net.z_gain = float(cfg.z_gain)  # read by policy() and critic_values()
     actor_t.load_state_dict(actor.state_dict())
     critic_t.load_state_dict(critic.state_dict())
     for p in (*actor_t.parameters(), *critic_t.parameters()):
@@ -87,7 +89,11 @@ def make_td3(obs_dim: int, z_dim: int, act_dim: int, cfg: TD3Config, generator: 
 def policy(actor: EnsembleMLP, obs: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
     """``π(s, z) = tanh(MLP([s, z]))``, shape ``(N, A)``.
 
-    ``obs`` may have ``N/m`` rows (shared by ``m`` consecutive rows of ``z``)."""
+    ``obs`` may have ``N/m`` rows (shared by ``m`` consecutive rows of ``z``). The network
+    sees ``z_gain · z`` (:attr:`TD3Config.z_gain`, set on the module by :func:`make_td3`)."""
+    g = getattr(actor, "z_gain", 1.0)
+    if g != 1.0:
+        z = z * g
     if obs.shape[0] == z.shape[0]:
         return torch.tanh(actor(torch.cat([obs, z], -1))[0])
     return torch.tanh(actor.forward_split(obs, z)[0])
@@ -95,7 +101,11 @@ def policy(actor: EnsembleMLP, obs: torch.Tensor, z: torch.Tensor) -> torch.Tens
 
 def critic_values(critic: EnsembleMLP, obs: torch.Tensor, z: torch.Tensor, act: torch.Tensor,
                   **kw) -> torch.Tensor:
-    """``ψ_i(s, z, a)``, ``(n, N, d)``; ``obs`` may be shared as in :func:`policy`."""
+    """``ψ_i(s, z, a)``, ``(n, N, d)``; ``obs`` may be shared and ``z`` is scaled as in
+    :func:`policy`."""
+    g = getattr(critic, "z_gain", 1.0)
+    if g != 1.0:
+        z = z * g
     if obs.shape[0] == z.shape[0]:
         return critic(torch.cat([obs, z, act], -1), **kw)
     return critic.forward_split(obs, torch.cat([z, act], -1), **kw)

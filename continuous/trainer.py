@@ -81,6 +81,18 @@ RESUMABLE_CHANGES = {"device", "progress", "tensorboard", "torch_threads", "stag
                      "keep_checkpoints"}
 
 
+#: Config fields that Stage 1 never reads (the meta-policy's learning and the PID): a run
+#: resumed from a checkpoint taken in Stage 1 may change them, e.g. to branch one Stage-1
+#: run into several α (the continuation equals a fresh run with the new values).
+STAGE1_INVARIANT = {
+    "meta.alpha", "meta.actor_lr", "meta.critic_lr", "meta.tau", "meta.batch_size",
+    "meta.learning_starts", "meta.updates_per_decision", "meta.log_std_min",
+    "meta.log_std_max", "meta.buffer_size",
+    *(f"pid.{f}" for f in ("thresholds", "k_p", "k_i", "k_d", "a_p", "a_d",
+                           "d_delay", "lambda_init", "lambda_max", "update_every", "measure")),
+}
+
+
 class NonFiniteError(RuntimeError):
     """A loss, reward or observation became NaN/Inf."""
 
@@ -236,7 +248,11 @@ class Trainer:
         saved = from_dict(TrainConfig, json.loads((self.run_dir / "config.json").read_text()))
         a, b = to_dict(saved), to_dict(given)
         diffs = _diff(a, b)
-        bad = [k for k in diffs if k not in RESUMABLE_CHANGES]
+        allowed = set(RESUMABLE_CHANGES)
+        latest = json.loads((self.run_dir / "checkpoints" / "latest.json").read_text())
+        if int(latest["step"]) <= saved.stage1_steps:
+            allowed |= STAGE1_INVARIANT  # nothing has read them yet: branch the run here
+        bad = [k for k in diffs if k not in allowed]
         if bad:
             raise InputError(f"differs from the run being resumed ({', '.join(bad)})",
                              bad[0], str(self.run_dir / "config.json"))

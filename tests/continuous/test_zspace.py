@@ -244,3 +244,47 @@ def test_logger_resumes_a_run_with_fewer_columns(tmp_path):
     assert read_csv(tmp_path / "progress.csv") == [{"step": 10, "a": 1.0}, {"step": 20, "a": 2.0}]
     with pytest.raises(KeyError):
         Logger(tmp_path, ["a"], tensorboard=False).record("b", 1.0)
+
+
+def test_z_gain_is_a_scaled_first_layer():
+    import torch
+
+    from continuous.td3 import critic_values, make_td3, policy
+
+    o, d, a = 6, 3, 2
+    plain = make_td3(o, d, a, TD3Config(hidden=(8, 8)), torch.Generator().manual_seed(0))
+    gained = make_td3(o, d, a, TD3Config(hidden=(8, 8), z_gain=3.0),
+                      torch.Generator().manual_seed(0))
+    with torch.no_grad():
+        plain.actor.weights[0][:, o:o + d] *= 3.0
+        plain.critic.weights[0][:, o:o + d] *= 3.0
+    g = torch.Generator().manual_seed(1)
+    obs, z = torch.randn(5, o, generator=g), torch.rand(5, d, generator=g)
+    act = torch.rand(5, a, generator=g)
+    torch.testing.assert_close(policy(gained.actor, obs, z), policy(plain.actor, obs, z))
+    torch.testing.assert_close(critic_values(gained.critic, obs, z, act),
+                               critic_values(plain.critic, obs, z, act))
+    # the shared-state path (relabelled pairs) scales z the same way
+    z2 = torch.rand(10, d, generator=g)
+    torch.testing.assert_close(policy(gained.actor, obs, z2), policy(plain.actor, obs, z2))
+    assert gained.actor_target.z_gain == 3.0 and gained.critic_target.z_gain == 3.0
+
+
+def test_branching_a_stage1_run_into_another_alpha_equals_a_fresh_run(tmp_path):
+    import shutil
+
+    cfg2 = tiny()
+    cfg02 = replace(cfg2, meta=replace(cfg2.meta, alpha=0.2),
+                    pid=replace(cfg2.pid, thresholds=(0.5,)))
+    base, branch, fresh = tmp_path / "s1", tmp_path / "branch", tmp_path / "fresh"
+    r = train(cfg2, base, stop_at=cfg2.stage1_steps)
+    assert r.status == "interrupted" and r.step == cfg2.stage1_steps
+    shutil.copytree(base, branch)
+    assert train(cfg02, branch, resume=True).status == "done"
+    assert train(cfg02, fresh).status == "done"
+    _assert_same_state(branch, fresh)
+    # past Stage 1 the meta-policy has read α: no branching there
+    late = tmp_path / "late"
+    train(cfg2, late, stop_at=cfg2.stage1_steps + 40)
+    with pytest.raises(InputError, match=r"meta\.alpha"):
+        Trainer(cfg02, late, resume=True)
