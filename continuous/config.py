@@ -127,6 +127,15 @@ class MetaConfig:
     activation: str = "relu"
     """Hidden nonlinearity of the actor and critics: ``relu``, ``silu`` or ``elu`` (smooth:
     the critic's gradient in ``z``, which the reparameterised actor climbs, is continuous)."""
+    z_gain: float = 1.0
+    """The critics see ``z_gain · z`` (as :attr:`TD3Config.z_gain`): the actor climbs the
+    critics' gradient in ``z``, which a ``z`` drowned among the observation's inputs
+    leaves flat."""
+    critic_norm: str = "none"
+    """Units of the critics: ``none`` (raw returns) or ``std`` (channel ``k`` divided by
+    the per-step standard deviation of reward ``k`` over the low level's transitions,
+    frozen when the meta-policy first updates), so that the squared error weighs a rare
+    collision like a goal. ``J_λ``, ``λ`` and the actor's loss stay in raw units."""
     backup: str = "paper"
     """Critic target: ``paper`` (Eq. 1 as printed: no entropy term) or ``soft`` (SAC's: an
     extra critic channel carries the discounted entropy bonus to go, so the actor's
@@ -444,6 +453,9 @@ def validate(cfg: TrainConfig) -> TrainConfig:
         raise _bad(f"must be finite numbers, got {m.w_task}", "meta.w_task")
     if m.activation not in ("relu", "silu", "elu"):
         raise _bad(f"must be relu, silu or elu, got {m.activation!r}", "meta.activation")
+    positive("meta.z_gain", m.z_gain)
+    if m.critic_norm not in ("none", "std"):
+        raise _bad(f"must be none or std, got {m.critic_norm!r}", "meta.critic_norm")
     if m.backup not in ("paper", "soft"):
         raise _bad(f"must be 'paper' or 'soft', got {m.backup!r}", "meta.backup")
 

@@ -151,6 +151,14 @@ def critic_value(q: torch.Tensor, d: int, w_task: torch.Tensor, cost_dims: list[
     return j + q[..., d] if q.shape[-1] > d else j
 
 
+def meta_critic(critic: EnsembleMLP, obs: torch.Tensor, z: torch.Tensor, cfg: MetaConfig,
+                **kw) -> torch.Tensor:
+    """``ψ_i(s, z)`` of the twin critics, ``(2, B, d[+1])``; they see ``z_gain · z``."""
+    if cfg.z_gain != 1.0:
+        z = z * cfg.z_gain
+    return critic(torch.cat([obs, z], -1), **kw)
+
+
 def meta_target(state: MetaState, batch: MetaBatch, cfg: MetaConfig, gamma: float,
                 w_task: torch.Tensor, cost_dims: list[int], lam: torch.Tensor,
                 thresholds: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
@@ -158,7 +166,7 @@ def meta_target(state: MetaState, batch: MetaBatch, cfg: MetaConfig, gamma: floa
     d = state.d
     with torch.no_grad():
         z2, logp2 = sample(state, batch.next_obs, cfg, generator)
-        q2 = state.critic_target(torch.cat([batch.next_obs, z2], -1))  # (2, B, d[+1])
+        q2 = meta_critic(state.critic_target, batch.next_obs, z2, cfg)  # (2, B, d[+1])
         j2 = critic_value(q2, d, w_task, cost_dims, lam, thresholds)  # (2, B)
         idx = j2.argmin(0)
         nv = q2.gather(0, idx.view(1, -1, 1).expand(1, *q2.shape[1:])).squeeze(0)
@@ -176,14 +184,14 @@ def meta_update(state: MetaState, batch: MetaBatch, cfg: MetaConfig, gamma: floa
                 thresholds: torch.Tensor, generator: torch.Generator) -> dict[str, float]:
     """One critic + actor update of the meta-policy; returns statistics."""
     y = meta_target(state, batch, cfg, gamma, w_task, cost_dims, lam, thresholds, generator)
-    q = state.critic(torch.cat([batch.obs, batch.z], -1))
+    q = meta_critic(state.critic, batch.obs, batch.z, cfg)
     critic_loss = (q - y.unsqueeze(0)).pow(2).sum(-1).mean(-1).sum()
     state.critic_opt.zero_grad(set_to_none=True)
     critic_loss.backward()
     state.critic_opt.step()
 
     z, logp = sample(state, batch.obs, cfg, generator)
-    qa = state.critic(torch.cat([batch.obs, z], -1), detach_params=True)
+    qa = meta_critic(state.critic, batch.obs, z, cfg, detach_params=True)
     j = critic_value(qa, state.d, w_task, cost_dims, lam, thresholds).min(0).values
     actor_loss = (cfg.alpha * logp - j).mean()
     state.actor_opt.zero_grad(set_to_none=True)

@@ -211,6 +211,7 @@ class Trainer:
         self.rew_count = 0
         self.rew_mean = np.zeros(d)
         self.rew_m2 = np.zeros(d)
+        self.meta_scale: np.ndarray | None = None  # meta.critic_norm = std, once frozen
 
         logger_state = None
         if resume:
@@ -312,15 +313,19 @@ class Trainer:
     def _tensor(self, x: np.ndarray) -> torch.Tensor:
         return torch.as_tensor(x, device=self.device)
 
+    def _reward_std_scale(self) -> np.ndarray:
+        """``1 / std`` of each channel's per-step reward so far (1 where unknown)."""
+        if self.rew_count < 2:
+            return np.ones(self.d)
+        var = self.rew_m2 / (self.rew_count - 1)
+        return 1.0 / np.sqrt(np.maximum(var, REWARD_STD_FLOOR**2))
+
     def reward_scale(self) -> np.ndarray:
         """The per-channel factors ``s`` of the reward the low level learns from (``s ⊙ r``):
         ``td3.reward_norm`` (1 / running std, std floored at :data:`REWARD_STD_FLOOR`) times
         ``td3.reward_scale``."""
         t = self.cfg.td3
-        s = np.ones(self.d)
-        if t.reward_norm == "std" and self.rew_count > 1:
-            var = self.rew_m2 / (self.rew_count - 1)
-            s = 1.0 / np.sqrt(np.maximum(var, REWARD_STD_FLOOR**2))
+        s = self._reward_std_scale() if t.reward_norm == "std" else np.ones(self.d)
         if t.reward_scale:
             s = s * np.asarray(t.reward_scale, dtype=np.float64)
         return s
@@ -347,11 +352,23 @@ class Trainer:
         m = self.cfg.meta
         idx = self.hl_buf.sample_indices(self.rng, m.batch_size)
         b = self.hl_buf.get(idx)
+        lam = torch.as_tensor(self.lam, dtype=torch.float32, device=self.device)
+        w_task, thresholds = self.w_task, self.thresholds
+        if m.critic_norm == "std":
+            # critics in units s ⊙ ψ: pass s ⊙ r^K, w_task / s, λ / s_c, b·s_c — the same
+            # J_λ = w_task·ψ − λ·(ψ_c − b) in raw units
+            if self.meta_scale is None:
+                self.meta_scale = self._reward_std_scale()
+            s = self.meta_scale
+            b["ret"] = (b["ret"] * s).astype(np.float32)
+            sc = s[self.cost_dims]
+            w_task = self._tensor((self.w_task_np / s).astype(np.float32))
+            lam = lam / self._tensor(sc.astype(np.float32))
+            thresholds = thresholds * self._tensor(sc.astype(np.float32))
         batch = MetaBatch(*(self._tensor(b[k]) for k in
                             ("obs", "z", "ret", "steps", "terminated", "next_obs")))
-        lam = torch.as_tensor(self.lam, dtype=torch.float32, device=self.device)
-        info = meta_update(self.meta, batch, m, self.cfg.td3.gamma, self.w_task, self.cost_dims,
-                           lam, self.thresholds, self.tgen)
+        info = meta_update(self.meta, batch, m, self.cfg.td3.gamma, w_task, self.cost_dims,
+                           lam, thresholds, self.tgen)
         _check_finite(info, "meta-policy", self.global_step)
         self.logger.record("losses/meta_critic", info["critic_loss"])
         self.logger.record("losses/meta_actor", info["actor_loss"])
@@ -537,6 +554,8 @@ class Trainer:
         arrays["obs"] = np.asarray(self.obs if self.obs is not None else np.zeros(0))
         arrays["ep_ret"] = self.ep_ret
         arrays["ep_disc_cost"] = self.ep_disc_cost
+        if self.meta_scale is not None:
+            arrays["meta_scale"] = self.meta_scale
         arrays["rew_stats"] = np.stack([np.full(self.d, float(self.rew_count)), self.rew_mean,
                                         self.rew_m2])
         arrays["ep_actions"] = (np.stack(self.ep_actions) if self.ep_actions
@@ -566,6 +585,8 @@ class Trainer:
             self.tgen.manual_seed(self.cfg.seed + int(meta["global_step"]))
         self.ll_buf.load_state_dict({k[3:]: v for k, v in arrays.items() if k.startswith("ll/")})
         self.hl_buf.load_state_dict({k[3:]: v for k, v in arrays.items() if k.startswith("hl/")})
+        if "meta_scale" in arrays:
+            self.meta_scale = np.asarray(arrays["meta_scale"], dtype=np.float64).copy()
         if "rew_stats" in arrays:
             stats = np.asarray(arrays["rew_stats"], dtype=np.float64)
             self.rew_count = int(stats[0, 0])

@@ -288,3 +288,40 @@ def test_branching_a_stage1_run_into_another_alpha_equals_a_fresh_run(tmp_path):
     train(cfg2, late, stop_at=cfg2.stage1_steps + 40)
     with pytest.raises(InputError, match=r"meta\.alpha"):
         Trainer(cfg02, late, resume=True)
+
+
+def test_meta_critic_norm_keeps_the_raw_lagrangian(tmp_path, monkeypatch):
+    import torch
+
+    import continuous.trainer as tr
+    from continuous.meta_policy import lagrangian_scalarise
+
+    cfg = tiny(meta=replace(tiny().meta, critic_norm="std", z_gain=2.0),
+               pid=replace(tiny().pid, lambda_init=2.0, thresholds=(0.1,)))
+    seen = []
+    real = tr.meta_update
+
+    def spy(state, batch, mcfg, gamma, w_task, cost_dims, lam, thresholds, gen):
+        seen.append((batch.ret.clone(), w_task.clone(), lam.clone(), thresholds.clone()))
+        return real(state, batch, mcfg, gamma, w_task, cost_dims, lam, thresholds, gen)
+
+    monkeypatch.setattr(tr, "meta_update", spy)
+    t = Trainer(cfg, tmp_path / "r")
+    assert t.run().status == "done"
+    s = t.meta_scale
+    assert s is not None and not np.allclose(s, 1.0)
+    ret, w, lam, b = seen[-1]
+    assert float(lam[0]) > 0  # Stage 3: the Lagrangian term is on
+    raw = ret / torch.as_tensor(s, dtype=torch.float32)
+    lam_raw = torch.as_tensor(t.lam, dtype=torch.float32)
+    want = lagrangian_scalarise(raw, t.w_task, t.cost_dims, lam_raw, t.thresholds)
+    got = lagrangian_scalarise(ret, w, t.cost_dims, lam, b)
+    torch.testing.assert_close(got, want, rtol=1e-5, atol=1e-4)
+    t.close()
+    # the frozen scale survives a resume: the resumed run equals the uninterrupted one
+    a, c = tmp_path / "a", tmp_path / "c"
+    monkeypatch.setattr(tr, "meta_update", real)
+    train(cfg, a)
+    train(cfg, c, stop_at=cfg.stage1_steps + 60)
+    train(cfg, c, resume=True)
+    _assert_same_state(a, c)
