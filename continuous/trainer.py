@@ -87,7 +87,8 @@ RESUMABLE_CHANGES = {"device", "progress", "tensorboard", "torch_threads", "stag
 STAGE1_INVARIANT = {
     "meta.alpha", "meta.actor_lr", "meta.critic_lr", "meta.tau", "meta.batch_size",
     "meta.learning_starts", "meta.updates_per_decision", "meta.log_std_min",
-    "meta.log_std_max", "meta.buffer_size",
+    "meta.log_std_max", "meta.buffer_size", "meta.z_gain", "meta.critic_norm",
+    "meta.activation",
     *(f"pid.{f}" for f in ("thresholds", "k_p", "k_i", "k_d", "a_p", "a_d",
                            "d_delay", "lambda_init", "lambda_max", "update_every", "measure")),
 }

@@ -17,8 +17,14 @@ The summary answers the two questions of a usable z-space:
 
 - ``cost_ratio``: cost at ``z_cost = 0`` over cost at ``z_cost = 1`` on the sweep of the
   cost dimension (others at ½) — how strongly the cost weight acts;
+- ``grid_cost_ratio``: the same ratio for the grid's marginal means (mean cost over the
+  grid points with ``z_cost = 0`` over the mean with ``z_cost = 1``): the sweep is one
+  slice through the middle of the cube, where a competent low level may be safe anyway;
 - ``feasible_return_fraction``: the best task return among the evaluated ``z`` with
   cost ≤ b, over the best task return among all of them.
+
+``grid_marginals[k][j]`` holds the mean return and cost over the grid points whose
+``z_k`` is the ``j``-th grid level.
 """
 
 from __future__ import annotations
@@ -92,6 +98,27 @@ def z_response(run_dir: str | Path, levels: int = 5, zgrid: int = 3, episodes: i
     }
     out["summary"] = summarise(out["sweeps"]["task_return"], out["sweeps"]["cost"],
                                ret[n:], cost[n:], k, b)
+    out["grid_marginals"] = grid_marginals(grid, ret[n:], cost[n:])
+    if out["grid_marginals"]:
+        m = out["grid_marginals"][k]
+        lo, hi = m[0]["cost"], m[-1]["cost"]
+        out["summary"]["grid_cost_ratio"] = lo / hi if hi > 0 else float("inf")
+    return out
+
+
+def grid_marginals(grid: np.ndarray, ret: np.ndarray, cost: np.ndarray) -> list[list[dict]]:
+    """Per dimension ``k`` and grid level ``v``: mean return and cost over the grid points
+    with ``z_k = v`` (empty list for an empty grid)."""
+    if not len(grid):
+        return []
+    out = []
+    for k in range(grid.shape[1]):
+        rows = []
+        for v in np.unique(grid[:, k]):
+            m = grid[:, k] == v
+            rows.append({"z": float(v), "task_return": float(ret[m].mean()),
+                         "cost": float(cost[m].mean()), "n": int(m.sum())})
+        out.append(rows)
     return out
 
 
@@ -149,11 +176,14 @@ def plot_z_response(res: dict[str, Any], out: str | Path, title: str = "") -> No
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="lower right")
     head = title or f"z-response of the low level of {Path(res['run_dir']).name}"
-    ratio = s["cost_ratio"]
     frac = s["feasible_return_fraction"]
-    fig.suptitle(f"{head} (step {res['step']}, {res['episodes']} episodes per z): cost ratio "
-                 f"z_{names[k]} 0→1 = {ratio:.2f}×, best feasible / best return = "
-                 f"{'—' if frac is None else f'{frac:.2f}'}", fontsize=11)
+    ratios = f"sweep {s['cost_at_zcost_0']:.1f} → {s['cost_at_zcost_1']:.1f}"
+    if "grid_cost_ratio" in s:
+        gm = res["grid_marginals"][k]
+        ratios += f", grid mean {gm[0]['cost']:.1f} → {gm[-1]['cost']:.1f}"
+    fig.suptitle(f"{head} (step {res['step']}, {res['episodes']} episodes per z)\n"
+                 f"cost from z_{names[k]} = 0 to 1: {ratios}; best feasible / best return "
+                 f"= {'—' if frac is None else f'{frac:.2f}'}", fontsize=11)
     fig.tight_layout()
     _save(fig, str(out), 130)
     plt.close(fig)
@@ -192,7 +222,8 @@ def run(args: argparse.Namespace) -> int:
     s = res["summary"]
     frac = s["feasible_return_fraction"]
     feas = "none" if frac is None else f"{s['best_feasible_return']:.1f} ({frac:.2f} of it)"
+    grid = (f", grid means ×{s['grid_cost_ratio']:.2f}" if "grid_cost_ratio" in s else "")
     print(f"cost {s['cost_at_zcost_0']:.2f} at z_cost = 0 vs {s['cost_at_zcost_1']:.2f} at 1 "
-          f"(×{s['cost_ratio']:.2f}); best return {s['best_return']:.1f}, best with cost ≤ b "
+          f"(×{s['cost_ratio']:.2f}{grid}); best return {s['best_return']:.1f}, best with cost ≤ b "
           f"{feas}; wrote {out / 'z_response.json'}, {out / 'z_response.png'}", file=sys.stderr)
     return 0

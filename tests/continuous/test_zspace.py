@@ -325,3 +325,13 @@ def test_meta_critic_norm_keeps_the_raw_lagrangian(tmp_path, monkeypatch):
     train(cfg, c, stop_at=cfg.stage1_steps + 60)
     train(cfg, c, resume=True)
     _assert_same_state(a, c)
+
+
+def test_grid_marginals():
+    from continuous.zresponse import grid_marginals
+
+    grid = np.array([[0, 0], [0, 1], [1, 0], [1, 1]], dtype=float)
+    m = grid_marginals(grid, np.array([1.0, 2, 3, 4]), np.array([8.0, 6, 2, 0]))
+    assert m[0] == [{"z": 0.0, "task_return": 1.5, "cost": 7.0, "n": 2},
+                    {"z": 1.0, "task_return": 3.5, "cost": 1.0, "n": 2}]
+    assert m[1][1]["cost"] == 3.0 and grid_marginals(np.zeros((0, 2)), [], []) == []
