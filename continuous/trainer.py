@@ -81,16 +81,21 @@ RESUMABLE_CHANGES = {"device", "progress", "tensorboard", "torch_threads", "stag
                      "keep_checkpoints"}
 
 
-#: Config fields that Stage 1 never reads (the meta-policy's learning and the PID): a run
-#: resumed from a checkpoint taken in Stage 1 may change them, e.g. to branch one Stage-1
-#: run into several α (the continuation equals a fresh run with the new values).
-STAGE1_INVARIANT = {
+#: Config fields that Stages 1–2 never read (the PID Lagrangian's settings; its initial λ
+#: and D-delay are excluded: they are part of the controller's saved state). A run resumed
+#: from a checkpoint taken before Stage 3 began may change them: one Stage-2 run branches
+#: into several thresholds, and each continuation equals a fresh run with the new values.
+PRE_STAGE3_INVARIANT = {
+    f"pid.{f}" for f in ("thresholds", "k_p", "k_i", "k_d", "a_p", "a_d", "lambda_max",
+                         "update_every", "measure")
+}
+#: Config fields that Stage 1 never reads (the meta-policy's learning, and the above):
+#: a Stage-1 checkpoint may branch into several α.
+STAGE1_INVARIANT = PRE_STAGE3_INVARIANT | {
     "meta.alpha", "meta.actor_lr", "meta.critic_lr", "meta.tau", "meta.batch_size",
     "meta.learning_starts", "meta.updates_per_decision", "meta.log_std_min",
     "meta.log_std_max", "meta.buffer_size", "meta.z_gain", "meta.critic_norm",
     "meta.activation",
-    *(f"pid.{f}" for f in ("thresholds", "k_p", "k_i", "k_d", "a_p", "a_d",
-                           "d_delay", "lambda_init", "lambda_max", "update_every", "measure")),
 }
 
 
@@ -252,8 +257,11 @@ class Trainer:
         diffs = _diff(a, b)
         allowed = set(RESUMABLE_CHANGES)
         latest = json.loads((self.run_dir / "checkpoints" / "latest.json").read_text())
-        if int(latest["step"]) <= saved.stage1_steps:
+        step = int(latest["step"])
+        if step <= saved.stage1_steps:
             allowed |= STAGE1_INVARIANT  # nothing has read them yet: branch the run here
+        elif step <= saved.stage1_steps + saved.stage2_steps:
+            allowed |= PRE_STAGE3_INVARIANT
         bad = [k for k in diffs if k not in allowed]
         if bad:
             raise InputError(f"differs from the run being resumed ({', '.join(bad)})",

@@ -335,3 +335,20 @@ def test_grid_marginals():
     assert m[0] == [{"z": 0.0, "task_return": 1.5, "cost": 7.0, "n": 2},
                     {"z": 1.0, "task_return": 3.5, "cost": 1.0, "n": 2}]
     assert m[1][1]["cost"] == 3.0 and grid_marginals(np.zeros((0, 2)), [], []) == []
+
+
+def test_branching_a_stage2_run_into_another_threshold(tmp_path):
+    import shutil
+
+    cfg = tiny()
+    other = replace(cfg, pid=replace(cfg.pid, thresholds=(0.7,), k_i=1.5))
+    base, branch, fresh = tmp_path / "s2", tmp_path / "branch", tmp_path / "fresh"
+    stop = cfg.stage1_steps + cfg.stage2_steps
+    assert train(cfg, base, stop_at=stop).status == "interrupted"
+    shutil.copytree(base, branch)
+    assert train(other, branch, resume=True).status == "done"
+    train(other, fresh)
+    _assert_same_state(branch, fresh)
+    # α has been read in Stage 2: not branchable there
+    with pytest.raises(InputError, match=r"meta\.alpha"):
+        Trainer(replace(cfg, meta=replace(cfg.meta, alpha=0.3)), base, resume=True)
