@@ -107,6 +107,6 @@ def evaluate(run_dir: str | Path, episodes: int = 10, seed: int = 0, device: str
         "entropy": float(np.mean(entropies)),
         "per_episode": {"task_return": returns, "cost": costs, "entropy": entropies},
         "threshold": float(cfg.pid.thresholds[0]), "alpha": cfg.meta.alpha,
-        "backup": "paper",  # the critic target carries no entropy term (MATH.md §6)
+        "backup": cfg.meta.backup,
     }
     return summary, arrays

@@ -565,3 +565,69 @@ def figure_meta_dynamics(
     _save(fig, out, dpi)
     plt.close(fig)
     return drawn
+
+
+# ---------------------------------------------------------------- fixed vs switching
+
+
+def fixed_frontier(cost: np.ndarray, ret: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The best return of a fixed ``z`` at each cost budget: the upper-left staircase of
+    the points ``(cost, ret)`` (sorted by cost, running maximum of the return)."""
+    order = np.argsort(cost, kind="stable")
+    c, r = np.asarray(cost, dtype=float)[order], np.asarray(ret, dtype=float)[order]
+    best = np.maximum.accumulate(r)
+    keep = np.concatenate([[True], best[1:] > best[:-1]])
+    return c[keep], best[keep]
+
+
+def figure_fixed_vs_switching(
+    fixed_cost: np.ndarray,
+    fixed_ret: np.ndarray,
+    meta: Sequence[dict],
+    out: str,
+    title: str | None = None,
+    dpi: int = 130,
+) -> dict:
+    """Every fixed ``z`` of a grid (grey) with its best-at-each-budget staircase, against
+    the meta-policy trained for each threshold ``b`` (``meta``: dicts with ``threshold``,
+    ``task_return``, ``cost`` and per-episode lists), one colour per ``b``. Returns, per
+    ``b``, the meta-policy's numbers and the best fixed ``z`` with cost ≤ b."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fixed_cost, fixed_ret = np.asarray(fixed_cost, float), np.asarray(fixed_ret, float)
+    fig, ax = plt.subplots(figsize=(8.2, 5.6))
+    ax.scatter(fixed_cost, fixed_ret, s=18, color="0.6", alpha=0.8, label="fixed z (grid)")
+    fc, fr = fixed_frontier(fixed_cost, fixed_ret)
+    xmax = max(float(fixed_cost.max()), *(float(m["cost"]) for m in meta)) * 1.05 + 0.5
+    ax.step(np.append(fc, xmax), np.append(fr, fr[-1]), where="post", color="0.3", lw=1.4,
+            label="best fixed z at each cost")
+    summary = {}
+    for i, m in enumerate(sorted(meta, key=lambda m: m["threshold"])):
+        b = float(m["threshold"])
+        color = _COLORS[i % len(_COLORS)]
+        pe = m.get("per_episode", {})
+        n = len(pe.get("task_return", [])) or 1
+        se_r = float(np.std(pe.get("task_return", [0.0])) / math.sqrt(n))
+        se_c = float(np.std(pe.get("cost", [0.0])) / math.sqrt(n))
+        ax.errorbar(m["cost"], m["task_return"], xerr=se_c, yerr=se_r, fmt="*", ms=14,
+                    color=color, mec="k", label=f"meta-policy, b = {b:g}")
+        ax.axvline(b, color=color, ls="--", lw=1)
+        feas = fixed_cost <= b
+        best = float(fixed_ret[feas].max()) if feas.any() else None
+        summary[f"{b:g}"] = {"meta_return": float(m["task_return"]), "meta_cost": float(m["cost"]),
+                             "meta_return_se": se_r, "meta_cost_se": se_c,
+                             "best_fixed_return": best, "episodes": n}
+    ax.set_xlabel("episodic cost (collisions / episode)")
+    ax.set_ylabel("episodic task return")
+    ax.set_xlim(left=-0.3, right=xmax)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="lower right")
+    ax.set_title(title or "fixed vs switching scalarisations on the corridor (one low level; "
+                 "dashed: each b)", fontsize=10)
+    fig.tight_layout()
+    _save(fig, out, dpi)
+    plt.close(fig)
+    return summary

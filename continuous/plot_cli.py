@@ -33,10 +33,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, metavar="FIG.png", help="PNG to write")
     parser.add_argument(
         "--figure",
-        choices=("3", "4", "meta"),
+        choices=("3", "4", "meta", "switching"),
         default="3",
         help="3: training curves (default); 4: z marginals before/after the obstacles; "
-        "meta: λ, cost, meta-policy entropy and mean chosen z over training",
+        "meta: λ, cost, meta-policy entropy and mean chosen z over training; switching: "
+        "every fixed z (--fixed) against the meta-policy of each run (its eval.json)",
     )
     parser.add_argument(
         "--smooth",
@@ -57,6 +58,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=float,
         default=0.2,
         help="Figure 3 --json: fraction of each stage used for the Q1 numbers",
+    )
+    parser.add_argument(
+        "--fixed",
+        default=None,
+        metavar="JSON",
+        help="--figure switching: a z_response.json or fixed_z.json of the same low level",
     )
     parser.add_argument("--title", default=None, help="figure title")
     parser.add_argument(
@@ -284,6 +291,47 @@ def load_zsamples(dirs: list[Path], group_by: list[str]):
     return out
 
 
+def load_fixed_points(path: Path):
+    """``(cost, return)`` arrays of the fixed ``z`` in a z_response.json or fixed_z.json."""
+    import numpy as np
+
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise InputError(f"unreadable ({exc})", "--fixed", str(path)) from None
+    if "grid" in data:
+        cost = list(data["grid"]["cost"]) + list(np.ravel(data["sweeps"]["cost"]))
+        ret = list(data["grid"]["task_return"]) + list(np.ravel(data["sweeps"]["task_return"]))
+    elif "table" in data:
+        cost = [row["cost"] for row in data["table"]]
+        ret = [row["task_return"] for row in data["table"]]
+    else:
+        raise InputError("neither a z_response.json nor a fixed_z.json", "--fixed", str(path))
+    return np.asarray(cost, dtype=float), np.asarray(ret, dtype=float)
+
+
+def _run_switching(args: argparse.Namespace, dirs: list[Path]) -> int:
+    from continuous.figures import figure_fixed_vs_switching
+    from smorl.io import write_json
+
+    if args.fixed is None:
+        raise InputError("--figure switching needs --fixed JSON", "--fixed", "argument")
+    cost, ret = load_fixed_points(Path(args.fixed))
+    meta = []
+    for d in dirs:
+        path = d / "eval.json" if d.is_dir() else d
+        if not path.exists():
+            raise InputError("no eval.json (run smorl continuous eval DIR --json DIR/eval.json)",
+                             "DIR", str(d))
+        meta.append(json.loads(path.read_text()))
+    data = figure_fixed_vs_switching(cost, ret, meta, args.out, title=args.title)
+    print(f"smorl continuous plot: wrote {args.out} (fixed vs switching, {len(meta)} "
+          f"thresholds)", file=sys.stderr)
+    if args.json:
+        write_json(args.json, {"figure": "switching", "out": args.out, "by_threshold": data})
+    return 0
+
+
 def _make_env(env_id: str, env_kwargs: str):
     from continuous.trainer import make_env
 
@@ -307,6 +355,8 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("no runs found", "DIR", ",".join(args.dirs))
     fixed = [d for d in dirs if (d / "fixed_z.json").exists()]
     runs_ = [d for d in dirs if d not in fixed]
+    if str(args.figure) == "switching":
+        return _run_switching(args, dirs)
     if str(args.figure) == "meta":
         from continuous.figures import figure_meta_dynamics
 

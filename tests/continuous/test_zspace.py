@@ -352,3 +352,33 @@ def test_branching_a_stage2_run_into_another_threshold(tmp_path):
     # α has been read in Stage 2: not branchable there
     with pytest.raises(InputError, match=r"meta\.alpha"):
         Trainer(replace(cfg, meta=replace(cfg.meta, alpha=0.3)), base, resume=True)
+
+
+def test_fixed_frontier_and_switching_figure(tmp_path):
+    from continuous.figures import fixed_frontier
+
+    c, r = fixed_frontier(np.array([3.0, 0.0, 1.0, 2.0, 5.0]),
+                          np.array([900.0, 10.0, 50.0, 40.0, 950.0]))
+    np.testing.assert_array_equal(c, [0.0, 1.0, 3.0, 5.0])
+    np.testing.assert_array_equal(r, [10.0, 50.0, 900.0, 950.0])
+    zr = {"grid": {"cost": [0.0, 1.0, 3.0], "task_return": [10.0, 50.0, 900.0]},
+          "sweeps": {"cost": [[5.0]], "task_return": [[950.0]]}}
+    (tmp_path / "z_response.json").write_text(json.dumps(zr))
+    runs = []
+    for b, ret, cost in ((1.0, 400.0, 0.9), (2.0, 700.0, 1.8)):
+        d = tmp_path / f"b{b:g}"
+        d.mkdir()
+        (d / "eval.json").write_text(json.dumps({
+            "threshold": b, "task_return": ret, "cost": cost,
+            "per_episode": {"task_return": [ret - 50, ret + 50], "cost": [cost, cost]}}))
+        runs.append(str(d))
+    out = tmp_path / "sw.png"
+    rc = main(["continuous", "plot", *runs, "--figure", "switching", "--fixed",
+               str(tmp_path / "z_response.json"), "--out", str(out), "--json",
+               str(tmp_path / "sw.json")])
+    assert rc == 0 and out.stat().st_size > 10_000
+    data = json.loads((tmp_path / "sw.json").read_text())["by_threshold"]
+    assert data["1"]["best_fixed_return"] == 50.0 and data["2"]["best_fixed_return"] == 50.0
+    assert data["2"]["meta_return"] == 700.0 and data["2"]["meta_return_se"] > 0
+    assert main(["continuous", "plot", *runs, "--figure", "switching", "--out",
+                 str(out)]) == 2  # --fixed missing
