@@ -31,8 +31,11 @@ CKPT_DIR = "checkpoints"
 
 
 def save_checkpoint(run_dir: str | os.PathLike, step: int, tensors: dict, arrays: dict,
-                    meta: dict, keep: int = 2) -> Path:
-    """Write checkpoint ``step`` atomically and point ``latest.json`` at it."""
+                    meta: dict, keep: int = 2, pin: bool = False) -> Path:
+    """Write checkpoint ``step`` atomically and point ``latest.json`` at it.
+
+    The newest ``keep`` checkpoints are kept, and every *pinned* one (``pin=True``; the
+    trainer pins the checkpoints at stage boundaries, which :func:`branch_run` copies)."""
     import torch
 
     root = Path(run_dir) / CKPT_DIR
@@ -54,12 +57,65 @@ def save_checkpoint(run_dir: str | os.PathLike, step: int, tensors: dict, arrays
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+    if pin:
+        pin_checkpoint(run_dir, name, step)
+    pinned = pinned_checkpoints(run_dir)
     write_json(root / "latest.json", {"name": name, "step": int(step)})
     ckpts = sorted(p for p in root.iterdir() if p.is_dir() and p.name.startswith("ckpt-"))
     for old in ckpts[:-keep]:
-        if old.name != name:
+        if old.name != name and old.name not in pinned:
             shutil.rmtree(old, ignore_errors=True)
     return final
+
+
+PINNED = "pinned.json"
+
+
+def pinned_checkpoints(run_dir: str | os.PathLike) -> dict[str, int]:
+    """``{checkpoint name: step}`` of the pinned checkpoints of a run (may be empty)."""
+    path = Path(run_dir) / CKPT_DIR / PINNED
+    return {str(k): int(v) for k, v in json.loads(path.read_text()).items()} \
+        if path.exists() else {}
+
+
+def pin_checkpoint(run_dir: str | os.PathLike, name: str, step: int) -> None:
+    """Pin an existing checkpoint (it will not be pruned)."""
+    pinned = pinned_checkpoints(run_dir)
+    if pinned.get(name) != int(step):
+        pinned[name] = int(step)
+        write_json(Path(run_dir) / CKPT_DIR / PINNED, pinned)
+
+
+def branch_run(run_dir: str | os.PathLike, step: int, out: str | os.PathLike) -> Path:
+    """Copy run ``run_dir`` as it was at pinned checkpoint ``step`` into the new run
+    directory ``out`` (config, log, that checkpoint as the latest): resuming ``out`` then
+    continues from there, with the settings that may still change (the trainer checks)."""
+    src = Path(run_dir) / CKPT_DIR
+    names = [n for n, s in pinned_checkpoints(run_dir).items() if s == int(step)]
+    if not names or not (src / names[-1]).is_dir():
+        have = sorted(set(pinned_checkpoints(run_dir).values()))
+        raise FileNotFoundError(f"no pinned checkpoint at step {step} (pinned: {have})")
+    out = Path(out)
+    if out.exists() and any(out.iterdir()):
+        raise FileExistsError(f"{out} exists and is not empty")
+    name = names[-1]
+    tmp = Path(tempfile.mkdtemp(dir=out.parent if out.parent.exists() else None,
+                                prefix=f".{out.name}."))
+    try:
+        for f in ("config.json", "progress.csv"):
+            if (Path(run_dir) / f).exists():
+                shutil.copy2(Path(run_dir) / f, tmp / f)
+        (tmp / CKPT_DIR).mkdir()
+        shutil.copytree(src / name, tmp / CKPT_DIR / name)
+        write_json(tmp / CKPT_DIR / PINNED, {name: int(step)})
+        write_json(tmp / CKPT_DIR / "latest.json", {"name": name, "step": int(step)})
+        if out.exists():
+            out.rmdir()
+        os.replace(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return out
 
 
 def latest_checkpoint(run_dir: str | os.PathLike) -> Path | None:

@@ -14,6 +14,8 @@ from smorl.cli import add_lazy_commands
 COMMANDS: dict[str, tuple[str, str]] = {
     "render": ("continuous.envs.render_cli", "save the paper's Figure 2 (and optionally a video)"),
     "train": ("continuous.train_cli", "three-stage training of the hierarchical method"),
+    "branch": ("continuous.branch_cli",
+               "a new run from a run's stage boundary (one Stage 1 for several α, …)"),
     "eval": (
         "continuous.eval_cli",
         "evaluate a trained run: task return, cost, entropy, z samples",

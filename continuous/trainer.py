@@ -459,7 +459,7 @@ class Trainer:
                     first = self.stage == 0
                     self.stage = stage
                     if not first:
-                        self.save()  # stage boundary
+                        self.save(pin=True)  # stage boundary: kept, so runs can branch here
                 if self.need_reset:
                     self._reset_episode()
                 before = self.global_step
@@ -479,8 +479,11 @@ class Trainer:
             dumped = self.logger.last_step < self.global_step
             if dumped:
                 self._dump_logs()
-            path = self.save() if dumped or self._saved_step != self.global_step else \
-                ckpt.latest_checkpoint(self.run_dir)
+            if dumped or self._saved_step != self.global_step:
+                path = self.save(pin=True)
+            else:
+                path = ckpt.latest_checkpoint(self.run_dir)
+                ckpt.pin_checkpoint(self.run_dir, path.name, self.global_step)
             return TrainResult("done", self.global_step,
                                f"finished {self.global_step} steps", str(path))
         except NonFiniteError as exc:
@@ -554,8 +557,9 @@ class Trainer:
 
     # ------------------------------------------------------------ checkpoints
 
-    def save(self) -> Path:
-        """Write a checkpoint of everything at the current decision boundary."""
+    def save(self, pin: bool = False) -> Path:
+        """Write a checkpoint of everything at the current decision boundary (``pin``: never
+        pruned, see :func:`continuous.checkpoint.branch_run`)."""
         tensors = {"td3": self.td3.state_dict(), "meta": self.meta.state_dict(),
                    "torch_rng": self.tgen.get_state()}
         arrays = {f"ll/{k}": v for k, v in self.ll_buf.state_dict().items()}
@@ -578,7 +582,7 @@ class Trainer:
             "logger": self.logger.state_dict(), "d": self.d,
         }
         path = ckpt.save_checkpoint(self.run_dir, self.global_step, tensors, arrays, meta,
-                                    keep=self.cfg.keep_checkpoints)
+                                    keep=self.cfg.keep_checkpoints, pin=pin)
         self._saved_step = self.global_step
         return path
 

@@ -382,3 +382,29 @@ def test_fixed_frontier_and_switching_figure(tmp_path):
     assert data["2"]["meta_return"] == 700.0 and data["2"]["meta_return_se"] > 0
     assert main(["continuous", "plot", *runs, "--figure", "switching", "--out",
                  str(out)]) == 2  # --fixed missing
+
+
+def test_branch_cli_from_pinned_stage_boundaries(tmp_path, capsys):
+    from continuous.checkpoint import pinned_checkpoints
+
+    cfg = tiny(keep_checkpoints=1)
+    base = tmp_path / "base"
+    assert train(cfg, base).status == "done"
+    pinned = sorted(pinned_checkpoints(base).values())
+    s1, s2 = cfg.stage1_steps, cfg.stage1_steps + cfg.stage2_steps
+    assert pinned == [s1, s2, cfg.total_steps]  # kept although keep_checkpoints = 1
+    new = tmp_path / "b3"
+    assert main(["continuous", "branch", str(base), "--stage", "3", "--out", str(new)]) == 0
+    rows = [r["step"] for r in __import__("continuous.logger").logger.read_csv(
+        new / "progress.csv")]
+    assert max(rows) > s2  # copied whole; the resume truncates it to the checkpoint
+    other = replace(cfg, pid=replace(cfg.pid, thresholds=(0.4,)))
+    assert train(other, new, resume=True).status == "done"
+    fresh = tmp_path / "fresh"
+    train(other, fresh)
+    _assert_same_state(new, fresh)
+    # bad input: one line, exit 2
+    assert main(["continuous", "branch", str(base), "--stage", "3", "--out", str(new)]) == 2
+    assert "not empty" in capsys.readouterr().err
+    assert main(["continuous", "branch", str(tmp_path), "--stage", "2", "--out",
+                 str(tmp_path / "z")]) == 2
