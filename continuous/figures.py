@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from pathlib import Path
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -523,9 +524,10 @@ def figure_meta_dynamics(
     panels = (("lagrange/lambda", "λ (Lagrange multiplier)"),
               ("charts/episodic_cost", "episodic cost"),
               ("charts/meta_entropy", "meta-policy entropy (nats)"))
+    unique = len({r.group for r in runs}) == len(runs)
     for r_i, run in enumerate(runs):
         ls = styles[r_i % len(styles)]
-        label = run.group if len(runs) == 1 else f"{run.group}: {run.name}"
+        label = run.group if unique else f"{run.group}: {Path(run.name).name}"
         mine = drawn.setdefault(run.name, {})
         for ax, (key, _) in zip(axes[:3], panels):
             if key not in run.series:
@@ -560,7 +562,7 @@ def figure_meta_dynamics(
         if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=8, loc="best")
     axes[0].set_title(title or "meta-policy dynamics: λ, cost, entropy and chosen z "
-                      "(dotted: stage boundaries)")
+                      "(dotted: stage boundaries)", fontsize=10)
     fig.tight_layout()
     _save(fig, out, dpi)
     plt.close(fig)
