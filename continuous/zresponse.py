@@ -23,6 +23,12 @@ The summary answers the two questions of a usable z-space:
 - ``feasible_return_fraction``: the best task return among the evaluated ``z`` with
   cost ≤ b, over the best task return among all of them.
 
+``--critic`` adds what the run's *meta-policy critic* believes along the same axis sweeps:
+on the last ``n`` high-level states of its replay buffer, at the checkpoint's λ, the mean
+``J_λ(s, z)`` and the raw value of each reward channel (``critic_sweeps``). A critic that is
+flat in ``z`` gives the reparameterised actor no gradient, and the entropy term then
+keeps ω broad.
+
 ``grid_marginals[k][j]`` holds the mean return and cost over the grid points whose
 ``z_k`` is the ``j``-th grid level.
 """
@@ -122,6 +128,50 @@ def grid_marginals(grid: np.ndarray, ret: np.ndarray, cost: np.ndarray) -> list[
     return out
 
 
+def critic_sweeps(run_dir: str | Path, levels: int = 5, n_states: int = 2000,
+                  device: str = "cpu") -> dict[str, Any]:
+    """The meta critic's mean ``J_λ`` and raw channel values along each axis sweep
+    (module docstring), twin-min as in the actor's loss, in raw units."""
+    import torch
+
+    from continuous import checkpoint as ckpt
+    from continuous.evaluate import load_run
+    from continuous.meta_policy import critic_value, make_meta, meta_critic
+    from continuous.trainer import env_dims, make_env
+
+    cfg, path = load_run(run_dir, device)
+    env = make_env(cfg.env_id, cfg.env_kwargs)
+    obs_dim, _, d = env_dims(env)
+    env.close()
+    meta = make_meta(obs_dim, d, cfg.meta, torch.Generator().manual_seed(0), device)
+    tensors, arrays, info = ckpt.load_checkpoint(path, map_location=device)
+    meta.load_state_dict(tensors["meta"])
+    obs = np.asarray(arrays.get("hl/obs", np.zeros((0, obs_dim))))[-n_states:]
+    if not len(obs):
+        raise InputError("the run has no high-level transitions yet (Stage 1 only)", "--critic",
+                         str(run_dir))
+    scale = np.asarray(arrays.get("meta_scale", np.ones(d)), dtype=np.float64)
+    lam = np.array([c["lam"] for c in info["pid"]["controllers"]], dtype=np.float64)
+    k = [int(c) for c in cfg.pid.cost_dims]
+    f32 = torch.float32
+    w = torch.as_tensor(np.asarray(cfg.meta.w_task) / scale, dtype=f32, device=device)
+    lam_t = torch.as_tensor(lam / scale[k], dtype=f32, device=device)
+    b_t = torch.as_tensor(np.asarray(cfg.pid.thresholds) * scale[k], dtype=f32, device=device)
+    o = torch.as_tensor(obs, dtype=f32, device=device)
+    J = np.zeros((d, levels))
+    psi = np.zeros((d, levels, d))
+    sweeps = axis_sweeps(d, levels)
+    with torch.no_grad():
+        for i, z in enumerate(sweeps):
+            zt = torch.as_tensor(np.tile(z, (len(obs), 1)), device=device)
+            q = meta_critic(meta.critic, o, zt, cfg.meta)
+            j = critic_value(q, d, w, k, lam_t, b_t).min(0).values
+            J[i // levels, i % levels] = float(j.mean())
+            psi[i // levels, i % levels] = q[..., :d].mean((0, 1)).cpu().numpy() / scale
+    return {"lambda": lam.tolist(), "states": len(obs), "J": J, "psi": psi,
+            "J_range_per_axis": (J.max(1) - J.min(1)).tolist()}
+
+
 def _reward_names(cfg, d: int) -> list[str]:
     from continuous.trainer import make_env
 
@@ -201,6 +251,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--episodes", type=int, default=2, help="episodes per z (default 2)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the evaluation episodes")
     parser.add_argument("--device", default="cpu", help="cpu or cuda")
+    parser.add_argument("--critic", action="store_true",
+                        help="also sweep the meta-policy critic's J_λ and channel values")
     parser.add_argument("--out", required=True, metavar="DIR",
                         help="writes DIR/z_response.json and DIR/z_response.png")
 
@@ -216,6 +268,8 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"must be >= 1, got {args.episodes}", "--episodes", "argument")
     res = z_response(args.run_dir, args.levels, args.zgrid, args.episodes, args.seed,
                      args.device)
+    if args.critic:
+        res["critic_sweeps"] = critic_sweeps(args.run_dir, args.levels, device=args.device)
     out = Path(args.out)
     write_json(out / "z_response.json", res)
     plot_z_response(res, out / "z_response.png")

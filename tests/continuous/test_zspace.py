@@ -191,9 +191,15 @@ def test_zresponse_cli_on_a_trained_run(tmp_path, capsys):
     assert main(["continuous", "train", "--preset", "smoke", "--out", str(run), *TINY]) == 0
     out = tmp_path / "zr"
     rc = main(["continuous", "zresponse", str(run), "--levels", "3", "--zgrid", "2",
-               "--episodes", "1", "--out", str(out)])
+               "--episodes", "1", "--critic", "--out", str(out)])
     assert rc == 0
     res = json.loads((out / "z_response.json").read_text())
+    cs = res["critic_sweeps"]
+    assert np.asarray(cs["J"]).shape == (4, 3) and np.asarray(cs["psi"]).shape == (4, 3, 4)
+    assert cs["states"] > 0 and len(cs["lambda"]) == 1
+    # the middle of every sweep is the same z: the same critic value
+    J = np.asarray(cs["J"])
+    np.testing.assert_allclose(J[:, 1], J[0, 1], rtol=1e-6)
     assert np.asarray(res["sweeps"]["cost"]).shape == (4, 3)
     assert len(res["grid"]["cost"]) == 16 and (out / "z_response.png").stat().st_size > 10_000
     # the sweep point with z = (½, ½, ½, ½) appears on every axis: same episodes, same numbers
