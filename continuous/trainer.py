@@ -590,6 +590,14 @@ class Trainer:
         tensors, arrays, meta = ckpt.load_checkpoint(path, map_location=str(self.device))
         self.td3.load_state_dict(tensors["td3"])
         self.meta.load_state_dict(tensors["meta"])
+        # Adam's saved param groups carry the learning rate of the run that wrote them; the
+        # resumed config's rates apply (they may differ on a branch, STAGE1_INVARIANT)
+        for opt, lr in ((self.td3.actor_opt, self.cfg.td3.actor_lr),
+                        (self.td3.critic_opt, self.cfg.td3.critic_lr),
+                        (self.meta.actor_opt, self.cfg.meta.actor_lr),
+                        (self.meta.critic_opt, self.cfg.meta.critic_lr)):
+            for group in opt.param_groups:
+                group["lr"] = lr
         try:
             self.tgen.set_state(tensors["torch_rng"].cpu())
         except RuntimeError:  # the run moved between CPU and CUDA: streams cannot carry over

@@ -280,7 +280,7 @@ def test_branching_a_stage1_run_into_another_alpha_equals_a_fresh_run(tmp_path):
     import shutil
 
     cfg2 = tiny()
-    cfg02 = replace(cfg2, meta=replace(cfg2.meta, alpha=0.2),
+    cfg02 = replace(cfg2, meta=replace(cfg2.meta, alpha=0.2, actor_lr=1e-3, critic_lr=2e-3),
                     pid=replace(cfg2.pid, thresholds=(0.5,)))
     base, branch, fresh = tmp_path / "s1", tmp_path / "branch", tmp_path / "fresh"
     r = train(cfg2, base, stop_at=cfg2.stage1_steps)
