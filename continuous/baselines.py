@@ -243,21 +243,16 @@ def evaluate_fixed_z(
     import numpy as np
     import torch
 
-    from continuous import checkpoint as ckpt
-    from continuous.evaluate import load_run
-    from continuous.td3 import make_td3, policy
+    from continuous.evaluate import load_learners
+    from continuous.td3 import policy
     from continuous.trainer import env_dims, make_env
 
-    cfg, path = load_run(run_dir, device)
-    envs = []
-    first = env_fn() if env_fn is not None else make_env(cfg.env_id, cfg.env_kwargs)
-    obs_dim, act_dim, d = env_dims(first)
+    cfg, path, first, td3, _, _, meta = load_learners(run_dir, device, env_fn)
+    d = env_dims(first)[2]
     Z = np.asarray(Z, dtype=np.float32)
     if Z.ndim != 2 or Z.shape[1] != d or np.any(Z < 0) or np.any(Z > 1):
+        first.close()
         raise InputError(f"z must have shape (n, {d}) with entries in [0, 1]", "Z", "argument")
-    td3 = make_td3(obs_dim, d, act_dim, cfg.td3, torch.Generator().manual_seed(0), device)
-    tensors, _, meta = ckpt.load_checkpoint(path, map_location=device)
-    td3.load_state_dict(tensors["td3"])
     n = len(Z) * episodes
     envs = [first] + [
         env_fn() if env_fn is not None else make_env(cfg.env_id, cfg.env_kwargs)

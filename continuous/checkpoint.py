@@ -118,6 +118,12 @@ def branch_run(run_dir: str | os.PathLike, step: int, out: str | os.PathLike) ->
     return out
 
 
+def latest_step(run_dir: str | os.PathLike) -> int | None:
+    """The env step of the checkpoint ``latest.json`` points at, or ``None``."""
+    pointer = Path(run_dir) / CKPT_DIR / "latest.json"
+    return int(json.loads(pointer.read_text())["step"]) if pointer.exists() else None
+
+
 def latest_checkpoint(run_dir: str | os.PathLike) -> Path | None:
     """The directory ``latest.json`` points at, or ``None``."""
     pointer = Path(run_dir) / CKPT_DIR / "latest.json"

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -39,6 +40,33 @@ def load_run(run_dir: str | Path, device: str = "cpu"):
     return cfg, path
 
 
+class Learners(NamedTuple):
+    """A run's latest checkpoint, loaded: its config and path, a fresh env, the low level
+    and the meta-policy with their weights, and the checkpoint's arrays and metadata."""
+
+    cfg: TrainConfig
+    path: Path
+    env: object
+    td3: object
+    meta: object
+    arrays: dict
+    info: dict
+
+
+def load_learners(run_dir: str | Path, device: str = "cpu", env_fn=None) -> Learners:
+    """Build the run's networks from its config and load its latest checkpoint into them."""
+    cfg, path = load_run(run_dir, device)
+    env = env_fn() if env_fn is not None else make_env(cfg.env_id, cfg.env_kwargs)
+    obs_dim, act_dim, d = env_dims(env)
+    gen = torch.Generator().manual_seed(0)  # overwritten by the checkpoint
+    td3 = make_td3(obs_dim, d, act_dim, cfg.td3, gen, device)
+    meta = make_meta(obs_dim, d, cfg.meta, gen, device)
+    tensors, arrays, info = ckpt.load_checkpoint(path, map_location=device)
+    td3.load_state_dict(tensors["td3"])
+    meta.load_state_dict(tensors["meta"])
+    return Learners(cfg, Path(path), env, td3, meta, arrays, info)
+
+
 def evaluate(run_dir: str | Path, episodes: int = 10, seed: int = 0, device: str = "cpu",
              env_fn=None) -> tuple[dict, dict[str, np.ndarray]]:
     """Run ``episodes`` episodes; returns the JSON summary and the ``z``-sample arrays."""
@@ -46,15 +74,8 @@ def evaluate(run_dir: str | Path, episodes: int = 10, seed: int = 0, device: str
         raise InputError(f"must be >= 1, got {episodes}", "--episodes", "argument")
     if device.startswith("cuda") and not torch.cuda.is_available():
         raise InputError("CUDA is not available on this machine", "--device", "argument")
-    cfg, path = load_run(run_dir, device)
-    env = env_fn() if env_fn is not None else make_env(cfg.env_id, cfg.env_kwargs)
-    obs_dim, act_dim, d = env_dims(env)
-    gen = torch.Generator().manual_seed(0)
-    td3 = make_td3(obs_dim, d, act_dim, cfg.td3, gen, device)
-    meta = make_meta(obs_dim, d, cfg.meta, gen, device)
-    tensors, _, meta_json = ckpt.load_checkpoint(path, map_location=device)
-    td3.load_state_dict(tensors["td3"])
-    meta.load_state_dict(tensors["meta"])
+    cfg, path, env, td3, meta, _, meta_json = load_learners(run_dir, device, env_fn)
+    d = env_dims(env)[2]
     low, high = env.action_space.low.astype(np.float64), env.action_space.high.astype(np.float64)
 
     def low_level(obs, z):

@@ -603,10 +603,8 @@ def figure_fixed_vs_switching(
     fig, ax = plt.subplots(figsize=(8.2, 5.6))
     ax.scatter(fixed_cost, fixed_ret, s=18, color="0.6", alpha=0.8, label="fixed z (grid)")
     fc, fr = fixed_frontier(fixed_cost, fixed_ret)
-    xmax = max(float(fixed_cost.max()), *(float(m["cost"]) for m in meta)) * 1.05 + 0.5
-    ax.step(np.append(fc, xmax), np.append(fr, fr[-1]), where="post", color="0.3", lw=1.4,
-            label="best fixed z at each cost")
     summary = {}
+    xmax = float(fixed_cost.max())  # grown to every point and error bar below
     for i, m in enumerate(sorted(meta, key=lambda m: m["threshold"])):
         b = float(m["threshold"])
         color = _COLORS[i % len(_COLORS)]
@@ -614,6 +612,7 @@ def figure_fixed_vs_switching(
         n = len(pe.get("task_return", [])) or 1
         se_r = float(np.std(pe.get("task_return", [0.0])) / math.sqrt(n))
         se_c = float(np.std(pe.get("cost", [0.0])) / math.sqrt(n))
+        xmax = max(xmax, float(m["cost"]) + se_c, b)
         ax.errorbar(m["cost"], m["task_return"], xerr=se_c, yerr=se_r, fmt="*", ms=14,
                     color=color, mec="k", label=f"meta-policy, b = {b:g}")
         ax.axvline(b, color=color, ls="--", lw=1)
@@ -622,6 +621,9 @@ def figure_fixed_vs_switching(
         summary[f"{b:g}"] = {"meta_return": float(m["task_return"]), "meta_cost": float(m["cost"]),
                              "meta_return_se": se_r, "meta_cost_se": se_c,
                              "best_fixed_return": best, "episodes": n}
+    xmax = 1.05 * xmax + 0.3
+    ax.step(np.append(fc, xmax), np.append(fr, fr[-1]), where="post", color="0.3", lw=1.4,
+            label="best fixed z at each cost")
     ax.set_xlabel("episodic cost (collisions / episode)")
     ax.set_ylabel("episodic task return")
     ax.set_xlim(left=-0.3, right=xmax)

@@ -256,8 +256,7 @@ class Trainer:
         a, b = to_dict(saved), to_dict(given)
         diffs = _diff(a, b)
         allowed = set(RESUMABLE_CHANGES)
-        latest = json.loads((self.run_dir / "checkpoints" / "latest.json").read_text())
-        step = int(latest["step"])
+        step = ckpt.latest_step(self.run_dir)
         if step <= saved.stage1_steps:
             allowed |= STAGE1_INVARIANT  # nothing has read them yet: branch the run here
         elif step <= saved.stage1_steps + saved.stage2_steps:
@@ -322,6 +321,14 @@ class Trainer:
     def _tensor(self, x: np.ndarray) -> torch.Tensor:
         return torch.as_tensor(x, device=self.device)
 
+    def _set_meta_scale(self, s: np.ndarray) -> None:
+        """Freeze the meta critics' channel scale ``s`` (and the derived ``w_task / s`` and
+        ``s_c`` tensors used by every meta update)."""
+        self.meta_scale = np.asarray(s, dtype=np.float64).copy()
+        self._meta_norm = (self.meta_scale,
+                           self._tensor((self.w_task_np / self.meta_scale).astype(np.float32)),
+                           self._tensor(self.meta_scale[self.cost_dims].astype(np.float32)))
+
     def _reward_std_scale(self) -> np.ndarray:
         """``1 / std`` of each channel's per-step reward so far (1 where unknown)."""
         if self.rew_count < 2:
@@ -367,13 +374,11 @@ class Trainer:
             # critics in units s ⊙ ψ: pass s ⊙ r^K, w_task / s, λ / s_c, b·s_c — the same
             # J_λ = w_task·ψ − λ·(ψ_c − b) in raw units
             if self.meta_scale is None:
-                self.meta_scale = self._reward_std_scale()
-            s = self.meta_scale
+                self._set_meta_scale(self._reward_std_scale())
+            s, w_task, sc = self._meta_norm
             b["ret"] = (b["ret"] * s).astype(np.float32)
-            sc = s[self.cost_dims]
-            w_task = self._tensor((self.w_task_np / s).astype(np.float32))
-            lam = lam / self._tensor(sc.astype(np.float32))
-            thresholds = thresholds * self._tensor(sc.astype(np.float32))
+            lam = lam / sc
+            thresholds = thresholds * sc
         batch = MetaBatch(*(self._tensor(b[k]) for k in
                             ("obs", "z", "ret", "steps", "terminated", "next_obs")))
         info = meta_update(self.meta, batch, m, self.cfg.td3.gamma, w_task, self.cost_dims,
@@ -607,7 +612,7 @@ class Trainer:
         self.ll_buf.load_state_dict({k[3:]: v for k, v in arrays.items() if k.startswith("ll/")})
         self.hl_buf.load_state_dict({k[3:]: v for k, v in arrays.items() if k.startswith("hl/")})
         if "meta_scale" in arrays:
-            self.meta_scale = np.asarray(arrays["meta_scale"], dtype=np.float64).copy()
+            self._set_meta_scale(arrays["meta_scale"])
         if "rew_stats" in arrays:
             stats = np.asarray(arrays["rew_stats"], dtype=np.float64)
             self.rew_count = int(stats[0, 0])

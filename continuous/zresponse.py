@@ -134,18 +134,13 @@ def critic_sweeps(run_dir: str | Path, levels: int = 5, n_states: int = 2000,
     (module docstring), twin-min as in the actor's loss, in raw units."""
     import torch
 
-    from continuous import checkpoint as ckpt
-    from continuous.evaluate import load_run
-    from continuous.meta_policy import critic_value, make_meta, meta_critic
-    from continuous.trainer import env_dims, make_env
+    from continuous.evaluate import load_learners
+    from continuous.meta_policy import critic_value, meta_critic
+    from continuous.trainer import env_dims
 
-    cfg, path = load_run(run_dir, device)
-    env = make_env(cfg.env_id, cfg.env_kwargs)
+    cfg, _, env, _, meta, arrays, info = load_learners(run_dir, device)
     obs_dim, _, d = env_dims(env)
     env.close()
-    meta = make_meta(obs_dim, d, cfg.meta, torch.Generator().manual_seed(0), device)
-    tensors, arrays, info = ckpt.load_checkpoint(path, map_location=device)
-    meta.load_state_dict(tensors["meta"])
     obs = np.asarray(arrays.get("hl/obs", np.zeros((0, obs_dim))))[-n_states:]
     if not len(obs):
         raise InputError("the run has no high-level transitions yet (Stage 1 only)", "--critic",

@@ -23,12 +23,17 @@ def test_riccati_solution_matches_value_iteration():
         np.testing.assert_allclose(sol.P, P, rtol=1e-9, atol=1e-12)
 
 
-def test_channel_values_add_up_to_the_optimum_and_match_rollouts():
+def _held_out_optima(seed: int, n_starts: int):
+    """``(env, rng, x0, z, optimum)`` for every held-out ``z`` (one env, one start batch)."""
     env = VectorLQREnv()
-    rng = np.random.default_rng(0)
-    x0 = env.sample_starts(rng, 16)
+    rng = np.random.default_rng(seed)
+    x0 = env.sample_starts(rng, n_starts)
     for z in HELD_OUT_Z:
-        opt = env.optimum(z, GAMMA)
+        yield env, rng, x0, z, env.optimum(z, GAMMA)
+
+
+def test_channel_values_add_up_to_the_optimum_and_match_rollouts():
+    for env, _, x0, z, opt in _held_out_optima(0, 16):
         M = env.channel_values(opt.K, GAMMA)
         # z·V_i = V_z: the channels of the optimal policy add up to −xᵀP_z x
         np.testing.assert_allclose(np.tensordot(z, M, 1), opt.P, rtol=1e-9, atol=1e-12)
@@ -39,11 +44,7 @@ def test_channel_values_add_up_to_the_optimum_and_match_rollouts():
 
 def test_optimum_beats_perturbed_gains():
     # the LQR gain is optimal: any perturbation of K costs more from every start state
-    env = VectorLQREnv()
-    rng = np.random.default_rng(1)
-    x0 = env.sample_starts(rng, 64)
-    for z in HELD_OUT_Z:
-        opt = env.optimum(z, GAMMA)
+    for env, rng, x0, z, opt in _held_out_optima(1, 64):
         best = np.einsum("ni,ij,nj->n", x0, opt.P, x0)
         for _ in range(5):
             K = opt.K + 0.05 * rng.standard_normal(opt.K.shape)
