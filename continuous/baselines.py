@@ -79,7 +79,7 @@ def train_td3_lagrangian(cfg, run_dir: str | Path, env_fn=None) -> dict[str, Any
 
     cfg = validate(cfg)
     run_dir = Path(run_dir)
-    if (run_dir / "baseline.json").exists() or ckpt.latest_checkpoint(run_dir) is not None:
+    if (run_dir / "baseline.json").exists() or ckpt.checkpoints_newest_first(run_dir):
         raise InputError("already holds a run; choose another --out", "--out", str(run_dir))
     if cfg.torch_threads:
         torch.set_num_threads(cfg.torch_threads)

@@ -6,16 +6,25 @@ A checkpoint is a directory ``checkpoints/ckpt-<step>-<n>/`` with
   read back with ``torch.load(weights_only=True)``;
 * ``arrays.npz`` — NumPy arrays (replay buffers, the current observation, the actions of
   the current episode), read with ``allow_pickle=False``;
-* ``meta.json``  — plain JSON (counters, NumPy RNG state, PID state, logger window).
+* ``meta.json``  — plain JSON (counters, NumPy RNG state, PID state, logger window);
+* ``manifest.json`` — the SHA-256 and size of each of the three files, written last.
 
-It is written under a temporary name and renamed into place; only then does
-``checkpoints/latest.json`` (itself replaced atomically) point at it, and older
+It is written under a temporary name, flushed to disk and renamed into place; only then
+does ``checkpoints/latest.json`` (itself replaced atomically) point at it, and older
 checkpoints beyond ``keep`` are removed. A crash at any moment leaves the previous
-checkpoint intact and pointed to.
+checkpoint intact.
+
+Loading verifies. :func:`newest_valid_checkpoint` walks the checkpoints newest first and
+returns the first whose files match their manifest and load; each newer one it skips is
+reported with the reason (a flipped byte, a truncated file, a missing manifest that
+would not load). Resume moves the skipped ones aside as ``corrupt-ckpt-…`` (kept, never
+deleted) so that they are not tried again. Checkpoints written before manifests existed
+are accepted when they load.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import shutil
@@ -28,6 +37,41 @@ import numpy as np
 from smorl.io import write_json
 
 CKPT_DIR = "checkpoints"
+MANIFEST = "manifest.json"
+#: The files of a checkpoint, in the order they are written (the manifest covers them).
+CKPT_FILES = ("state.pt", "arrays.npz", "meta.json")
+#: Name prefix of a checkpoint that failed verification and was moved aside on resume.
+CORRUPT_PREFIX = "corrupt-"
+
+
+def sha256_file(path: str | os.PathLike, chunk: int = 1 << 20) -> str:
+    """Hex SHA-256 of a file, read in chunks."""
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        while block := fh.read(chunk):
+            h.update(block)
+    return h.hexdigest()
+
+
+def fault_point(name: str) -> None:
+    """Fault injection for the crash tests: ``SMORL_FAULT=name:n`` kills this process with
+    SIGKILL the ``n``-th time the point ``name`` is reached (1-based). No effect unless the
+    variable is set."""
+    spec = os.environ.get("SMORL_FAULT")
+    if not spec:
+        return
+    want, _, count = spec.partition(":")
+    if want != name:
+        return
+    n = _FAULT_COUNTS.get(name, 0) + 1
+    _FAULT_COUNTS[name] = n
+    if n == int(count or 1):
+        import signal
+
+        os.kill(os.getpid(), signal.SIGKILL)
+
+
+_FAULT_COUNTS: dict[str, int] = {}
 
 
 def save_checkpoint(run_dir: str | os.PathLike, step: int, tensors: dict, arrays: dict,
@@ -47,13 +91,18 @@ def save_checkpoint(run_dir: str | os.PathLike, step: int, tensors: dict, arrays
     tmp = Path(tempfile.mkdtemp(dir=root, prefix=f".{name}."))
     try:
         torch.save(tensors, tmp / "state.pt")
+        fault_point("checkpoint_write")
         with open(tmp / "arrays.npz", "wb") as fh:
             np.savez(fh, **arrays)
         (tmp / "meta.json").write_text(json.dumps(meta))
+        files = {f: {"sha256": sha256_file(tmp / f), "bytes": (tmp / f).stat().st_size}
+                 for f in CKPT_FILES}
+        (tmp / MANIFEST).write_text(json.dumps({"format": 1, "step": int(step), "files": files}))
         for f in tmp.iterdir():
             with open(f, "rb") as fh:
                 os.fsync(fh.fileno())
         os.replace(tmp, final)
+        _fsync_dir(root)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
@@ -66,6 +115,117 @@ def save_checkpoint(run_dir: str | os.PathLike, step: int, tensors: dict, arrays
         if old.name != name and old.name not in pinned:
             shutil.rmtree(old, ignore_errors=True)
     return final
+
+
+def _fsync_dir(path: Path) -> None:
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def verify_checkpoint(path: str | os.PathLike) -> str | None:
+    """``None`` if the checkpoint's files match its manifest, else the problem in a few
+    words (``"legacy"`` when it has no manifest: written before manifests existed)."""
+    path = Path(path)
+    if not path.is_dir():
+        return "not a directory"
+    man = path / MANIFEST
+    if not man.exists():
+        missing = [f for f in CKPT_FILES if not (path / f).exists()]
+        return f"{missing[0]} missing" if missing else "legacy"
+    try:
+        files = json.loads(man.read_text())["files"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return f"{MANIFEST} unreadable"
+    for f in CKPT_FILES:
+        entry = files.get(f) if isinstance(files, dict) else None
+        if not isinstance(entry, dict):
+            return f"{f} not in {MANIFEST}"
+        fp = path / f
+        if not fp.exists():
+            return f"{f} missing"
+        if fp.stat().st_size != entry.get("bytes"):
+            return f"{f}: {fp.stat().st_size} bytes, the manifest says {entry.get('bytes')}"
+        if sha256_file(fp) != entry.get("sha256"):
+            return f"{f}: SHA-256 mismatch"
+    return None
+
+
+def checkpoints_newest_first(run_dir: str | os.PathLike) -> list[Path]:
+    """Every checkpoint directory of a run, newest (highest step, then sequence) first."""
+    root = Path(run_dir) / CKPT_DIR
+    if not root.is_dir():
+        return []
+    return sorted((p for p in root.iterdir() if p.is_dir() and p.name.startswith("ckpt-")),
+                  key=lambda p: p.name, reverse=True)
+
+
+def newest_valid_checkpoint(run_dir: str | os.PathLike, map_location: str | None = None):
+    """``(path, loaded, skipped)``: the newest checkpoint that verifies and loads, its
+    ``(tensors, arrays, meta)``, and ``[(name, why)]`` for every newer one passed over.
+    ``path`` and ``loaded`` are ``None`` when none does."""
+    skipped: list[tuple[str, str]] = []
+    for path in checkpoints_newest_first(run_dir):
+        problem = verify_checkpoint(path)
+        if problem not in (None, "legacy"):
+            skipped.append((path.name, problem))
+            continue
+        try:
+            loaded = load_checkpoint(path, map_location=map_location)
+        except Exception as exc:  # a legacy checkpoint, or a damaged one that verified
+            skipped.append((path.name, f"does not load ({type(exc).__name__}: "
+                                       f"{str(exc).splitlines()[0][:120] if str(exc) else ''})"))
+            continue
+        return path, loaded, skipped
+    return None, None, skipped
+
+
+def set_aside(run_dir: str | os.PathLike, names: list[str]) -> None:
+    """Rename damaged checkpoints to ``corrupt-<name>`` (kept for inspection, never tried
+    or pruned again)."""
+    root = Path(run_dir) / CKPT_DIR
+    for name in names:
+        src = root / name
+        if src.is_dir():
+            dst = root / f"{CORRUPT_PREFIX}{name}"
+            k = 1
+            while dst.exists():
+                dst = root / f"{CORRUPT_PREFIX}{name}.{k}"
+                k += 1
+            os.replace(src, dst)
+
+
+def load_newest_valid(run_dir: str | os.PathLike, map_location: str | None = None,
+                      set_aside_damaged: bool = False):
+    """``(path, (tensors, arrays, meta))`` of the newest checkpoint that verifies.
+
+    Each newer damaged one is reported in one warning line on stderr (and, with
+    ``set_aside_damaged``, renamed ``corrupt-…``). Raises :class:`InputError` (exit 2,
+    one line naming the run directory) when none verifies or there is none.
+    """
+    import sys
+
+    from smorl.errors import InputError
+
+    path, loaded, skipped = newest_valid_checkpoint(run_dir, map_location)
+    ckdir = Path(run_dir) / CKPT_DIR
+    for name, why in skipped:
+        print(f"smorl: warning: {ckdir / name}: skipped, {why}", file=sys.stderr)
+    if path is None:
+        if skipped:
+            raise InputError(f"no checkpoint verifies ({len(skipped)} tried, all damaged)",
+                             CKPT_DIR, str(run_dir))
+        raise InputError("no checkpoint in this run directory", "DIR", str(run_dir))
+    if set_aside_damaged and skipped:
+        set_aside(run_dir, [n for n, _ in skipped])
+    return path, loaded
 
 
 PINNED = "pinned.json"

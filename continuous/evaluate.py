@@ -34,10 +34,10 @@ def load_run(run_dir: str | Path, device: str = "cpu"):
     if not cfg_path.exists():
         raise InputError("no config.json: not a run directory", "DIR", str(run_dir))
     cfg = from_dict(TrainConfig, json.loads(cfg_path.read_text()))
-    path = ckpt.latest_checkpoint(run_dir)
-    if path is None:
+    found = ckpt.checkpoints_newest_first(run_dir)
+    if not found:
         raise InputError("no checkpoint in this run directory", "DIR", str(run_dir))
-    return cfg, path
+    return cfg, found[0]
 
 
 class Learners(NamedTuple):
@@ -54,14 +54,15 @@ class Learners(NamedTuple):
 
 
 def load_learners(run_dir: str | Path, device: str = "cpu", env_fn=None) -> Learners:
-    """Build the run's networks from its config and load its latest checkpoint into them."""
-    cfg, path = load_run(run_dir, device)
+    """Build the run's networks from its config and load its newest checkpoint that
+    verifies into them (damaged newer ones are reported on stderr, not touched)."""
+    cfg, _ = load_run(run_dir, device)
     env = env_fn() if env_fn is not None else make_env(cfg.env_id, cfg.env_kwargs)
     obs_dim, act_dim, d = env_dims(env)
     gen = torch.Generator().manual_seed(0)  # overwritten by the checkpoint
     td3 = make_td3(obs_dim, d, act_dim, cfg.td3, gen, device)
     meta = make_meta(obs_dim, d, cfg.meta, gen, device)
-    tensors, arrays, info = ckpt.load_checkpoint(path, map_location=device)
+    path, (tensors, arrays, info) = ckpt.load_newest_valid(run_dir, map_location=device)
     td3.load_state_dict(tensors["td3"])
     meta.load_state_dict(tensors["meta"])
     return Learners(cfg, Path(path), env, td3, meta, arrays, info)

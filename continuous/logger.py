@@ -87,15 +87,31 @@ class Logger:
         self.last_step = int(state["last_step"])
 
     def _truncate_csv(self, last_step: int) -> None:
-        """Keep the header and the rows with ``step <= last_step``."""
+        """Keep the header and the complete rows with ``step <= last_step`` (a row cut
+        short by a crash mid-write is dropped); the file is replaced atomically."""
         if not self.csv_path.exists():
             return
         with open(self.csv_path, newline="") as fh:
             rows = list(csv.reader(fh))
-        keep = rows[:1] + [r for r in rows[1:] if r and int(r[0]) <= last_step]
+        if not rows:
+            self.csv_path.unlink()
+            return
+        width = len(rows[0])
+
+        def complete(r: list[str]) -> bool:
+            if len(r) != width:
+                return False
+            try:
+                return int(r[0]) <= last_step
+            except ValueError:
+                return False
+
+        keep = rows[:1] + [r for r in rows[1:] if complete(r)]
         tmp = self.csv_path.with_suffix(".csv.tmp")
         with open(tmp, "w", newline="") as fh:
             csv.writer(fh).writerows(keep)
+            fh.flush()
+            os.fsync(fh.fileno())
         os.replace(tmp, self.csv_path)
 
     def close(self) -> None:

@@ -177,7 +177,7 @@ def run_one(spec: dict[str, Any], run_dir: str, episodes: int) -> dict[str, Any]
         from continuous.trainer import train
 
         cfg = validate(override(PRESETS[spec["preset"]], spec["overrides"]))
-        resume = ckpt.latest_checkpoint(rd) is not None
+        resume = bool(ckpt.checkpoints_newest_first(rd))
         res = train(cfg, rd, resume=resume)
         result["train"] = {
             "status": res.status,

@@ -100,4 +100,4 @@ def run(args: argparse.Namespace) -> int:
           file=sys.stderr)
     result = train(cfg, out, resume=args.resume)
     print(f"smorl continuous train: {result.status}: {result.message}", file=sys.stderr)
-    return {"done": 0, "interrupted": 130, "nonfinite": 1}[result.status]
+    return {"done": 0, "interrupted": 130, "nonfinite": 1, "io_error": 1}[result.status]

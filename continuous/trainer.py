@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import os
 import signal
 import sys
 import time
@@ -105,7 +106,8 @@ class NonFiniteError(RuntimeError):
 
 @dataclass(frozen=True)
 class TrainResult:
-    """How a run ended: ``status`` is ``done``, ``interrupted`` or ``nonfinite``."""
+    """How a run ended: ``status`` is ``done``, ``interrupted``, ``nonfinite`` or
+    ``io_error`` (a write failed, e.g. the disk is full; the last checkpoint is intact)."""
 
     status: str
     step: int
@@ -148,12 +150,17 @@ class Trainer:
                  env_fn=None, low_level=None):
         cfg = validate(cfg)
         self.run_dir = Path(run_dir)
-        latest = ckpt.latest_checkpoint(self.run_dir)
+        has_ckpt = bool(ckpt.checkpoints_newest_first(self.run_dir))
+        loaded = None
         if resume:
-            if latest is None:
+            if not has_ckpt:
                 raise InputError("no checkpoint to resume from", "--resume", str(self.run_dir))
-            cfg = self._resumed_config(cfg)
-        elif latest is not None:
+            # the newest checkpoint that verifies; damaged newer ones are reported and set
+            # aside (kept as corrupt-…)
+            _, loaded = ckpt.load_newest_valid(self.run_dir, map_location="cpu",
+                                               set_aside_damaged=True)
+            cfg = self._resumed_config(cfg, int(loaded[2]["global_step"]))
+        elif has_ckpt:
             raise InputError("already holds a run; pass --resume or choose another --out",
                              "--out", str(self.run_dir))
         self.cfg = cfg
@@ -221,7 +228,7 @@ class Trainer:
 
         logger_state = None
         if resume:
-            logger_state = self._load(latest)
+            logger_state = self._load(loaded)
             self._record_resumed_config()
         else:
             self.run_dir.mkdir(parents=True, exist_ok=True)
@@ -249,14 +256,13 @@ class Trainer:
         write_json(hist_path, hist)
         write_json(path, new)
 
-    def _resumed_config(self, given: TrainConfig) -> TrainConfig:
+    def _resumed_config(self, given: TrainConfig, step: int) -> TrainConfig:
         import json
 
         saved = from_dict(TrainConfig, json.loads((self.run_dir / "config.json").read_text()))
         a, b = to_dict(saved), to_dict(given)
         diffs = _diff(a, b)
         allowed = set(RESUMABLE_CHANGES)
-        step = ckpt.latest_step(self.run_dir)
         if step <= saved.stage1_steps:
             allowed |= STAGE1_INVARIANT  # nothing has read them yet: branch the run here
         elif step <= saved.stage1_steps + saved.stage2_steps:
@@ -479,6 +485,7 @@ class Trainer:
                     self.save()
                     self.next_ckpt = (self.global_step // cfg.checkpoint_every + 1) \
                         * cfg.checkpoint_every
+                ckpt.fault_point("decision")  # SMORL_FAULT=decision:n (crash tests)
                 if callback is not None:
                     callback(self)
             dumped = self.logger.last_step < self.global_step
@@ -495,6 +502,16 @@ class Trainer:
             last = ckpt.latest_checkpoint(self.run_dir)
             return TrainResult("nonfinite", self.global_step,
                                f"{exc}; stopped without saving; last good checkpoint: {last}",
+                               str(last) if last else None)
+        except OSError as exc:  # e.g. ENOSPC while writing a checkpoint or the log
+            # the failed checkpoint was written to a temporary directory and removed; the
+            # previous one is intact, and resume continues from it once the disk is fixed
+            last = ckpt.latest_checkpoint(self.run_dir)
+            what = os.strerror(exc.errno) if exc.errno else str(exc)
+            return TrainResult("io_error", self.global_step,
+                               f"{what} ({exc.filename or self.run_dir}) at step "
+                               f"{self.global_step}; the last checkpoint {last} is intact: "
+                               f"free space and resume with --resume",
                                str(last) if last else None)
         finally:
             if bar is not None:
@@ -591,8 +608,9 @@ class Trainer:
         self._saved_step = self.global_step
         return path
 
-    def _load(self, path: Path) -> dict:
-        tensors, arrays, meta = ckpt.load_checkpoint(path, map_location=str(self.device))
+    def _load(self, loaded: tuple) -> dict:
+        """Restore everything from a loaded checkpoint ``(tensors, arrays, meta)``."""
+        tensors, arrays, meta = loaded
         self.td3.load_state_dict(tensors["td3"])
         self.meta.load_state_dict(tensors["meta"])
         # Adam's saved param groups carry the learning rate of the run that wrote them; the

@@ -96,6 +96,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except InputError as exc:
         print(f"smorl: error: {exc.line()}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except BrokenPipeError:  # e.g. `smorl ... | head`: the reader left; not an error of ours
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except KeyboardInterrupt:
         print("smorl: interrupted", file=sys.stderr)
         return 130

@@ -3,11 +3,18 @@
 All objectives are "higher is better" (MATH.md §1). A point ``p`` dominates ``q`` if
 ``p ≥ q`` componentwise and ``p ≠ q``.
 
-Hypervolume ``HV(P; r) = vol(∪_{p∈P, p>r} [r, p])`` is computed exactly for any
-number of objectives by recursive slicing along the last objective (HSO, While et al.
-2006): sort by the last coordinate, and sum slab thickness × the ``(k−1)``-dimensional
-hypervolume of the points above the slab. 1-D and 2-D cases are closed form / a sweep.
-Exponential in the worst case but fast for the fronts here (tens to hundreds of points).
+Hypervolume ``HV(P; r) = vol(∪_{p∈P, p>r} [r, p])``.
+
+* :func:`hypervolume` — the one every command reports: **moocore** (the C library of
+  the authors of the standard exact algorithms: ``O(n log n)`` in 2-D and 3-D (HV3D+),
+  ``O(n²)`` in 4-D (HV4D+), recursive slicing above). 1 000 points in 3-D or 4-D take
+  about a millisecond (``benchmarks/bench_hv.py``).
+* :func:`hypervolume_slicing` — an independent exact implementation kept as the test
+  oracle on small sets: recursive slicing along the last objective (HSO, While et al.
+  2006): sort by the last coordinate and sum slab thickness × the ``(k−1)``-dimensional
+  hypervolume of the points above the slab. Exponential in ``k``; seconds at a few
+  hundred points in 4-D. The tests check both against inclusion–exclusion and cell
+  counting on integer sets, and against each other on random fronts.
 """
 
 from __future__ import annotations
@@ -91,18 +98,39 @@ def _hv(pts: np.ndarray, ref: np.ndarray) -> float:
     return float(total)
 
 
+def _above_reference(points: np.ndarray, reference_point: np.ndarray):
+    ref = np.asarray(reference_point, dtype=float).ravel()
+    pts = np.asarray(points, dtype=float)
+    if pts.size == 0:
+        return np.zeros((0, ref.size)), ref
+    pts = pts.reshape(-1, ref.size)
+    if not (np.all(np.isfinite(pts)) and np.all(np.isfinite(ref))):
+        raise ValueError("hypervolume needs finite points and a finite reference point")
+    return pts[np.all(pts > ref, axis=1)], ref
+
+
 def hypervolume(points: np.ndarray, reference_point: np.ndarray) -> float:
     """Exact hypervolume dominated by ``points`` above ``reference_point`` (maximisation).
 
     Points that do not strictly exceed the reference in every objective contribute
-    nothing (they are clipped away).
+    nothing (they are clipped away). Computed by ``moocore.hypervolume``.
     """
-    pts = np.asarray(points, dtype=float)
-    ref = np.asarray(reference_point, dtype=float)
-    if pts.size == 0:
+    pts, ref = _above_reference(points, reference_point)
+    if len(pts) == 0:
         return 0.0
-    pts = pts.reshape(-1, ref.size)
-    pts = pts[np.all(pts > ref, axis=1)]
+    if ref.size == 1:
+        return float(pts[:, 0].max() - ref[0])
+    import moocore
+
+    return float(moocore.hypervolume(pts, ref=ref, maximise=True))
+
+
+def hypervolume_slicing(points: np.ndarray, reference_point: np.ndarray) -> float:
+    """The same quantity as :func:`hypervolume` by the slicing code of this module.
+
+    Independent of moocore; used by the tests as an oracle (small sets only).
+    """
+    pts, ref = _above_reference(points, reference_point)
     if len(pts) == 0:
         return 0.0
     pts = pts[pareto_mask(pts)]

@@ -99,3 +99,34 @@ def positive_float(name: str):
         return v
 
     return conv
+
+
+def front_tolerance(text: str) -> float:
+    """``--tol``: a positive finite number (argparse type; exit 2 with one line otherwise)."""
+    import argparse
+    import math
+
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--tol must be a number, got {text!r}") from None
+    if not (math.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"--tol must be a positive number, got {text!r}")
+    return v
+
+
+def add_tol_argument(p) -> None:
+    """``--tol ε`` of the front commands (default: exact, :data:`tabular.fronts.FRONT_TOL`)."""
+    from tabular.fronts import FRONT_TOL
+
+    p.add_argument(
+        "--tol",
+        type=front_tolerance,
+        default=FRONT_TOL,
+        metavar="EPS",
+        help=(
+            "front accuracy: the reported points' support function is within EPS of the "
+            "exact one at every weight, objectives rescaled to unit range "
+            f"(default {FRONT_TOL:g}: exact to the LP's accuracy; 1e-6 gives far fewer points)"
+        ),
+    )

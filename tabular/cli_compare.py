@@ -16,7 +16,14 @@ import numpy as np
 
 from smorl.errors import EXIT_INFEASIBLE, InputError
 from smorl.io import write_json
-from tabular.cli_common import add_cmdp_argument, add_z_arguments, load, load_z, parse_ints
+from tabular.cli_common import (
+    add_cmdp_argument,
+    add_tol_argument,
+    add_z_arguments,
+    load,
+    load_z,
+    parse_ints,
+)
 from tabular.cli_meta import positive_int
 
 
@@ -26,6 +33,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     add_z_arguments(p)
     p.add_argument("--objectives", metavar="i,j,...",
                    help="reward dimensions of the fronts (default: every non-cost dimension)")
+    add_tol_argument(p)
     p.add_argument("--json", required=True, metavar="OUT", help="output JSON (written atomically)")
     p.add_argument("--plot", metavar="P.png", help="the three fronts overlaid in 2-D projections")
 
@@ -41,8 +49,9 @@ def run(args: argparse.Namespace) -> int:
                          "--objectives", "argument")
     from tabular.compare import compare_fronts
 
-    res = compare_fronts(cmdp, Z, args.K, objectives=obj)
+    res = compare_fronts(cmdp, Z, args.K, objectives=obj, tol=args.tol)
     out = res.to_json(Z, cmdp.thresholds)
+    out["tol"] = args.tol
     out["objective_names"] = [cmdp.reward_names[i] for i in obj]
     if res.lp.status != "optimal":
         from tabular.lp import solve_cmdp

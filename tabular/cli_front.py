@@ -1,7 +1,7 @@
 """``smorl tabular front`` — the exact feasible Pareto front by its extreme points (MATH.md §3).
 
 JSON: ``objectives[k], points[n][k], reference_point[k], hypervolume`` (+ ``objective_names``,
-``n_oracle_calls``, ``status``). The reference point defaults to
+``n_oracle_calls``, ``n_certified``, ``tol``, ``status``). The reference point defaults to
 :func:`smorl.pareto.default_reference_point` of the front (10% of the range below the worst
 point per objective); ``--reference`` overrides it.
 """
@@ -16,7 +16,7 @@ import numpy as np
 from smorl.errors import EXIT_INFEASIBLE, InputError
 from smorl.io import write_json
 from smorl.pareto import default_reference_point, hypervolume
-from tabular.cli_common import add_cmdp_argument, load, parse_floats, parse_ints
+from tabular.cli_common import add_cmdp_argument, add_tol_argument, load, parse_floats, parse_ints
 
 #: At most this many front points are printed as a table (all are in the JSON).
 MAX_ROWS = 20
@@ -35,6 +35,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="the unconstrained front (default objectives: all dimensions)",
     )
     p.add_argument("--reference", metavar="r1,...,rk", help="hypervolume reference point")
+    add_tol_argument(p)
     p.add_argument("--json", required=True, metavar="OUT", help="output JSON (written atomically)")
     p.add_argument("--plot", metavar="P.png", help="2-D projections and a 3-D view of the front")
 
@@ -54,10 +55,20 @@ def run(args: argparse.Namespace) -> int:
     from tabular.fronts import lp_front
 
     res = lp_front(
-        cmdp, objectives=objectives, unconstrained=args.unconstrained, progress=sys.stderr.isatty()
+        cmdp,
+        objectives=objectives,
+        unconstrained=args.unconstrained,
+        progress=sys.stderr.isatty(),
+        return_policies=False,
+        tol=args.tol,
     )
     names = [cmdp.reward_names[i] for i in objectives]
-    out: dict = {"status": res.status, "objectives": objectives, "objective_names": names}
+    out: dict = {
+        "status": res.status,
+        "objectives": objectives,
+        "objective_names": names,
+        "tol": args.tol,
+    }
     if res.status != "optimal":
         from tabular.lp import solve_cmdp
 
@@ -78,7 +89,11 @@ def run(args: argparse.Namespace) -> int:
         ref = default_reference_point(res.points)
     hv = hypervolume(res.points, ref)
     out.update(
-        points=res.points, reference_point=ref, hypervolume=hv, n_oracle_calls=res.n_oracle_calls
+        points=res.points,
+        reference_point=ref,
+        hypervolume=hv,
+        n_oracle_calls=res.n_oracle_calls,
+        n_certified=res.n_certified,
     )
     if args.plot:
         from tabular.plots import plot_fronts
@@ -97,7 +112,8 @@ def run(args: argparse.Namespace) -> int:
         )
     write_json(args.json, out)
     print(
-        f"{len(res.points)} extreme points ({res.n_oracle_calls} LP calls), hypervolume {hv:.6g}",
+        f"{len(res.points)} extreme points ({res.n_oracle_calls} LP calls, "
+        f"{res.n_certified} corners certified without one), hypervolume {hv:.6g}",
         file=sys.stderr,
     )
     header = " ".join(f"{n:>12s}" for n in names)

@@ -29,6 +29,7 @@ indistinguishable to the meta-policy and are listed together.
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -63,9 +64,25 @@ def hull_hypervolume(points: np.ndarray, reference_point: np.ndarray) -> float:
     k = ref.size
     if k == 1:
         return float(pts[:, 0].max() - ref[0])
-    masks = np.array(np.meshgrid(*([[False, True]] * k), indexing="ij")).reshape(k, -1).T
-    corners = np.where(masks[None, :, :], ref[None, None, :], pts[:, None, :]).reshape(-1, k)
-    corners = np.unique(corners, axis=0)
+    import moocore
+
+    # Corners with the coordinates in a mask M set to the reference. A corner whose free
+    # coordinates are weakly dominated by another point's is inside that point's box, so
+    # not a vertex of the hull: per mask only the non-dominated projections are kept
+    # (moocore, O(n log n)), which cuts the Qhull input several-fold in 3-4 objectives.
+    parts = []
+    for mask in itertools.product([False, True], repeat=k):
+        mask = np.array(mask)
+        free = ~mask
+        if not free.any():
+            parts.append(ref[None, :])
+            continue
+        proj = pts[:, free]
+        keep = moocore.is_nondominated(proj, maximise=True, keep_weakly=False)
+        c = np.repeat(ref[None, :], int(keep.sum()), axis=0)
+        c[:, free] = proj[keep]
+        parts.append(c)
+    corners = np.unique(np.vstack(parts), axis=0)
     try:
         return float(ConvexHull(corners).volume)
     except QhullError:  # lower-dimensional: zero volume
@@ -148,18 +165,28 @@ class Comparison:
 
 
 def compare_fronts(
-    cmdp: TabularCMDP, Z: np.ndarray, K: int, objectives: np.ndarray | None = None
+    cmdp: TabularCMDP,
+    Z: np.ndarray,
+    K: int,
+    objectives: np.ndarray | None = None,
+    tol: float | None = None,
 ) -> Comparison:
-    """``F_LP``, ``F_fixed(Z)``, ``F_switch(Z, K)``, hypervolumes and rescued ``z`` (docstring)."""
-    from tabular.fronts import fixed_front, lp_front
+    """``F_LP``, ``F_fixed(Z)``, ``F_switch(Z, K)``, hypervolumes and rescued ``z`` (docstring).
+
+    ``tol``: the accuracy of the two LP fronts (:func:`tabular.fronts.lp_front`; default
+    exact).
+    """
+    from tabular.fronts import FRONT_TOL, fixed_front, lp_front
+
+    tol = FRONT_TOL if tol is None else tol
     from tabular.lp import solve_cmdp
 
     obj = cmdp.objective_dims if objectives is None else np.asarray(objectives, dtype=int)
     models = option_models(cmdp, Z, K)
     smdp = option_smdp_cmdp(cmdp, models)
-    f_lp = lp_front(cmdp, objectives=obj)
-    f_fixed = fixed_front(cmdp, Z, objectives=obj)
-    f_switch = lp_front(smdp, objectives=obj)
+    f_lp = lp_front(cmdp, objectives=obj, return_policies=False, tol=tol)
+    f_fixed = fixed_front(cmdp, Z, objectives=obj, return_policies=False)
+    f_switch = lp_front(smdp, objectives=obj, return_policies=False, tol=tol)
     sets = [np.asarray(f.points, float).reshape(-1, obj.size) for f in (f_lp, f_fixed, f_switch)]
     nonempty = [s for s in sets if s.size]
     ref = default_reference_point(*nonempty) if nonempty else np.zeros(obj.size)

@@ -16,6 +16,23 @@
     Finally weakly dominated points (from boundary weights with ties) and points that
     are not extreme (no weight makes them the unique maximiser) are dropped.
 
+    What makes it fast (``benchmarks/bench_front.py`` measures each piece): almost all the
+    time goes into the oracle, not into the corner bookkeeping (one Qhull halfspace
+    intersection per *round*, 15–25 rounds for thousands of vertices), so the work is
+    in calling the LP less often and more cheaply:
+
+    * *Certified corners.* After each solve the optimal basis gives its reduced costs as
+      a linear function of the weights (:class:`tabular.lp.BasisCertificate`): the basis
+      stays optimal on a whole cone of weights. A corner inside the cone of a point that
+      attains ``u`` there needs no LP: ``V*(c) = c·p = u(c)``. With certificates the
+      4-objective front of a random 25-state CMDP takes one LP per vertex (2 865 for 2 861)
+      instead of 2.5. A degenerate basis certifies less than the point's normal cone,
+      so some corners are still solved; exactness never depends on it.
+    * *Warm restarts.* Only the objective changes between queries, so the last optimal
+      basis stays primal feasible and HiGHS restarts by primal simplex; a corner is
+      restarted from the basis of the point on top there (optimal nearby), and the
+      corners of a round are visited along a nearest-neighbour tour.
+
     Objectives are rescaled to the range found at the simplex vertices before corners are
     computed (the corner set is invariant under this, and tolerances become relative).
     Defaults: ``O`` = every non-cost dimension when constrained, every dimension when
@@ -52,6 +69,11 @@ EXTREME_TOL = 1e-10
 FEAS_TOL = 1e-9
 #: Corner weights equal when they agree to this many decimals (bookkeeping of queried ones).
 WEIGHT_DECIMALS = 10
+#: :func:`lp_front` certifies corners by basis optimality (instead of solving) for LPs with
+#: at least this many columns ``S·A``. Below it an LP solve costs about as much as a
+#: certificate (sparse LU of the basis and the reduced costs): on the corridor (760
+#: columns) the plain loop is faster, on its option SMDP (6 384) certificates win.
+CERTIFY_MIN_COLUMNS = 2000
 #: Safety cap on oracle calls of :func:`lp_front`.
 MAX_CALLS = 20_000
 
@@ -70,6 +92,8 @@ class FrontResult:
         weights: ``lp_front``: ``(n_calls, k)`` the weights queried (on the simplex of the
             objectives); ``fixed_front``: ``(nz, d)`` the ``z`` evaluated.
         policies: the ``(S, A)`` policy of each point (or ``None``).
+        n_certified: ``lp_front``: corner weights certified by a known point's optimal
+            basis instead of an LP solve.
     """
 
     objectives: np.ndarray
@@ -78,6 +102,7 @@ class FrontResult:
     n_oracle_calls: int
     weights: np.ndarray
     policies: list | None
+    n_certified: int = 0
 
 
 def _objectives(cmdp: TabularCMDP, objectives, unconstrained: bool) -> np.ndarray:
@@ -127,6 +152,38 @@ def corner_weights(Y: np.ndarray) -> np.ndarray:
     return W[np.sort(first)]
 
 
+def nearest_neighbour_order(W: np.ndarray, start: np.ndarray) -> np.ndarray:
+    """A greedy nearest-neighbour tour through the rows of ``W`` from ``start``.
+
+    The LP oracle restarts from the previous optimal basis, so weights queried one after
+    another should be close. A k-d tree answers each step among the nearest few
+    (``O(n log n)`` overall); only when all of those are taken is the rest scanned.
+    """
+    from scipy.spatial import cKDTree
+
+    n = len(W)
+    order = np.empty(n, dtype=int)
+    if n == 0:
+        return order
+    left = np.ones(n, dtype=bool)
+    tree = cKDTree(W)
+    kq = min(n, 16)
+    cur = np.asarray(start, float)
+    for i in range(n):
+        _, idx = tree.query(cur, k=kq)
+        idx = np.atleast_1d(idx)
+        free = idx[left[idx]]
+        if free.size:
+            j = int(free[0])
+        else:
+            rest = np.flatnonzero(left)
+            j = int(rest[np.argmin(np.sum((W[rest] - cur) ** 2, axis=1))])
+        order[i] = j
+        left[j] = False
+        cur = W[j]
+    return order
+
+
 def _key(w: np.ndarray) -> tuple:
     return tuple(np.round(w, WEIGHT_DECIMALS).tolist())
 
@@ -152,12 +209,20 @@ def _unique_rows(X: np.ndarray, tol: float) -> np.ndarray:
 
 
 def _unique_index(X: np.ndarray, tol: float) -> np.ndarray:
+    """Indices of the rows kept when later near-duplicates (max-norm ``≤ tol``) of a kept
+    row are dropped (pairs from a k-d tree, not all ``n²`` distances)."""
+    from scipy.spatial import cKDTree
+
     if len(X) == 0:
         return np.zeros(0, dtype=int)
-    D = np.max(np.abs(X[:, None, :] - X[None, :, :]), axis=2) <= tol
-    keep = np.zeros(len(X), dtype=bool)
-    for i in range(len(X)):
-        keep[i] = not np.any(D[i, :i] & keep[:i])
+    pairs = cKDTree(X).query_pairs(tol, p=np.inf, output_type="ndarray")
+    keep = np.ones(len(X), dtype=bool)
+    if len(pairs):
+        pairs = np.sort(pairs, axis=1)
+        pairs = pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
+        for i, j in pairs:  # in order of the first index: i is decided before j
+            if keep[i]:
+                keep[j] = False
     return np.nonzero(keep)[0]
 
 
@@ -199,6 +264,8 @@ def lp_front(
     unconstrained: bool = False,
     progress: bool = False,
     return_policies: bool = True,
+    certify: bool | None = None,
+    tol: float = FRONT_TOL,
 ) -> FrontResult:
     """``F_LP`` by Optimistic Linear Support with the occupancy LP as oracle (exact).
 
@@ -209,6 +276,18 @@ def lp_front(
         unconstrained: drop the constraints ``C ≤ b``.
         progress: show a tqdm bar (stderr) of oracle calls.
         return_policies: keep the policy of each point.
+        certify: certify a corner weight without a solve when the optimal basis of a point
+            attaining the upper surface there stays optimal at it
+            (:class:`tabular.lp.BasisCertificate`), and restart the LP at a corner from the
+            basis of the point on top there; ``False`` queries every corner from the
+            previous basis (the plain OLS, kept as a cross-check); ``None`` (default): on
+            when the LP has at least :data:`CERTIFY_MIN_COLUMNS` columns.
+        tol: a query improves the surface if it beats it by more than this (objectives
+            rescaled to unit range at the simplex vertices). The default is exact to the
+            LP's accuracy; a larger ``tol = ε`` gives an ε-front: on termination the
+            support function of the reported points is within ε of the exact one at every
+            weight (``V*`` is convex and ``≤ u + ε`` at every corner of ``u``), with far
+            fewer points (most vertices of large fronts protrude by less than 1e-7).
 
     Returns:
         A :class:`FrontResult`; ``status="infeasible"`` with no points when no policy
@@ -216,6 +295,10 @@ def lp_front(
     """
     O = _objectives(cmdp, objectives, unconstrained)
     k = O.size
+    if not (np.isfinite(tol) and tol > 0):
+        raise ValueError(f"tol must be a positive number, got {tol}")
+    if certify is None:
+        certify = cmdp.S * cmdp.A >= CERTIFY_MIN_COLUMNS
     oracle = WeightedLP(cmdp, unconstrained=unconstrained)
     bar = None
     if progress:
@@ -224,14 +307,17 @@ def lp_front(
         bar = tqdm(desc="front LP calls", unit="LP", leave=False)
 
     queried: list[np.ndarray] = []  # weights in the original objective scale
+    certs_raw: list = []  # the basis certificate of each query (None when not certifying)
 
-    def query(w_obj: np.ndarray):
+    def query(w_obj: np.ndarray, basic=None):
         w_obj = np.clip(w_obj, 0.0, None)
         w_obj = w_obj / w_obj.sum()
         w = np.zeros(cmdp.d)
         w[O] = w_obj
-        sol = oracle.solve(w)
+        sol = oracle.solve(w, basic=basic)
         queried.append(w_obj)
+        ok = certify and sol.status == "optimal"
+        certs_raw.append(oracle.certificate() if ok else None)
         if bar is not None:
             bar.update(1)
         return sol
@@ -246,20 +332,37 @@ def lp_front(
                 oracle.n_calls,
                 np.array(queried),
                 [] if return_policies else None,
+                0,
             )
         sols = [first] + [query(np.eye(k)[j]) for j in range(1, k)]
         pts = [s.values[O] for s in sols]
         pols = [s.policy for s in sols] if return_policies else None
         if k == 1:
-            return _finish(O, pts, pols, oracle.n_calls, queried, np.ones(1), np.zeros(1), None)
+            return _finish(O, pts, pols, oracle.n_calls, queried, np.ones(1), np.zeros(1), None, 0)
         P0 = np.array(pts)
         lo = P0.min(axis=0)
         scale = P0.max(axis=0) - lo
         scale = np.where(scale > 1e-12 * np.maximum(1.0, np.abs(lo)), scale, 1.0)
+
         Ys = [(p - lo) / scale for p in pts]
         done = {_key(e) for e in np.eye(k)}  # queried weights (rescaled space)
         found_at = list(np.eye(k))  # the rescaled weight at which each point was found
         Yu = _unique_rows(np.array(Ys), DEDUP_TOL)
+        certs: list[list] = [[] for _ in range(len(Yu))]  # optimal bases per row of Yu
+        checker = _CornerCertifier(O, scale, cmdp.d, tol * (1.0 - float(cmdp.gamma)))
+
+        def attach(y, cert):
+            if cert is None:
+                return
+            dist = np.max(np.abs(Yu - y), axis=1)
+            i = int(np.argmin(dist))
+            if dist[i] <= DEDUP_TOL:
+                certs[i].append(cert)
+
+        for y, cert in zip(Ys, certs_raw):
+            attach(y, cert)
+        n_certified = 0
+        last = np.eye(k)[-1]
         while oracle.n_calls < MAX_CALLS:
             corners = corner_weights(Yu) if len(Yu) > 1 else np.eye(k)
             keys = [tuple(r) for r in np.round(corners, WEIGHT_DECIMALS).tolist()]
@@ -270,15 +373,26 @@ def lp_front(
             # in the batch already beats is no corner any more (left for the next round)
             Y_old = Yu
             n_new = 0
-            for c, key in pending:
+            order = nearest_neighbour_order(np.array([c for c, _ in pending]), last)
+            for c, key in (pending[i] for i in order):
                 if oracle.n_calls >= MAX_CALLS:
                     break
-                if n_new and float(np.max(Yu[-n_new:] @ c)) > float(np.max(Y_old @ c)) + FRONT_TOL:
+                vals = Yu @ c
+                top = float(vals.max())
+                if n_new and float(vals[-n_new:].max()) > float(np.max(Y_old @ c)) + tol:
+                    continue
+                if certify and checker.certified(c, vals, top, certs, tol):
+                    done.add(key)  # a known point's optimal basis is optimal at c
+                    n_certified += 1
                     continue
                 done.add(key)
-                sol = query(c / scale)  # Σ_j c_j y_j = Σ_j (c_j / scale_j) p_j + const
+                last = c
+                # restart from the basis of the point on top at c: optimal nearby
+                on_top = certs[int(np.argmax(vals))] if certify else []
+                basic = on_top[0].basic if on_top else None
+                sol = query(c / scale, basic)  # Σ_j c_j y_j = Σ_j (c_j/scale_j) p_j + const
                 y = (sol.values[O] - lo) / scale
-                if float(c @ y) > float(np.max(Yu @ c)) + FRONT_TOL:
+                if float(c @ y) > top + tol:
                     Ys.append(y)
                     found_at.append(c)
                     pts.append(sol.values[O])
@@ -286,7 +400,9 @@ def lp_front(
                         pols.append(sol.policy)
                     if np.min(np.max(np.abs(Yu - y), axis=1)) > DEDUP_TOL:
                         Yu = np.vstack([Yu, y])
+                        certs.append([])
                         n_new += 1
+                attach(y, certs_raw[-1])
         if oracle.n_calls >= MAX_CALLS:
             import warnings
 
@@ -295,14 +411,52 @@ def lp_front(
                 RuntimeWarning,
                 stacklevel=2,
             )
-        return _finish(O, pts, pols, oracle.n_calls, queried, scale, lo, np.array(found_at))
-        return _finish(O, pts, pols, oracle.n_calls, queried, scale, lo)
+        return _finish(
+            O, pts, pols, oracle.n_calls, queried, scale, lo, np.array(found_at), n_certified
+        )
     finally:
         if bar is not None:
             bar.close()
 
 
-def _finish(O, pts, pols, n_calls, queried, scale, lo, found_at) -> FrontResult:
+class _CornerCertifier:
+    """Is a corner ``c`` (rescaled weights) certified by the optimal basis of a point on top
+    there? Reduced costs ``≥ −cert_tol`` at ``c`` mean the point is suboptimal there by at
+    most ``tol`` (``Σx = 1/(1−γ)``), as good as the LP answer it replaces. Only the bases
+    (``S + m`` integers per point) are kept; the LU factors of the few most recently used
+    ones are cached."""
+
+    CACHE = 64
+
+    def __init__(self, O, scale, d, cert_tol):
+        from collections import OrderedDict
+
+        self.O, self.scale, self.d, self.cert_tol = O, scale, d, cert_tol
+        self.cache: OrderedDict = OrderedDict()
+
+    def _factor(self, cert):
+        key = id(cert)
+        if key in self.cache:
+            self.cache.move_to_end(key)
+            return self.cache[key][1]
+        f = cert.factor()
+        self.cache[key] = (cert, f)  # the cert is held so that its id stays unique
+        if len(self.cache) > self.CACHE:
+            self.cache.popitem(last=False)
+        return f
+
+    def certified(self, c, vals, top, certs, tol) -> bool:
+        w = np.zeros(self.d)
+        w[self.O] = c / self.scale
+        for i in np.nonzero(vals >= top - tol)[0]:
+            for cert in certs[i]:
+                rc = cert.reduced_costs(w, self._factor(cert))
+                if rc.size == 0 or float(rc.min()) >= -self.cert_tol:
+                    return True
+        return False
+
+
+def _finish(O, pts, pols, n_calls, queried, scale, lo, found_at, n_certified) -> FrontResult:
     P = np.array(pts, dtype=float)
     Y = (P - lo) / scale
     # de-duplicate, drop weakly dominated, drop non-extreme (all in rescaled units)
@@ -327,6 +481,7 @@ def _finish(O, pts, pols, n_calls, queried, scale, lo, found_at) -> FrontResult:
         n_oracle_calls=int(n_calls),
         weights=np.array(queried),
         policies=[pols[i] for i in order] if pols is not None else None,
+        n_certified=int(n_certified),
     )
 
 

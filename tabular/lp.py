@@ -46,6 +46,10 @@ HIGHS_FEAS_TOL = 1e-9
 INFEASIBLE_TOL = 1e-9
 #: ``method="auto"`` uses the Lagrangian method above this many states (one constraint).
 AUTO_LAGRANGIAN_MIN_STATES = 20_000
+#: HiGHS ``simplex_strategy`` values: dual simplex (cold solves) and primal simplex (the
+#: warm restarts of :class:`WeightedLP`, where only the objective changes).
+DUAL_SIMPLEX = 1
+PRIMAL_SIMPLEX = 4
 METHODS = ("auto", "highs-ds", "cvxpy", "lagrangian-pi")
 
 
@@ -181,7 +185,7 @@ class _Highs:
         self.lp = lp
         h = _new_highs()
         h.setOptionValue("solver", "simplex")
-        h.setOptionValue("simplex_strategy", 1)  # dual simplex
+        h.setOptionValue("simplex_strategy", DUAL_SIMPLEX)
         h.setOptionValue("primal_feasibility_tolerance", HIGHS_FEAS_TOL)
         h.setOptionValue("dual_feasibility_tolerance", HIGHS_FEAS_TOL)
         h.setOptionValue("threads", 1)
@@ -442,12 +446,90 @@ def _solve_cvxpy(cmdp, w, constrained) -> CMDPSolution:
     return sol
 
 
+@dataclass(frozen=True)
+class BasisCertificate:
+    """Where a basis of the occupancy LP is optimal, as a function of the weights.
+
+    The LP's objective is linear in the weights (``c(w) = −R w``), so with the basis
+    ``B`` fixed every reduced cost is linear in ``w`` too: ``d(w) = D w`` with one column of
+    ``D`` per reward dimension (``D[:, j] = c_j − Aᵀ B^{−T} c_{j,B}`` over the nonbasic
+    columns, and ``−y_j`` for the slack of a binding cost row). The basis — hence its
+    solution — is optimal at every ``w`` with ``D w ≥ 0``: a polyhedral cone of weights
+    (inside the normal cone of the solution's point; equal to it unless the basis is
+    degenerate). :mod:`tabular.fronts` uses it to certify corner weights without a solve.
+
+    Attributes:
+        basic: ``(S + m,)`` the basic variables, as HiGHS numbers them: ``j ≥ 0`` the
+            column ``x_j``, ``−1 − r`` the logical (slack) of row ``r``.
+    """
+
+    lp: OccupancyLP
+    R: np.ndarray
+    basic: np.ndarray
+
+    def factor(self):
+        """The sparse LU of the basis and its bookkeeping (pass to :meth:`reduced_costs`
+        to reuse it)."""
+        from scipy.sparse.linalg import splu
+
+        lp, basic = self.lp, np.asarray(self.basic, dtype=np.int64)
+        n_row = lp.S + lp.m
+        cols = basic[basic >= 0]
+        rows = -1 - basic[basic < 0]
+        Bx = lp.flow_cost[cols].T.tocsc()  # (n_row, |cols|): A's basic columns
+        Bs = sp.csc_matrix(
+            (np.ones(len(rows)), (rows, np.arange(len(rows)))), shape=(n_row, len(rows))
+        )
+        lu = splu(sp.hstack([Bx, Bs], format="csc"))
+        nonbasic = np.ones(lp.flow_cost.shape[0], dtype=bool)
+        nonbasic[cols] = False
+        slack_rows = np.setdiff1d(np.arange(lp.S, n_row), rows)  # binding cost rows
+        return lu, cols, len(rows), nonbasic, slack_rows
+
+    def reduced_costs(self, W: np.ndarray, factor=None) -> np.ndarray:
+        """``(n, q)`` reduced costs of the nonbasic variables at the ``q`` weights ``W``
+        ``(d, q)`` (``≥ 0`` everywhere: the basis is optimal there)."""
+        lu, cols, n_logical, nonbasic, slack_rows = self.factor() if factor is None else factor
+        C = -(np.asarray(self.R, float) @ np.asarray(W, float).reshape(self.R.shape[1], -1))
+        CB = np.vstack([C[cols], np.zeros((n_logical, C.shape[1]))])
+        Y = lu.solve(CB, trans="T")  # Bᵀ Y = C_B
+        Dx = C[nonbasic] - self.lp.flow_cost[nonbasic] @ Y
+        return np.vstack([Dx, -Y[slack_rows]])
+
+    @property
+    def D(self) -> np.ndarray:
+        """``(n, d)``: the reduced costs per reward dimension (``d(w) = D w``)."""
+        return self.reduced_costs(np.eye(self.R.shape[1]))
+
+
+def highs_basis(lp: OccupancyLP, basic: np.ndarray):
+    """The ``highspy.HighsBasis`` with these basic variables (nonbasic columns at 0,
+    nonbasic cost rows at their upper bound ``b``), to restart HiGHS from."""
+    import highspy
+
+    st = highspy.HighsBasisStatus
+    n_col, n_row = lp.flow_cost.shape[0], lp.S + lp.m
+    basic = np.asarray(basic, dtype=np.int64)
+    col = np.zeros(n_col, dtype=bool)
+    col[basic[basic >= 0]] = True
+    row = np.zeros(n_row, dtype=bool)
+    row[-1 - basic[basic < 0]] = True
+    b = highspy.HighsBasis()
+    b.col_status = [st.kBasic if c else st.kLower for c in col]
+    b.row_status = [
+        st.kBasic if r else (st.kLower if i < lp.S else st.kUpper) for i, r in enumerate(row)
+    ]
+    b.valid = True
+    return b
+
+
 class WeightedLP:
     """Many solves of one CMDP's occupancy LP with different weights ``w``.
 
     One model build and one HiGHS session: each :meth:`solve` changes only the objective,
-    so HiGHS restarts from the previous optimal basis (the front oracle of
-    :mod:`tabular.fronts`). Constrained unless ``unconstrained`` (or ``m = 0``).
+    so HiGHS restarts from the previous optimal basis by primal simplex (the front oracle
+    of :mod:`tabular.fronts`, which orders its queries so that consecutive weights are
+    close and few pivots are needed). Constrained unless ``unconstrained`` (or ``m = 0``).
     """
 
     def __init__(self, cmdp: TabularCMDP, unconstrained: bool = False):
@@ -458,22 +540,51 @@ class WeightedLP:
         self._hs: _Highs | None = None
         self.n_calls = 0
 
-    def solve(self, w) -> CMDPSolution:
-        """:func:`solve_cmdp` for weights ``w`` (``(d,)``), warm-started."""
+    def solve(self, w, basic: np.ndarray | None = None) -> CMDPSolution:
+        """:func:`solve_cmdp` for weights ``w`` (``(d,)``), warm-started.
+
+        Args:
+            w: the weights.
+            basic: the basic variables of an earlier solve (:meth:`certificate`'s
+                ``basic``) to restart from, e.g. one optimal at a nearby weight; default the
+                previous solve's basis.
+        """
         t0 = time.perf_counter()
         cmdp = self.cmdp
         w = _weights(cmdp, w)
         self.n_calls += 1
         r = self._R @ w
-        if self._hs is None:
+        fresh = self._hs is None
+        if fresh:
             upper = cmdp.thresholds if self.constrained else np.full(cmdp.m, np.inf)
             self._hs = _Highs(self.lp, -r, upper)
         else:
             self._hs.set_cost(-r)
+            if basic is not None:
+                self._hs.h.setBasis(highs_basis(self.lp, basic))
         status, x, y = self._hs.run_robust()
+        if fresh and status == "optimal":
+            # later solves change only the objective: the optimal basis stays primal
+            # feasible, so primal simplex restarts from it (dual simplex would first have
+            # to repair dual feasibility); measured 2× fewer seconds per front LP
+            self._hs.h.setOptionValue("simplex_strategy", PRIMAL_SIMPLEX)
+        self._last_ok = False
         if status != "optimal":
             self._hs = None  # a fresh session next time
             return _solve_highs(cmdp, w, self.constrained, self.lp)
         S, m = cmdp.S, cmdp.m
         lam = np.maximum(-y[S:], 0.0) if self.constrained else np.zeros(m)
+        self._last_ok = True
         return _solution(cmdp, w, x, -y[:S], lam, t0, "highs-ds")
+
+    def certificate(self) -> BasisCertificate | None:
+        """The :class:`BasisCertificate` of the last solve's optimal basis (``None`` if the
+        last solve did not end in this session's simplex basis)."""
+        if self._hs is None or not getattr(self, "_last_ok", False):
+            return None
+        status, basic = self._hs.h.getBasicVariables()
+        import highspy
+
+        if status != highspy.HighsStatus.kOk:
+            return None
+        return BasisCertificate(self.lp, self._R, np.asarray(basic, dtype=np.int32))

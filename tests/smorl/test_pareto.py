@@ -6,7 +6,14 @@ import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
-from smorl.pareto import default_reference_point, dominates, hypervolume, pareto_filter, pareto_mask
+from smorl.pareto import (
+    default_reference_point,
+    dominates,
+    hypervolume,
+    hypervolume_slicing,
+    pareto_filter,
+    pareto_mask,
+)
 
 
 def hv_inclusion_exclusion(points: np.ndarray, ref: np.ndarray) -> float:
@@ -40,9 +47,22 @@ int_points = st.integers(2, 4).flatmap(
 def test_hypervolume_matches_independent_computations(pts):
     pts = np.array(pts, dtype=float)
     ref = np.full(pts.shape[1], -1.0)
-    hv = hypervolume(pts, ref)
-    assert abs(hv - hv_inclusion_exclusion(pts, ref)) < 1e-9
-    assert abs(hv - hv_cell_count(pts, ref)) < 1e-9
+    for hv in (hypervolume(pts, ref), hypervolume_slicing(pts, ref)):
+        assert abs(hv - hv_inclusion_exclusion(pts, ref)) < 1e-9
+        assert abs(hv - hv_cell_count(pts, ref)) < 1e-9
+
+
+@given(st.integers(2, 5), st.integers(1, 60), st.integers(0, 10_000))
+def test_moocore_hypervolume_matches_the_slicing_oracle(k, n, seed):
+    """moocore against this package's own exact implementation on random fronts (points
+    on a sphere: mutually non-dominated) with some dominated points mixed in."""
+    rng = np.random.default_rng(seed)
+    x = np.abs(rng.normal(size=(n, k)))
+    x /= np.linalg.norm(x, axis=1, keepdims=True)
+    x = np.vstack([x, 0.5 * x[: n // 3]])
+    ref = np.full(k, -0.1) + 0.05 * rng.random(k)
+    a, b = hypervolume(x, ref), hypervolume_slicing(x, ref)
+    assert abs(a - b) <= 1e-12 * max(1.0, b)
 
 
 def test_hypervolume_hand_derived_2d_and_3d():
@@ -52,6 +72,12 @@ def test_hypervolume_hand_derived_2d_and_3d():
     assert hypervolume(np.array([[1, 1, 1], [2, 1, 1]]), np.zeros(3)) == 2.0
     # points not above the reference contribute nothing
     assert hypervolume(np.array([[1.0, -1.0]]), np.zeros(2)) == 0.0
+    assert hypervolume(np.zeros((0, 3)), np.zeros(3)) == 0.0
+    assert hypervolume(np.array([[2.0]]), np.zeros(1)) == 2.0
+    import pytest
+
+    with pytest.raises(ValueError, match="finite"):
+        hypervolume(np.array([[np.nan, 1.0]]), np.zeros(2))
 
 
 @given(st.lists(st.lists(st.integers(0, 4), min_size=3, max_size=3), min_size=1, max_size=12))

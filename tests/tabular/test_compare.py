@@ -73,3 +73,27 @@ def test_rescued_are_infeasible_fixed_and_used():
     feasible = np.all(res.fixed_costs <= c.thresholds + 1e-9, axis=1)
     assert not np.any(feasible[res.rescued])
     assert res.switch_share.sum() >= 0
+
+
+def test_hull_hypervolume_pruned_corners_equal_all_corners():
+    """The fast path (non-dominated projections per mask) against the hull of every
+    ``2^k`` corner of every point, and against the exact 2-D polygon of claim 9."""
+    import itertools
+
+    from scipy.spatial import ConvexHull
+
+    from proofs_checks.claim09_front_order import hull_hypervolume_2d
+    from tabular.compare import hull_hypervolume
+
+    rng = np.random.default_rng(0)
+    for k, n in ((2, 30), (3, 40), (3, 200), (4, 60)):
+        x = np.abs(rng.normal(size=(n, k)))
+        x /= np.linalg.norm(x, axis=1, keepdims=True)
+        x = np.vstack([x, 0.7 * x[:5]])  # dominated points too
+        ref = np.full(k, -0.2)
+        masks = np.array(list(itertools.product([False, True], repeat=k)))
+        corners = np.where(masks[None], ref[None, None], x[:, None]).reshape(-1, k)
+        full = ConvexHull(np.unique(corners, axis=0)).volume
+        assert abs(hull_hypervolume(x, ref) - full) <= 1e-12 * full
+        if k == 2:
+            assert abs(hull_hypervolume(x, ref) - hull_hypervolume_2d(x, ref)) <= 1e-12

@@ -135,3 +135,134 @@ def test_fixed_front_is_dominated_by_lp_front(seed, frac):
         assert -V[2] <= cmdp.thresholds[0] + 1e-9
         assert _weakly_dominated_by_hull(p, lp.points, DOMINANCE_TOL * max(1, np.abs(p).max()))
     assert fixed.n_oracle_calls == len(Z)
+
+
+# ------------------------------------------------------- the fast OLS machinery
+def _support_gap(A, B, rng, n=2000):
+    """max over random simplex weights of |max_a w·a − max_b w·b|, relative to the range."""
+    lo, hi = np.vstack([A, B]).min(axis=0), np.vstack([A, B]).max(axis=0)
+    sc = np.where(hi - lo > 0, hi - lo, 1.0)
+    W = rng.dirichlet(np.ones(A.shape[1]), size=n)
+    a = (((A - lo) / sc) @ W.T).max(axis=0)
+    b = (((B - lo) / sc) @ W.T).max(axis=0)
+    return float(np.abs(a - b).max())
+
+
+@settings(max_examples=8, deadline=None)
+@given(
+    seed=st.integers(0, 10_000),
+    S=st.integers(4, 9),
+    d=st.sampled_from([3, 4]),
+    unconstrained=st.booleans(),
+)
+def test_certified_ols_equals_plain_ols(seed, S, d, unconstrained):
+    """Certificates and basis restarts change how corners are settled, never the front."""
+    rng = np.random.default_rng(seed)
+    cmdp = set_binding_thresholds(garnet(S, 3, d=d, n_costs=1, branching=2, rng=rng), 0.5)
+    O = np.arange(d) if unconstrained else None
+    fast = lp_front(cmdp, O, unconstrained=unconstrained, certify=True)
+    plain = lp_front(cmdp, O, unconstrained=unconstrained, certify=False)
+    _check_front(cmdp, fast, unconstrained, rng)
+    assert _support_gap(fast.points, plain.points, rng) <= SUPPORT_TOL
+    assert fast.n_oracle_calls + fast.n_certified >= len(fast.points)
+
+
+def test_certificates_save_lp_calls_on_a_nondegenerate_cmdp():
+    # μ with full support: bases are not degenerate, certificates cover the normal cones
+    rng = np.random.default_rng(3)
+    cmdp = garnet(12, 4, d=4, n_costs=1, branching=3, rng=rng)
+    fast = lp_front(cmdp, np.arange(4), unconstrained=True, certify=True)
+    plain = lp_front(cmdp, np.arange(4), unconstrained=True, certify=False)
+    assert len(fast.points) > 100
+    assert fast.n_certified > 0
+    assert fast.n_oracle_calls <= 1.2 * len(fast.points) < plain.n_oracle_calls
+    assert _support_gap(fast.points, plain.points, rng) <= SUPPORT_TOL
+
+
+def test_basis_certificate_is_sound():
+    """Where the certificate says the last basis is optimal, the LP agrees (and at the
+    weight it was solved for, the certificate holds)."""
+    from tabular.lp import WeightedLP
+
+    rng = np.random.default_rng(0)
+    for cmdp in (corridor(), set_binding_thresholds(garnet(8, 3, d=3, rng=rng), 0.5)):
+        oracle = WeightedLP(cmdp)
+        checked = 0
+        for _ in range(4):
+            w = rng.dirichlet(np.ones(cmdp.d))
+            sol = oracle.solve(w)
+            cert = oracle.certificate()
+            assert cert is not None and cert.D.shape[1] == cmdp.d
+            assert float((cert.D @ w).min()) >= -1e-9
+            probe = WeightedLP(cmdp)
+            for _ in range(40):
+                w2 = np.abs(w + 0.05 * rng.normal(size=cmdp.d))
+                if np.all(cert.D @ w2 >= 0):
+                    checked += 1
+                    v = probe.solve(w2).objective
+                    assert abs(v - w2 @ sol.values) <= 1e-8 * max(1.0, abs(v))
+        assert checked > 0
+
+
+def test_eps_front_is_within_eps():
+    """``tol = ε``: the support function is within ε (rescaled) of the exact front's."""
+    rng = np.random.default_rng(5)
+    cmdp = set_binding_thresholds(garnet(10, 4, d=4, n_costs=1, rng=rng), 0.5)
+    exact = lp_front(cmdp)
+    for eps in (1e-3, 1e-5):
+        approx = lp_front(cmdp, tol=eps)
+        assert len(approx.points) <= len(exact.points)
+        assert _support_gap(exact.points, approx.points, rng) <= eps * (1 + 1e-6)
+    import pytest
+
+    with pytest.raises(ValueError, match="tol"):
+        lp_front(cmdp, tol=0.0)
+
+
+def test_unconstrained_front_against_all_deterministic_policies():
+    """Brute force: the unconstrained front's support function is the max over the A^S
+    deterministic policies, and every front point is one of their values."""
+    import itertools
+
+    rng = np.random.default_rng(11)
+    cmdp = garnet(4, 3, d=3, n_costs=1, branching=2, rng=rng)
+    front = lp_front(cmdp, np.arange(3), unconstrained=True)
+    values = []
+    for acts in itertools.product(range(cmdp.A), repeat=cmdp.S):
+        pi = np.zeros((cmdp.S, cmdp.A))
+        pi[np.arange(cmdp.S), acts] = 1.0
+        values.append(policy_return(cmdp, pi))
+    V = np.array(values)
+    for p in front.points:
+        assert np.min(np.max(np.abs(V - p), axis=1)) <= ACHIEVE_TOL * max(1.0, np.abs(p).max())
+    assert _support_gap(front.points, V, rng) <= SUPPORT_TOL
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.lists(st.lists(st.integers(0, 3), min_size=2, max_size=2), min_size=0, max_size=30))
+def test_unique_index_brute_force(rows):
+    from tabular.fronts import _unique_index
+
+    X = np.array(rows, dtype=float).reshape(-1, 2) * 0.5e-9  # neighbours within 1e-9
+    tol = 1e-9
+    keep = []
+    for i in range(len(X)):
+        if not any(np.max(np.abs(X[i] - X[j])) <= tol for j in keep):
+            keep.append(i)
+    np.testing.assert_array_equal(_unique_index(X, tol), keep)
+
+
+def test_nearest_neighbour_order_is_a_greedy_tour():
+    from tabular.fronts import nearest_neighbour_order
+
+    rng = np.random.default_rng(0)
+    W = rng.dirichlet(np.ones(3), size=200)
+    order = nearest_neighbour_order(W, np.array([1.0, 0.0, 0.0]))
+    assert sorted(order.tolist()) == list(range(200))
+    # each step goes to the nearest weight not visited yet (brute force)
+    cur, left = np.array([1.0, 0.0, 0.0]), set(range(200))
+    for j in order:
+        best = min(left, key=lambda i: float(np.sum((W[i] - cur) ** 2)))
+        assert np.isclose(np.sum((W[j] - cur) ** 2), np.sum((W[best] - cur) ** 2))
+        left.discard(j)
+        cur = W[j]

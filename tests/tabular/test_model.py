@@ -185,3 +185,25 @@ def test_solve_json_keys(tmp_path):
     assert len(d["policy"]) == c.S and len(d["policy"][0]) == 5
     assert d["costs"][0] == pytest.approx(c.thresholds[0], abs=1e-7)  # binding by default
     assert d["multipliers"][0] > 0
+
+
+def test_front_tol_option(tmp_path, capsys):
+    import json
+
+    f = tmp_path / "g.npz"
+    assert main(["tabular", "grid", "--out", str(f)]) == 0
+    for bad in ("0", "-1e-6", "nan", "x"):
+        out = tmp_path / "bad.json"
+        with pytest.raises(SystemExit) as e:  # argparse: usage line + one error line
+            main(["tabular", "front", str(f), f"--tol={bad}", "--json", str(out)])
+        assert e.value.code == 2
+        err = capsys.readouterr().err
+        assert "--tol must be" in err and "Traceback" not in err
+        assert not out.exists()
+    exact, coarse = tmp_path / "exact.json", tmp_path / "coarse.json"
+    args = ["tabular", "front", str(f), "--objectives", "0,2"]
+    assert main([*args, "--json", str(exact)]) == 0
+    assert main([*args, "--tol", "1e-3", "--json", str(coarse)]) == 0
+    e, c = json.loads(exact.read_text()), json.loads(coarse.read_text())
+    assert c["tol"] == 1e-3 and e["tol"] == 1e-9 and "n_certified" in e
+    assert 1 <= len(c["points"]) <= len(e["points"])
