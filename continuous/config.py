@@ -30,6 +30,7 @@ import dataclasses
 import inspect
 import itertools
 import math
+import os
 import textwrap
 from dataclasses import dataclass, field, fields, is_dataclass, replace
 from typing import Any
@@ -260,6 +261,9 @@ def to_dict(cfg: Any) -> dict:
 
 def from_dict(cls: type, data: dict, prefix: str = "") -> Any:
     """Build ``cls`` from a (nested) dict; unknown keys raise :class:`InputError`."""
+    if not isinstance(data, dict):
+        raise InputError(f"must be an object of fields, got {type(data).__name__}",
+                         prefix.rstrip(".") or None, "config")
     known = {f.name: f for f in fields(cls)}
     kwargs = {}
     for key, value in data.items():
@@ -369,6 +373,28 @@ def flat_fields(cls: type = TrainConfig, prefix: str = "") -> list[tuple[str, ty
 
 def _bad(problem: str, name: str) -> InputError:
     return InputError(problem, name, "config")
+
+
+def load_run_config(run_dir: str | os.PathLike) -> TrainConfig:
+    """The validated config of a run directory; every problem is an :class:`InputError`
+    naming ``DIR/config.json`` and the field (missing file, not JSON, not an object, an
+    unknown field — e.g. from another version —, a wrong type or value)."""
+    import json
+    from pathlib import Path
+
+    path = Path(run_dir) / "config.json"
+    if not path.exists():
+        raise InputError("no config.json: not a run directory", "DIR", str(run_dir))
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise InputError(f"not valid JSON ({exc})", None, str(path)) from None
+    try:
+        return validate(from_dict(TrainConfig, data))
+    except InputError as exc:
+        raise InputError(exc.problem, exc.field, str(path)) from None
+    except (TypeError, ValueError, AttributeError) as exc:
+        raise InputError(f"invalid ({type(exc).__name__}: {exc})", None, str(path)) from None
 
 
 def validate(cfg: TrainConfig) -> TrainConfig:

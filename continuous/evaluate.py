@@ -11,7 +11,6 @@ for the Figure 4 analysis (the exact density at each state is recoverable from t
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import NamedTuple
 
@@ -19,7 +18,7 @@ import numpy as np
 import torch
 
 from continuous import checkpoint as ckpt
-from continuous.config import TrainConfig, from_dict
+from continuous.config import TrainConfig, load_run_config
 from continuous.meta_policy import gaussian_params, log_prob_u, make_meta
 from continuous.option_env import OptionEnv
 from continuous.td3 import make_td3, policy
@@ -30,10 +29,7 @@ from smorl.errors import InputError
 def load_run(run_dir: str | Path, device: str = "cpu"):
     """``(cfg, latest checkpoint path)`` of a run directory (InputError if not a run)."""
     run_dir = Path(run_dir)
-    cfg_path = run_dir / "config.json"
-    if not cfg_path.exists():
-        raise InputError("no config.json: not a run directory", "DIR", str(run_dir))
-    cfg = from_dict(TrainConfig, json.loads(cfg_path.read_text()))
+    cfg = load_run_config(run_dir)
     found = ckpt.checkpoints_newest_first(run_dir)
     if not found:
         raise InputError("no checkpoint in this run directory", "DIR", str(run_dir))
@@ -57,14 +53,31 @@ def load_learners(run_dir: str | Path, device: str = "cpu", env_fn=None) -> Lear
     """Build the run's networks from its config and load its newest checkpoint that
     verifies into them (damaged newer ones are reported on stderr, not touched)."""
     cfg, _ = load_run(run_dir, device)
-    env = env_fn() if env_fn is not None else make_env(cfg.env_id, cfg.env_kwargs)
-    obs_dim, act_dim, d = env_dims(env)
+    cfg_path = str(Path(run_dir) / "config.json")
+    try:
+        env = env_fn() if env_fn is not None else make_env(cfg.env_id, cfg.env_kwargs)
+        obs_dim, act_dim, d = env_dims(env)
+    except InputError as exc:  # a field of config.json
+        raise InputError(exc.problem, exc.field, cfg_path) from None
     gen = torch.Generator().manual_seed(0)  # overwritten by the checkpoint
     td3 = make_td3(obs_dim, d, act_dim, cfg.td3, gen, device)
     meta = make_meta(obs_dim, d, cfg.meta, gen, device)
     path, (tensors, arrays, info) = ckpt.load_newest_valid(run_dir, map_location=device)
-    td3.load_state_dict(tensors["td3"])
-    meta.load_state_dict(tensors["meta"])
+    recorded = info.get("config")
+    if recorded is not None:  # config.json must still describe the checkpoint
+        from continuous.trainer import _diff, config_record, resumable_changes
+
+        allowed = resumable_changes(cfg, int(info["global_step"]))
+        bad = [k for k in _diff(recorded, config_record(cfg)) if k not in allowed]
+        if bad:
+            raise InputError(f"differs from the config recorded in the checkpoint "
+                             f"({', '.join(bad)}): edited or damaged", bad[0], cfg_path)
+    try:
+        td3.load_state_dict(tensors["td3"])
+        meta.load_state_dict(tensors["meta"])
+    except (RuntimeError, KeyError, ValueError) as exc:
+        raise InputError(f"the checkpoint's networks do not fit this config "
+                         f"({str(exc).splitlines()[0][:160]})", None, cfg_path) from None
     return Learners(cfg, Path(path), env, td3, meta, arrays, info)
 
 

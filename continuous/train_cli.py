@@ -11,11 +11,17 @@ written; resume with ``--resume``), 1 stopped on a NaN/Inf (the last good checkp
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
-from continuous.config import PRESETS, TrainConfig, flat_fields, from_dict, override, validate
+from continuous.config import (
+    PRESETS,
+    TrainConfig,
+    flat_fields,
+    load_run_config,
+    override,
+    validate,
+)
 from smorl.errors import InputError
 
 _EXPLICIT = {"seed", "device"}
@@ -77,10 +83,9 @@ def build_config(args: argparse.Namespace) -> tuple[TrainConfig, Path]:
         if args.out is None:
             raise InputError("--resume needs --out DIR", "--resume", "argument")
         out = Path(args.out)
-        path = out / "config.json"
-        if not path.exists():
+        if not (out / "config.json").exists():
             raise InputError("no config.json: not a run directory", "--out", str(out))
-        base = from_dict(TrainConfig, json.loads(path.read_text()))
+        base = load_run_config(out)
     else:
         base = PRESETS[args.preset]
     cfg = validate(override(base, updates))
@@ -95,9 +100,10 @@ def run(args: argparse.Namespace) -> int:
     cfg, out = build_config(args)
     from continuous.trainer import train  # torch is imported here, not at module level
 
-    print(f"smorl continuous train: {out} (stages {cfg.stage1_steps}/{cfg.stage2_steps}/"
-          f"{cfg.stage3_steps} steps, α={cfg.meta.alpha:g}, seed {cfg.seed}, {cfg.device})",
-          file=sys.stderr)
-    result = train(cfg, out, resume=args.resume)
+    banner = (f"smorl continuous train: {out} (stages {cfg.stage1_steps}/{cfg.stage2_steps}/"
+              f"{cfg.stage3_steps} steps, α={cfg.meta.alpha:g}, seed {cfg.seed}, {cfg.device})")
+    # the banner follows the checks of the run directory, so bad input stays one line
+    result = train(cfg, out, resume=args.resume,
+                   on_start=lambda: print(banner, file=sys.stderr, flush=True))
     print(f"smorl continuous train: {result.status}: {result.message}", file=sys.stderr)
     return {"done": 0, "interrupted": 130, "nonfinite": 1, "io_error": 1}[result.status]

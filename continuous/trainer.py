@@ -38,7 +38,7 @@ import torch
 from continuous import checkpoint as ckpt
 from continuous.config import (
     TrainConfig,
-    from_dict,
+    load_run_config,
     parse_env_kwargs,
     to_dict,
     validate,
@@ -143,6 +143,23 @@ def env_dims(env: gym.Env) -> tuple[int, int, int]:
     return (int(np.prod(env.observation_space.shape)), int(np.prod(env.action_space.shape)), d)
 
 
+def config_record(cfg: TrainConfig) -> dict:
+    """``to_dict(cfg)`` as it reads back from JSON (tuples as lists), for comparisons."""
+    import json
+
+    return json.loads(json.dumps(to_dict(cfg)))
+
+
+def resumable_changes(saved: TrainConfig, step: int) -> set[str]:
+    """Config fields that may differ from ``saved`` when a run resumes at ``step``."""
+    allowed = set(RESUMABLE_CHANGES)
+    if step <= saved.stage1_steps:
+        allowed |= STAGE1_INVARIANT  # nothing has read them yet: branch the run here
+    elif step <= saved.stage1_steps + saved.stage2_steps:
+        allowed |= PRE_STAGE3_INVARIANT
+    return allowed
+
+
 class Trainer:
     """State holder of one run; :meth:`run` trains until done, interrupted or non-finite."""
 
@@ -159,7 +176,8 @@ class Trainer:
             # aside (kept as corrupt-…)
             _, loaded = ckpt.load_newest_valid(self.run_dir, map_location="cpu",
                                                set_aside_damaged=True)
-            cfg = self._resumed_config(cfg, int(loaded[2]["global_step"]))
+            cfg = self._resumed_config(cfg, int(loaded[2]["global_step"]),
+                                       loaded[2].get("config"))
         elif has_ckpt:
             raise InputError("already holds a run; pass --resume or choose another --out",
                              "--out", str(self.run_dir))
@@ -169,9 +187,14 @@ class Trainer:
         if cfg.device.startswith("cuda") and not torch.cuda.is_available():
             raise InputError("CUDA is not available on this machine", "device", "config")
         self.device = torch.device(cfg.device)
-        self.env = env_fn() if env_fn is not None else make_env(cfg.env_id, cfg.env_kwargs)
-        self.obs_dim, self.act_dim, self.d = env_dims(self.env)
-        validate_against_env(cfg, self.d)
+        try:
+            self.env = env_fn() if env_fn is not None else make_env(cfg.env_id, cfg.env_kwargs)
+            self.obs_dim, self.act_dim, self.d = env_dims(self.env)
+            validate_against_env(cfg, self.d)
+        except InputError as exc:
+            if not resume:
+                raise
+            raise InputError(exc.problem, exc.field, str(self.run_dir / "config.json")) from None
         space = self.env.action_space
         self.act_low = np.asarray(space.low, dtype=np.float64)
         self.act_high = np.asarray(space.high, dtype=np.float64)
@@ -256,21 +279,22 @@ class Trainer:
         write_json(hist_path, hist)
         write_json(path, new)
 
-    def _resumed_config(self, given: TrainConfig, step: int) -> TrainConfig:
-        import json
-
-        saved = from_dict(TrainConfig, json.loads((self.run_dir / "config.json").read_text()))
-        a, b = to_dict(saved), to_dict(given)
-        diffs = _diff(a, b)
-        allowed = set(RESUMABLE_CHANGES)
-        if step <= saved.stage1_steps:
-            allowed |= STAGE1_INVARIANT  # nothing has read them yet: branch the run here
-        elif step <= saved.stage1_steps + saved.stage2_steps:
-            allowed |= PRE_STAGE3_INVARIANT
-        bad = [k for k in diffs if k not in allowed]
+    def _resumed_config(self, given: TrainConfig, step: int,
+                        recorded: dict | None = None) -> TrainConfig:
+        """``given``, checked against the run's ``config.json`` and against the config the
+        checkpoint recorded (``recorded``; catches a config.json edited or damaged since)."""
+        saved = load_run_config(self.run_dir)
+        allowed = resumable_changes(saved, step)
+        path = str(self.run_dir / "config.json")
+        if recorded is not None:
+            bad = [k for k in _diff(recorded, config_record(saved)) if k not in allowed]
+            if bad:
+                raise InputError(f"differs from the config recorded in the checkpoint at step "
+                                 f"{step} ({', '.join(bad)}): edited or damaged", bad[0], path)
+        bad = [k for k in _diff(to_dict(saved), to_dict(given)) if k not in allowed]
         if bad:
             raise InputError(f"differs from the run being resumed ({', '.join(bad)})",
-                             bad[0], str(self.run_dir / "config.json"))
+                             bad[0], path)
         return validate(given)
 
     # ------------------------------------------------------------ acting
@@ -602,6 +626,7 @@ class Trainer:
             "pid_window": self.pid_window, "recent": list(self.recent),
             "next_log": self.next_log, "next_ckpt": self.next_ckpt,
             "logger": self.logger.state_dict(), "d": self.d,
+            "config": config_record(self.cfg),  # what config.json must say on resume
         }
         path = ckpt.save_checkpoint(self.run_dir, self.global_step, tensors, arrays, meta,
                                     keep=self.cfg.keep_checkpoints, pin=pin)
@@ -611,8 +636,13 @@ class Trainer:
     def _load(self, loaded: tuple) -> dict:
         """Restore everything from a loaded checkpoint ``(tensors, arrays, meta)``."""
         tensors, arrays, meta = loaded
-        self.td3.load_state_dict(tensors["td3"])
-        self.meta.load_state_dict(tensors["meta"])
+        try:
+            self.td3.load_state_dict(tensors["td3"])
+            self.meta.load_state_dict(tensors["meta"])
+        except (RuntimeError, KeyError, ValueError) as exc:
+            raise InputError(f"the checkpoint's networks do not fit this config "
+                             f"({str(exc).splitlines()[0][:160]})", None,
+                             str(self.run_dir / "config.json")) from None
         # Adam's saved param groups carry the learning rate of the run that wrote them; the
         # resumed config's rates apply (they may differ on a branch, STAGE1_INVARIANT)
         for opt, lr in ((self.td3.actor_opt, self.cfg.td3.actor_lr),
@@ -693,9 +723,13 @@ def _diff(a: dict, b: dict, prefix: str = "") -> list[str]:
 
 
 def train(cfg: TrainConfig, run_dir: str | Path, resume: bool = False, env_fn=None,
-          stop_at: int | None = None, callback=None, low_level=None) -> TrainResult:
-    """Build a :class:`Trainer` (fresh or from the run's latest checkpoint) and run it."""
+          stop_at: int | None = None, callback=None, low_level=None,
+          on_start=None) -> TrainResult:
+    """Build a :class:`Trainer` (fresh or from the run's newest valid checkpoint) and run
+    it; ``on_start()`` is called once the run directory and config have been checked."""
     trainer = Trainer(cfg, run_dir, resume=resume, env_fn=env_fn, low_level=low_level)
+    if on_start is not None:
+        on_start()
     try:
         return trainer.run(stop_at=stop_at, callback=callback)
     finally:

@@ -23,6 +23,9 @@ from smorl.io import save_npz
 
 #: Rows of ``P`` must sum to one within this.
 STOCHASTIC_TOL = 1e-9
+#: Largest |reward| (and |w_task| entry) accepted: values reach |R| / (1 − γ), and the LP
+#: solvers work to tolerances of 1e-9; far larger magnitudes overflow or lose all precision.
+MAX_ABS_REWARD = 1e12
 #: Keys of the file format that the solvers read; any other key is kept in ``extras``.
 KNOWN_KEYS = frozenset(
     {
@@ -104,6 +107,9 @@ class TabularCMDP:
             raise bad("R", f"S, A and d must be positive, got shape {R.shape}")
         if not np.all(np.isfinite(R)):
             raise bad("R", "contains non-finite numbers")
+        if np.abs(R).max() > MAX_ABS_REWARD:
+            raise bad("R", f"|R| up to {np.abs(R).max():.3g} exceeds {MAX_ABS_REWARD:g} (values "
+                           f"/ (1 − γ) must stay far from overflow for the exact solvers)")
 
         if sp.issparse(P):
             Pm = sp.csr_matrix(P, dtype=float)
@@ -184,6 +190,9 @@ class TabularCMDP:
                 raise bad("w_task", f"expected shape ({d},), got {w.shape}")
             if not np.all(np.isfinite(w)):
                 raise bad("w_task", "contains non-finite numbers")
+            if np.abs(w).max() > MAX_ABS_REWARD:
+                raise bad("w_task", f"entries up to {np.abs(w).max():.3g} exceed "
+                                    f"{MAX_ABS_REWARD:g}")
 
         if reward_names is None:
             names = tuple(f"r{i}" for i in range(d))
@@ -295,16 +304,22 @@ def load_cmdp(path: str | os.PathLike) -> TabularCMDP:
         raise bad(None, "file does not exist")
     if p.is_dir():
         raise bad(None, "is a directory, not an .npz file")
+    problem = _npz_member_problem(p)
+    if problem is not None:
+        raise bad(*problem)
+    # reading is the boundary with arbitrary bytes: zipfile and NumPy raise many kinds of
+    # exception on damaged archives (BadZipFile, NotImplementedError for "encrypted" or
+    # "patched" members, RuntimeError, ValueError, EOFError, MemoryError ...)
     try:
         loaded = np.load(p, allow_pickle=False)
-    except (zipfile.BadZipFile, ValueError, OSError, EOFError) as exc:
+    except Exception as exc:
         raise bad(None, f"not a readable .npz file ({type(exc).__name__})") from None
     if not isinstance(loaded, np.lib.npyio.NpzFile):
         raise bad(None, "not an .npz archive (a plain .npy array?)")
     try:
         with loaded as f:
             data = {k: f[k] for k in f.files}
-    except (zipfile.BadZipFile, ValueError, OSError, EOFError) as exc:
+    except Exception as exc:
         raise bad(None, f"not a readable .npz file ({type(exc).__name__})") from None
 
     csr_keys = ("P_data", "P_indices", "P_indptr", "P_shape")
@@ -316,13 +331,36 @@ def load_cmdp(path: str | os.PathLike) -> TabularCMDP:
                 raise bad(
                     k, "missing key (the CSR form of P needs P_data, P_indices, P_indptr, P_shape)"
                 )
-        shape = tuple(int(x) for x in np.asarray(data["P_shape"]).ravel())
-        if len(shape) != 2:
-            raise bad("P_shape", f"expected 2 entries, got {len(shape)}")
+        shape_arr = np.asarray(data["P_shape"]).ravel()
+        if shape_arr.dtype.kind not in "iu" and not (
+            shape_arr.dtype.kind == "f" and np.all(np.isfinite(shape_arr)) and _integral(shape_arr)
+        ):
+            raise bad("P_shape", f"must be 2 non-negative integers, got {shape_arr.dtype} values")
+        shape = tuple(int(x) for x in shape_arr)
+        if len(shape) != 2 or min(shape) < 0:
+            raise bad("P_shape", f"must be 2 non-negative integers, got {list(shape)}")
+        for k in ("P_indices", "P_indptr"):
+            arr = np.asarray(data[k])
+            if arr.ndim != 1 or not (arr.dtype.kind in "iu" or (arr.dtype.kind == "f"
+                                     and np.all(np.isfinite(arr)) and _integral(arr)
+                                     and (arr.size == 0 or np.abs(arr).max() < 2.0**62))):
+                raise bad(k, f"must be a 1-D array of integers, got {arr.dtype} {arr.shape}")
+        pdata = np.asarray(data["P_data"])
+        if pdata.ndim != 1 or pdata.dtype.kind not in "biuf":
+            raise bad("P_data", f"must be a 1-D numeric array, got {pdata.dtype} {pdata.shape}")
+        indptr = np.asarray(data["P_indptr"]).astype(np.int64)
+        if indptr.size != shape[0] + 1:
+            raise bad("P_indptr", f"expected {shape[0] + 1} entries for P_shape {list(shape)}, "
+                                  f"got {indptr.size}")
+        n_idx, n_dat = np.asarray(data["P_indices"]).size, pdata.size
+        if indptr[0] != 0 or np.any(np.diff(indptr) < 0) or not (indptr[-1] == n_idx == n_dat):
+            raise bad("P_indptr", f"must rise from 0 to the number of entries ({n_idx} indices, "
+                                  f"{n_dat} values), got {indptr[0]} … {indptr[-1]}")
         try:
-            P = sp.csr_matrix((data["P_data"], data["P_indices"], data["P_indptr"]), shape=shape)
+            P = sp.csr_matrix((pdata.astype(float), np.asarray(data["P_indices"]).astype(np.int64),
+                               indptr), shape=shape)
             P.check_format(full_check=True)
-        except (ValueError, TypeError) as exc:
+        except (ValueError, TypeError, MemoryError) as exc:
             raise bad("P_data", f"invalid CSR triple: {exc}") from None
     else:
         raise bad("P", "missing key (give P or the CSR triple P_data/P_indices/P_indptr/P_shape)")
@@ -345,6 +383,38 @@ def load_cmdp(path: str | os.PathLike) -> TabularCMDP:
         extras,
         source=src,
     )
+
+
+def _npz_member_problem(p: Path) -> tuple[str | None, str] | None:
+    """``(field, problem)`` if an array in the archive declares more data than it holds.
+
+    A damaged ``.npy`` header can claim any shape; NumPy would allocate it before finding
+    the data short. Each member's declared size (header shape × item size) must fit in
+    its stored size, checked from the headers alone. ``None`` when the archive is not a
+    zip (``np.load`` reports that) or every header is consistent.
+    """
+    try:
+        zf = zipfile.ZipFile(p)
+    except Exception:
+        return None
+    with zf:
+        for info in zf.infolist():
+            name = info.filename[:-4] if info.filename.endswith(".npy") else info.filename
+            try:
+                with zf.open(info) as fh:  # noqa: SIM117
+                    version = np.lib.format.read_magic(fh)
+                    if version == (1, 0):
+                        shape, _, dtype = np.lib.format.read_array_header_1_0(fh)
+                    else:
+                        shape, _, dtype = np.lib.format.read_array_header_2_0(fh)
+                    header_end = fh.tell()
+            except Exception:  # a damaged header: let np.load name the problem
+                continue
+            declared = int(np.prod(shape, dtype=object)) * int(dtype.itemsize)
+            if declared > info.file_size - header_end:
+                return name, (f"declares shape {tuple(shape)} ({declared:,} bytes) but holds "
+                              f"{max(0, info.file_size - header_end):,} bytes")
+    return None
 
 
 def _as_float(x: Any, fld: str, bad) -> np.ndarray:
