@@ -401,7 +401,7 @@ def _npz_member_problem(p: Path) -> tuple[str | None, str] | None:
         for info in zf.infolist():
             name = info.filename[:-4] if info.filename.endswith(".npy") else info.filename
             try:
-                with zf.open(info) as fh:  # noqa: SIM117
+                with zf.open(info) as fh:
                     version = np.lib.format.read_magic(fh)
                     if version == (1, 0):
                         shape, _, dtype = np.lib.format.read_array_header_1_0(fh)
