@@ -28,7 +28,9 @@ them into ``DIR/runs/<name>/``, so the cluster needs no shared file system.
 **Failures.** A run that raises, exits non-zero or stops on a NaN is marked ``failed``
 in ``sweep.json`` with the tail of its log; the others go on and are plotted. The exit
 code is 0 if every run finished, 1 otherwise. Rerunning the same command skips finished
-runs and resumes interrupted ones from their checkpoints.
+runs and resumes interrupted ones from their checkpoints. A killed driver takes its
+local workers down with it (SIGTERM: each checkpoints and stops), and a run directory is
+locked while a trainer holds it, so a rerun never trains one run twice at once.
 """
 
 from __future__ import annotations
@@ -222,6 +224,21 @@ def _log_tail(path: Path, n: int = 12) -> str:
     return "\n".join(lines[-n:])
 
 
+def _die_with_parent() -> None:
+    """In a worker before exec (Linux): SIGTERM when the sweep driver dies, so a killed
+    driver leaves no orphan training on; the trainer checkpoints on SIGTERM and exits, and
+    rerunning the sweep resumes it. Elsewhere a no-op."""
+    try:
+        import ctypes
+        import signal
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        PR_SET_PDEATHSIG = 1
+        libc.prctl(PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
+    except Exception:
+        pass
+
+
 def run_local(jobs: list[dict], workers: int, on_done) -> None:
     """Each job in its own subprocess, ``workers`` at a time (threads wait on them)."""
     from concurrent.futures import ThreadPoolExecutor, as_completed
@@ -242,6 +259,7 @@ def run_local(jobs: list[dict], workers: int, on_done) -> None:
                 env=env,
                 cwd=os.getcwd(),
                 check=False,
+                preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None,
             )
         res_path = rd / "result.json"
         if res_path.exists():

@@ -143,6 +143,35 @@ def env_dims(env: gym.Env) -> tuple[int, int, int]:
     return (int(np.prod(env.observation_space.shape)), int(np.prod(env.action_space.shape)), d)
 
 
+LOCK_FILE = ".lock"
+
+
+def _lock_run_dir(run_dir: Path):
+    """An exclusive lock on ``run_dir/.lock`` held while a trainer uses the directory (the
+    OS drops it when the process dies, however it dies). A second trainer on the same
+    directory is refused with one line."""
+    try:
+        import fcntl
+    except ImportError:  # not POSIX: no lock
+        return None
+    run_dir.mkdir(parents=True, exist_ok=True)
+    fh = open(run_dir / LOCK_FILE, "a+")  # noqa: SIM115 (held open until close())
+    try:
+        fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        fh.seek(0)
+        holder = fh.read().strip()
+        fh.close()
+        who = f" (pid {holder})" if holder else ""
+        raise InputError(f"in use by another training process{who}", "--out",
+                         str(run_dir)) from None
+    fh.seek(0)
+    fh.truncate()
+    fh.write(str(os.getpid()))
+    fh.flush()
+    return fh
+
+
 def config_record(cfg: TrainConfig) -> dict:
     """``to_dict(cfg)`` as it reads back from JSON (tuples as lists), for comparisons."""
     import json
@@ -167,6 +196,19 @@ class Trainer:
                  env_fn=None, low_level=None):
         cfg = validate(cfg)
         self.run_dir = Path(run_dir)
+        self._lock = _lock_run_dir(self.run_dir)
+        try:
+            self._init(cfg, resume, env_fn, low_level)
+        except BaseException:
+            self._release_lock()
+            raise
+
+    def _release_lock(self) -> None:
+        if self._lock is not None:
+            self._lock.close()  # closing the file releases the flock
+            self._lock = None
+
+    def _init(self, cfg: TrainConfig, resume: bool, env_fn, low_level) -> None:
         has_ckpt = bool(ckpt.checkpoints_newest_first(self.run_dir))
         loaded = None
         if resume:
@@ -703,6 +745,7 @@ class Trainer:
     def close(self) -> None:
         self.logger.close()
         self.env.close()
+        self._release_lock()
 
 
 def _check_finite(info: dict, who: str, step: int) -> None:

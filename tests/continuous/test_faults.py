@@ -191,3 +191,73 @@ def test_torn_csv_row_is_dropped_on_resume(reference, tmp_path):
     time.sleep(0.01)
     assert train(cfg, run, resume=True).status == "done"
     assert _steps(run) == _steps(reference)
+
+
+def test_a_second_trainer_on_the_same_run_is_refused(tmp_path):
+    from continuous.trainer import Trainer
+    from smorl.errors import InputError
+
+    run = tmp_path / "run"
+    first = Trainer(_cfg(), run)
+    try:
+        with pytest.raises(InputError, match="in use by another training process"):
+            Trainer(_cfg(), run, resume=True)
+    finally:
+        first.close()
+    # released on close: the run can be resumed now (it has no checkpoint yet: fresh)
+    Trainer(_cfg(), run).close()
+
+
+def test_killed_sweep_driver_takes_its_workers_down_and_the_rerun_resumes(tmp_path):
+    """SIGKILL the sweep driver mid-run: its local workers get SIGTERM (checkpoint, stop),
+    no training goes on behind its back, and rerunning the sweep finishes every run with
+    the numbers of an undisturbed sweep."""
+    from tests.continuous.test_sweep import TINY
+
+    def argv(out):
+        args = ["continuous", "sweep", "--preset", "smoke", "--seeds", "0", "--alpha", "2,0.2",
+                "--out", str(out), "--episodes", "1", "--workers", "2"]
+        for s in [*TINY, "stage3_steps=600", "checkpoint_every=50"]:
+            args += ["--set", s]
+        return args
+
+    code = "import sys; from smorl.cli import main; sys.exit(main(sys.argv[1:]))"
+    ref = tmp_path / "ref"
+    r = subprocess.run([sys.executable, "-c", code, *argv(ref)], capture_output=True,
+                       text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    out = tmp_path / "sw"
+    driver = subprocess.Popen([sys.executable, "-c", code, *argv(out)],
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    runs = [out / "runs" / "alpha2-seed0", out / "runs" / "alpha0.2-seed0"]
+    deadline = time.time() + 300
+    while time.time() < deadline:  # both runs past their first checkpoints
+        if all(len(ckpt.checkpoints_newest_first(rd)) >= 2 for rd in runs):
+            break
+        time.sleep(0.2)
+    driver.send_signal(signal.SIGKILL)
+    driver.wait(timeout=60)
+    # the workers stop on their own (SIGTERM from the kernel when the driver died)
+    deadline = time.time() + 120
+    from continuous.trainer import _lock_run_dir
+
+    free = False
+    while time.time() < deadline and not free:
+        try:
+            for rd in runs:
+                _lock_run_dir(rd).close()
+            free = True
+        except Exception:
+            time.sleep(0.2)
+    assert free, "a worker kept training after its driver was killed"
+    def status(rd):
+        return json.loads((rd / "result.json").read_text())["status"] \
+            if (rd / "result.json").exists() else None
+
+    assert any(status(rd) != "done" for rd in runs)  # interrupted for real
+    r = subprocess.run([sys.executable, "-c", code, *argv(out)], capture_output=True,
+                       text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    for rd in runs:
+        _assert_same_state(ref / "runs" / rd.name, rd)
+        assert _steps(rd) == _steps(ref / "runs" / rd.name)
