@@ -261,3 +261,40 @@ def test_killed_sweep_driver_takes_its_workers_down_and_the_rerun_resumes(tmp_pa
     for rd in runs:
         _assert_same_state(ref / "runs" / rd.name, rd)
         assert _steps(rd) == _steps(ref / "runs" / rd.name)
+
+
+def test_ray_sweep_with_killed_workers_reports_them_and_the_rerun_resumes(tmp_path):
+    """On a local Ray instance: every worker is SIGKILLed mid-training (a fault point in
+    the workers' environment); the sweep reports each run failed with why, and rerunning
+    it without the fault resumes them from their checkpoints to the numbers of a sweep
+    that was never disturbed (here: the local pool's)."""
+    pytest.importorskip("ray")
+    from tests.continuous.test_sweep import TINY
+
+    def argv(out, *extra):
+        args = ["continuous", "sweep", "--preset", "smoke", "--seeds", "0", "--alpha", "2,0.2",
+                "--out", str(out), "--episodes", "1", *extra]
+        for s in [*TINY, "checkpoint_every=50"]:
+            args += ["--set", s]
+        return args
+
+    code = "import sys; from smorl.cli import main; sys.exit(main(sys.argv[1:]))"
+
+    def sweep(out, *extra, env=None):
+        return subprocess.run([sys.executable, "-c", code, *argv(out, *extra)],
+                              capture_output=True, text=True, timeout=600,
+                              env={**os.environ, **(env or {})})
+
+    ref = tmp_path / "ref"
+    assert sweep(ref, "--workers", "2").returncode == 0
+    out = tmp_path / "sw"
+    r = sweep(out, "--ray", "local", "--ray-cpus", "2", env={"SMORL_FAULT": "decision:40"})
+    assert r.returncode == 1, r.stderr
+    state = json.loads((out / "sweep.json").read_text())
+    assert [x["status"] for x in state["runs"]] == ["failed", "failed"]
+    assert all(x["message"] for x in state["runs"])
+    r = sweep(out, "--ray", "local", "--ray-cpus", "2")
+    assert r.returncode == 0, r.stderr
+    for name in ("alpha2-seed0", "alpha0.2-seed0"):
+        _assert_same_state(ref / "runs" / name, out / "runs" / name)
+        assert _steps(out / "runs" / name) == _steps(ref / "runs" / name)
