@@ -19,6 +19,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     ),
     "meta": ("tabular.cli_meta", "the exact Boltzmann meta-policy over a z grid, with λ*"),
     "compare": ("tabular.cli_compare", "fronts of the LP, fixed and switching scalarizations"),
+    "interventions": (
+        "tabular.cli_interventions",
+        "fronts against the switching period K and a switching budget B",
+    ),
     "learn": ("tabular.cli_learn", "the paper's Algorithm 1 with tables, vs the exact answer"),
 }
 

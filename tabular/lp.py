@@ -46,6 +46,9 @@ HIGHS_FEAS_TOL = 1e-9
 INFEASIBLE_TOL = 1e-9
 #: ``method="auto"`` uses the Lagrangian method above this many states (one constraint).
 AUTO_LAGRANGIAN_MIN_STATES = 20_000
+#: HiGHS drops matrix entries below this (its default 1e-9 would drop small multi-step
+#: transition probabilities; 1e-12 is its smallest allowed value).
+SMALL_MATRIX_VALUE = 1e-12
 #: HiGHS ``simplex_strategy`` values: dual simplex (cold solves) and primal simplex (the
 #: warm restarts of :class:`WeightedLP`, where only the objective changes).
 DUAL_SIMPLEX = 1
@@ -189,6 +192,8 @@ class _Highs:
         h.setOptionValue("primal_feasibility_tolerance", HIGHS_FEAS_TOL)
         h.setOptionValue("dual_feasibility_tolerance", HIGHS_FEAS_TOL)
         h.setOptionValue("threads", 1)
+        # long options (K = 10: P^K entries below 1e-9) must not be dropped as "tiny"
+        h.setOptionValue("small_matrix_value", SMALL_MATRIX_VALUE)
         M = lp.flow_cost
         n_x = M.shape[0]
         start, index, value = M.indptr, M.indices, M.data
@@ -221,7 +226,7 @@ class _Highs:
         hlp.a_matrix_.index_ = np.asarray(index, np.int32)
         hlp.a_matrix_.value_ = np.asarray(value, float)
         status = h.passModel(hlp)
-        if status != highspy.HighsStatus.kOk:
+        if status not in (highspy.HighsStatus.kOk, highspy.HighsStatus.kWarning):
             raise RuntimeError(f"HiGHS rejected the occupancy LP: {status}")
         self.h = h
         self.n_col = n_col

@@ -21,6 +21,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
+import matplotlib.ticker
 import numpy as np
 from matplotlib.gridspec import GridSpec
 
@@ -321,3 +322,60 @@ def main(argv: list[str] | None = None) -> int:
 
 if __name__ == "__main__":
     raise SystemExit(main())
+
+
+def plot_interventions(cmdp: TabularCMDP, res, path: str | os.PathLike) -> None:
+    """Fractions of ``F_LP`` recovered against the switching period ``K`` (one line per
+    grid, ``F_fixed`` dashed) and, when computed, against the switching budget ``B``."""
+    grids = list(res.fixed)
+    n_panels = 3 if res.budget else 2
+    fig, axes = plt.subplots(1, n_panels, figsize=(5.0 * n_panels, 4.2))
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for gi, g in enumerate(grids):
+        rows = sorted((r for r in res.period if r.grid == g), key=lambda r: r.K)
+        c = colors[gi % len(colors)]
+        Ks = [r.K for r in rows]
+        _, fixed_ratio, fixed_task = res.fixed[g]
+        axes[0].plot(Ks, [r.hv_ratio for r in rows], "o-", color=c, label=f"F_switch, Z = {g}")
+        axes[0].axhline(fixed_ratio, color=c, ls="--", lw=1, label=f"F_fixed, Z = {g}")
+        axes[1].plot(Ks, [r.task_ratio for r in rows], "o-", color=c, label=f"switching, Z = {g}")
+        ft = fixed_task / res.lp_task if res.lp_task > 0 and np.isfinite(fixed_task) else 0.0
+        axes[1].axhline(ft, color=c, ls="--", lw=1, label=f"best fixed z, Z = {g}")
+    names = ", ".join(cmdp.reward_names[i] for i in res.objectives)
+    axes[0].set(xlabel="switching period K (steps per decision)",
+                ylabel="hull hypervolume / that of F_LP",
+                title=f"Front recovered (objectives: {names})")
+    axes[1].set(xlabel="switching period K (steps per decision)",
+                ylabel="best feasible task return / LP optimum",
+                title="Task return recovered under C ≤ b")
+    for ax in axes[:2]:
+        ax.set_ylim(-0.02, 1.05)
+        ax.set_xscale("log")
+        ax.set_xticks(sorted({r.K for r in res.period}))
+        ax.get_xaxis().set_major_formatter(matplotlib.ticker.ScalarFormatter())
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8, loc="lower left")
+    if res.budget:
+        ax = axes[2]
+        rows = res.budget
+        xs = np.arange(len(rows))  # budgets at even spacing, labelled
+        ax.plot(xs, [r.hv_ratio for r in rows], "o-", label="hull hypervolume / F_LP's")
+        ax.plot(xs, [r.task_ratio for r in rows], "s-", label="task return / LP optimum")
+        ax.set(xlabel="switching budget B (expected discounted switches; ∞: none)",
+               ylabel="fraction of F_LP recovered",
+               title=f"Switching budget (Z = {rows[0].grid}, K = {rows[0].K})")
+        ax.set_ylim(-0.02, 1.05)
+        ax.grid(alpha=0.3)
+        ax2 = ax.twinx()
+        ax2.plot(xs, [r.switches for r in rows], "^:", color="gray",
+                 label="switches used by the task optimum")
+        ax2.set_ylabel("discounted switches used")
+        h1, l1 = ax.get_legend_handles_labels()
+        h2, l2 = ax2.get_legend_handles_labels()
+        ax.legend(h1 + h2, l1 + l2, fontsize=8, loc="lower right")
+        ax.set_xticks(xs)
+        ax.set_xticklabels([f"{r.budget:g}" if np.isfinite(r.budget) else "∞" for r in rows])
+    fig.suptitle(f"How often must the meta-policy intervene? (exact, b = "
+                 f"{np.round(cmdp.thresholds, 4).tolist()})")
+    fig.tight_layout()
+    _save(fig, path)

@@ -1,0 +1,256 @@
+"""How often must the meta-policy intervene? Exact fronts against ``K`` and a switching budget.
+
+Two questions the paper leaves open (its conclusion: how much a near-optimal trade-off
+keeps relative to fully feasible stationary policies, and how often the meta-policy
+must intervene), answered exactly on a tabular CMDP:
+
+**The switching period.** ``F_switch(Z, K)`` (the LP front of the option SMDP,
+:mod:`tabular.compare`) for a list of ``K`` and grids ``Z``, each reported as the fraction
+of ``F_LP`` it recovers: the ratio of hull hypervolumes (one reference point for every
+front of the study) and the ratio of the best feasible task returns. ``F_fixed(Z)`` is the
+floor. ``F_switch(Z, 1) ⊒ F_switch(Z, K)`` for every ``K`` (one-step switching can hold
+an option for ``K`` steps); different ``K > 1`` are not nested.
+
+**A switching budget.** The option SMDP augmented with the previous option: states
+``(s, p)`` with ``p`` the option chosen at the previous decision (``p = ∅`` before the
+first), actions the options ``u``, ``(s, p) → (s', u)`` with ``P^K_u(s, s')``, rewards
+``R^K_u(s)`` and one more cost channel ``switch = 1[p ≠ ∅, u ≠ p]`` (paid at the decision,
+discounted by ``γ^K`` per decision like every cost). The occupancy LP with
+``E[Σ_n γ^{nK} switch_n] ≤ B`` gives the exact front ``F_switch(Z, K, B)``:
+
+* ``B = 0``: an option is chosen once, from the start state (possibly at random), and
+  held — the achievable set is ``{Σ_u α_u V(π_u) : Σ_u α_u C(π_u) ≤ b}`` (mixtures of
+  fixed options drawn once per episode; it contains ``conv F_fixed(Z)`` and can be
+  larger, as a mixture of an infeasible and a feasible option may be feasible);
+* ``B ≥ 1/(1 − γ^K)``: the budget cannot bind and the front is ``F_switch(Z, K)``;
+* in between the front grows with ``B``.
+
+For each ``B`` the task-optimal feasible meta-policy is reported too: its return, its
+discounted number of switches (``−V_switch``), and where it switches (the probability
+of changing option at each state, from its occupancy).
+
+Sizes: the augmented SMDP has ``S·(U+1)`` states and ``U`` actions, ``U`` the distinct
+options of the grid (10–20 for a ``2^4`` grid on the corridor, 42 for ``3^4``), so the
+budget sweep is meant for small grids.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+
+from smorl.pareto import default_reference_point
+from tabular.compare import hull_hypervolume
+from tabular.model import TabularCMDP
+from tabular.options import OptionModels, option_models, option_smdp_cmdp
+
+#: Name of the added cost channel (one per change of option).
+SWITCH_NAME = "switch"
+
+
+def switching_budget_cmdp(cmdp: TabularCMDP, models: OptionModels,
+                          budget: float = np.inf) -> TabularCMDP:
+    """The option SMDP with the previous option in the state and a switch-cost channel.
+
+    State ``(s, p)`` is index ``s·(U+1) + p`` (``p = U``: no option yet); action ``u``;
+    reward dims: the CMDP's ``d`` plus ``switch`` (``−1`` per switch), a cost with
+    threshold ``budget`` (``inf``: unconstrained in switches). ``μ`` puts the start
+    distribution on ``p = U``. ``extras["switch_dim"]`` is the new dimension's index.
+    """
+    smdp = option_smdp_cmdp(cmdp, models)
+    U, S, d = models.n_options, cmdp.S, cmdp.d
+    Pu = sp.csr_matrix(smdp.P)  # row s·U + u → distribution over s'
+    # augmented rows ((s·(U+1) + p)·U + u) for every p: the same row as (s, u), with the
+    # next state s' sent to (s', u)
+    n_rows = S * (U + 1) * U
+    counts = np.diff(Pu.indptr)  # nnz of SMDP row s·U + u
+    s_idx = np.repeat(np.arange(S), (U + 1) * U)
+    u_idx = np.tile(np.arange(U), S * (U + 1))
+    src = s_idx * U + u_idx  # the SMDP row of each augmented row
+    row_nnz = counts[src]
+    indptr = np.zeros(n_rows + 1, dtype=np.int64)
+    np.cumsum(row_nnz, out=indptr[1:])
+    starts = Pu.indptr[src]
+    offs = np.arange(indptr[-1]) - np.repeat(indptr[:-1], row_nnz)
+    take = np.repeat(starts, row_nnz) + offs
+    cols = Pu.indices[take].astype(np.int64) * (U + 1) + np.repeat(u_idx, row_nnz)
+    P = sp.csr_matrix((Pu.data[take], cols, indptr), shape=(n_rows, S * (U + 1)))
+    R = np.zeros((S * (U + 1), U, d + 1))
+    R[:, :, :d] = np.repeat(smdp.R, U + 1, axis=0)
+    p_of = np.tile(np.arange(U + 1), S)
+    switch = (p_of[:, None] != np.arange(U)[None, :]) & (p_of[:, None] < U)
+    R[:, :, d] = -switch.astype(float)
+    mu = np.zeros(S * (U + 1))
+    mu[np.arange(S) * (U + 1) + U] = cmdp.mu
+    cost_dims = np.concatenate([cmdp.cost_dims, [d]]).astype(int)
+    thresholds = np.concatenate([cmdp.thresholds, [min(float(budget), 1e12)]])
+    w = np.concatenate([cmdp.w_task, [0.0]])
+    names = (*cmdp.reward_names, SWITCH_NAME)
+    extras = {"switch_dim": np.array(d), "n_options": np.array(U),
+              "option_z": smdp.extras["option_z"]}
+    return TabularCMDP.from_arrays(P, R, mu, smdp.gamma, cost_dims, thresholds, w, names, extras)
+
+
+def switch_probability(aug: TabularCMDP, occupancy: np.ndarray, S: int) -> np.ndarray:
+    """``(S,)``: the probability that the policy changes option at a decision in state ``s``
+    (occupancy-weighted over the previous option; 0 where ``s`` is never a decision
+    state; the first decision is not a switch)."""
+    U = int(aug.extras["n_options"])
+    x = np.asarray(occupancy, float).reshape(S, U + 1, U)
+    keep = x[:, :U, :].copy()  # previous option known
+    total = keep.sum(axis=(1, 2))
+    same = np.einsum("spp->s", keep[:, :, :U])
+    out = np.zeros(S)
+    nz = total > 1e-15
+    out[nz] = 1.0 - same[nz] / total[nz]
+    return out
+
+
+@dataclass
+class PeriodRow:
+    """One ``(grid, K)``: front sizes and fractions of ``F_LP`` recovered."""
+
+    grid: str
+    K: int
+    n_options: int
+    n_points: int
+    hv_hull: float
+    hv_ratio: float
+    task_return: float
+    task_ratio: float
+
+
+@dataclass
+class BudgetRow:
+    """One switching budget ``B`` at ``(grid, K)``."""
+
+    grid: str
+    K: int
+    budget: float
+    n_points: int
+    hv_hull: float
+    hv_ratio: float
+    task_return: float
+    task_ratio: float
+    switches: float  # discounted switches of the task-optimal meta-policy
+    status: str
+    switch_map: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0))
+
+
+@dataclass
+class Interventions:
+    objectives: np.ndarray
+    reference_point: np.ndarray
+    lp_hv: float
+    lp_task: float
+    fixed: dict  # grid → (hv_hull, hv_ratio, best feasible task return)
+    period: list[PeriodRow]
+    budget: list[BudgetRow]
+
+    def to_json(self) -> dict:
+        def row(r):
+            out = {k: v for k, v in r.__dict__.items() if k != "switch_map"}
+            if isinstance(r, BudgetRow):
+                out["budget"] = None if not np.isfinite(r.budget) else r.budget
+                out["switch_probability"] = r.switch_map
+            return out
+
+        return {
+            "objectives": self.objectives,
+            "reference_point": self.reference_point,
+            "lp": {"hypervolume_hull": self.lp_hv, "task_return": self.lp_task},
+            "fixed": {g: {"hypervolume_hull": v[0], "hv_ratio": v[1], "task_return": v[2]}
+                      for g, v in self.fixed.items()},
+            "period": [row(r) for r in self.period],
+            "budget": [row(r) for r in self.budget],
+        }
+
+
+def _task(cmdp: TabularCMDP):
+    from tabular.lp import solve_cmdp
+
+    return solve_cmdp(cmdp, method="highs-ds")
+
+
+def _ratio(x: float, ref: float) -> float:
+    return float(x / ref) if ref > 0 else float("nan")
+
+
+def interventions(cmdp: TabularCMDP, grids: dict[str, np.ndarray], Ks: list[int],
+                  budgets: list[float], budget_grid: str | None = None,
+                  budget_K: int | None = None, objectives=None, tol: float | None = None,
+                  ) -> Interventions:
+    """The period study over ``grids × Ks`` and the budget study at ``(budget_grid, budget_K)``
+    (default: the first grid and the largest ``K``). All hull hypervolumes share one
+    reference point, :func:`smorl.pareto.default_reference_point` of the union of every
+    front computed, so the ratios to ``F_LP`` are comparable across rows."""
+    from tabular.fronts import FRONT_TOL, fixed_front, lp_front
+
+    tol = FRONT_TOL if tol is None else tol
+    obj = cmdp.objective_dims if objectives is None else np.asarray(objectives, dtype=int)
+    f_lp = lp_front(cmdp, objectives=obj, return_policies=False, tol=tol)
+    if f_lp.status != "optimal":
+        raise ValueError("the CMDP is infeasible: no policy meets the constraints")
+    lp_task = _task(cmdp)
+    fixed_pts, fixed_task = {}, {}
+    models: dict = {}
+    for g, Z in grids.items():
+        ff = fixed_front(cmdp, Z, objectives=obj, return_policies=False)
+        fixed_pts[g] = ff.points
+        # best feasible task return of a single fixed z
+        from tabular.planning import canonical_option, policy_return
+
+        best = -np.inf
+        for z in Z:
+            V = policy_return(cmdp, canonical_option(cmdp, z))
+            slack = 1e-9 * np.maximum(1, cmdp.thresholds)
+            if np.all(-V[cmdp.cost_dims] <= cmdp.thresholds + slack):
+                best = max(best, float(cmdp.w_task @ V))
+        fixed_task[g] = best
+    switch_pts = {}
+    for g, Z in grids.items():
+        for K in Ks:
+            m = option_models(cmdp, Z, K)
+            models[(g, K)] = m
+            smdp = option_smdp_cmdp(cmdp, m)
+            fs = lp_front(smdp, objectives=obj, return_policies=False, tol=tol)
+            switch_pts[(g, K)] = (fs.points, _task(smdp), m.n_options)
+    b_grid = budget_grid or next(iter(grids))
+    b_K = budget_K or max(Ks)
+    if (b_grid, b_K) not in models:
+        models[(b_grid, b_K)] = option_models(cmdp, grids[b_grid], b_K)
+    budget_raw = []
+    if budgets:
+        m = models[(b_grid, b_K)]
+        aug = switching_budget_cmdp(cmdp, m)
+        for B in budgets:
+            a = aug.with_thresholds(np.concatenate([cmdp.thresholds, [min(B, 1e12)]]))
+            fb = lp_front(a, objectives=obj, return_policies=False, tol=tol)
+            sol = _task(a)
+            budget_raw.append((B, fb, sol, a))
+    sets = [f_lp.points, *fixed_pts.values(), *(v[0] for v in switch_pts.values()),
+            *(fb.points for _, fb, _, _ in budget_raw if fb.status == "optimal")]
+    ref = default_reference_point(*[s for s in sets if len(s)])
+    lp_hv = hull_hypervolume(f_lp.points, ref)
+    fixed = {g: (hull_hypervolume(p, ref) if len(p) else 0.0,
+                 _ratio(hull_hypervolume(p, ref), lp_hv) if len(p) else 0.0, fixed_task[g])
+             for g, p in fixed_pts.items()}
+    period = []
+    for (g, K), (pts, sol, U) in switch_pts.items():
+        hv = hull_hypervolume(pts, ref) if len(pts) else 0.0
+        tr = float(sol.objective) if sol.status == "optimal" else float("nan")
+        period.append(PeriodRow(g, int(K), int(U), len(pts), hv, _ratio(hv, lp_hv), tr,
+                                _ratio(tr, lp_task.objective)))
+    budget = []
+    for B, fb, sol, a in budget_raw:
+        hv = hull_hypervolume(fb.points, ref) if fb.status == "optimal" else 0.0
+        ok = sol.status == "optimal"
+        tr = float(sol.objective) if ok else float("nan")
+        sw = float(-sol.values[int(a.extras["switch_dim"])]) if ok else float("nan")
+        smap = switch_probability(a, sol.occupancy, cmdp.S) if ok else np.zeros(cmdp.S)
+        budget.append(BudgetRow(b_grid, int(b_K), float(B), len(fb.points), hv,
+                                _ratio(hv, lp_hv), tr, _ratio(tr, lp_task.objective), sw,
+                                sol.status, smap))
+    return Interventions(obj, ref, lp_hv, float(lp_task.objective), fixed, period, budget)

@@ -1,0 +1,139 @@
+"""Switching period and switching budget (tabular/interventions.py) against independent
+computations: the B = 0 front is the front of mixtures of fixed options drawn once (a
+one-state CMDP whose actions are the options), a budget that cannot bind gives
+F_switch(Z, K), the fronts grow with B, and F_switch(Z, 1) ⊒ F_switch(Z, K)."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import scipy.sparse as sp
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from smorl.pareto import default_reference_point
+from smorl.zgrid import product_grid
+from tabular.compare import hull_hypervolume
+from tabular.fronts import lp_front
+from tabular.gridworld import garnet, set_binding_thresholds
+from tabular.interventions import switch_probability, switching_budget_cmdp
+from tabular.lp import solve_cmdp
+from tabular.model import TabularCMDP
+from tabular.options import option_models, option_smdp_cmdp
+from tabular.planning import policy_return
+
+#: Hull hypervolumes of fronts that must be equal agree to this (relative).
+HV_TOL = 1e-7
+
+
+def _instance(seed: int, frac: float) -> TabularCMDP:
+    rng = np.random.default_rng(seed)
+    c = garnet(5, 3, d=3, n_costs=1, branching=2, gamma=0.8, rng=rng)
+    mu = np.zeros(c.S)
+    mu[0] = 1.0  # one start state: "chosen once from the start state" is one mixture
+    c = TabularCMDP.from_arrays(c.P, c.R, mu, c.gamma, c.cost_dims, c.thresholds, None, None)
+    return set_binding_thresholds(c, frac)
+
+
+def _mixture_cmdp(values: np.ndarray, cmdp: TabularCMDP) -> TabularCMDP:
+    """One state, one action per option, self-loop: the values of its policies are exactly
+    the mixtures Σ α_u V_u (an independent model of "choose once, hold")."""
+    U = values.shape[0]
+    g = 0.5
+    P = sp.csr_matrix(np.ones((U, 1)))
+    R = (values * (1 - g))[None, :, :]
+    return TabularCMDP.from_arrays(P, R, np.ones(1), g, cmdp.cost_dims, cmdp.thresholds,
+                                   None, None)
+
+
+def _hv(points, ref):
+    return hull_hypervolume(points, ref) if len(points) else 0.0
+
+
+@settings(max_examples=8, deadline=None)
+@given(seed=st.integers(0, 10_000), frac=st.floats(0.3, 0.8), K=st.sampled_from([1, 2, 3]))
+def test_budget_fronts_against_independent_models(seed, frac, K):
+    cmdp = _instance(seed, frac)
+    Z = product_grid(2, cmdp.d)
+    models = option_models(cmdp, Z, K)
+    aug = switching_budget_cmdp(cmdp, models)
+    O = cmdp.objective_dims
+    sw_dim = int(aug.extras["switch_dim"])
+
+    def front_at(B):
+        a = aug.with_thresholds(np.concatenate([cmdp.thresholds, [B]]))
+        return lp_front(a, objectives=O, return_policies=False), solve_cmdp(a)
+
+    fronts = {B: front_at(B) for B in (0.0, 0.3, 1.0, 1e12)}
+    values = np.array([policy_return(cmdp, pi) for pi in models.policies])
+    mix = lp_front(_mixture_cmdp(values, cmdp), objectives=O, return_policies=False)
+    smdp = option_smdp_cmdp(cmdp, models)
+    free = lp_front(smdp, objectives=O, return_policies=False)
+    sets = [f.points for f, _ in fronts.values() if f.status == "optimal"]
+    sets += [p for p in (mix.points, free.points) if len(p)]
+    if not sets:
+        return
+    ref = default_reference_point(*sets)
+    hv = {B: _hv(f.points, ref) if f.status == "optimal" else 0.0 for B, (f, _) in fronts.items()}
+    scale = max(1.0, hv[1e12])
+    # B = 0: exactly the mixtures of fixed options chosen once at the start state
+    assert abs(hv[0.0] - (_hv(mix.points, ref) if mix.status == "optimal" else 0.0)) \
+        <= HV_TOL * scale
+    # a budget that cannot bind: the switching front of the option SMDP
+    assert abs(hv[1e12] - _hv(free.points, ref)) <= HV_TOL * scale
+    # grows with B
+    Bs = sorted(hv)
+    assert all(hv[a] <= hv[b] + HV_TOL * scale for a, b in itertools.pairwise(Bs))
+    # the task optimum respects its budget and the switch map is a probability
+    for B, (_, sol) in fronts.items():
+        if sol.status == "optimal":
+            assert -sol.values[sw_dim] <= B + 1e-7
+            p = switch_probability(aug, sol.occupancy, cmdp.S)
+            assert np.all((p >= -1e-12) & (p <= 1 + 1e-12))
+    # the free task optimum equals the option SMDP's
+    s_free, s_smdp = fronts[1e12][1], solve_cmdp(smdp)
+    if s_smdp.status == "optimal":
+        assert abs(s_free.objective - s_smdp.objective) <= 1e-7 * max(1, abs(s_smdp.objective))
+
+
+@settings(max_examples=5, deadline=None)
+@given(seed=st.integers(0, 10_000), frac=st.floats(0.3, 0.8))
+def test_one_step_switching_contains_every_period(seed, frac):
+    cmdp = _instance(seed, frac)
+    Z = product_grid(2, cmdp.d)
+    O = cmdp.objective_dims
+    fr = {K: lp_front(option_smdp_cmdp(cmdp, option_models(cmdp, Z, K)), objectives=O,
+                      return_policies=False) for K in (1, 2, 3, 5)}
+    sets = [f.points for f in fr.values() if len(f.points)]
+    if not sets:
+        return
+    ref = default_reference_point(*sets)
+    hv = {K: _hv(f.points, ref) for K, f in fr.items()}
+    assert all(hv[1] >= hv[K] - HV_TOL * max(1.0, hv[1]) for K in hv)
+
+
+def test_interventions_cli(tmp_path, capsys):
+    import json
+
+    from smorl.cli import main
+
+    path = tmp_path / "g.npz"
+    _instance(3, 0.5).save(path)
+    out, png = tmp_path / "i.json", tmp_path / "i.png"
+    assert main(["tabular", "interventions", str(path), "--K", "1,3", "--zgrids", "2",
+                 "--budgets", "0,0.5,inf", "--json", str(out), "--plot", str(png)]) == 0
+    res = json.loads(out.read_text())
+    assert png.stat().st_size > 10_000
+    assert {r["K"] for r in res["period"]} == {1, 3}
+    assert all(0 <= r["hv_ratio"] <= 1 + 1e-9 for r in res["period"])
+    b = res["budget"]
+    assert [r["budget"] for r in b] == [0.0, 0.5, None]
+    assert all(x["hv_ratio"] <= y["hv_ratio"] + 1e-9 for x, y in itertools.pairwise(b))
+    assert b[0]["switches"] <= 1e-7 and len(b[0]["switch_probability"]) == 5
+    for bad in (["--K", "0"], ["--K", "1", "--budgets=-1"], ["--K", "x"]):
+        rc = main(["tabular", "interventions", str(path), *bad, "--json",
+                   str(tmp_path / "bad.json")])
+        assert rc == 2
+        assert not (tmp_path / "bad.json").exists()
+    assert capsys.readouterr().err.count("smorl: error:") == 3
