@@ -137,3 +137,15 @@ def test_interventions_cli(tmp_path, capsys):
         assert rc == 2
         assert not (tmp_path / "bad.json").exists()
     assert capsys.readouterr().err.count("smorl: error:") == 3
+
+
+def test_class_study_runs_on_one_instance():
+    from tabular.interventions import class_study
+
+    (row,) = class_study([0], Ks=(1, 3), budgets=(0.0, np.inf), budget_K=3)
+    assert set(row["K_task"]) == {1, 3} and set(row["B_task"]) == {0.0, np.inf}
+    # a fixed z ≤ B = 0 (mixtures) ≤ free switching at the same K ≤ K = 1
+    assert row["fixed_task"] <= row["B_task"][0.0] + 1e-9
+    assert row["B_task"][0.0] <= row["B_task"][np.inf] + 1e-9
+    assert abs(row["B_task"][np.inf] - row["K_task"][3]) <= 1e-7
+    assert row["K_task"][3] <= row["K_task"][1] + 1e-9
