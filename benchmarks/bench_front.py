@@ -103,11 +103,10 @@ def bench_compare(args) -> None:
         fixed_front(cmdp, Z, objectives=O, return_policies=False)
         t_models = time.perf_counter() - t
         f_sw, t_sw = timed_front(smdp, O, False, tol=tol)
-        t_rest = t_models
         total = time.perf_counter() - t0
         print(f"{tol:>7.0e} {len(f_lp.points):>8} {t_lp:>6.1f} {len(f_sw.points):>12} "
               f"{f_sw.n_oracle_calls:>9} {f_sw.n_certified:>9} {t_sw:>7.1f} "
-              f"{total:>7.1f}  (models + F_fixed {t_rest:.1f} s)", flush=True)
+              f"{total:>7.1f}  (models + F_fixed {t_models:.1f} s)", flush=True)
 
 
 def bench_scaling(args) -> None:
@@ -148,7 +147,7 @@ def bench_scaling(args) -> None:
                      "cost per vertex as the front grows (S = "
                      f"{args.scaling_S[0]}…{args.scaling_S[-1]})")
         ax.grid(alpha=0.3)
-        ax.legend()
+        ax.legend(loc="lower right")
         fig.tight_layout()
         fig.savefig(args.plot, dpi=130)
         print(f"wrote {args.plot}")

@@ -57,7 +57,7 @@ def fault_point(name: str) -> None:
     """Fault injection for the crash tests: ``SMORL_FAULT=name:n`` kills this process with
     SIGKILL the ``n``-th time the point ``name`` is reached (1-based). No effect unless the
     variable is set."""
-    spec = os.environ.get("SMORL_FAULT")
+    spec = _FAULT_SPEC
     if not spec:
         return
     want, _, count = spec.partition(":")
@@ -72,6 +72,8 @@ def fault_point(name: str) -> None:
 
 
 _FAULT_COUNTS: dict[str, int] = {}
+#: Read once at import: the crash tests set it in the environment of a fresh process.
+_FAULT_SPEC = os.environ.get("SMORL_FAULT")
 
 
 def save_checkpoint(run_dir: str | os.PathLike, step: int, tensors: dict, arrays: dict,

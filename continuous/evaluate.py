@@ -22,7 +22,7 @@ from continuous.config import TrainConfig, load_run_config
 from continuous.meta_policy import gaussian_params, log_prob_u, make_meta
 from continuous.option_env import OptionEnv
 from continuous.td3 import make_td3, policy
-from continuous.trainer import env_dims, make_env
+from continuous.trainer import check_config_record, env_dims, load_networks, make_env
 from smorl.errors import InputError
 
 
@@ -63,21 +63,8 @@ def load_learners(run_dir: str | Path, device: str = "cpu", env_fn=None) -> Lear
     td3 = make_td3(obs_dim, d, act_dim, cfg.td3, gen, device)
     meta = make_meta(obs_dim, d, cfg.meta, gen, device)
     path, (tensors, arrays, info) = ckpt.load_newest_valid(run_dir, map_location=device)
-    recorded = info.get("config")
-    if recorded is not None:  # config.json must still describe the checkpoint
-        from continuous.trainer import _diff, config_record, resumable_changes
-
-        allowed = resumable_changes(cfg, int(info["global_step"]))
-        bad = [k for k in _diff(recorded, config_record(cfg)) if k not in allowed]
-        if bad:
-            raise InputError(f"differs from the config recorded in the checkpoint "
-                             f"({', '.join(bad)}): edited or damaged", bad[0], cfg_path)
-    try:
-        td3.load_state_dict(tensors["td3"])
-        meta.load_state_dict(tensors["meta"])
-    except (RuntimeError, KeyError, ValueError) as exc:
-        raise InputError(f"the checkpoint's networks do not fit this config "
-                         f"({str(exc).splitlines()[0][:160]})", None, cfg_path) from None
+    check_config_record(cfg, info.get("config"), int(info["global_step"]), cfg_path)
+    load_networks(td3, meta, tensors, cfg_path)
     return Learners(cfg, Path(path), env, td3, meta, arrays, info)
 
 

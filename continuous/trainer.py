@@ -179,6 +179,31 @@ def config_record(cfg: TrainConfig) -> dict:
     return json.loads(json.dumps(to_dict(cfg)))
 
 
+def check_config_record(cfg: TrainConfig, recorded: dict | None, step: int,
+                        path: str) -> None:
+    """``config.json`` (``cfg``) must still describe the checkpoint at ``step``: the config
+    it recorded may differ only in fields that may change on resume (``None``: a
+    checkpoint from before records, nothing to check)."""
+    if recorded is None:
+        return
+    allowed = resumable_changes(cfg, step)
+    bad = [k for k in _diff(recorded, config_record(cfg)) if k not in allowed]
+    if bad:
+        raise InputError(f"differs from the config recorded in the checkpoint at step {step} "
+                         f"({', '.join(bad)}): edited or damaged", bad[0], path)
+
+
+def load_networks(td3, meta, tensors: dict, path: str) -> None:
+    """Load a checkpoint's low level and meta-policy; a shape mismatch with the networks
+    that ``config.json`` (``path``) describes is one :class:`InputError`."""
+    try:
+        td3.load_state_dict(tensors["td3"])
+        meta.load_state_dict(tensors["meta"])
+    except (RuntimeError, KeyError, ValueError) as exc:
+        raise InputError(f"the checkpoint's networks do not fit this config "
+                         f"({str(exc).splitlines()[0][:160]})", None, path) from None
+
+
 def resumable_changes(saved: TrainConfig, step: int) -> set[str]:
     """Config fields that may differ from ``saved`` when a run resumes at ``step``."""
     allowed = set(RESUMABLE_CHANGES)
@@ -326,13 +351,9 @@ class Trainer:
         """``given``, checked against the run's ``config.json`` and against the config the
         checkpoint recorded (``recorded``; catches a config.json edited or damaged since)."""
         saved = load_run_config(self.run_dir)
-        allowed = resumable_changes(saved, step)
         path = str(self.run_dir / "config.json")
-        if recorded is not None:
-            bad = [k for k in _diff(recorded, config_record(saved)) if k not in allowed]
-            if bad:
-                raise InputError(f"differs from the config recorded in the checkpoint at step "
-                                 f"{step} ({', '.join(bad)}): edited or damaged", bad[0], path)
+        check_config_record(saved, recorded, step, path)
+        allowed = resumable_changes(saved, step)
         bad = [k for k in _diff(to_dict(saved), to_dict(given)) if k not in allowed]
         if bad:
             raise InputError(f"differs from the run being resumed ({', '.join(bad)})",
@@ -678,13 +699,7 @@ class Trainer:
     def _load(self, loaded: tuple) -> dict:
         """Restore everything from a loaded checkpoint ``(tensors, arrays, meta)``."""
         tensors, arrays, meta = loaded
-        try:
-            self.td3.load_state_dict(tensors["td3"])
-            self.meta.load_state_dict(tensors["meta"])
-        except (RuntimeError, KeyError, ValueError) as exc:
-            raise InputError(f"the checkpoint's networks do not fit this config "
-                             f"({str(exc).splitlines()[0][:160]})", None,
-                             str(self.run_dir / "config.json")) from None
+        load_networks(self.td3, self.meta, tensors, str(self.run_dir / "config.json"))
         # Adam's saved param groups carry the learning rate of the run that wrote them; the
         # resumed config's rates apply (they may differ on a branch, STAGE1_INVARIANT)
         for opt, lr in ((self.td3.actor_opt, self.cfg.td3.actor_lr),

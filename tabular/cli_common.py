@@ -130,3 +130,21 @@ def add_tol_argument(p) -> None:
             f"(default {FRONT_TOL:g}: exact to the LP's accuracy; 1e-6 gives far fewer points)"
         ),
     )
+
+
+def add_objectives_argument(p) -> None:
+    """``--objectives i,j,...`` of the front commands."""
+    p.add_argument("--objectives", metavar="i,j,...",
+                   help="reward dimensions of the fronts (default: every non-cost dimension)")
+
+
+def resolve_objectives(text: str | None, cmdp, default=None) -> np.ndarray:
+    """The objective dims from ``--objectives`` (default ``default``, else every non-cost
+    dimension); ``InputError`` if there are none."""
+    obj = parse_ints(text, "--objectives", cmdp.d)
+    if obj is None:
+        obj = cmdp.objective_dims if default is None else np.asarray(default, dtype=int)
+    if obj.size == 0:
+        raise InputError("no objectives: every dimension is a cost; pass --objectives",
+                         "--objectives", "argument")
+    return obj

@@ -14,15 +14,16 @@ import sys
 
 import numpy as np
 
-from smorl.errors import EXIT_INFEASIBLE, InputError
+from smorl.errors import EXIT_INFEASIBLE
 from smorl.io import write_json
 from tabular.cli_common import (
     add_cmdp_argument,
+    add_objectives_argument,
     add_tol_argument,
     add_z_arguments,
     load,
     load_z,
-    parse_ints,
+    resolve_objectives,
 )
 from tabular.cli_meta import positive_int
 
@@ -31,8 +32,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     add_cmdp_argument(p)
     p.add_argument("--K", type=positive_int("--K"), required=True, help="steps per option")
     add_z_arguments(p)
-    p.add_argument("--objectives", metavar="i,j,...",
-                   help="reward dimensions of the fronts (default: every non-cost dimension)")
+    add_objectives_argument(p)
     add_tol_argument(p)
     p.add_argument("--json", required=True, metavar="OUT", help="output JSON (written atomically)")
     p.add_argument("--plot", metavar="P.png", help="the three fronts overlaid in 2-D projections")
@@ -41,12 +41,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     cmdp = load(args)
     Z = load_z(args, cmdp.d)
-    obj = parse_ints(args.objectives, "--objectives", cmdp.d)
-    if obj is None:
-        obj = cmdp.objective_dims
-    if obj.size == 0:
-        raise InputError("no objectives: every dimension is a cost; pass --objectives",
-                         "--objectives", "argument")
+    obj = resolve_objectives(args.objectives, cmdp)
     from tabular.compare import compare_fronts
 
     res = compare_fronts(cmdp, Z, args.K, objectives=obj, tol=args.tol)

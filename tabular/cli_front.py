@@ -13,10 +13,16 @@ import sys
 
 import numpy as np
 
-from smorl.errors import EXIT_INFEASIBLE, InputError
+from smorl.errors import EXIT_INFEASIBLE
 from smorl.io import write_json
 from smorl.pareto import default_reference_point, hypervolume
-from tabular.cli_common import add_cmdp_argument, add_tol_argument, load, parse_floats, parse_ints
+from tabular.cli_common import (
+    add_cmdp_argument,
+    add_tol_argument,
+    load,
+    parse_floats,
+    resolve_objectives,
+)
 
 #: At most this many front points are printed as a table (all are in the JSON).
 MAX_ROWS = 20
@@ -42,15 +48,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     cmdp = load(args)
-    objectives = parse_ints(args.objectives, "--objectives", cmdp.d)
-    if objectives is None:
-        objectives = np.arange(cmdp.d) if args.unconstrained else cmdp.objective_dims
-    if objectives.size == 0:
-        raise InputError(
-            "no objectives: every dimension is a cost; pass --objectives",
-            "--objectives",
-            "argument",
-        )
+    objectives = resolve_objectives(
+        args.objectives, cmdp, np.arange(cmdp.d) if args.unconstrained else None
+    )
     ref = parse_floats(args.reference, "--reference", objectives.size)
     from tabular.fronts import lp_front
 

@@ -27,7 +27,13 @@ import sys
 
 from smorl.errors import EXIT_INFEASIBLE, InputError
 from smorl.io import write_json
-from tabular.cli_common import add_cmdp_argument, add_tol_argument, load, parse_ints
+from tabular.cli_common import (
+    add_cmdp_argument,
+    add_objectives_argument,
+    add_tol_argument,
+    load,
+    resolve_objectives,
+)
 
 
 def _ints(text: str, name: str, lo: int = 1) -> list[int]:
@@ -69,8 +75,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="grid of the budget study (default: the first of --zgrids)")
     p.add_argument("--budget-K", type=int, metavar="K",
                    help="K of the budget study (default: the largest of --K)")
-    p.add_argument("--objectives", metavar="i,j,...",
-                   help="reward dimensions of the fronts (default: every non-cost dimension)")
+    add_objectives_argument(p)
     add_tol_argument(p)
     p.add_argument("--json", required=True, metavar="OUT", help="output JSON (written atomically)")
     p.add_argument("--plot", metavar="P.png", help="fractions of F_LP against K and against B")
@@ -91,17 +96,13 @@ def run(args: argparse.Namespace) -> int:
     bK = args.budget_K or max(Ks)
     if bK < 1:
         raise InputError(f"must be >= 1, got {bK}", "--budget-K", "argument")
-    obj = parse_ints(args.objectives, "--objectives", cmdp.d)
-    if obj is None:
-        obj = cmdp.objective_dims
-    if obj.size == 0:
-        raise InputError("no objectives: every dimension is a cost; pass --objectives",
-                         "--objectives", "argument")
+    obj = resolve_objectives(args.objectives, cmdp)
     from smorl.zgrid import product_grid
     from tabular.lp import solve_cmdp
 
-    if cmdp.m and solve_cmdp(cmdp).status != "optimal":
-        write_json(args.json, {"status": "infeasible", "min_cost": solve_cmdp(cmdp).min_cost})
+    base = solve_cmdp(cmdp) if cmdp.m else None
+    if base is not None and base.status != "optimal":
+        write_json(args.json, {"status": "infeasible", "min_cost": base.min_cost})
         print("infeasible: no policy meets the constraints", file=sys.stderr)
         return EXIT_INFEASIBLE
     from tabular.interventions import interventions

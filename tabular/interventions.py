@@ -199,15 +199,14 @@ def interventions(cmdp: TabularCMDP, grids: dict[str, np.ndarray], Ks: list[int]
     for g, Z in grids.items():
         ff = fixed_front(cmdp, Z, objectives=obj, return_policies=False)
         fixed_pts[g] = ff.points
-        # best feasible task return of a single fixed z
-        from tabular.planning import canonical_option, policy_return
+        # best feasible task return of a single fixed z: one evaluation per distinct option
+        from tabular.options import option_policies
+        from tabular.planning import policy_return
 
-        best = -np.inf
-        for z in Z:
-            V = policy_return(cmdp, canonical_option(cmdp, z))
-            slack = 1e-9 * np.maximum(1, cmdp.thresholds)
-            if np.all(-V[cmdp.cost_dims] <= cmdp.thresholds + slack):
-                best = max(best, float(cmdp.w_task @ V))
+        V = np.array([policy_return(cmdp, pi) for pi in option_policies(cmdp, Z).policies])
+        slack = 1e-9 * np.maximum(1, cmdp.thresholds)
+        ok = np.all(-V[:, cmdp.cost_dims] <= cmdp.thresholds + slack, axis=1)
+        best = float(np.max(V[ok] @ cmdp.w_task)) if ok.any() else -np.inf
         fixed_task[g] = best
     switch_pts = {}
     for g, Z in grids.items():

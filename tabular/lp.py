@@ -543,6 +543,7 @@ class WeightedLP:
         self.lp = build_occupancy_lp(cmdp)
         self._R = cmdp.R.reshape(cmdp.S * cmdp.A, cmdp.d)
         self._hs: _Highs | None = None
+        self._last_ok = False  # the last solve ended optimal in self._hs (its basis is there)
         self.n_calls = 0
 
     def solve(self, w, basic: np.ndarray | None = None) -> CMDPSolution:
@@ -585,7 +586,7 @@ class WeightedLP:
     def certificate(self) -> BasisCertificate | None:
         """The :class:`BasisCertificate` of the last solve's optimal basis (``None`` if the
         last solve did not end in this session's simplex basis)."""
-        if self._hs is None or not getattr(self, "_last_ok", False):
+        if self._hs is None or not self._last_ok:
             return None
         status, basic = self._hs.h.getBasicVariables()
         import highspy

@@ -167,13 +167,10 @@ def test_huge_declared_shape_is_rejected_without_allocating(tmp_path):
     """An .npy header that claims 10^11 floats in a tiny file."""
     path = tmp_path / "huge.npz"
     a = tiny_arrays()
-    buf = io.BytesIO()
-    np.save(buf, np.zeros(4))
-    raw = buf.getvalue().replace(b"(4,)", b"(100000000000,)".ljust(len(b"(4,)")) if False
-                                 else b"(4,)")
     header = b"{'descr': '<f8', 'fortran_order': False, 'shape': (100000000000,), }"
     header = header.ljust(118) + b"\n"
-    npy = b"\x93NUMPY\x01\x00" + len(header).to_bytes(2, "little") + header + raw[-32:]
+    data = np.zeros(4).tobytes()  # 32 bytes where 8·10^11 are declared
+    npy = b"\x93NUMPY\x01\x00" + len(header).to_bytes(2, "little") + header + data
     with zipfile.ZipFile(path, "w") as z:
         for k, v in a.items():
             if k == "mu":
