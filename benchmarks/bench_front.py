@@ -142,12 +142,12 @@ def bench_scaling(args) -> None:
         ax.set_xscale("log")
         ax.set_xlabel("extreme points of the front (log scale)")
         ax.set_ylabel("wall time per extreme point (ms)")
-        ax.set_ylim(bottom=0)
+        ax.set_ylim(0, 1.6e3 * float(r[:, 1:].max()))  # head room for the legend
         ax.set_title("Exact 4-objective fronts of random CMDPs (A = 4, γ = 0.9)\n"
                      "cost per vertex as the front grows (S = "
                      f"{args.scaling_S[0]}…{args.scaling_S[-1]})")
         ax.grid(alpha=0.3)
-        ax.legend(loc="lower right")
+        ax.legend(loc="upper left")
         fig.tight_layout()
         fig.savefig(args.plot, dpi=130)
         print(f"wrote {args.plot}")
