@@ -50,6 +50,11 @@ class TD3Config:
     """Adam learning rate of the actor π(s, z)."""
     critic_lr: float = 3e-4
     """Adam learning rate of the twin vector critics ψ_lo(s, z, a)."""
+    lr_decay: float = 1.0
+    """Learning-rate factor reached at the end of each stage the low level trains in: the
+    actor's and critics' rates fall linearly from ``lr`` at the stage's first update to
+    ``lr_decay · lr`` at its last (1 = constant, TD3's). The value is a function of the
+    step, so a resumed run follows the same schedule."""
     gamma: float = 0.99
     """Per-step discount of the low level."""
     tau: float = 0.005
@@ -105,6 +110,11 @@ class MetaConfig:
     """Adam learning rate of the actor."""
     critic_lr: float = 3e-4
     """Adam learning rate of the twin vector critics."""
+    lr_decay: float = 1.0
+    """Learning-rate factor reached at the end of each stage the meta-policy trains in
+    (Stages 2 and 3, each on its own linear ramp from ``lr`` to ``lr_decay · lr``; 1 =
+    constant). A decaying rate shrinks the final iterate's SGD noise, which a constraint's
+    cost, a steep function of the policy near ``λ*``, magnifies."""
     alpha: float = 2.0
     """Entropy coefficient α (fixed; the paper's settings are 2 and 0.2)."""
     K: int = 5
@@ -438,6 +448,7 @@ def validate(cfg: TrainConfig) -> TrainConfig:
         raise _bad(f"widths must be >= 1, got {t.hidden}", "td3.hidden")
     positive("td3.actor_lr", t.actor_lr)
     positive("td3.critic_lr", t.critic_lr)
+    in_open01("td3.lr_decay", t.lr_decay, right_closed=True)
     in_open01("td3.gamma", t.gamma)
     in_open01("td3.tau", t.tau, right_closed=True)
     positive("td3.policy_noise", t.policy_noise, allow_zero=True)
@@ -464,6 +475,7 @@ def validate(cfg: TrainConfig) -> TrainConfig:
         raise _bad(f"widths must be >= 1, got {m.hidden}", "meta.hidden")
     positive("meta.actor_lr", m.actor_lr)
     positive("meta.critic_lr", m.critic_lr)
+    in_open01("meta.lr_decay", m.lr_decay, right_closed=True)
     positive("meta.alpha", m.alpha)
     pos_int("meta.K", m.K)
     in_open01("meta.tau", m.tau, right_closed=True)

@@ -96,7 +96,7 @@ STAGE1_INVARIANT = PRE_STAGE3_INVARIANT | {
     "meta.alpha", "meta.actor_lr", "meta.critic_lr", "meta.tau", "meta.batch_size",
     "meta.learning_starts", "meta.updates_per_decision", "meta.log_std_min",
     "meta.log_std_max", "meta.buffer_size", "meta.z_gain", "meta.critic_norm",
-    "meta.activation",
+    "meta.activation", "meta.lr_decay",
 }
 
 
@@ -451,6 +451,9 @@ class Trainer:
             b["rew"] = (b["rew"] * self.reward_scale()).astype(np.float32)
         batch = TD3Batch(*(self._tensor(b[k]) for k in
                            ("obs", "z", "act", "rew", "next_obs", "terminated")))
+        # the update follows env step global_step − 1 (the counter has moved on)
+        self._decay_lr(t.lr_decay, self.global_step - 1, ((self.td3.actor_opt, t.actor_lr),
+                                    (self.td3.critic_opt, t.critic_lr)))
         info = td3_update(self.td3, batch, extra, t, self.tgen)
         _check_finite(info, "low-level", self.global_step)
         self.logger.record("losses/ll_critic", info["critic_loss"])
@@ -474,12 +477,33 @@ class Trainer:
             thresholds = thresholds * sc
         batch = MetaBatch(*(self._tensor(b[k]) for k in
                             ("obs", "z", "ret", "steps", "terminated", "next_obs")))
+        self._decay_lr(m.lr_decay, self.global_step, ((self.meta.actor_opt, m.actor_lr),
+                                    (self.meta.critic_opt, m.critic_lr)))
         info = meta_update(self.meta, batch, m, self.cfg.td3.gamma, w_task, self.cost_dims,
                            lam, thresholds, self.tgen)
         _check_finite(info, "meta-policy", self.global_step)
         self.logger.record("losses/meta_critic", info["critic_loss"])
         self.logger.record("losses/meta_actor", info["actor_loss"])
         self.logger.record("losses/meta_J", info["J"])
+
+    def stage_fraction(self, step: int) -> float:
+        """How far env step ``step`` lies into its stage: 0 at the stage's first step, 1 at
+        its last."""
+        c = self.cfg
+        bounds = (0, c.stage1_steps, c.stage1_steps + c.stage2_steps, c.total_steps)
+        k = c.stage_of(step)
+        lo, hi = bounds[k - 1], bounds[k]
+        return min(1.0, max(0.0, (step - lo) / max(1, hi - 1 - lo)))
+
+    def _decay_lr(self, decay: float, step: int, pairs) -> None:
+        """Set each optimiser's rate to ``lr · (1 − (1 − decay)·stage_fraction(step))``
+        (``TD3Config.lr_decay``/``MetaConfig.lr_decay``; nothing to do at 1)."""
+        if decay == 1.0:
+            return
+        f = 1.0 - (1.0 - decay) * self.stage_fraction(step)
+        for opt, lr in pairs:
+            for group in opt.param_groups:
+                group["lr"] = lr * f
 
     def _choose_z(self, stage: int) -> np.ndarray:
         if stage == 1:

@@ -195,6 +195,8 @@ def test_nan_guard_keeps_last_good_checkpoint(tmp_path):
     ({"td3.batch_size": "2.5"}, "td3.batch_size"),
     ({"meta.alpha": "-1"}, "meta.alpha"),
     ({"meta.K": "0"}, "meta.K"),
+    ({"td3.lr_decay": "0"}, "td3.lr_decay"),
+    ({"meta.lr_decay": "1.5"}, "meta.lr_decay"),
     ({"pid.thresholds": "1,2"}, "pid.thresholds"),
     ({"pid.a_p": "1.0"}, "pid.a_p"),
     ({"stage1_steps": "-5"}, "stage1_steps"),
@@ -299,3 +301,34 @@ def test_frozen_low_level_and_discounted_pid_measure(tmp_path):
                 if np.isfinite(r["lagrange/measured_cost"])]
     np.testing.assert_allclose(measured, J, rtol=1e-6)
     assert lams[-1] == pytest.approx(3 * (J - 0.5), rel=1e-6)  # three updates of K_I·(J − b)
+
+
+def test_lr_decay_ramps_each_training_stage_and_resumes_exactly(tmp_path):
+    """``lr_decay``: each learner's rates fall linearly over every stage it trains in (TD3 in
+    Stages 1–2, the meta-policy in 2–3), restart at the next stage, and resume exactly."""
+    cfg = tiny(td3=replace(tiny().td3, lr_decay=0.1), meta=replace(tiny().meta, lr_decay=0.2))
+    seen: dict[tuple[int, str], list[float]] = {}
+
+    def record(tr):
+        st = tr.cfg.stage_of(tr.global_step - 1)
+        for who, opt in (("td3", tr.td3.critic_opt), ("meta", tr.meta.actor_opt)):
+            seen.setdefault((st, who), []).append(opt.param_groups[0]["lr"])
+
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert train(cfg, a, callback=record).status == "done"
+    t, m = cfg.td3, cfg.meta
+    for stage, who, lr, decay in ((1, "td3", t.critic_lr, 0.1), (2, "td3", t.critic_lr, 0.1),
+                                  (2, "meta", m.actor_lr, 0.2), (3, "meta", m.actor_lr, 0.2)):
+        rates = np.array(seen[(stage, who)])
+        trained = rates[rates < lr]  # before a learner's first update its rate is untouched
+        assert len(trained) > 10, (stage, who)
+        assert np.all(np.diff(trained) <= 1e-15), (stage, who)  # non-increasing
+        # the last update lies within one decision (K = 5 steps) of the stage's end
+        n = {1: cfg.stage1_steps, 2: cfg.stage2_steps, 3: cfg.stage3_steps}[stage]
+        assert trained[-1] == pytest.approx(lr * decay, abs=lr * (1 - decay) * 5 / n), \
+            (stage, who)
+        assert trained[0] > lr * (1 - (1 - decay) * 0.5), (stage, who)  # restarts each stage
+    # the rate is a function of the step: a resumed run follows the same schedule
+    assert train(cfg, b, stop_at=203).status == "interrupted"
+    assert train(cfg, b, resume=True).status == "done"
+    _assert_same_state(a, b)
