@@ -142,6 +142,11 @@ class MetaConfig:
     """The critics see ``z_gain · z`` (as :attr:`TD3Config.z_gain`): the actor climbs the
     critics' gradient in ``z``, which a ``z`` drowned among the observation's inputs
     leaves flat."""
+    actor_q: str = "min"
+    """How the actor reads the twin critics: ``min`` (SAC's: the lower ``J_λ`` of the two) or
+    ``mean`` (their average). The min is lowest where the twins disagree, in ω's tails
+    where the critics have seen few decisions, so it pulls ω narrower than the optimum;
+    the mean has no such pull."""
     critic_norm: str = "none"
     """Units of the critics: ``none`` (raw returns) or ``std`` (channel ``k`` divided by
     the per-step standard deviation of reward ``k`` over the low level's transitions,
@@ -476,6 +481,8 @@ def validate(cfg: TrainConfig) -> TrainConfig:
     positive("meta.actor_lr", m.actor_lr)
     positive("meta.critic_lr", m.critic_lr)
     in_open01("meta.lr_decay", m.lr_decay, right_closed=True)
+    if m.actor_q not in ("min", "mean"):
+        raise _bad(f"must be min or mean, got {m.actor_q!r}", "meta.actor_q")
     positive("meta.alpha", m.alpha)
     pos_int("meta.K", m.K)
     in_open01("meta.tau", m.tau, right_closed=True)

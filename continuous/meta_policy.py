@@ -192,7 +192,8 @@ def meta_update(state: MetaState, batch: MetaBatch, cfg: MetaConfig, gamma: floa
 
     z, logp = sample(state, batch.obs, cfg, generator)
     qa = meta_critic(state.critic, batch.obs, z, cfg, detach_params=True)
-    j = critic_value(qa, state.d, w_task, cost_dims, lam, thresholds).min(0).values
+    j2 = critic_value(qa, state.d, w_task, cost_dims, lam, thresholds)  # (2, B)
+    j = j2.mean(0) if cfg.actor_q == "mean" else j2.min(0).values
     actor_loss = (cfg.alpha * logp - j).mean()
     state.actor_opt.zero_grad(set_to_none=True)
     actor_loss.backward()

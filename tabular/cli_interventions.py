@@ -3,7 +3,8 @@
 ::
 
     smorl tabular interventions F.npz --K 1,2,5,10 --zgrids 2,3 [--budgets 0,0.5,1,2,inf
-        --budget-grid 2 --budget-K 5] [--objectives 0,2] --json OUT [--plot P.png]
+        --budget-grid 2 --budget-K 5 [--budget-task-only] [--switch-map M.png]]
+        [--objectives 0,2] --json OUT [--plot P.png]
 
 For every grid ``N^d`` in ``--zgrids`` and every ``K``: the switching front
 ``F_switch(Z, K)``, its hull hypervolume as a fraction of ``F_LP``'s (one reference point
@@ -16,7 +17,7 @@ The budget LP has ``S·(U+1)`` states (``U`` distinct options), so keep its grid
 JSON: ``objectives, reference_point, lp{hypervolume_hull, task_return}``,
 ``fixed{grid: {hypervolume_hull, hv_ratio, task_return}}``, ``period[{grid, K, n_options,
 n_points, hv_hull, hv_ratio, task_return, task_ratio}]``, ``budget[{… , budget (null =
-inf), switches, status, switch_probability[S]}]``. Exit 3 if the CMDP is infeasible.
+inf), switches, status, switch_probability[S], decision_occupancy[S]}]``. Exit 3 if the CMDP is infeasible.
 """
 
 from __future__ import annotations
@@ -75,10 +76,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="grid of the budget study (default: the first of --zgrids)")
     p.add_argument("--budget-K", type=int, metavar="K",
                    help="K of the budget study (default: the largest of --K)")
+    p.add_argument("--budget-task-only", action="store_true",
+                   help="per budget, solve only the task optimum (return, switches, switch "
+                        "map), not the front: one LP per budget (the fronts are the slow part "
+                        "on large option SMDPs); the budget rows' front fields are null")
     add_objectives_argument(p)
     add_tol_argument(p)
     p.add_argument("--json", required=True, metavar="OUT", help="output JSON (written atomically)")
     p.add_argument("--plot", metavar="P.png", help="fractions of F_LP against K and against B")
+    p.add_argument("--switch-map", metavar="P.png",
+                   help="gridworld CMDPs: where the task optimum switches, one panel per "
+                        "budget and heading (needs --budgets)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -96,6 +104,11 @@ def run(args: argparse.Namespace) -> int:
     bK = args.budget_K or max(Ks)
     if bK < 1:
         raise InputError(f"must be >= 1, got {bK}", "--budget-K", "argument")
+    if args.switch_map and not budgets:
+        raise InputError("needs --budgets", "--switch-map", "argument")
+    if args.switch_map and "layout" not in cmdp.extras:
+        raise InputError("the CMDP has no gridworld layout to draw the map on",
+                         "--switch-map", "argument")
     obj = resolve_objectives(args.objectives, cmdp)
     from smorl.zgrid import product_grid
     from tabular.lp import solve_cmdp
@@ -109,7 +122,8 @@ def run(args: argparse.Namespace) -> int:
 
     grids = {f"{n}^{cmdp.d}": product_grid(n, cmdp.d) for n in grids_n}
     res = interventions(cmdp, grids, Ks, budgets, budget_grid=f"{bgrid}^{cmdp.d}",
-                        budget_K=bK, objectives=obj, tol=args.tol)
+                        budget_K=bK, objectives=obj, tol=args.tol,
+                        budget_fronts=not args.budget_task_only)
     out = res.to_json()
     out["status"] = "optimal"
     out["objective_names"] = [cmdp.reward_names[i] for i in obj]
@@ -117,6 +131,10 @@ def run(args: argparse.Namespace) -> int:
         from tabular.meta_plots import plot_interventions
 
         plot_interventions(cmdp, res, args.plot)
+    if args.switch_map:
+        from tabular.meta_plots import plot_switch_map
+
+        plot_switch_map(cmdp, res, args.switch_map)
     write_json(args.json, out)
     print(f"F_LP hull hypervolume {res.lp_hv:.6g}, task return {res.lp_task:.6g}")
     print(f"{'grid':>6} {'K':>3} {'options':>7} {'points':>6} {'HV ratio':>9} {'task ratio':>10}")

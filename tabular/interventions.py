@@ -108,6 +108,44 @@ def switch_probability(aug: TabularCMDP, occupancy: np.ndarray, S: int) -> np.nd
     return out
 
 
+#: The least-switching optimum keeps the task return within this (relative) of the optimum.
+TASK_KEEP_RTOL = 1e-7
+
+
+def min_switch_solution(aug: TabularCMDP, task_value: float,
+                        rtol: float = TASK_KEEP_RTOL):
+    """Among the policies of ``aug`` (budget included) whose task return is at least
+    ``task_value`` (less ``rtol``), the one with the fewest discounted switches.
+
+    The task optimum of the budget LP is rarely unique: where switching is free of charge
+    the solver may switch between tied options at will, so its switch count and switch
+    map say little. This second LP (objective: the switch channel; the task return a
+    constraint, written as a cost channel ``task − T(1 − γ)`` with threshold 0, since a
+    constant reward ``c`` per decision is worth ``c/(1 − γ)``) answers "how many
+    switches does the optimum need". Returns the :func:`tabular.lp.solve_cmdp` solution.
+    """
+    from tabular.lp import solve_cmdp
+
+    sw = int(aug.extras["switch_dim"])
+    keep = task_value - rtol * max(1.0, abs(task_value))
+    task = np.asarray(aug.R) @ aug.w_task  # (S', U)
+    R = np.concatenate([aug.R, (task - keep * (1.0 - aug.gamma))[..., None]], axis=-1)
+    w = np.zeros(aug.d + 1)
+    w[sw] = 1.0
+    c = TabularCMDP.from_arrays(aug.P, R, aug.mu, aug.gamma,
+                                np.concatenate([aug.cost_dims, [aug.d]]).astype(int),
+                                np.concatenate([aug.thresholds, [0.0]]), w,
+                                (*aug.reward_names, "task kept"), aug.extras)
+    return solve_cmdp(c, method="highs-ds")
+
+
+def decision_occupancy(aug: TabularCMDP, occupancy: np.ndarray, S: int) -> np.ndarray:
+    """``(S,)``: the discounted occupancy of decision states ``s`` (summed over the previous
+    option and the option chosen, the first decision included)."""
+    U = int(aug.extras["n_options"])
+    return np.asarray(occupancy, float).reshape(S, U + 1, U).sum(axis=(1, 2))
+
+
 @dataclass
 class PeriodRow:
     """One ``(grid, K)``: front sizes and fractions of ``F_LP`` recovered."""
@@ -134,9 +172,11 @@ class BudgetRow:
     hv_ratio: float
     task_return: float
     task_ratio: float
-    switches: float  # discounted switches of the task-optimal meta-policy
+    switches: float  # discounted switches of the least-switching task-optimal meta-policy
     status: str
     switch_map: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0))
+    #: discounted occupancy of each decision state under the task optimum
+    visits: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0))
 
 
 @dataclass
@@ -151,10 +191,11 @@ class Interventions:
 
     def to_json(self) -> dict:
         def row(r):
-            out = {k: v for k, v in r.__dict__.items() if k != "switch_map"}
+            out = {k: v for k, v in r.__dict__.items() if k not in ("switch_map", "visits")}
             if isinstance(r, BudgetRow):
                 out["budget"] = None if not np.isfinite(r.budget) else r.budget
                 out["switch_probability"] = r.switch_map
+                out["decision_occupancy"] = r.visits
             return out
 
         return {
@@ -181,11 +222,19 @@ def _ratio(x: float, ref: float) -> float:
 def interventions(cmdp: TabularCMDP, grids: dict[str, np.ndarray], Ks: list[int],
                   budgets: list[float], budget_grid: str | None = None,
                   budget_K: int | None = None, objectives=None, tol: float | None = None,
-                  ) -> Interventions:
+                  budget_fronts: bool = True, min_switches: bool = True) -> Interventions:
     """The period study over ``grids × Ks`` and the budget study at ``(budget_grid, budget_K)``
     (default: the first grid and the largest ``K``). All hull hypervolumes share one
     reference point, :func:`smorl.pareto.default_reference_point` of the union of every
-    front computed, so the ratios to ``F_LP`` are comparable across rows."""
+    front computed, so the ratios to ``F_LP`` are comparable across rows.
+
+    ``budget_fronts=False`` solves only the task optimum of each budget (one LP each: its
+    return, discounted switches and switch map); the budget rows' front columns are then
+    NaN. On the corridor the budget fronts are the slow part of the study.
+
+    ``min_switches`` (default): each budget's switches, switch map and decision occupancy
+    are those of the least-switching task optimum (:func:`min_switch_solution`), not of
+    whichever tied optimum the solver returns."""
     from tabular.fronts import FRONT_TOL, fixed_front, lp_front
 
     tol = FRONT_TOL if tol is None else tol
@@ -226,11 +275,13 @@ def interventions(cmdp: TabularCMDP, grids: dict[str, np.ndarray], Ks: list[int]
         aug = switching_budget_cmdp(cmdp, m)
         for B in budgets:
             a = aug.with_thresholds(np.concatenate([cmdp.thresholds, [min(B, 1e12)]]))
-            fb = lp_front(a, objectives=obj, return_policies=False, tol=tol)
+            fb = (lp_front(a, objectives=obj, return_policies=False, tol=tol)
+                  if budget_fronts else None)
             sol = _task(a)
             budget_raw.append((B, fb, sol, a))
     sets = [f_lp.points, *fixed_pts.values(), *(v[0] for v in switch_pts.values()),
-            *(fb.points for _, fb, _, _ in budget_raw if fb.status == "optimal")]
+            *(fb.points for _, fb, _, _ in budget_raw
+              if fb is not None and fb.status == "optimal")]
     ref = default_reference_point(*[s for s in sets if len(s)])
     lp_hv = hull_hypervolume(f_lp.points, ref)
     fixed = {g: (hull_hypervolume(p, ref) if len(p) else 0.0,
@@ -244,14 +295,23 @@ def interventions(cmdp: TabularCMDP, grids: dict[str, np.ndarray], Ks: list[int]
                                 _ratio(tr, lp_task.objective)))
     budget = []
     for B, fb, sol, a in budget_raw:
-        hv = hull_hypervolume(fb.points, ref) if fb.status == "optimal" else 0.0
+        if fb is None:
+            hv, n_pts = float("nan"), 0
+        else:
+            hv = hull_hypervolume(fb.points, ref) if fb.status == "optimal" else 0.0
+            n_pts = len(fb.points)
         ok = sol.status == "optimal"
         tr = float(sol.objective) if ok else float("nan")
+        if ok and min_switches:
+            least = min_switch_solution(a, tr)
+            if least.status == "optimal":
+                sol = least
         sw = float(-sol.values[int(a.extras["switch_dim"])]) if ok else float("nan")
         smap = switch_probability(a, sol.occupancy, cmdp.S) if ok else np.zeros(cmdp.S)
-        budget.append(BudgetRow(b_grid, int(b_K), float(B), len(fb.points), hv,
+        visits = decision_occupancy(a, sol.occupancy, cmdp.S) if ok else np.zeros(cmdp.S)
+        budget.append(BudgetRow(b_grid, int(b_K), float(B), n_pts, hv,
                                 _ratio(hv, lp_hv), tr, _ratio(tr, lp_task.objective), sw,
-                                sol.status, smap))
+                                sol.status, smap, visits))
     return Interventions(obj, ref, lp_hv, float(lp_task.objective), fixed, period, budget)
 
 

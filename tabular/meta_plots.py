@@ -359,7 +359,8 @@ def plot_interventions(cmdp: TabularCMDP, res, path: str | os.PathLike) -> None:
         ax = axes[2]
         rows = res.budget
         xs = np.arange(len(rows))  # budgets at even spacing, labelled
-        ax.plot(xs, [r.hv_ratio for r in rows], "o-", label="hull hypervolume / F_LP's")
+        if any(np.isfinite(r.hv_ratio) for r in rows):  # not with --budget-task-only
+            ax.plot(xs, [r.hv_ratio for r in rows], "o-", label="hull hypervolume / F_LP's")
         ax.plot(xs, [r.task_ratio for r in rows], "s-", label="task return / LP optimum")
         ax.set(xlabel="switching budget B (expected discounted switches; ∞: none)",
                ylabel="fraction of F_LP recovered",
@@ -378,4 +379,68 @@ def plot_interventions(cmdp: TabularCMDP, res, path: str | os.PathLike) -> None:
     fig.suptitle(f"How often must the meta-policy intervene? (exact, b = "
                  f"{np.round(cmdp.thresholds, 4).tolist()})")
     fig.tight_layout()
+    _save(fig, path)
+
+
+#: Decision states whose discounted occupancy is below this are drawn as never visited.
+VISIT_FLOOR = 1e-9
+#: At most this many budgets get a column in the switch map.
+MAX_MAP_BUDGETS = 4
+#: Obstacle cells of the switch map (outside the colour map's range of colours).
+OBSTACLE = "#3b6ea8"
+
+
+def plot_switch_map(cmdp: TabularCMDP, res, path: str | os.PathLike) -> None:
+    """Where the task-optimal switching meta-policy changes its scalarization: for each
+    budget (at most :data:`MAX_MAP_BUDGETS`, the smallest that switch at all first, then
+    the unconstrained one), the probability of a switch at a decision in each cell, one
+    row per heading. Cells the optimum never decides in are hatched."""
+    layout = np.asarray(cmdp.extras["layout"], bool)
+    W, L = layout.shape
+    idx = _state_index(cmdp)
+    rows = [r for r in res.budget if r.status == "optimal" and r.switches > 1e-6]
+    if not rows:
+        rows = [r for r in res.budget if r.status == "optimal"][-1:]
+    if len(rows) > MAX_MAP_BUDGETS:
+        keep = np.unique(np.linspace(0, len(rows) - 1, MAX_MAP_BUDGETS).round().astype(int))
+        rows = [rows[i] for i in keep]
+    n = len(rows)
+    panel_w = max(4.0, 0.42 * L)
+    fig, axes = plt.subplots(2, n, figsize=(panel_w * n + 1.2, 2 * (panel_w * W / L) + 1.6),
+                             squeeze=False, layout="constrained")
+    cmap = plt.get_cmap("magma").with_extremes(bad="#d9d9d9")
+    im = None
+    for j, r in enumerate(rows):
+        for i, g in enumerate((1, 0)):
+            ax = axes[i, j]
+            val = np.full((W, L), np.nan)
+            free = idx[g] >= 0
+            sid = idx[g][free]
+            shown = np.where(r.visits[sid] > VISIT_FLOOR, r.switch_map[sid], np.nan)
+            val[free] = shown
+            im = ax.imshow(np.ma.masked_invalid(val), origin="lower", cmap=cmap, vmin=0,
+                           vmax=1, aspect="equal", extent=(-0.5, L - 0.5, -0.5, W - 0.5))
+            for y in range(W):
+                for x in range(L):
+                    s = idx[g, y, x]
+                    if s < 0:
+                        ax.add_patch(plt.Rectangle((x - 0.5, y - 0.5), 1, 1, color=OBSTACLE))
+                    elif r.visits[s] <= VISIT_FLOOR:
+                        ax.add_patch(plt.Rectangle((x - 0.5, y - 0.5), 1, 1, fill=False,
+                                                   hatch="///", ec="#a0a0a0", lw=0))
+            ax.set_xticks(range(0, L, max(1, L // 6)))
+            ax.set_yticks(range(W))
+            if i == 1:
+                ax.set_xlabel("x (cell)")
+            if j == 0:
+                ax.set_ylabel(f"{GOAL_NAMES[g].split(' (')[0]}\ny (cell)")
+            b = "∞" if not np.isfinite(r.budget) else f"{r.budget:g}"
+            if i == 0:
+                ax.set_title(f"B = {b}: {r.switches:.2f} discounted switches,\n"
+                             f"task return {r.task_ratio:.3f} of the LP's", fontsize=9.5)
+    cb = fig.colorbar(im, ax=axes, fraction=0.02, pad=0.02)
+    cb.set_label("P(switch scalarization | decision in this cell)")
+    fig.suptitle(f"Where the least-switching task optimum changes scalarization (exact; Z = "
+                 f"{rows[0].grid}, K = {rows[0].K}, b = {np.round(cmdp.thresholds, 4).tolist()})"
+                 f"\nblue: obstacle; hatched: never a decision state", fontsize=11)
     _save(fig, path)

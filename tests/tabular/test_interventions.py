@@ -8,6 +8,7 @@ from __future__ import annotations
 import itertools
 
 import numpy as np
+import pytest
 import scipy.sparse as sp
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -149,3 +150,75 @@ def test_class_study_runs_on_one_instance():
     assert row["B_task"][0.0] <= row["B_task"][np.inf] + 1e-9
     assert abs(row["B_task"][np.inf] - row["K_task"][3]) <= 1e-7
     assert row["K_task"][3] <= row["K_task"][1] + 1e-9
+
+
+def _small_corridor() -> TabularCMDP:
+    from tabular.gridworld import corridor
+
+    return corridor(length=6, width=3, n_obstacles=3, gamma=0.9, threshold=0.05,
+                    goal_reward=1.0, seed=0)
+
+
+def test_switch_map_accounts_for_every_discounted_switch():
+    """The per-state switch probability, weighted by the decision occupancy that has a
+    previous option (all of it but the start mass μ), adds up to the LP's own discounted
+    switch count, at every budget: the map is the optimum's switching, not a proxy."""
+    from tabular.interventions import decision_occupancy, min_switch_solution
+
+    cmdp = _small_corridor()
+    m = option_models(cmdp, product_grid(2, cmdp.d), 3)
+    aug = switching_budget_cmdp(cmdp, m)
+    sw_dim = int(aug.extras["switch_dim"])
+    for B in (0.0, 0.2, 1.0, 1e12):
+        a = aug.with_thresholds(np.concatenate([cmdp.thresholds, [B]]))
+        sol = solve_cmdp(a, method="highs-ds")
+        assert sol.status == "optimal"
+        p = switch_probability(a, sol.occupancy, cmdp.S)
+        visits = decision_occupancy(a, sol.occupancy, cmdp.S)
+        assert np.all((p >= -1e-12) & (p <= 1 + 1e-12))
+        assert visits.sum() == pytest.approx(1 / (1 - a.gamma), rel=1e-9)
+        assert p @ np.maximum(visits - cmdp.mu, 0) == pytest.approx(-sol.values[sw_dim],
+                                                                    abs=1e-8)
+        assert -sol.values[sw_dim] <= B + 1e-7
+        # the least-switching optimum: same task return, no more switches, same accounting
+        least = min_switch_solution(a, sol.objective)
+        assert least.status == "optimal"
+        assert least.values[:a.d] @ a.w_task == pytest.approx(sol.objective, rel=1e-6)
+        assert -least.values[sw_dim] <= -sol.values[sw_dim] + 1e-8
+        p = switch_probability(a, least.occupancy, cmdp.S)
+        visits = decision_occupancy(a, least.occupancy, cmdp.S)
+        assert p @ np.maximum(visits - cmdp.mu, 0) == pytest.approx(-least.values[sw_dim],
+                                                                    abs=1e-8)
+        if B == 0.0:
+            assert -least.values[sw_dim] <= 1e-9
+
+
+def test_interventions_cli_task_only_budgets_and_switch_map(tmp_path):
+    import json
+
+    from smorl.cli import main
+
+    path = tmp_path / "c.npz"
+    _small_corridor().save(path)
+    full, fast = tmp_path / "full.json", tmp_path / "fast.json"
+    png = tmp_path / "map.png"
+    common = ["tabular", "interventions", str(path), "--K", "3", "--zgrids", "2",
+              "--budgets", "0,0.25,inf", "--objectives", "0,3"]
+    assert main([*common, "--json", str(full)]) == 0
+    assert main([*common, "--budget-task-only", "--switch-map", str(png), "--json",
+                 str(fast)]) == 0
+    a, b = json.loads(full.read_text())["budget"], json.loads(fast.read_text())["budget"]
+    for x, y in zip(a, b, strict=True):
+        assert y["hv_ratio"] is None and y["n_points"] == 0 and x["hv_ratio"] is not None
+        for k in ("task_return", "task_ratio", "switches"):
+            assert y[k] == pytest.approx(x[k], abs=1e-9), k
+        assert np.allclose(y["switch_probability"], x["switch_probability"], atol=1e-7)
+    assert png.stat().st_size > 10_000
+    # the map needs budgets and a gridworld
+    g = tmp_path / "g.npz"
+    _instance(3, 0.5).save(g)
+    assert main(["tabular", "interventions", str(g), "--K", "1", "--budgets", "0",
+                 "--switch-map", str(png), "--json", str(tmp_path / "x.json")]) == 2
+    assert main([*common[:-4], "--switch-map", str(png), "--json",
+                 str(tmp_path / "y.json")]) == 2
+    assert not (tmp_path / "x.json").exists() and not (tmp_path / "y.json").exists()
