@@ -17,7 +17,8 @@ The budget LP has ``S·(U+1)`` states (``U`` distinct options), so keep its grid
 JSON: ``objectives, reference_point, lp{hypervolume_hull, task_return}``,
 ``fixed{grid: {hypervolume_hull, hv_ratio, task_return}}``, ``period[{grid, K, n_options,
 n_points, hv_hull, hv_ratio, task_return, task_ratio}]``, ``budget[{… , budget (null =
-inf), switches, status, switch_probability[S], decision_occupancy[S]}]``. Exit 3 if the CMDP is infeasible.
+inf), switches, status, switch_probability[S], decision_occupancy[S]}]``; the budget
+rows describe the least-switching task optimum. Exit 3 if the CMDP is infeasible.
 """
 
 from __future__ import annotations
