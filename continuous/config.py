@@ -142,6 +142,11 @@ class MetaConfig:
     """The critics see ``z_gain · z`` (as :attr:`TD3Config.z_gain`): the actor climbs the
     critics' gradient in ``z``, which a ``z`` drowned among the observation's inputs
     leaves flat."""
+    target: str = "min"
+    """Bootstrap of the twin critics: ``min`` (the vector of the critic whose ``J_λ`` is
+    lower, as :attr:`TD3Config.target`) or ``mean`` (their average). Under a constraint
+    the min picks the twin that expects more cost, so it biases ω to the safe side of
+    ``b`` by an amount that grows with λ."""
     actor_q: str = "min"
     """How the actor reads the twin critics: ``min`` (SAC's: the lower ``J_λ`` of the two) or
     ``mean`` (their average). The min is lowest where the twins disagree, in ω's tails
@@ -481,6 +486,8 @@ def validate(cfg: TrainConfig) -> TrainConfig:
     positive("meta.actor_lr", m.actor_lr)
     positive("meta.critic_lr", m.critic_lr)
     in_open01("meta.lr_decay", m.lr_decay, right_closed=True)
+    if m.target not in ("min", "mean"):
+        raise _bad(f"must be min or mean, got {m.target!r}", "meta.target")
     if m.actor_q not in ("min", "mean"):
         raise _bad(f"must be min or mean, got {m.actor_q!r}", "meta.actor_q")
     positive("meta.alpha", m.alpha)

@@ -17,6 +17,8 @@ SMDP target (MATH.md §5; ``k`` = steps actually executed, ``δ`` = terminated):
     z' ~ ω(·|s'),   i* = argmin_i J_λ(s', z'; ψ_i^targ)
     y  = r^K + γ^k (1 − δ) ψ_{i*}^targ(s', z')          (smorl.smdp.smdp_target)
 
+(``MetaConfig.target = "mean"`` bootstraps from ``½ Σ_i ψ_i^targ(s', z')`` instead.)
+
 ``MetaConfig.backup`` picks the fixed point (MATH.md §6):
 
 - ``paper`` — the target above carries no entropy term (Eq. 1 as printed, with the
@@ -28,7 +30,9 @@ SMDP target (MATH.md §5; ``k`` = steps actually executed, ``δ`` = terminated):
   objective ``E[Σ_n γ^{t_n} (J_λ-reward_n + α H(ω(·|s_n)))]``.
 
 **Actor loss** ``E_s E_{z~ω}[α log ω(z|s) − min_i Q_i(s, z)]`` (Eq. 4), reparameterised,
-α fixed, with ``Q = J_λ`` (paper) or ``J_λ + h`` (soft).
+α fixed, with ``Q = J_λ`` (paper) or ``J_λ + h`` (soft); ``MetaConfig.actor_q = "mean"``
+reads ``½ Σ_i Q_i`` instead of the min. Both rates can fall linearly over each stage
+(``MetaConfig.lr_decay``, applied by the trainer).
 """
 
 from __future__ import annotations
@@ -167,9 +171,12 @@ def meta_target(state: MetaState, batch: MetaBatch, cfg: MetaConfig, gamma: floa
     with torch.no_grad():
         z2, logp2 = sample(state, batch.next_obs, cfg, generator)
         q2 = meta_critic(state.critic_target, batch.next_obs, z2, cfg)  # (2, B, d[+1])
-        j2 = critic_value(q2, d, w_task, cost_dims, lam, thresholds)  # (2, B)
-        idx = j2.argmin(0)
-        nv = q2.gather(0, idx.view(1, -1, 1).expand(1, *q2.shape[1:])).squeeze(0)
+        if cfg.target == "mean":
+            nv = q2.mean(0)
+        else:
+            j2 = critic_value(q2, d, w_task, cost_dims, lam, thresholds)  # (2, B)
+            idx = j2.argmin(0)
+            nv = q2.gather(0, idx.view(1, -1, 1).expand(1, *q2.shape[1:])).squeeze(0)
         ret = batch.ret
         if q2.shape[-1] > d:  # soft: entropy bonus of the next decision, reward 0 now
             nv = torch.cat([nv[:, :d], (nv[:, d] - cfg.alpha * logp2).unsqueeze(-1)], -1)

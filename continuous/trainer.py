@@ -96,7 +96,7 @@ STAGE1_INVARIANT = PRE_STAGE3_INVARIANT | {
     "meta.alpha", "meta.actor_lr", "meta.critic_lr", "meta.tau", "meta.batch_size",
     "meta.learning_starts", "meta.updates_per_decision", "meta.log_std_min",
     "meta.log_std_max", "meta.buffer_size", "meta.z_gain", "meta.critic_norm",
-    "meta.activation", "meta.lr_decay", "meta.actor_q",
+    "meta.activation", "meta.lr_decay", "meta.actor_q", "meta.target",
 }
 
 

@@ -106,6 +106,32 @@ def test_smdp_target_termination_vs_truncation_and_lagrangian_twin_min():
     torch.testing.assert_close(y[0], ret[0] + gamma**5 * torch.tensor(c0))
 
 
+def test_mean_target_and_mean_actor_read_the_twins_average():
+    from dataclasses import replace
+
+    state, cfg = _meta()
+    c0, c1 = [1.0, 0.0, 0.0, -1.0], [0.5, 0.0, 0.0, 0.0]
+    _constant_critic(state.critic_target, [c0, c1])
+    gamma, ret, batch, w, b = _three_decisions()
+    g = torch.Generator().manual_seed(0)
+    y = meta_target(state, batch, replace(cfg, target="mean"), gamma, w, [3],
+                    torch.tensor([1.0]), b, g)
+    mid = 0.5 * (torch.tensor(c0) + torch.tensor(c1))  # no selection, whatever λ
+    torch.testing.assert_close(y[0], ret[0] + gamma**5 * mid)
+    # the actor: α·log ω − ½(J_0 + J_1) = 0.5·log ω − 2.5 with J = (3, 2)
+    state, cfg = _meta(alpha=0.5, critic_lr=0.0, actor_q="mean")
+    _constant_critic(state.critic, [[3.0, 0, 0, 0], [2.0, 0, 0, 0]])
+    batch = MetaBatch(torch.zeros(4, OBS), torch.rand(4, D), torch.zeros(4, D), torch.ones(4),
+                      torch.zeros(4), torch.zeros(4, OBS))
+    g, g2 = torch.Generator().manual_seed(7), torch.Generator().manual_seed(7)
+    with torch.no_grad():
+        sample(state, batch.next_obs, cfg, g2)
+        _, logp = sample(state, batch.obs, cfg, g2)
+    info = meta_update(state, batch, cfg, 0.9, torch.tensor([1.0, 0, 0, 0]), [3],
+                       torch.tensor([0.0]), torch.tensor([2.0]), g)
+    assert abs(info["actor_loss"] - float(0.5 * logp.mean() - 2.5)) < 1e-5
+
+
 def test_actor_loss_hand_derived_and_update_runs():
     state, cfg = _meta(alpha=0.5, critic_lr=0.0)  # critic frozen: J ≡ min(3, 2) = 2
     _constant_critic(state.critic, [[3.0, 0, 0, 0], [2.0, 0, 0, 0]])
