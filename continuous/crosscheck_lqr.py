@@ -61,10 +61,14 @@ THRESHOLDS = {"return_ratio": 0.97, "critic_error": 0.05, "channel_error": 0.10}
 
 #: Env steps of the full check (Stage 1 only).
 STEPS = 40_000
+#: Hidden widths of the full check: the trainer's default (256×256). At 64×64 three of 18
+#: (z, seed) pairs missed the 0.97 return target and the critic was off by up to 68 %; at
+#: 256×256 every pair reaches ≥ 0.971 and the critic error falls to ≤ 38 % (README).
+HIDDEN = (256, 256)
 
 
 def lqr_config(steps: int = STEPS, seed: int = 0, n_relabel: int = 3,
-               hidden: tuple[int, ...] = (64, 64), **td3: object) -> TrainConfig:
+               hidden: tuple[int, ...] = HIDDEN, **td3: object) -> TrainConfig:
     """The Stage-1-only run of the check.
 
     Differences from the trainer's TD3 defaults, each measured on this check (README,

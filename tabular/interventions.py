@@ -109,7 +109,15 @@ def switch_probability(aug: TabularCMDP, occupancy: np.ndarray, S: int) -> np.nd
 
 
 #: The least-switching optimum keeps the task return within this (relative) of the optimum.
-TASK_KEEP_RTOL = 1e-7
+TASK_KEEP_RTOL = 1e-5
+#: Weight of the switch channel, relative to the task return, in the sweep's perturbed
+#: least-switching objective (:class:`BudgetSweep`); below :data:`TASK_KEEP_RTOL`.
+LEX_EPS = 1e-5
+#: Primal and dual feasibility tolerances of :class:`BudgetSweep`'s HiGHS session. The
+#: budget LP's K-step probabilities reach 1e-9; at the library's 1e-9 the dual simplex
+#: reaches the optimum and then cycles on dual infeasibilities of ~1e-6 (a 9×5 corridor:
+#: no answer in 5 minutes, against 14 s at 1e-7).
+BUDGET_FEAS_TOL = 1e-7
 
 
 def min_switch_solution(aug: TabularCMDP, task_value: float,
@@ -137,6 +145,73 @@ def min_switch_solution(aug: TabularCMDP, task_value: float,
                                 np.concatenate([aug.thresholds, [0.0]]), w,
                                 (*aug.reward_names, "task kept"), aug.extras)
     return solve_cmdp(c, method="highs-ds")
+
+
+class BudgetSweep:
+    """One HiGHS session on the budget LP of ``aug`` for a sweep over budgets ``B``.
+
+    Budgets only change the right-hand side of the switch row, so each solve is a dual
+    simplex warm-started from the previous basis; the least-switching solve perturbs the
+    objective to ``task + ε·switch`` (primal simplex from the task optimum's basis). Both
+    answers equal those of
+    :func:`tabular.lp.solve_cmdp` and :func:`min_switch_solution` built from scratch (the
+    tests check this, to the looser :data:`BUDGET_FEAS_TOL`). A solve that ends without
+    an optimum (e.g. an infeasible budget) is handed to those fresh solvers.
+    """
+
+    def __init__(self, aug: TabularCMDP):
+        from tabular.lp import _Highs, build_occupancy_lp
+
+        self.aug = aug
+        self.lp = build_occupancy_lp(aug)
+        flat = np.asarray(aug.R).reshape(aug.S * aug.A, aug.d)
+        self.r_task = flat @ aug.w_task
+        self.r_switch = flat[:, int(aug.extras["switch_dim"])]
+        self.hs = _Highs(self.lp, -self.r_task, aug.thresholds)
+        for opt in ("primal_feasibility_tolerance", "dual_feasibility_tolerance"):
+            self.hs.h.setOptionValue(opt, BUDGET_FEAS_TOL)
+
+    def solve(self, budget: float, least: bool = True):
+        """``(task optimum, least-switching optimum or None)`` at switching budget ``B``,
+        as :class:`tabular.lp.CMDPSolution`."""
+        import time
+
+        from tabular.lp import DUAL_SIMPLEX, PRIMAL_SIMPLEX, _solution, solve_cmdp
+
+        a = self.aug.with_thresholds(np.concatenate([self.aug.thresholds[:-1],
+                                                     [min(float(budget), 1e12)]]))
+        t0 = time.perf_counter()
+        S = self.lp.S
+        self.hs.set_cost(-self.r_task)
+        self.hs.set_cost_upper(a.thresholds)
+        status, x, y = self.hs.run()
+        if status != "optimal":
+            task = solve_cmdp(a, method="highs-ds")
+            if task.status != "optimal" or not least:
+                return task, None
+            return task, min_switch_solution(a, task.objective)
+        task = _solution(a, a.w_task, x, -y[:S], np.maximum(-y[S:], 0.0), t0, "highs-ds")
+        if not least:
+            return task, None
+        # the least-switching optimum as one perturbed objective, task + ε·switch: a
+        # discounted switch count is at most 1/(1 − γ), so the task return given up is at
+        # most LEX_EPS·max(1, |T|), and for ε below the LP's own threshold the answer is
+        # the lexicographic one. A cost change keeps the basis primal feasible: primal
+        # simplex from it (one row added and removed instead is degenerate and slow here).
+        T = task.objective
+        eps = LEX_EPS * max(1.0, abs(T)) * (1.0 - a.gamma)
+        h = self.hs.h
+        h.setOptionValue("simplex_strategy", PRIMAL_SIMPLEX)
+        self.hs.set_cost(-(self.r_task + eps * self.r_switch))
+        status, x2, y2 = self.hs.run()
+        h.setOptionValue("simplex_strategy", DUAL_SIMPLEX)
+        if status != "optimal":
+            return task, min_switch_solution(a, T)
+        least_sol = _solution(a, a.w_task, x2, -y2[:S], np.maximum(-y2[S:], 0.0), t0,
+                              "highs-ds")
+        if least_sol.objective < T - TASK_KEEP_RTOL * max(1.0, abs(T)):
+            return task, min_switch_solution(a, T)  # not expected: ε bounds the loss
+        return task, least_sol
 
 
 def decision_occupancy(aug: TabularCMDP, occupancy: np.ndarray, S: int) -> np.ndarray:
@@ -273,14 +348,15 @@ def interventions(cmdp: TabularCMDP, grids: dict[str, np.ndarray], Ks: list[int]
     if budgets:
         m = models[(b_grid, b_K)]
         aug = switching_budget_cmdp(cmdp, m)
+        sweep = BudgetSweep(aug)
         for B in budgets:
             a = aug.with_thresholds(np.concatenate([cmdp.thresholds, [min(B, 1e12)]]))
             fb = (lp_front(a, objectives=obj, return_policies=False, tol=tol)
                   if budget_fronts else None)
-            sol = _task(a)
-            budget_raw.append((B, fb, sol, a))
+            sol, least = sweep.solve(B, least=min_switches)
+            budget_raw.append((B, fb, sol, least, a))
     sets = [f_lp.points, *fixed_pts.values(), *(v[0] for v in switch_pts.values()),
-            *(fb.points for _, fb, _, _ in budget_raw
+            *(fb.points for _, fb, _, _, _ in budget_raw
               if fb is not None and fb.status == "optimal")]
     ref = default_reference_point(*[s for s in sets if len(s)])
     lp_hv = hull_hypervolume(f_lp.points, ref)
@@ -294,7 +370,7 @@ def interventions(cmdp: TabularCMDP, grids: dict[str, np.ndarray], Ks: list[int]
         period.append(PeriodRow(g, int(K), int(U), len(pts), hv, _ratio(hv, lp_hv), tr,
                                 _ratio(tr, lp_task.objective)))
     budget = []
-    for B, fb, sol, a in budget_raw:
+    for B, fb, sol, least, a in budget_raw:
         if fb is None:
             hv, n_pts = float("nan"), 0
         else:
@@ -302,10 +378,8 @@ def interventions(cmdp: TabularCMDP, grids: dict[str, np.ndarray], Ks: list[int]
             n_pts = len(fb.points)
         ok = sol.status == "optimal"
         tr = float(sol.objective) if ok else float("nan")
-        if ok and min_switches:
-            least = min_switch_solution(a, tr)
-            if least.status == "optimal":
-                sol = least
+        if ok and least is not None and least.status == "optimal":
+            sol = least
         sw = float(-sol.values[int(a.extras["switch_dim"])]) if ok else float("nan")
         smap = switch_probability(a, sol.occupancy, cmdp.S) if ok else np.zeros(cmdp.S)
         visits = decision_occupancy(a, sol.occupancy, cmdp.S) if ok else np.zeros(cmdp.S)

@@ -140,23 +140,23 @@ def test_evaluate_low_level_on_the_exact_policy_reports_ratio_one():
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_slow_td3_reaches_the_lqr_optimum(seed):
-    # asserted: what holds today (measured mean ratio 0.983 / 0.991 / 0.987, worst z 0.954 /
-    # 0.979 / 0.954); the full thresholds (THRESHOLDS: every z ≥ 0.97, critic ≤ 5 %,
-    # channels ≤ 10 %) are reported as xfail until met (the twin-min critic is 20-37 %
-    # pessimistic, median)
-    from continuous.crosscheck_lqr import format_check, run_lqr_check
+    # asserted: the return target on every held-out z (256×256, measured mean ratio 0.994 /
+    # 0.994 / 0.988, worst z 0.983 / 0.981 / 0.971); the critic thresholds (≤ 5 %, channels
+    # ≤ 10 %) are reported as xfail until met (measured: critic error up to 25 / 31 / 38 %,
+    # pessimistic, largest at the corners of the z-cube)
+    from continuous.crosscheck_lqr import THRESHOLDS, format_check, run_lqr_check
 
     res = run_lqr_check(seed=seed)
     print(format_check(res))
-    assert res.return_ratio.mean() >= 0.98 and res.return_ratio.min() >= 0.95, \
-        format_check(res)
+    assert res.return_ratio.min() >= THRESHOLDS["return_ratio"], format_check(res)
     if not res.passed():
         pytest.xfail("full thresholds not met yet:\n" + format_check(res))
 
 
 @pytest.mark.slow
 def test_slow_relabeling_helps_at_the_same_budget():
-    # measured: mean ratio over 6 z × seeds 0-2, 0.987 with relabeling vs 0.973 without
+    # measured (seed 0, the check's 256×256): mean ratio 0.994 with relabeling vs 0.610
+    # without (two z at 0.04-0.05); at 64×64 over seeds 0-2: 0.987 vs 0.973
     from continuous.crosscheck_lqr import run_lqr_check
 
     on = run_lqr_check(seed=0)
@@ -182,7 +182,7 @@ def _quick(monkeypatch=None, blind=False):
         monkeypatch.setattr(td3, "policy", lambda a, o, z: orig_p(a, o, z * 0.0))
         monkeypatch.setattr(td3, "critic_values",
                             lambda c, o, z, a, **kw: orig_c(c, o, z * 0.0, a, **kw))
-    return run_lqr_check(QUICK_STEPS, seed=0, n_relabel=0)
+    return run_lqr_check(QUICK_STEPS, seed=0, n_relabel=0, hidden=(64, 64))
 
 
 def test_quick_td3_beats_the_z_blind_optimum_and_a_z_blind_learner_fails(monkeypatch):

@@ -163,7 +163,7 @@ def test_switch_map_accounts_for_every_discounted_switch():
     """The per-state switch probability, weighted by the decision occupancy that has a
     previous option (all of it but the start mass μ), adds up to the LP's own discounted
     switch count, at every budget: the map is the optimum's switching, not a proxy."""
-    from tabular.interventions import decision_occupancy, min_switch_solution
+    from tabular.interventions import TASK_KEEP_RTOL, decision_occupancy, min_switch_solution
 
     cmdp = _small_corridor()
     m = option_models(cmdp, product_grid(2, cmdp.d), 3)
@@ -183,7 +183,7 @@ def test_switch_map_accounts_for_every_discounted_switch():
         # the least-switching optimum: same task return, no more switches, same accounting
         least = min_switch_solution(a, sol.objective)
         assert least.status == "optimal"
-        assert least.values[:a.d] @ a.w_task == pytest.approx(sol.objective, rel=1e-6)
+        assert least.values[:a.d] @ a.w_task >= sol.objective - TASK_KEEP_RTOL - 1e-9
         assert -least.values[sw_dim] <= -sol.values[sw_dim] + 1e-8
         p = switch_probability(a, least.occupancy, cmdp.S)
         visits = decision_occupancy(a, least.occupancy, cmdp.S)
@@ -191,6 +191,37 @@ def test_switch_map_accounts_for_every_discounted_switch():
                                                                     abs=1e-8)
         if B == 0.0:
             assert -least.values[sw_dim] <= 1e-9
+
+
+def test_warm_started_budget_sweep_equals_fresh_solves():
+    """:class:`BudgetSweep` (one HiGHS session, budgets as right-hand sides, the
+    least-switching row added and removed) against a fresh LP per budget, in an order
+    that moves the budget both ways."""
+    from tabular.interventions import TASK_KEEP_RTOL, BudgetSweep, min_switch_solution
+
+    cmdp = _small_corridor()
+    aug = switching_budget_cmdp(cmdp, option_models(cmdp, product_grid(2, cmdp.d), 3))
+    sw_dim = int(aug.extras["switch_dim"])
+    sweep = BudgetSweep(aug)
+    for B in (0.5, 0.0, 2.0, 0.1, 1e12, 0.25):
+        a = aug.with_thresholds(np.concatenate([cmdp.thresholds, [B]]))
+        fresh = solve_cmdp(a, method="highs-ds")
+        fresh_least = min_switch_solution(a, fresh.objective)
+        task, least = sweep.solve(B)
+        assert task.status == least.status == "optimal"
+        assert task.objective == pytest.approx(fresh.objective, rel=1e-6)
+        T = task.objective
+        assert least.objective >= T - TASK_KEEP_RTOL * max(1.0, abs(T))
+        # no more switches than the plain optimum, and Pareto-optimal: at its own task
+        # return no policy switches less (a fresh LP, 1e-9 tolerances). The fresh
+        # least-switching LP's floor is TASK_KEEP_RTOL lower, and it may buy switches off
+        # with that slack, so it is a bound, not an equality
+        assert -least.values[sw_dim] <= -fresh.values[sw_dim] + 1e-6
+        assert -fresh_least.values[sw_dim] <= -least.values[sw_dim] + 1e-6
+        # (to 1e-3 switches: near the optimum this LP trades ~5e-5 switches for 1e-7 of
+        # task return, the size of the sweep's feasibility tolerance)
+        own = min_switch_solution(a, least.objective, rtol=0.0)
+        assert own.values[sw_dim] == pytest.approx(least.values[sw_dim], abs=1e-3)
 
 
 def test_interventions_cli_task_only_budgets_and_switch_map(tmp_path):
