@@ -196,8 +196,9 @@ class BudgetSweep:
         # the least-switching optimum as one perturbed objective, task + ε·switch: a
         # discounted switch count is at most 1/(1 − γ), so the task return given up is at
         # most LEX_EPS·max(1, |T|), and for ε below the LP's own threshold the answer is
-        # the lexicographic one. A cost change keeps the basis primal feasible: primal
-        # simplex from it (one row added and removed instead is degenerate and slow here).
+        # the lexicographic one. A cost change keeps the basis primal feasible, so primal
+        # simplex restarts from it; the fresh row-constrained LP (min_switch_solution) is
+        # the fallback and the tests' oracle.
         T = task.objective
         eps = LEX_EPS * max(1.0, abs(T)) * (1.0 - a.gamma)
         h = self.hs.h
