@@ -52,9 +52,9 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("must be >= 1", "--steps", "command line")
     results = []
     if args.which == "lqr":
-        from continuous.crosscheck_lqr import format_check, run_lqr_check
+        from continuous.crosscheck_lqr import STEPS, format_check, run_lqr_check
 
-        steps = args.steps or 40_000
+        steps = args.steps or STEPS
         for seed in args.seeds:
             r = run_lqr_check(steps, seed, 0 if args.no_relabel else 3)
             print(format_check(r), file=sys.stderr)
