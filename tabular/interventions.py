@@ -351,13 +351,14 @@ def interventions(cmdp: TabularCMDP, grids: dict[str, np.ndarray], Ks: list[int]
         aug = switching_budget_cmdp(cmdp, m)
         sweep = BudgetSweep(aug)
         for B in budgets:
-            a = aug.with_thresholds(np.concatenate([cmdp.thresholds, [min(B, 1e12)]]))
-            fb = (lp_front(a, objectives=obj, return_policies=False, tol=tol)
-                  if budget_fronts else None)
+            fb = None
+            if budget_fronts:  # the budget's own CMDP (validated once per budget)
+                a = aug.with_thresholds(np.concatenate([cmdp.thresholds, [min(B, 1e12)]]))
+                fb = lp_front(a, objectives=obj, return_policies=False, tol=tol)
             sol, least = sweep.solve(B, least=min_switches)
-            budget_raw.append((B, fb, sol, least, a))
+            budget_raw.append((B, fb, sol, least))
     sets = [f_lp.points, *fixed_pts.values(), *(v[0] for v in switch_pts.values()),
-            *(fb.points for _, fb, _, _, _ in budget_raw
+            *(fb.points for _, fb, _, _ in budget_raw
               if fb is not None and fb.status == "optimal")]
     ref = default_reference_point(*[s for s in sets if len(s)])
     lp_hv = hull_hypervolume(f_lp.points, ref)
@@ -371,7 +372,7 @@ def interventions(cmdp: TabularCMDP, grids: dict[str, np.ndarray], Ks: list[int]
         period.append(PeriodRow(g, int(K), int(U), len(pts), hv, _ratio(hv, lp_hv), tr,
                                 _ratio(tr, lp_task.objective)))
     budget = []
-    for B, fb, sol, least, a in budget_raw:
+    for B, fb, sol, least in budget_raw:
         if fb is None:
             hv, n_pts = float("nan"), 0
         else:
@@ -381,9 +382,10 @@ def interventions(cmdp: TabularCMDP, grids: dict[str, np.ndarray], Ks: list[int]
         tr = float(sol.objective) if ok else float("nan")
         if ok and least is not None and least.status == "optimal":
             sol = least
-        sw = float(-sol.values[int(a.extras["switch_dim"])]) if ok else float("nan")
-        smap = switch_probability(a, sol.occupancy, cmdp.S) if ok else np.zeros(cmdp.S)
-        visits = decision_occupancy(a, sol.occupancy, cmdp.S) if ok else np.zeros(cmdp.S)
+        # the budget only moves a threshold: the map needs aug's layout, nothing else
+        sw = float(-sol.values[int(aug.extras["switch_dim"])]) if ok else float("nan")
+        smap = switch_probability(aug, sol.occupancy, cmdp.S) if ok else np.zeros(cmdp.S)
+        visits = decision_occupancy(aug, sol.occupancy, cmdp.S) if ok else np.zeros(cmdp.S)
         budget.append(BudgetRow(b_grid, int(b_K), float(B), n_pts, hv,
                                 _ratio(hv, lp_hv), tr, _ratio(tr, lp_task.objective), sw,
                                 sol.status, smap, visits))

@@ -119,7 +119,15 @@ def test_mean_target_and_mean_actor_read_the_twins_average():
     mid = 0.5 * (torch.tensor(c0) + torch.tensor(c1))  # no selection, whatever λ
     torch.testing.assert_close(y[0], ret[0] + gamma**5 * mid)
     # the actor: α·log ω − ½(J_0 + J_1) = 0.5·log ω − 2.5 with J = (3, 2)
-    state, cfg = _meta(alpha=0.5, critic_lr=0.0, actor_q="mean")
+    info, logp = _frozen_critic_actor_update(actor_q="mean")
+    assert abs(info["actor_loss"] - float(0.5 * logp.mean() - 2.5)) < 1e-5
+
+
+def _frozen_critic_actor_update(**kw):
+    """One meta update with α = 0.5 and twin critics frozen at J ≡ 3 and J ≡ 2; returns its
+    statistics and the log-densities of the actor's samples (re-drawn with a copy of the
+    generator: the target draws first)."""
+    state, cfg = _meta(alpha=0.5, critic_lr=0.0, **kw)
     _constant_critic(state.critic, [[3.0, 0, 0, 0], [2.0, 0, 0, 0]])
     batch = MetaBatch(torch.zeros(4, OBS), torch.rand(4, D), torch.zeros(4, D), torch.ones(4),
                       torch.zeros(4), torch.zeros(4, OBS))
@@ -129,23 +137,12 @@ def test_mean_target_and_mean_actor_read_the_twins_average():
         _, logp = sample(state, batch.obs, cfg, g2)
     info = meta_update(state, batch, cfg, 0.9, torch.tensor([1.0, 0, 0, 0]), [3],
                        torch.tensor([0.0]), torch.tensor([2.0]), g)
-    assert abs(info["actor_loss"] - float(0.5 * logp.mean() - 2.5)) < 1e-5
+    return info, logp
 
 
 def test_actor_loss_hand_derived_and_update_runs():
-    state, cfg = _meta(alpha=0.5, critic_lr=0.0)  # critic frozen: J ≡ min(3, 2) = 2
-    _constant_critic(state.critic, [[3.0, 0, 0, 0], [2.0, 0, 0, 0]])
-    batch = MetaBatch(torch.zeros(4, OBS), torch.rand(4, D), torch.zeros(4, D), torch.ones(4),
-                      torch.zeros(4), torch.zeros(4, OBS))
-    g = torch.Generator().manual_seed(7)
-    # the actor loss is α·log ω(z|s) − min_i J = 0.5·log ω − 2 at the samples it draws:
-    # re-draw them with a copy of the generator (the target draws first)
-    g2 = torch.Generator().manual_seed(7)
-    with torch.no_grad():
-        sample(state, batch.next_obs, cfg, g2)
-        _, logp = sample(state, batch.obs, cfg, g2)
-    info = meta_update(state, batch, cfg, 0.9, torch.tensor([1.0, 0, 0, 0]), [3],
-                       torch.tensor([0.0]), torch.tensor([2.0]), g)
+    # critic frozen: J ≡ min(3, 2) = 2, so the actor loss is α·log ω(z|s) − 2 at its samples
+    info, logp = _frozen_critic_actor_update()
     assert abs(info["actor_loss"] - float(0.5 * logp.mean() - 2.0)) < 1e-5
     assert abs(info["entropy"] + float(logp.mean())) < 1e-5
 
