@@ -44,7 +44,8 @@ class EnsembleMLP(nn.Module):
         # avoids ParameterList indexing overhead on every forward
         self._layers = list(zip(self.weights, self.biases))
 
-    def forward_split(self, shared: torch.Tensor, pair: torch.Tensor, member: int | None = None,
+    def forward_split(self, shared: torch.Tensor, pair: torch.Tensor,
+                      member: int | slice | None = None,
                       detach_params: bool = False) -> torch.Tensor:
         """``forward(cat([repeat(shared, m), pair], -1))`` without repeating ``shared``.
 
@@ -52,18 +53,18 @@ class EnsembleMLP(nn.Module):
         ``a`` of ``m`` relabelled pairs per state, transition-major). The first layer's
         ``shared`` block is multiplied once per state, not once per pair: with obs 70 and
         ``m = 4`` that removes ~70 % of the first layer's work. Equal to :meth:`forward` on
-        the concatenation up to float rounding.
+        the concatenation up to float rounding. ``shared`` may also be ``(n, B, s)`` and
+        ``pair`` ``(n, B·m, p)``: one block per member (an ensemble over runs).
         """
         (w, b), rest = self._layers[0], self._layers[1:]
-        if member is not None:
-            w, b = w[member : member + 1], b[member : member + 1]
-        if detach_params:
-            w, b = w.detach(), b.detach()
+        w, b = _pick(w, b, member, detach_params)
         n, s = w.shape[0], shared.shape[-1]
-        B, N = shared.shape[0], pair.shape[0]
+        B, N = shared.shape[-2], pair.shape[-2]
         m = N // B
         hs = torch.matmul(shared, w[:, :s])  # (n, B, h)
-        hp = torch.baddbmm(b, pair.unsqueeze(0).expand(n, -1, -1), w[:, s:])  # (n, N, h)
+        if pair.dim() == 2:
+            pair = pair.unsqueeze(0).expand(n, -1, -1)
+        hp = torch.baddbmm(b, pair, w[:, s:])  # (n, N, h)
         x = (hp.view(n, B, m, -1) + hs.unsqueeze(2)).view(n, N, -1)
         if not rest:
             return x.float()
@@ -72,14 +73,11 @@ class EnsembleMLP(nn.Module):
     def _tail(self, x, layers, member, detach_params):
         last = len(layers) - 1
         for i, (w, b) in enumerate(layers):
-            if member is not None:
-                w, b = w[member : member + 1], b[member : member + 1]
-            if detach_params:
-                w, b = w.detach(), b.detach()
+            w, b = _pick(w, b, member, detach_params)
             x = _layer(x, w, b, final=i == last, act=self.act)
         return x
 
-    def forward(self, x: torch.Tensor, member: int | None = None,
+    def forward(self, x: torch.Tensor, member: int | slice | None = None,
                 detach_params: bool = False) -> torch.Tensor:
         """Evaluate all members (or only ``member``, keeping a leading axis of 1).
 
@@ -88,14 +86,25 @@ class EnsembleMLP(nn.Module):
         """
         last = len(self._layers) - 1
         for i, (w, b) in enumerate(self._layers):
-            if member is not None:
-                w, b = w[member : member + 1], b[member : member + 1]
-            if detach_params:
-                w, b = w.detach(), b.detach()
+            w, b = _pick(w, b, member, detach_params)
             if x.dim() == 2:
                 x = x.unsqueeze(0).expand(w.shape[0], -1, -1)
             x = _layer(x, w, b, final=i == last, act=self.act)
         return x
+
+
+def _pick(w: torch.Tensor, b: torch.Tensor, member: int | slice | None,
+          detach_params: bool) -> tuple[torch.Tensor, torch.Tensor]:
+    """The weights of the members ``member`` selects: all (``None``), one (an int; the
+    leading axis is kept) or a slice (e.g. ``slice(0, None, 2)``: the first critic of
+    each twin pair in an ensemble over runs)."""
+    if isinstance(member, int):
+        w, b = w[member : member + 1], b[member : member + 1]
+    elif member is not None:
+        w, b = w[member], b[member]
+    if detach_params:
+        w, b = w.detach(), b.detach()
+    return w, b
 
 
 #: Hidden-layer nonlinearities (``relu`` is TD3's; ``silu`` gives a smooth critic, whose

@@ -161,56 +161,95 @@ def plan(
 def run_one(spec: dict[str, Any], run_dir: str, episodes: int) -> dict[str, Any]:
     """Train (or resume) and evaluate one run in ``run_dir``; writes and returns
     ``result.json`` (``status``: ``done`` or ``failed``, ``message``, ``eval``)."""
+    return run_many([spec], [run_dir], episodes)[0]
+
+
+def run_many(specs: list[dict[str, Any]], run_dirs: list[str], episodes: int) -> list[dict]:
+    """:func:`run_one` for several runs trained in lockstep (``--batch``;
+    :mod:`continuous.lockstep`), then evaluated one after another. A single run trains
+    alone, exactly as ``smorl continuous train``."""
     from continuous import checkpoint as ckpt
     from continuous.config import PRESETS, override, validate
-    from smorl.io import save_npz, write_json
 
-    rd = Path(run_dir)
-    rd.mkdir(parents=True, exist_ok=True)
     t0 = time.time()
-    result: dict[str, Any] = {
-        "name": spec["name"],
-        "status": "failed",
-        "message": "",
-        "grid": spec["grid"],
-    }
+    dirs = [Path(d) for d in run_dirs]
+    for rd in dirs:
+        rd.mkdir(parents=True, exist_ok=True)
+    results = [{"name": s["name"], "status": "failed", "message": "", "grid": s["grid"]}
+               for s in specs]
+    trained: list = [None] * len(specs)
     try:
-        from continuous.evaluate import evaluate
+        from continuous.lockstep import train_batch
         from continuous.trainer import train
 
-        cfg = validate(override(PRESETS[spec["preset"]], spec["overrides"]))
-        resume = bool(ckpt.checkpoints_newest_first(rd))
-        res = train(cfg, rd, resume=resume)
-        result["train"] = {
-            "status": res.status,
-            "step": res.step,
-            "message": res.message,
-            "resumed": resume,
-        }
-        if res.status != "done":
-            result["message"] = f"training {res.status}: {res.message}"
-        else:
-            summary, arrays = evaluate(rd, episodes=episodes, seed=0)
-            save_npz(rd / "eval_z.npz", **arrays)
-            summary["z_samples"] = str(rd / "eval_z.npz")
-            write_json(rd / "eval.json", summary)
-            result["eval"] = {k: summary[k] for k in ("task_return", "cost", "entropy")}
-            result["status"] = "done"
-            result["message"] = res.message
+        cfgs = [validate(override(PRESETS[s["preset"]], s["overrides"])) for s in specs]
+        resume = [bool(ckpt.checkpoints_newest_first(rd)) for rd in dirs]
+        trained = ([train(cfgs[0], dirs[0], resume=resume[0])] if len(specs) == 1
+                   else train_batch(cfgs, dirs, resume=resume))
+        for result, res, flag in zip(results, trained, resume):
+            result["train"] = {"status": res.status, "step": res.step,
+                               "message": res.message, "resumed": flag}
     except Exception as exc:  # reported, never lost: the sweep goes on
-        import traceback
+        _failed(results, exc)
+    for result, res, rd in zip(results, trained, dirs):
+        if res is not None:
+            _evaluate_run(result, res, rd, episodes)
+        result["seconds"] = round(time.time() - t0, 2)
+        from smorl.io import write_json
 
+        write_json(rd / "result.json", result)
+    return results
+
+
+def _failed(results: list[dict], exc: Exception) -> None:
+    import traceback
+
+    for result in results:
         result["message"] = f"{type(exc).__name__}: {exc}"
         result["traceback"] = traceback.format_exc()[-4000:]
-    result["seconds"] = round(time.time() - t0, 2)
-    write_json(rd / "result.json", result)
-    return result
+
+
+def _evaluate_run(result: dict, res, rd: Path, episodes: int) -> None:
+    from smorl.io import save_npz, write_json
+
+    if res.status != "done":
+        result["message"] = f"training {res.status}: {res.message}"
+        return
+    try:
+        from continuous.evaluate import evaluate
+
+        summary, arrays = evaluate(rd, episodes=episodes, seed=0)
+        save_npz(rd / "eval_z.npz", **arrays)
+        summary["z_samples"] = str(rd / "eval_z.npz")
+        write_json(rd / "eval.json", summary)
+        result["eval"] = {k: summary[k] for k in ("task_return", "cost", "entropy")}
+        result["status"] = "done"
+        result["message"] = res.message
+    except Exception as exc:
+        _failed([result], exc)
 
 
 def _worker_main(spec_path: str) -> int:
     spec = json.loads(Path(spec_path).read_text())
-    res = run_one(spec, spec["run_dir"], spec["episodes"])
-    return 0 if res["status"] == "done" else 1
+    jobs = spec.get("batch", [spec])
+    res = run_many(jobs, [j["run_dir"] for j in jobs], jobs[0]["episodes"])
+    return 0 if all(r["status"] == "done" for r in res) else 1
+
+
+def batches(jobs: list[dict], size: int) -> list[list[dict]]:
+    """Jobs in groups of at most ``size`` whose runs can share a lockstep batch (same
+    :func:`continuous.lockstep.batch_key`), in plan order."""
+    from continuous.config import PRESETS, override
+    from continuous.lockstep import batch_key
+
+    by_key: dict[tuple, list[dict]] = {}
+    for j in jobs:
+        key = batch_key(override(PRESETS[j["preset"]], j["overrides"]))
+        by_key.setdefault(key, []).append(j)
+    out = []
+    for group in by_key.values():
+        out.extend(group[i : i + size] for i in range(0, len(group), size))
+    return out
 
 
 # ---------------------------------------------------------------- executors
@@ -239,15 +278,17 @@ def _die_with_parent() -> None:
         pass
 
 
-def run_local(jobs: list[dict], workers: int, on_done) -> None:
-    """Each job in its own subprocess, ``workers`` at a time (threads wait on them)."""
+def run_local(jobs: list[dict], workers: int, on_done, batch: int = 1) -> None:
+    """Each job (or each lockstep group of up to ``batch`` jobs) in its own subprocess,
+    ``workers`` at a time (threads wait on them)."""
     from concurrent.futures import ThreadPoolExecutor, as_completed
 
-    def one(job: dict) -> dict:
-        rd = Path(job["run_dir"])
-        rd.mkdir(parents=True, exist_ok=True)
+    def one(group: list[dict]) -> list[dict]:
+        rd = Path(group[0]["run_dir"])
+        for j in group:
+            Path(j["run_dir"]).mkdir(parents=True, exist_ok=True)
         spec_path = rd / "spec.json"
-        spec_path.write_text(json.dumps(job))
+        spec_path.write_text(json.dumps(group[0] if len(group) == 1 else {"batch": group}))
         env = dict(os.environ)
         env.setdefault("OMP_NUM_THREADS", "1")
         env.setdefault("MKL_NUM_THREADS", "1")
@@ -261,35 +302,41 @@ def run_local(jobs: list[dict], workers: int, on_done) -> None:
                 check=False,
                 preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None,
             )
-        res_path = rd / "result.json"
-        if res_path.exists():
-            res = json.loads(res_path.read_text())
-            if proc.returncode != 0 and res.get("status") == "done":
-                res["status"] = "failed"
-        else:
-            res = {"name": job["name"], "status": "failed", "grid": job["grid"]}
-        if res["status"] != "done" and not res.get("message"):
-            res["message"] = f"worker exited with code {proc.returncode}"
-        if res["status"] != "done":
-            res["log_tail"] = _log_tail(rd / "worker.log")
-        return res
+        for j in group[1:]:  # one log for the group; each run keeps a copy
+            (Path(j["run_dir"]) / "worker.log").write_bytes((rd / "worker.log").read_bytes())
+        return [_collect(j, proc.returncode, len(group) == 1) for j in group]
 
+    groups = batches(jobs, batch) if batch > 1 else [[j] for j in jobs]
     with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
-        futs = {pool.submit(one, j): j for j in jobs}
+        futs = {pool.submit(one, g): g for g in groups}
         for f in as_completed(futs):
-            j = futs[f]
+            g = futs[f]
             try:
-                on_done(j, f.result())
+                results = f.result()
             except Exception as exc:  # the thread itself failed (e.g. cannot spawn)
-                on_done(
-                    j,
-                    {
-                        "name": j["name"],
-                        "status": "failed",
-                        "grid": j["grid"],
-                        "message": f"{type(exc).__name__}: {exc}",
-                    },
-                )
+                results = [{"name": j["name"], "status": "failed", "grid": j["grid"],
+                            "message": f"{type(exc).__name__}: {exc}"} for j in g]
+            for j, res in zip(g, results):
+                on_done(j, res)
+
+
+def _collect(job: dict, returncode: int, alone: bool) -> dict:
+    """A worker's ``result.json`` for ``job`` (or a failure saying why there is none). A
+    worker that trained ``job`` alone and exited non-zero failed it, whatever it wrote (a
+    batch's worker exits non-zero when any of its runs failed)."""
+    rd = Path(job["run_dir"])
+    res_path = rd / "result.json"
+    if res_path.exists():
+        res = json.loads(res_path.read_text())
+        if alone and returncode != 0 and res.get("status") == "done":
+            res["status"] = "failed"
+    else:
+        res = {"name": job["name"], "status": "failed", "grid": job["grid"]}
+    if res["status"] != "done" and not res.get("message"):
+        res["message"] = f"worker exited with code {returncode}"
+    if res["status"] != "done":
+        res["log_tail"] = _log_tail(rd / "worker.log")
+    return res
 
 
 def _ray_task(job: dict) -> dict:
@@ -420,6 +467,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--ray-cpus", type=int, default=None, help="CPUs of a --ray local instance (default: all)"
     )
     parser.add_argument(
+        "--batch",
+        type=int,
+        default=1,
+        help="local runs per process, trained in lockstep with one batched low-level "
+        "update (continuous.lockstep; runs must share the td3 settings and budgets, others "
+        "are grouped apart; default 1)",
+    )
+    parser.add_argument(
         "--out", default=None, help="sweep directory (default runs/sweeps/<preset>-<time>)"
     )
     parser.add_argument(
@@ -440,6 +495,10 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"must be >= 1, got {args.episodes}", "--episodes", "argument")
     if args.workers is not None and args.workers < 1:
         raise InputError(f"must be >= 1, got {args.workers}", "--workers", "argument")
+    if args.batch < 1:
+        raise InputError(f"must be >= 1, got {args.batch}", "--batch", "argument")
+    if args.batch > 1 and args.ray:
+        raise InputError("lockstep batches run in local processes only", "--batch", "argument")
     sets = parse_sets(args.set)
     specs = plan(args.preset, seeds, alphas, sets)
     out = (
@@ -448,6 +507,8 @@ def run(args: argparse.Namespace) -> int:
         else Path("runs/sweeps") / (f"{args.preset}-{time.strftime('%Y%m%d-%H%M%S')}")
     )
     executor = f"ray:{args.ray}" if args.ray else f"local:{args.workers or os.cpu_count()}"
+    if args.batch > 1:
+        executor += f", batch {args.batch}"
     if args.dry_run:
         for s in specs:
             print(f"{s['name']}: {s['overrides']}")
@@ -503,7 +564,7 @@ def run(args: argparse.Namespace) -> int:
         if args.ray:
             run_ray(jobs, args.ray, args.ray_cpus, on_done)
         else:
-            run_local(jobs, args.workers or os.cpu_count() or 1, on_done)
+            run_local(jobs, args.workers or os.cpu_count() or 1, on_done, args.batch)
     failed = [r for r in state["runs"] if r["status"] != "done"]
     _print_table(state["runs"])
     done_dirs = [str(out / r["dir"]) for r in state["runs"] if r["status"] == "done"]

@@ -196,3 +196,101 @@ def td3_update(state: TD3State, batch: TD3Batch, extra_z: torch.Tensor | None, c
         polyak(state.actor_target, state.actor, cfg.tau)
         info["actor_loss"] = actor_loss.item()
     return info
+
+
+# ---------------------------------------------------------------- an ensemble over runs
+
+
+def _stack(xs: list[torch.Tensor]) -> torch.Tensor:
+    return torch.stack(xs, 0)
+
+
+def _twins(x: torch.Tensor) -> torch.Tensor:
+    """``(R, …)`` per-run inputs → ``(2R, …)``: each run's block once per twin critic."""
+    return x.unsqueeze(1).expand(x.shape[0], 2, *x.shape[1:]).reshape(2 * x.shape[0],
+                                                                       *x.shape[1:])
+
+
+def policy_runs(actor: EnsembleMLP, obs: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+    """:func:`policy` of ``R`` runs' actors at once: ``actor`` has ``R`` members, ``obs``
+    ``(R, B, o)``, ``z`` ``(R, N, d)`` (``N`` a multiple of ``B``); returns ``(R, N, A)``."""
+    g = getattr(actor, "z_gain", 1.0)
+    if g != 1.0:
+        z = z * g
+    if obs.shape[1] == z.shape[1]:
+        return torch.tanh(actor(torch.cat([obs, z], -1)))
+    return torch.tanh(actor.forward_split(obs, z))
+
+
+def critic_values_runs(critic: EnsembleMLP, obs: torch.Tensor, z: torch.Tensor,
+                       act: torch.Tensor, member: slice | None = None,
+                       **kw) -> torch.Tensor:
+    """:func:`critic_values` of ``R`` runs' twin critics (``2R`` members, run ``r``'s at
+    ``2r, 2r + 1``): inputs ``(R, ·, ·)``; returns ``(R, 2, N, d)`` (``(R, 1, N, d)`` with
+    ``member = slice(0, None, 2)``, the first twin of each run)."""
+    g = getattr(critic, "z_gain", 1.0)
+    if g != 1.0:
+        z = z * g
+    pair = torch.cat([z, act], -1)
+    spread = _twins if member is None else (lambda x: x)
+    R = obs.shape[0]
+    if obs.shape[1] == z.shape[1]:
+        out = critic(spread(torch.cat([obs, pair], -1)), member=member, **kw)
+    else:
+        out = critic.forward_split(spread(obs), spread(pair), member=member, **kw)
+    return out.view(R, -1, *out.shape[1:])
+
+
+def td3_update_runs(state: TD3State, batches: list[TD3Batch],
+                    extras: list[torch.Tensor | None], cfg: TD3Config,
+                    generators: list[torch.Generator]) -> list[dict[str, float]]:
+    """:func:`td3_update` for ``R`` runs in one pass (:mod:`continuous.lockstep`).
+
+    ``state`` holds the runs' networks as one ensemble (actor ``R`` members, critics
+    ``2R``); run ``r`` brings its own batch, relabelled ``z`` and torch generator (its
+    target-policy noise is drawn from it exactly as :func:`td3_update` draws it). The loss
+    is the sum of the runs' losses, so each run's gradients, Adam steps and Polyak updates
+    are those of its own update, independent of the other runs' data.
+    """
+    pairs = [relabel_shared(b, e) if e is not None and e.shape[1] > 0 else b
+             for b, e in zip(batches, extras)]
+    obs, nobs = _stack([p.obs for p in pairs]), _stack([p.next_obs for p in pairs])
+    z, act = _stack([p.z for p in pairs]), _stack([p.act for p in pairs])
+    rew, term = _stack([p.rew for p in pairs]), _stack([p.terminated for p in pairs])
+    with torch.no_grad():
+        noise = _stack([torch.randn(p.act.shape, generator=g, device=p.act.device)
+                        for p, g in zip(pairs, generators)])
+    with _autocast(obs, cfg):
+        with torch.no_grad():
+            noise = (noise * cfg.policy_noise).clamp(-cfg.noise_clip, cfg.noise_clip)
+            a2 = (policy_runs(state.actor_target, nobs, z) + noise).clamp(-1.0, 1.0)
+            q2 = critic_values_runs(state.critic_target, nobs, z, a2)  # (R, 2, N, d)
+            boot = cfg.gamma * (1.0 - term).unsqueeze(-1)
+            if cfg.target == "mean":
+                nxt = q2.mean(1)
+            else:
+                idx = (q2 * z.unsqueeze(1)).sum(-1).argmin(1)  # (R, N)
+                nxt = q2.gather(1, idx.view(*idx.shape[:1], 1, -1, 1).expand(
+                    -1, 1, -1, q2.shape[-1])).squeeze(1)
+            y = (rew + boot * nxt).float()
+        q = critic_values_runs(state.critic, obs, z, act).float()
+    per_run = (q - y.unsqueeze(1)).pow(2).sum(-1).mean(-1).sum(-1)  # (R,)
+    state.critic_opt.zero_grad(set_to_none=True)
+    per_run.sum().backward()
+    state.critic_opt.step()
+    state.n_updates += 1
+    infos = [{"critic_loss": v} for v in per_run.detach().tolist()]
+    if state.n_updates % cfg.policy_delay == 0:
+        with _autocast(obs, cfg):
+            a = policy_runs(state.actor, obs, z)
+            q1 = critic_values_runs(state.critic, obs, z, a, member=slice(0, None, 2),
+                                    detach_params=True).float()  # (R, 1, N, d)
+        actor_runs = -(q1[:, 0] * z).sum(-1).mean(-1)
+        state.actor_opt.zero_grad(set_to_none=True)
+        actor_runs.sum().backward()
+        state.actor_opt.step()
+        polyak(state.critic_target, state.critic, cfg.tau)
+        polyak(state.actor_target, state.actor, cfg.tau)
+        for info, v in zip(infos, actor_runs.detach().tolist()):
+            info["actor_loss"] = v
+    return infos

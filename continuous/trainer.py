@@ -290,6 +290,9 @@ class Trainer:
         self.thresholds = torch.tensor(p.thresholds, dtype=torch.float32, device=self.device)
         # a given low level is frozen: no low-level buffer, no TD3 updates in any stage
         self.frozen_low_level = low_level
+        # set by continuous.lockstep when this run trains in a batch: the low level's
+        # actions and updates are then computed for all the batch's runs at once
+        self.batch_client = None
         self.option_env = OptionEnv(self.env, low_level or self._low_level, cfg.meta.K,
                                     cfg.td3.gamma, self.d, on_step=self._on_step)
 
@@ -375,6 +378,10 @@ class Trainer:
         t = self.cfg.td3
         if stage < 3 and self.global_step < t.learning_starts:
             a = self.rng.uniform(-1.0, 1.0, self.act_dim)
+        elif self.batch_client is not None:
+            a = self.batch_client.act(np.asarray(obs, dtype=np.float32), z)
+            if stage < 3 and t.expl_noise > 0:
+                a = np.clip(a + self.rng.normal(0.0, t.expl_noise, self.act_dim), -1.0, 1.0)
         else:
             with torch.no_grad():
                 o = torch.as_tensor(np.asarray(obs, dtype=np.float32), device=self.device)
@@ -452,9 +459,14 @@ class Trainer:
         batch = TD3Batch(*(self._tensor(b[k]) for k in
                            ("obs", "z", "act", "rew", "next_obs", "terminated")))
         # the update follows env step global_step − 1 (the counter has moved on)
-        self._decay_lr(t.lr_decay, self.global_step - 1, ((self.td3.actor_opt, t.actor_lr),
-                                    (self.td3.critic_opt, t.critic_lr)))
-        info = td3_update(self.td3, batch, extra, t, self.tgen)
+        if self.batch_client is not None:
+            info = self.batch_client.update(
+                batch, extra, self._lr_factor(t.lr_decay, self.global_step - 1))
+        else:
+            self._decay_lr(t.lr_decay, self.global_step - 1,
+                           ((self.td3.actor_opt, t.actor_lr), (self.td3.critic_opt,
+                                                                t.critic_lr)))
+            info = td3_update(self.td3, batch, extra, t, self.tgen)
         _check_finite(info, "low-level", self.global_step)
         self.logger.record("losses/ll_critic", info["critic_loss"])
         if "actor_loss" in info:
@@ -495,12 +507,16 @@ class Trainer:
         lo, hi = bounds[k - 1], bounds[k]
         return min(1.0, max(0.0, (step - lo) / max(1, hi - 1 - lo)))
 
+    def _lr_factor(self, decay: float, step: int) -> float:
+        """``1 − (1 − decay)·stage_fraction(step)`` (1 without decay)."""
+        return 1.0 if decay == 1.0 else 1.0 - (1.0 - decay) * self.stage_fraction(step)
+
     def _decay_lr(self, decay: float, step: int, pairs) -> None:
         """Set each optimiser's rate to ``lr · (1 − (1 − decay)·stage_fraction(step))``
         (``TD3Config.lr_decay``/``MetaConfig.lr_decay``; nothing to do at 1)."""
         if decay == 1.0:
             return
-        f = 1.0 - (1.0 - decay) * self.stage_fraction(step)
+        f = self._lr_factor(decay, step)
         for opt, lr in pairs:
             for group in opt.param_groups:
                 group["lr"] = lr * f
@@ -693,6 +709,8 @@ class Trainer:
     def save(self, pin: bool = False) -> Path:
         """Write a checkpoint of everything at the current decision boundary (``pin``: never
         pruned, see :func:`continuous.checkpoint.branch_run`)."""
+        if self.batch_client is not None:
+            self.batch_client.sync_out()  # this run's slice of the batch's ensemble
         tensors = {"td3": self.td3.state_dict(), "meta": self.meta.state_dict(),
                    "torch_rng": self.tgen.get_state()}
         arrays = {f"ll/{k}": v for k, v in self.ll_buf.state_dict().items()}

@@ -115,6 +115,25 @@ def test_sweep_local_pool_gathers_and_resumes(tmp_path, capsys):
     assert (out / "runs/alpha2-seed0/result.json").stat().st_mtime == mtime
 
 
+def test_sweep_batches_equal_the_unbatched_sweep(tmp_path):
+    """``--batch 2``: two processes, each training two runs in lockstep; every run ends
+    bit-identical to the same run of a plain sweep (networks, buffers, logs)."""
+    from tests.continuous.test_lockstep import _same
+
+    plain, batched = tmp_path / "plain", tmp_path / "batched"
+    with pytest.warns(UserWarning, match="Figure 4 skipped"):
+        assert main(sweep_args(plain, "--workers", "2")) == 0
+    with pytest.warns(UserWarning, match="Figure 4 skipped"):
+        assert main(sweep_args(batched, "--workers", "2", "--batch", "2")) == 0
+    check_sweep_dir(batched, NAMES)
+    for n in NAMES:
+        _same(plain / "runs" / n, batched / "runs" / n)
+        ev_a = json.loads((plain / "runs" / n / "eval.json").read_text())
+        ev_b = json.loads((batched / "runs" / n / "eval.json").read_text())
+        assert ev_a["task_return"] == ev_b["task_return"] and ev_a["cost"] == ev_b["cost"]
+    assert json.loads((batched / "sweep.json").read_text())["executor"] == "local:2, batch 2"
+
+
 def test_sweep_failed_run_is_reported_and_others_kept(tmp_path, capsys):
     out = tmp_path / "sw"
     args = [
