@@ -44,7 +44,7 @@ import numpy as np
 import torch
 
 from continuous.config import TrainConfig
-from continuous.nets import EnsembleMLP, make_adam
+from continuous.nets import ACTIVATIONS, EnsembleMLP, make_adam
 from continuous.td3 import TD3State, policy_runs, td3_update_runs
 from smorl.errors import InputError
 
@@ -70,7 +70,7 @@ def _stacked_module(parts: list[EnsembleMLP]) -> EnsembleMLP:
     """One ensemble whose members are the members of ``parts``, in order (copies)."""
     first = parts[0]
     dims = [first.weights[0].shape[1], *(w.shape[2] for w in first.weights)]
-    act = next(k for k, f in _activations().items() if f is first.act)
+    act = next(k for k, f in ACTIVATIONS.items() if f is first.act)
     net = EnsembleMLP(sum(p.n for p in parts), dims[0], tuple(dims[1:-1]), dims[-1],
                       torch.Generator().manual_seed(0), first.weights[0].device, act)
     with torch.no_grad():
@@ -80,12 +80,6 @@ def _stacked_module(parts: list[EnsembleMLP]) -> EnsembleMLP:
     net.z_gain = getattr(first, "z_gain", 1.0)
     net.requires_grad_(first.weights[0].requires_grad)
     return net
-
-
-def _activations():
-    from continuous.nets import ACTIVATIONS
-
-    return ACTIVATIONS
 
 
 class LockstepServer:
