@@ -161,6 +161,13 @@ class MetaConfig:
     """Critic target: ``paper`` (Eq. 1 as printed: no entropy term) or ``soft`` (SAC's: an
     extra critic channel carries the discounted entropy bonus to go, so the actor's
     fixed point is the optimum of Eq. 4)."""
+    critic: str = "learned"
+    """What the actor climbs: ``learned`` (the meta-policy's own twin critics, the paper)
+    or ``low_level`` (beyond the paper: the low level's twin vector critics at its own
+    action, ``ψ_lo(s, z, π(s, z))`` in raw units — the value of *holding* ``z`` from ``s``
+    on, learned from every env step and relabelled ``z``; the actor's optimum is then a
+    soft generalised policy improvement over the fixed-``z`` policies, whose value is at
+    least the best fixed ``z``'s. The meta critics are not trained)."""
 
 
 @dataclass(frozen=True)
@@ -510,6 +517,8 @@ def validate(cfg: TrainConfig) -> TrainConfig:
         raise _bad(f"must be min or mean, got {m.target!r}", "meta.target")
     if m.actor_q not in ("min", "mean"):
         raise _bad(f"must be min or mean, got {m.actor_q!r}", "meta.actor_q")
+    if m.critic not in ("learned", "low_level"):
+        raise _bad(f"must be learned or low_level, got {m.critic!r}", "meta.critic")
     positive("meta.alpha", m.alpha)
     pos_int("meta.K", m.K)
     in_open01("meta.tau", m.tau, right_closed=True)

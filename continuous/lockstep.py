@@ -258,6 +258,10 @@ def check_batchable(trainers: list) -> None:
                              f"({t0.global_step} vs {t.global_step})", "global_step", "batch")
         if t.frozen_low_level is not None:
             raise InputError("a run with a given low level cannot be batched", None, "batch")
+    for t in trainers:
+        if t.cfg.meta.critic == "low_level":  # reads the run's own (stale) TD3 networks
+            raise InputError("meta.critic = low_level runs cannot be batched", "meta.critic",
+                             "batch")
 
 
 def train_batch(cfgs: list[TrainConfig], run_dirs: list[str | Path],

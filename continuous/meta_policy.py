@@ -211,5 +211,24 @@ def meta_update(state: MetaState, batch: MetaBatch, cfg: MetaConfig, gamma: floa
             "entropy": float(-logp.detach().mean().item()), "J": float(j.detach().mean())}
 
 
+def actor_update_on(state: MetaState, obs: torch.Tensor, values, cfg: MetaConfig,
+                    w_task: torch.Tensor, cost_dims: list[int], lam: torch.Tensor,
+                    thresholds: torch.Tensor, generator: torch.Generator) -> dict[str, float]:
+    """The actor step of :func:`meta_update` against a given critic (``meta.critic =
+    low_level``): ``values(obs, z)`` returns twin vector values ``(2, B, d)`` in raw units,
+    differentiable in ``z``; the loss is ``E[α log ω − J_λ]`` with the twins read as
+    ``cfg.actor_q`` says. No critic is trained."""
+    z, logp = sample(state, obs, cfg, generator)
+    j2 = critic_value(values(obs, z), state.d, w_task, cost_dims, lam, thresholds)
+    j = j2.mean(0) if cfg.actor_q == "mean" else j2.min(0).values
+    actor_loss = (cfg.alpha * logp - j).mean()
+    state.actor_opt.zero_grad(set_to_none=True)
+    actor_loss.backward()
+    state.actor_opt.step()
+    state.n_updates += 1
+    return {"critic_loss": 0.0, "actor_loss": actor_loss.item(),
+            "entropy": float(-logp.detach().mean().item()), "J": float(j.detach().mean())}
+
+
 def to_numpy_z(z: torch.Tensor) -> np.ndarray:
     return z.detach().cpu().numpy().astype(np.float32)

@@ -45,10 +45,17 @@ from continuous.config import (
     validate_against_env,
 )
 from continuous.logger import Logger
-from continuous.meta_policy import MetaBatch, make_meta, meta_update, sample, to_numpy_z
+from continuous.meta_policy import (
+    MetaBatch,
+    actor_update_on,
+    make_meta,
+    meta_update,
+    sample,
+    to_numpy_z,
+)
 from continuous.option_env import OptionEnv, StepRecord, reward_dim
 from continuous.replay import ReplayBuffer
-from continuous.td3 import TD3Batch, make_td3, policy, td3_update
+from continuous.td3 import TD3Batch, critic_values, make_td3, policy, td3_update
 from smorl.errors import InputError
 from smorl.io import write_json
 from smorl.pid import PIDLagrangianVector
@@ -96,7 +103,7 @@ STAGE1_INVARIANT = PRE_STAGE3_INVARIANT | {
     "meta.alpha", "meta.actor_lr", "meta.critic_lr", "meta.tau", "meta.batch_size",
     "meta.learning_starts", "meta.updates_per_decision", "meta.log_std_min",
     "meta.log_std_max", "meta.buffer_size", "meta.z_gain", "meta.critic_norm",
-    "meta.activation", "meta.lr_decay", "meta.actor_q", "meta.target",
+    "meta.activation", "meta.lr_decay", "meta.actor_q", "meta.target", "meta.critic",
 }
 
 
@@ -472,8 +479,29 @@ class Trainer:
         if "actor_loss" in info:
             self.logger.record("losses/ll_actor", info["actor_loss"])
 
+    def low_level_values(self, obs: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        """``ψ_lo,i(s, z, π(s, z))`` of the low level's twin critics in raw reward units
+        (divided by :meth:`reward_scale`), ``(2, B, d)``; differentiable in ``z`` only
+        (``meta.critic = low_level``)."""
+        g = getattr(self.td3.actor, "z_gain", 1.0)
+        a = torch.tanh(self.td3.actor(torch.cat([obs, z * g], -1), detach_params=True)[0])
+        q = critic_values(self.td3.critic, obs, z, a, detach_params=True)
+        scale = torch.as_tensor(self.reward_scale(), dtype=q.dtype, device=q.device)
+        return q / scale
+
     def _meta_update(self) -> None:
         m = self.cfg.meta
+        if m.critic == "low_level":
+            idx = self.hl_buf.sample_indices(self.rng, m.batch_size)
+            obs = self._tensor(self.hl_buf.data["obs"][idx])
+            lam = torch.as_tensor(self.lam, dtype=torch.float32, device=self.device)
+            self._decay_lr(m.lr_decay, self.global_step, ((self.meta.actor_opt, m.actor_lr),))
+            info = actor_update_on(self.meta, obs, self.low_level_values, m, self.w_task,
+                                   self.cost_dims, lam, self.thresholds, self.tgen)
+            _check_finite(info, "meta-policy", self.global_step)
+            self.logger.record("losses/meta_actor", info["actor_loss"])
+            self.logger.record("losses/meta_J", info["J"])
+            return
         idx = self.hl_buf.sample_indices(self.rng, m.batch_size)
         b = self.hl_buf.get(idx)
         lam = torch.as_tensor(self.lam, dtype=torch.float32, device=self.device)

@@ -84,6 +84,14 @@ def test_batch_refuses_two_runs_in_one_directory(tmp_path):
         train_batch(_cfgs((0, 1)), [tmp_path / "x", tmp_path / "x"])
 
 
+def test_batch_refuses_runs_whose_meta_policy_reads_the_low_level_critic(tmp_path):
+    from smorl.errors import InputError
+
+    cfgs = [tiny(seed=s, meta=replace(tiny().meta, critic="low_level")) for s in (0, 1)]
+    with pytest.raises(InputError, match="low_level"):
+        train_batch(cfgs, [tmp_path / "a", tmp_path / "b"])
+
+
 def test_tiny_configs_differ_only_where_batches_allow():
     # the test configs above must vary only fields outside SHARED_FIELDS (or be grouped)
     from continuous.lockstep import batch_key

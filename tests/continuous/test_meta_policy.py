@@ -147,6 +147,33 @@ def test_actor_loss_hand_derived_and_update_runs():
     assert abs(info["entropy"] + float(logp.mean())) < 1e-5
 
 
+def test_actor_update_on_a_given_critic_is_hand_derived():
+    # meta.critic = low_level: the actor climbs given twin values; here ψ_0 = (3, 0, 0, −z_0)
+    # and ψ_1 = (2, 0, 0, 0) with λ = 10 on the cost dim 3 (b = 0.5):
+    # J_0 = 3 − 10 (z_0 − 0.5), J_1 = 2 + 5, and the min is taken per sample
+    from continuous.meta_policy import actor_update_on
+
+    state, cfg = _meta(alpha=0.5)
+    obs = torch.zeros(4, OBS)
+
+    def values(o, z):
+        zero = torch.zeros_like(z[:, 0])
+        q0 = torch.stack([torch.full_like(zero, 3.0), zero, zero, -z[:, 0]], -1)
+        q1 = torch.stack([torch.full_like(zero, 2.0), zero, zero, zero], -1)
+        return torch.stack([q0, q1])
+
+    g, g2 = torch.Generator().manual_seed(3), torch.Generator().manual_seed(3)
+    with torch.no_grad():
+        z, logp = sample(state, obs, cfg, g2)
+    j = torch.minimum(3.0 - 10.0 * (z[:, 0] - 0.5), torch.full_like(z[:, 0], 7.0))
+    before = [p.detach().clone() for p in state.critic.parameters()]
+    info = actor_update_on(state, obs, values, cfg, torch.tensor([1.0, 0, 0, 0]), [3],
+                           torch.tensor([10.0]), torch.tensor([0.5]), g)
+    assert abs(info["actor_loss"] - float((0.5 * logp - j).mean())) < 1e-5
+    assert info["critic_loss"] == 0.0
+    assert all(torch.equal(a, b) for a, b in zip(before, state.critic.parameters()))
+
+
 def test_soft_backup_carries_the_entropy_to_go_in_an_extra_channel():
     # soft: critics have d + 1 outputs; y_h = γ^k (1 − δ)(h_targ(s', z') − α log ω(z'|s')),
     # the reward part of h is 0, and the twin-min is on J_λ + h

@@ -197,6 +197,7 @@ def test_nan_guard_keeps_last_good_checkpoint(tmp_path):
     ({"meta.K": "0"}, "meta.K"),
     ({"td3.lr_decay": "0"}, "td3.lr_decay"),
     ({"meta.lr_decay": "1.5"}, "meta.lr_decay"),
+    ({"meta.critic": "oracle"}, "meta.critic"),
     ({"pid.thresholds": "1,2"}, "pid.thresholds"),
     ({"pid.a_p": "1.0"}, "pid.a_p"),
     ({"stage1_steps": "-5"}, "stage1_steps"),
@@ -332,3 +333,33 @@ def test_lr_decay_ramps_each_training_stage_and_resumes_exactly(tmp_path):
     assert train(cfg, b, stop_at=203).status == "interrupted"
     assert train(cfg, b, resume=True).status == "done"
     _assert_same_state(a, b)
+
+
+def test_meta_policy_on_the_low_level_critic(tmp_path):
+    """``meta.critic = low_level``: the actor climbs the low level's twin critics at its
+    own action, in raw units (divided by the low level's reward scale); the meta critics
+    are never trained."""
+    from continuous.config import validate
+    from continuous.td3 import critic_values, policy
+    from continuous.trainer import Trainer
+
+    base = tiny()
+    cfg = validate(replace(base, td3=replace(base.td3, reward_norm="std",
+                                             reward_scale=(1.0, 1.0, 1.0, 2.0)),
+                           meta=replace(base.meta, critic="low_level")))
+    tr = Trainer(cfg, tmp_path / "run")
+    try:
+        init = [p.detach().clone() for p in tr.meta.critic.parameters()]
+        actor0 = [p.detach().clone() for p in tr.meta.actor.parameters()]
+        assert tr.run().status == "done"
+        assert all(torch.equal(a, b) for a, b in zip(init, tr.meta.critic.parameters()))
+        assert not all(torch.equal(a, b) for a, b in zip(actor0, tr.meta.actor.parameters()))
+        obs, z = torch.randn(5, tr.obs_dim), torch.rand(5, tr.d)
+        with torch.no_grad():
+            expect = critic_values(tr.td3.critic, obs, z, policy(tr.td3.actor, obs, z))
+        got = tr.low_level_values(obs, z)
+        scale = torch.as_tensor(tr.reward_scale(), dtype=torch.float32)
+        torch.testing.assert_close(got * scale, expect)
+        assert scale[3] != 1.0  # the raw-unit conversion is really exercised
+    finally:
+        tr.close()
