@@ -38,6 +38,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="meta: comma-separated critic backups (default soft,paper)")
     parser.add_argument("--mode", default="fixed,pid",
                         help="meta: λ fixed at λ* and/or learned by the PID (default fixed,pid)")
+    parser.add_argument("--diagnose", action="store_true",
+                        help="meta: also split the error into critic and actor parts "
+                             "(exact soft-greedy policies against the learned and the exact "
+                             "critic)")
     parser.add_argument("--json", default=None, metavar="OUT", help="write every number here")
     parser.add_argument("--plot", default=None, metavar="PNG",
                         help="lqr: learned vs optimal cost per held-out z; meta: learned vs "
@@ -68,6 +72,7 @@ def run(args: argparse.Namespace) -> int:
             check_cmdp,
             exact_reference,
             format_check,
+            format_diagnosis,
             run_meta_check,
         )
 
@@ -87,8 +92,10 @@ def run(args: argparse.Namespace) -> int:
             for m in modes:
                 for seed in args.seeds:
                     r, theta = run_meta_check(b, m, seed, steps, reference=ref, cmdp=cmdp,
-                                              return_theta=True)
+                                              return_theta=True, diagnose=args.diagnose)
                     print(format_check(r), file=sys.stderr)
+                    if r.diagnosis is not None:
+                        print(format_diagnosis(r.diagnosis), file=sys.stderr)
                     results.append(r)
                     runs.append((r, theta, ref))
         if args.plot:

@@ -441,6 +441,8 @@ class MetaCheck:
     entropy: float
     entropy_exact: float
     quadrature_rel_diff: float
+    diagnosis: dict | None = None
+    """:func:`critic_diagnosis` of the run (``run_meta_check(diagnose=True)``)."""
 
     @property
     def objective_error(self) -> float:
@@ -538,10 +540,11 @@ def run_meta_check(backup: str = "soft", mode: str = "fixed", seed: int = 0,
                    steps: int = 90_000, K: int = 3, alpha: float = 0.05, horizon: int = 100,
                    reference: ExactReference | None = None, run_dir: str | Path | None = None,
                    cmdp: TabularCMDP | None = None, return_theta: bool = False,
-                   **meta: object) -> MetaCheck:
+                   diagnose: bool = False, **meta: object) -> MetaCheck:
     """Train the meta-policy with the corridor's trainer and compare it with the exact one.
 
-    ``mode`` is ``fixed`` (λ = λ*) or ``pid`` (λ learned by the PID from 0).
+    ``mode`` is ``fixed`` (λ = λ*) or ``pid`` (λ learned by the PID from 0);
+    ``diagnose`` adds :func:`critic_diagnosis` of the final networks.
     """
     import tempfile
 
@@ -580,6 +583,8 @@ def run_meta_check(backup: str = "soft", mode: str = "fixed", seed: int = 0,
             if result.status != "done":
                 raise RuntimeError(f"meta training did not finish: {result.message}")
             theta = learned_theta(trainer.meta, trainer.cfg.meta, cmdp.S)
+            diag = (critic_diagnosis(trainer.meta, trainer.cfg.meta, ref, cmdp, alpha)
+                    if diagnose else None)
         finally:
             trainer.close()
     lam_run = ref.lam_star if mode == "fixed" else float(np.mean(
@@ -596,8 +601,105 @@ def run_meta_check(backup: str = "soft", mode: str = "fixed", seed: int = 0,
         objective=F, objective_exact=ref.F_star, objective_soft_optimum=ref.F_soft_optimum,
         objective_scale=ref.scale, cost=family_cost(fam, theta, ref.lam_star, alpha),
         cost_exact=ref.cost_star, entropy=float(occ @ H.numpy() / occ.sum()),
-        entropy_exact=ref.entropy_star, quadrature_rel_diff=ref.quadrature_rel_diff)
+        entropy_exact=ref.entropy_star, quadrature_rel_diff=ref.quadrature_rel_diff,
+        diagnosis=diag)
     return (res, theta) if return_theta else res
+
+
+def exact_q(fam: GaussianFamily, theta, lam: float, alpha: float, soft: bool):
+    """The exact ``Q^ω(s, z)`` of the family member θ on the fine grid, ``(S, J)``: the
+    scalarised ``K``-step reward plus ``γ^K P^K_z`` times ``ω``'s value (with its entropy
+    bonus to go for the soft backup; ``J`` only for the paper backup)."""
+    import torch
+
+    opts = fam.opts
+    with torch.no_grad():
+        probs, H = fam.parts(theta)
+        r = torch.bmm(probs.unsqueeze(1), fam.RK_s).squeeze(1)
+        P = torch.bmm(probs.unsqueeze(1), fam.PK_s).squeeze(1)
+        A = torch.eye(P.shape[0], dtype=P.dtype) - opts.discount * P
+        sol = torch.linalg.solve(A, torch.cat([r, (alpha * H).unsqueeze(-1)], -1))
+        w = torch.as_tensor(opts.weights(lam), dtype=P.dtype)
+        V = sol[:, :-1] @ w + (sol[:, -1] if soft else 0.0)
+        return (fam.RK @ w + opts.discount * fam.PK @ V).T
+
+
+def learned_q(meta_state, meta_cfg, ref: ExactReference, cmdp: TabularCMDP):
+    """The learned critics' value at λ* (twin-min of ``J_λ`` [+ h]) on the fine grid at
+    every one-hot state, ``(S, J)`` float64 (what the actor climbs)."""
+    import torch
+
+    from continuous.meta_policy import critic_value, meta_critic
+
+    Z = torch.as_tensor(ref.opts.z_fine, dtype=torch.float32)
+    w = torch.tensor(meta_cfg.w_task, dtype=torch.float32)
+    lam = torch.tensor([ref.lam_star], dtype=torch.float32)
+    b = torch.tensor(np.asarray(cmdp.thresholds), dtype=torch.float32)
+    out = np.zeros((cmdp.S, len(Z)))
+    with torch.no_grad():
+        for s in range(cmdp.S):
+            obs = torch.zeros(len(Z), cmdp.S)
+            obs[:, s] = 1.0
+            q = meta_critic(meta_state.critic, obs, Z, meta_cfg)
+            out[s] = critic_value(q, cmdp.d, w, list(cmdp.cost_dims), lam, b).min(0).values
+    return torch.as_tensor(out, dtype=torch.float64)
+
+
+def critic_diagnosis(meta_state, meta_cfg, ref: ExactReference, cmdp: TabularCMDP,
+                     alpha: float) -> dict:
+    """Is the learned ω's error the critic's or the actor's? (README, "Where the bias
+    comes from".) Evaluated exactly in the family at λ*:
+
+    - ``learned``: the actor's own ω; ``target``: θ*;
+    - ``greedy_learned_critic``: per state ``argmax E_ω[Q̂] + αH`` for the learned critic
+      ``Q̂`` (where the actor is headed);
+    - ``greedy_exact_critic``: the same against the exact ``Q`` of the learned ω (one exact
+      policy-improvement step);
+
+    each with its ``cost``, ``entropy`` (averaged over θ*'s decision occupancy) and
+    ``objective``; and, over the learned ω and θ*'s occupancy, the RMS of the centred
+    ``Q̂ − Q`` (``shape_rms_error``) against the spreads of ``Q̂`` and ``Q``.
+    """
+    import torch
+
+    fam, S = ref.fam, cmdp.S
+    soft = meta_cfg.backup == "soft"
+    th_l = learned_theta(meta_state, meta_cfg, S)
+    q_hat, q_ex = learned_q(meta_state, meta_cfg, ref, cmdp), exact_q(
+        fam, th_l, ref.lam_star, alpha, soft)
+
+    def greedy(Q):
+        return _lbfgs(lambda th: fam.per_state_objective(th, Q, alpha), th_l.clone())
+
+    occ = decision_occupancy(fam, ref.theta_star)
+    occ = occ / occ.sum()
+
+    def summary(th):
+        with torch.no_grad():
+            _, H = fam.parts(th)
+            F = float(fam.evaluate(th, ref.lam_star, alpha)[0])
+        return {"cost": family_cost(fam, th, ref.lam_star, alpha),
+                "entropy": float(occ @ H.numpy()), "objective": F}
+
+    with torch.no_grad():
+        probs = fam.parts(th_l)[0].numpy()
+    centred = [Q.numpy() - (probs * Q.numpy()).sum(1, keepdims=True) for Q in (q_hat, q_ex)]
+    spread = [float(occ @ np.sqrt((probs * c**2).sum(1))) for c in centred]
+    err = float(occ @ np.sqrt((probs * (centred[0] - centred[1]) ** 2).sum(1)))
+    return {"learned": summary(th_l), "target": summary(ref.theta_star),
+            "greedy_learned_critic": summary(greedy(q_hat)),
+            "greedy_exact_critic": summary(greedy(q_ex)),
+            "shape_rms_error": err, "shape_spread_learned": spread[0],
+            "shape_spread_exact": spread[1]}
+
+
+def format_diagnosis(d: dict) -> str:
+    rows = [f"  {name:<22} cost {v['cost']:.4f}  entropy {v['entropy']:.3f}  F "
+            f"{v['objective']:.4f}" for name, v in d.items() if isinstance(v, dict)]
+    return "\n".join(["critic diagnosis (exact, at λ*):", *rows,
+                      f"  shape of Q̂(s,·) over ω: RMS error {d['shape_rms_error']:.4f}, "
+                      f"spread {d['shape_spread_learned']:.4f} (exact "
+                      f"{d['shape_spread_exact']:.4f})"])
 
 
 def format_check(r: MetaCheck, thresholds: dict[str, float] = THRESHOLDS) -> str:

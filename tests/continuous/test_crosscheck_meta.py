@@ -167,6 +167,21 @@ def test_quick_meta_check_reaches_the_exact_optimum_and_a_sign_error_fails(monke
     assert math.isfinite(bad.cost)
 
 
+def test_critic_diagnosis_is_exact_where_it_can_be_checked():
+    """On the quick run: the target's numbers are the reference's; one exact soft
+    policy-improvement step from the learned ω cannot lower the soft objective (it is the
+    per-state argmax of ``E_ω[Q^ω_L] + αH``, and ω_L is in the family); the learned
+    critic's shape error is a finite, positive number."""
+    res = _quick(diagnose=True)
+    d, ref = res.diagnosis, _REFS[("quick", "soft")]
+    assert d["target"]["cost"] == pytest.approx(res.threshold, rel=1e-5)
+    assert d["target"]["entropy"] == pytest.approx(ref.entropy_star, abs=1e-9)
+    assert d["learned"]["objective"] == pytest.approx(res.objective, abs=1e-9)
+    assert d["greedy_exact_critic"]["objective"] >= d["learned"]["objective"] - 1e-9
+    assert 0 < d["shape_rms_error"] < 1 and 0 < d["shape_spread_exact"] < 1
+    assert res.to_dict()["diagnosis"] == d
+
+
 def _full(backup, mode, seed):
     from continuous.crosscheck_meta import exact_reference, run_meta_check
 
