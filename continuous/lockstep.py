@@ -14,8 +14,11 @@ own thread. Its two low-level calls — the action at every env step and the TD3
 after it — go to a :class:`LockstepServer` in the main thread, which waits until every
 live run has posted its call, computes them all at once and hands each run its answer.
 Every run takes one env step per round, so the calls line up; the meta-policy's decisions
-and updates stay per run. Only one thread runs at a time (each waits for its answer), so
-no state is shared by two threads at once.
+and updates stay per run. In Stage 3 the low level is frozen: each run acts with its own
+copy of it (synced at the stage boundary's checkpoint), and the runs no longer wait for
+each other. Only one run thread works at a time (it holds a baton, which it hands
+on while it waits for the server and at each decision boundary), so no state is shared
+by two threads at once and the threads do not convoy on the GIL.
 
 **Independence.** Run ``r`` draws everything from its own streams (replay indices and
 exploration noise from its NumPy Generator, target-policy noise from its torch
@@ -38,6 +41,7 @@ from __future__ import annotations
 import contextlib
 import signal
 import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -97,6 +101,10 @@ class LockstepServer:
         self.cfg = t0.cfg.td3
         self.device = t0.device
         self._cond = threading.Condition()
+        # at most one run thread works at a time: the holder of the baton. Waiting for the
+        # server or at a decision boundary hands it on. (Runs that all computed at once
+        # would convoy on the GIL, which MuJoCo releases at every step: 3x slower.)
+        self._baton = threading.Lock()
         self._pending: dict[int, list] = {}
         self._live = set(range(len(trainers)))
         self.members: list[int] = []
@@ -162,16 +170,29 @@ class LockstepServer:
         """From run ``r``'s thread: post a call and wait for its answer."""
         done = threading.Event()
         box = [kind, payload, None, done]
+        self._baton.release()
         with self._cond:
             self._pending[r] = box
             self._cond.notify()
         done.wait()
+        self._baton.acquire()
         if isinstance(box[2], BaseException):
             raise box[2]
         return box[2]
 
+    def start(self) -> None:
+        """From a run's thread, before it works: wait for the baton."""
+        self._baton.acquire()
+
+    def pause(self) -> None:
+        """From a run's thread at a decision boundary: let another run work."""
+        self._baton.release()
+        time.sleep(0)
+        self._baton.acquire()
+
     def finish(self, r: int) -> None:
         """Run ``r`` has stopped (done, interrupted or failed): stop waiting for it."""
+        self._baton.release()
         with self._cond:
             self._live.discard(r)
             self._cond.notify()
@@ -240,6 +261,9 @@ class _Client:
 
     def sync_out(self) -> None:
         self.server.sync_out(self.r)
+
+    def pause(self) -> None:
+        self.server.pause()
 
 
 # ---------------------------------------------------------------- driver
@@ -339,6 +363,7 @@ def _run_group(group: list, stop_at: int | None, stop: list) -> list:
     results: list = [None] * len(group)
 
     def work(r: int) -> None:
+        server.start()
         try:
             results[r] = group[r].run(stop_at=stop_at)
         except BaseException as exc:  # handed to the caller after the others finish

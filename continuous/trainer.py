@@ -385,7 +385,9 @@ class Trainer:
         t = self.cfg.td3
         if stage < 3 and self.global_step < t.learning_starts:
             a = self.rng.uniform(-1.0, 1.0, self.act_dim)
-        elif self.batch_client is not None:
+        elif self.batch_client is not None and stage < 3:
+            # (in Stage 3 the low level is frozen, and this run's own networks were synced
+            # with the batch at the stage boundary's checkpoint: it acts alone)
             a = self.batch_client.act(np.asarray(obs, dtype=np.float32), z)
             if stage < 3 and t.expl_noise > 0:
                 a = np.clip(a + self.rng.normal(0.0, t.expl_noise, self.act_dim), -1.0, 1.0)
@@ -630,6 +632,8 @@ class Trainer:
                     self._reset_episode()
                 before = self.global_step
                 self._decision(stage)
+                if self.batch_client is not None:
+                    self.batch_client.pause()  # a decision boundary: another run's turn
                 if bar is not None:
                     bar.update(self.global_step - before)
                 if self.global_step >= self.next_log:
