@@ -194,10 +194,26 @@ def check_config_record(cfg: TrainConfig, recorded: dict | None, step: int,
     if recorded is None:
         return
     allowed = resumable_changes(cfg, step)
-    bad = [k for k in _diff(recorded, config_record(cfg)) if k not in allowed]
+    bad = [k for k in _diff(recorded, config_record(cfg)) if k not in allowed
+           and not _added_since(recorded, cfg, k)]
     if bad:
         raise InputError(f"differs from the config recorded in the checkpoint at step {step} "
                          f"({', '.join(bad)}): edited or damaged", bad[0], path)
+
+
+def _added_since(recorded: dict, cfg: TrainConfig, dotted: str) -> bool:
+    """``dotted`` is a config field the checkpoint's record does not have (added to smorl
+    after the checkpoint was written) and ``cfg`` holds its default: the same behaviour as
+    the run had, so not a difference."""
+    node = recorded
+    for part in dotted.split(".")[:-1]:
+        node = node.get(part) if isinstance(node, dict) else None
+    if not isinstance(node, dict) or dotted.split(".")[-1] in node:
+        return False
+    value, default = cfg, TrainConfig()
+    for part in dotted.split("."):
+        value, default = getattr(value, part, None), getattr(default, part, None)
+    return value == default
 
 
 def load_networks(td3, meta, tensors: dict, path: str) -> None:

@@ -363,3 +363,22 @@ def test_meta_policy_on_the_low_level_critic(tmp_path):
         assert scale[3] != 1.0  # the raw-unit conversion is really exercised
     finally:
         tr.close()
+
+
+def test_checkpoints_from_before_a_new_config_field_still_resume():
+    """A checkpoint records its config; a field added to smorl since (absent from the
+    record) is no difference when the run holds its default, and is one otherwise."""
+    from continuous.trainer import check_config_record, config_record
+    from smorl.errors import InputError
+
+    cfg = tiny()
+    old = config_record(cfg)
+    del old["meta"]["critic"], old["td3"]["lr_decay"]
+    check_config_record(cfg, old, 350, "config.json")  # defaults: accepted (Stage 3)
+    changed = replace(cfg, meta=replace(cfg.meta, critic="low_level"))
+    with pytest.raises(InputError, match=r"meta\.critic"):
+        check_config_record(changed, old, 350, "config.json")
+    edited = config_record(cfg)
+    edited["meta"]["alpha"] = 0.123  # a recorded field that differs is still refused
+    with pytest.raises(InputError, match=r"meta\.alpha"):
+        check_config_record(cfg, edited, 350, "config.json")
