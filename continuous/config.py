@@ -261,38 +261,35 @@ class TrainConfig:
         return 3
 
 
+_SMOKE = TrainConfig(
+    stage1_steps=2_000,
+    stage2_steps=2_000,
+    stage3_steps=2_000,
+    log_every=500,
+    checkpoint_every=2_000,
+    torch_threads=1,
+    td3=TD3Config(hidden=(64, 64), batch_size=64, n_relabel=3, buffer_size=20_000,
+                  learning_starts=500),
+    meta=MetaConfig(hidden=(64, 64), batch_size=64, buffer_size=5_000, learning_starts=100),
+)
+
 PRESETS: dict[str, TrainConfig] = {
     "paper": TrainConfig(),
-    "smoke": TrainConfig(
-        stage1_steps=2_000,
-        stage2_steps=2_000,
-        stage3_steps=2_000,
-        log_every=500,
-        checkpoint_every=2_000,
-        torch_threads=1,
-        td3=TD3Config(hidden=(64, 64), batch_size=64, n_relabel=3, buffer_size=20_000,
-                      learning_starts=500),
-        meta=MetaConfig(hidden=(64, 64), batch_size=64, buffer_size=5_000,
-                        learning_starts=100),
-    ),
+    "smoke": _SMOKE,
     # Figure 3 on two CPU cores in under two hours (README, "The cpu preset"): the smoke
     # networks, budgets at which the low level is competent (Stage 1 = 150 k steps) and
     # Stage 3 has 300 PID updates, the low level whose z expresses safety (SiLU, per-channel
     # reward std, collision x2) and the meta-policy settings measured best on the corridor
     # (K = 25, critics in std units, z gain 4, rates 1e-3, PID 0.5/0.5 up to 1000).
-    "cpu": TrainConfig(
-        stage1_steps=150_000,
-        stage2_steps=100_000,
-        stage3_steps=300_000,
-        log_every=5_000,
-        checkpoint_every=50_000,
-        torch_threads=1,
-        td3=TD3Config(hidden=(64, 64), batch_size=64, n_relabel=3, buffer_size=300_000,
-                      learning_starts=5_000, activation="silu", reward_norm="std",
-                      reward_scale=(1.0, 1.0, 1.0, 2.0)),
-        meta=MetaConfig(hidden=(64, 64), batch_size=64, buffer_size=100_000,
-                        learning_starts=500, K=25, critic_norm="std", z_gain=4.0,
-                        actor_lr=1e-3, critic_lr=1e-3),
+    "cpu": dataclasses.replace(
+        _SMOKE, stage1_steps=150_000, stage2_steps=100_000, stage3_steps=300_000,
+        log_every=5_000, checkpoint_every=50_000,
+        td3=dataclasses.replace(_SMOKE.td3, buffer_size=300_000, learning_starts=5_000,
+                                activation="silu", reward_norm="std",
+                                reward_scale=(1.0, 1.0, 1.0, 2.0)),
+        meta=dataclasses.replace(_SMOKE.meta, buffer_size=100_000, learning_starts=500, K=25,
+                                 critic_norm="std", z_gain=4.0, actor_lr=1e-3,
+                                 critic_lr=1e-3),
         pid=PIDSettings(k_p=0.5, k_i=0.5, lambda_max=1000.0),
     ),
 }

@@ -266,17 +266,23 @@ class GaussianFamily:
         """``(F, V (S, d) vector values, J (S,) scalar values)`` of the family member θ."""
         import torch
 
-        probs, H = self.parts(theta)
-        w = torch.as_tensor(self.opts.weights(lam), dtype=probs.dtype)
-        r = torch.bmm(probs.unsqueeze(1), self.RK_s).squeeze(1)
-        P = torch.bmm(probs.unsqueeze(1), self.PK_s).squeeze(1)
-        A = torch.eye(P.shape[0], dtype=P.dtype) - self.opts.discount * P
-        rhs = torch.cat([r, (alpha * H).unsqueeze(-1)], -1)
-        sol = torch.linalg.solve(A, rhs)
-        Vvec, Vh = sol[:, :-1], sol[:, -1]
+        Vvec, Vh = self.value_parts(theta, alpha)
+        w = torch.as_tensor(self.opts.weights(lam), dtype=Vvec.dtype)
         J = Vvec @ w
         F = self.mu0 @ (J + Vh) if entropy_in_value else None
         return F, Vvec, J
+
+    def value_parts(self, theta, alpha: float):
+        """``(V (S, d), V_h (S,))``: θ's vector values and its discounted entropy bonus
+        ``α H`` per decision, from every state (one linear solve)."""
+        import torch
+
+        probs, H = self.parts(theta)
+        r = torch.bmm(probs.unsqueeze(1), self.RK_s).squeeze(1)
+        P = torch.bmm(probs.unsqueeze(1), self.PK_s).squeeze(1)
+        A = torch.eye(P.shape[0], dtype=P.dtype) - self.opts.discount * P
+        sol = torch.linalg.solve(A, torch.cat([r, (alpha * H).unsqueeze(-1)], -1))
+        return sol[:, :-1], sol[:, -1]
 
     def per_state_objective(self, theta, Qbar, alpha: float):
         """``Σ_s [E_ω[Qbar(s, z)] + α H(ω(·|s))]`` for a fixed table ``Qbar (S, J)``."""
@@ -614,13 +620,9 @@ def exact_q(fam: GaussianFamily, theta, lam: float, alpha: float, soft: bool):
 
     opts = fam.opts
     with torch.no_grad():
-        probs, H = fam.parts(theta)
-        r = torch.bmm(probs.unsqueeze(1), fam.RK_s).squeeze(1)
-        P = torch.bmm(probs.unsqueeze(1), fam.PK_s).squeeze(1)
-        A = torch.eye(P.shape[0], dtype=P.dtype) - opts.discount * P
-        sol = torch.linalg.solve(A, torch.cat([r, (alpha * H).unsqueeze(-1)], -1))
-        w = torch.as_tensor(opts.weights(lam), dtype=P.dtype)
-        V = sol[:, :-1] @ w + (sol[:, -1] if soft else 0.0)
+        Vvec, Vh = fam.value_parts(theta, alpha)
+        w = torch.as_tensor(opts.weights(lam), dtype=Vvec.dtype)
+        V = Vvec @ w + (Vh if soft else 0.0)
         return (fam.RK @ w + opts.discount * fam.PK @ V).T
 
 

@@ -48,7 +48,7 @@ import numpy as np
 import torch
 
 from continuous.config import TrainConfig
-from continuous.nets import ACTIVATIONS, EnsembleMLP, make_adam
+from continuous.nets import EnsembleMLP, make_adam
 from continuous.td3 import TD3State, policy_runs, td3_update_runs
 from smorl.errors import InputError
 
@@ -74,9 +74,9 @@ def _stacked_module(parts: list[EnsembleMLP]) -> EnsembleMLP:
     """One ensemble whose members are the members of ``parts``, in order (copies)."""
     first = parts[0]
     dims = [first.weights[0].shape[1], *(w.shape[2] for w in first.weights)]
-    act = next(k for k, f in ACTIVATIONS.items() if f is first.act)
     net = EnsembleMLP(sum(p.n for p in parts), dims[0], tuple(dims[1:-1]), dims[-1],
-                      torch.Generator().manual_seed(0), first.weights[0].device, act)
+                      torch.Generator().manual_seed(0), first.weights[0].device,
+                      first.activation)
     with torch.no_grad():
         for i, (w, b) in enumerate(net._layers):
             w.copy_(torch.cat([p._layers[i][0] for p in parts], 0))
@@ -270,19 +270,11 @@ class _Client:
 
 
 def check_batchable(trainers: list) -> None:
-    """The runs must share :data:`SHARED_FIELDS` and be at the same step."""
-    t0 = trainers[0]
-    for t in trainers[1:]:
-        for f in SHARED_FIELDS:
-            if getattr(t.cfg, f) != getattr(t0.cfg, f):
-                raise InputError(f"runs of one batch must agree on {f} ({t0.run_dir} vs "
-                                 f"{t.run_dir})", f, "batch")
-        if t.global_step != t0.global_step:
-            raise InputError(f"runs of one batch must resume from the same step "
-                             f"({t0.global_step} vs {t.global_step})", "global_step", "batch")
+    """What grouping by :func:`batch_key` and step does not cover: runs that read their
+    own TD3 networks outside the two batched calls cannot share a batch."""
+    for t in trainers:
         if t.frozen_low_level is not None:
             raise InputError("a run with a given low level cannot be batched", None, "batch")
-    for t in trainers:
         if t.cfg.meta.critic == "low_level":  # reads the run's own (stale) TD3 networks
             raise InputError("meta.critic = low_level runs cannot be batched", "meta.critic",
                              "batch")
@@ -309,13 +301,15 @@ def train_batch(cfgs: list[TrainConfig], run_dirs: list[str | Path],
     results: list = [None] * len(cfgs)
     pending = list(range(len(cfgs)))
     stop: list[int | None] = [None]
-    old = _install_signals(stop)
+    running: list = []  # the trainers of the group being trained (the handler stops them)
+    old = _install_signals(stop, running)
     try:
         while pending and stop[0] is None:
             group = _next_group(pending, cfgs, run_dirs, flags, env_fns, Trainer)
             try:
                 check_batchable([t for _, t in group])
-                out = _run_group([t for _, t in group], stop_at, stop)
+                running[:] = [t for _, t in group]
+                out = _run_group(running, stop_at)
             finally:
                 for _, t in group:
                     t.close()
@@ -358,7 +352,7 @@ def _next_group(pending: list[int], cfgs, run_dirs, flags: list[bool], env_fns,
     return group
 
 
-def _run_group(group: list, stop_at: int | None, stop: list) -> list:
+def _run_group(group: list, stop_at: int | None) -> list:
     server = LockstepServer(group)
     results: list = [None] * len(group)
 
@@ -375,29 +369,20 @@ def _run_group(group: list, stop_at: int | None, stop: list) -> list:
                for r in range(len(group))]
     for th in threads:
         th.start()
-    watcher = threading.Thread(target=_forward_stop, args=(group, stop, threads), daemon=True)
-    watcher.start()
     server.serve()
     for th in threads:
         th.join()
     return results
 
 
-def _forward_stop(group: list, stop: list, threads: list) -> None:
-    """Hand a signal caught by the main thread to every run (each checkpoints and stops at
-    its next decision)."""
-    import time
+def _install_signals(stop: list, running: list):
+    """SIGINT/SIGTERM (main thread): every running run checkpoints and stops at its next
+    decision; groups not started yet are not started."""
 
-    while any(th.is_alive() for th in threads):
-        if stop[0] is not None:
-            for t in group:
-                t._stop_signal = stop[0]
-        time.sleep(0.05)
-
-
-def _install_signals(stop: list):
     def handler(signum, _frame):
         stop[0] = signum
+        for t in running:
+            t._stop_signal = signum
 
     old = {}
     for sig in (signal.SIGINT, signal.SIGTERM):

@@ -27,6 +27,7 @@ class EnsembleMLP(nn.Module):
         super().__init__()
         if activation not in ACTIVATIONS:
             raise ValueError(f"activation must be one of {sorted(ACTIVATIONS)}, got {activation!r}")
+        self.activation = activation
         self.act = ACTIVATIONS[activation]
         dims = [in_dim, *hidden, out_dim]
         self.n = n

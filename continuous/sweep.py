@@ -170,6 +170,7 @@ def run_many(specs: list[dict[str, Any]], run_dirs: list[str], episodes: int) ->
     alone, exactly as ``smorl continuous train``."""
     from continuous import checkpoint as ckpt
     from continuous.config import PRESETS, override, validate
+    from smorl.io import write_json
 
     t0 = time.time()
     dirs = [Path(d) for d in run_dirs]
@@ -195,8 +196,6 @@ def run_many(specs: list[dict[str, Any]], run_dirs: list[str], episodes: int) ->
         if res is not None:
             _evaluate_run(result, res, rd, episodes)
         result["seconds"] = round(time.time() - t0, 2)
-        from smorl.io import write_json
-
         write_json(rd / "result.json", result)
     return results
 
