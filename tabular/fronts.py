@@ -266,6 +266,7 @@ def lp_front(
     return_policies: bool = True,
     certify: bool | None = None,
     tol: float = FRONT_TOL,
+    oracle: str | None = None,
 ) -> FrontResult:
     """``F_LP`` by Optimistic Linear Support with the occupancy LP as oracle (exact).
 
@@ -288,6 +289,15 @@ def lp_front(
             support function of the reported points is within ε of the exact one at every
             weight (``V*`` is convex and ``≤ u + ε`` at every corner of ``u``), with far
             fewer points (most vertices of large fronts protrude by less than 1e-7).
+        oracle: ``"lp"`` (:class:`tabular.lp.WeightedLP`, HiGHS), ``"lagrangian"``
+            (:class:`tabular.lagrangian.LagrangianOracle`: one constraint at most, exact
+            policy iteration on the Lagrangian, warm-started between queries; no basis
+            certificates) or ``None`` (default): ``"lagrangian"`` for one constraint on
+            an LP of at least :data:`CERTIFY_MIN_COLUMNS` columns with at most
+            :data:`tabular.lagrangian.DENSE_MAX_STATES` states (an option SMDP: its dense
+            ``P^K`` makes each simplex solve slow — 335 s vs 39 s for the corridor's
+            3-objective ``F_switch`` at K = 5, docs in ``benchmarks/README.md``), else
+            ``"lp"`` (on the sparse corridor itself the LP is as fast).
 
     Returns:
         A :class:`FrontResult`; ``status="infeasible"`` with no points when no policy
@@ -297,9 +307,23 @@ def lp_front(
     k = O.size
     if not (np.isfinite(tol) and tol > 0):
         raise ValueError(f"tol must be a positive number, got {tol}")
-    if certify is None:
-        certify = cmdp.S * cmdp.A >= CERTIFY_MIN_COLUMNS
-    oracle = WeightedLP(cmdp, unconstrained=unconstrained)
+    if oracle is None:
+        from tabular.lagrangian import DENSE_MAX_STATES
+
+        one = cmdp.m == 1 and not unconstrained
+        big = cmdp.S * cmdp.A >= CERTIFY_MIN_COLUMNS and cmdp.S <= DENSE_MAX_STATES
+        oracle = "lagrangian" if one and big else "lp"
+    if oracle not in ("lp", "lagrangian"):
+        raise ValueError(f"oracle must be 'lp' or 'lagrangian', got {oracle!r}")
+    if oracle == "lagrangian":
+        from tabular.lagrangian import LagrangianOracle
+
+        certify = False
+        oracle = LagrangianOracle(cmdp, unconstrained=unconstrained)
+    else:
+        if certify is None:
+            certify = cmdp.S * cmdp.A >= CERTIFY_MIN_COLUMNS
+        oracle = WeightedLP(cmdp, unconstrained=unconstrained)
     bar = None
     if progress:
         from tqdm import tqdm

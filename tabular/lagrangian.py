@@ -104,6 +104,15 @@ GMRES_ITERS = 25
 #: starting policy of each search step's PI. Measured at S = 10^5 in one run: 0 sweeps
 #: 187 LU factorisations, 61 s; 100 sweeps 97 LUs, 39 s; 300 sweeps 49 LUs, 40 s.
 STEP_SWEEPS = 100
+#: :class:`LagrangianOracle` works with dense ``P`` and LAPACK LU up to this many states
+#: (an option SMDP's ``P^K`` is a fifth dense on the corridor at K = 5; SuperLU took
+#: 1.3 ms per factorisation of its 152 × 152 matrices).
+DENSE_MAX_STATES = 1500
+#: Dense factorisations kept (the bracket's policies recur from one query to the next).
+DENSE_LU_CACHE = 32
+#: Evaluated policies a :class:`LagrangianOracle` keeps to pick each query's starting
+#: bracket from (most recently used).
+ORACLE_POLICY_CACHE = 256
 #: Work counters of the last :func:`solve_lagrangian` call (reported in its message).
 STATS = {"lu": 0, "lu_time": 0.0, "gmres": 0}
 
@@ -118,12 +127,17 @@ class _PolicySolver:
     the new policy is factorised instead. Exactness therefore never depends on GMRES.
     """
 
-    def __init__(self, cmdp: TabularCMDP):
+    def __init__(self, cmdp: TabularCMDP, dense: bool = False):
         self.cmdp = cmdp
         self.acts_f: np.ndarray | None = None
         self.lu = None
         self._idx = np.arange(cmdp.S)
         self._eye = sp.identity(cmdp.S, format="csr")
+        #: dense mode (small S): ``P`` as an array, LAPACK LU instead of SuperLU
+        self.P_dense = cmdp.P.toarray() if dense else None
+        from collections import OrderedDict
+
+        self._lus: OrderedDict = OrderedDict()  # dense mode: recent factorisations
 
     def matrix(self, acts: np.ndarray) -> sp.csr_matrix:
         c = self.cmdp
@@ -136,7 +150,33 @@ class _PolicySolver:
         STATS["lu"] += 1
         STATS["lu_time"] += time.perf_counter() - t
 
+    def _solve_dense(self, acts: np.ndarray, f: np.ndarray, trans: bool) -> np.ndarray:
+        import scipy.linalg as sla
+
+        if self.lu is None or not np.array_equal(acts, self.acts_f):
+            key = acts.tobytes()
+            lu = self._lus.pop(key, None)
+            if lu is None:
+                t = time.perf_counter()
+                c = self.cmdp
+                M = np.eye(c.S) - c.gamma * self.P_dense[self._idx * c.A + acts]
+                lu = sla.lu_factor(M, check_finite=False)
+                STATS["lu"] += 1
+                STATS["lu_time"] += time.perf_counter() - t
+            self._lus[key] = lu  # most recently used last
+            if len(self._lus) > DENSE_LU_CACHE:
+                self._lus.popitem(last=False)
+            self.lu, self.acts_f = lu, acts.copy()
+        return sla.lu_solve(self.lu, f, trans=1 if trans else 0, check_finite=False)
+
+    def matvec(self, v: np.ndarray) -> np.ndarray:
+        """``P v`` (``(S·A,)``; sparse even in dense mode: half the time of a dense
+        product at a fifth's density, and no BLAS threads)."""
+        return self.cmdp.P @ v
+
     def solve(self, acts: np.ndarray, f: np.ndarray, trans: bool = False) -> np.ndarray:
+        if self.P_dense is not None:
+            return self._solve_dense(acts, f, trans)
         mode = "T" if trans else "N"
         if self.lu is not None and np.array_equal(acts, self.acts_f):
             return self.lu.solve(f, trans=mode)
@@ -166,7 +206,7 @@ def _policy_iteration(cmdp: TabularCMDP, r: np.ndarray, acts: np.ndarray, solver
     acts = acts.copy()
     for _ in range(10_000):
         v = solver.solve(acts, r[idx, acts])
-        q = r + cmdp.gamma * (cmdp.P @ v).reshape(S, A)
+        q = r + cmdp.gamma * solver.matvec(v).reshape(S, A)
         best = np.argmax(q, axis=1)
         cur = q[idx, acts]
         switch = q[idx, best] - cur > PI_IMPROVE_TOL * np.maximum(1.0, np.abs(cur))
@@ -285,3 +325,172 @@ def solve_lagrangian(cmdp: TabularCMDP, w=None, unconstrained: bool = False):
         else:
             hi = p
     raise RuntimeError(f"Lagrangian search did not finish in {MAX_STEPS} steps")
+
+
+class LagrangianOracle:
+    """Many exact solves of one single-constraint CMDP with different weights ``w``: the
+    front oracle of :func:`tabular.fronts.lp_front` (``oracle="lagrangian"``), the same
+    interface as :class:`tabular.lp.WeightedLP`.
+
+    Each solve is the Eisner–Severance search of :func:`solve_lagrangian`, warm-started
+    from the previous solve: a deterministic policy's value vector ``V(π)`` does not depend
+    on ``w``, so the previous bracket ``(π_lo, π_hi)`` gives the first ``λ'`` at once, and
+    policy iteration at ``λ'`` starts from their actions and the last Lagrangian values.
+    When the weights of consecutive queries are close (the front orders them so), the
+    bracket is often still optimal and a solve is one policy evaluation and one improvement
+    check. The cost-minimising policy (the feasibility test) is computed once. No
+    value-iteration sweeps: on small dense models (option SMDPs) a factorisation is cheaper
+    than the sweeps (measured on the corridor's 3^4-option SMDP at K = 5: 51 vs 285 ms per
+    cold solve). Exactness is :func:`solve_lagrangian`'s: every returned pair is confirmed
+    optimal at ``λ*`` by policy iteration, ``C(x) = b`` or ``λ* = 0``.
+    """
+
+    def __init__(self, cmdp: TabularCMDP, unconstrained: bool = False):
+        if not unconstrained and cmdp.m > 1:
+            raise ValueError("the Lagrangian oracle handles one constraint")
+        self.cmdp = cmdp
+        self.constrained = cmdp.m == 1 and not unconstrained
+        self.solver = _PolicySolver(cmdp, dense=cmdp.S <= DENSE_MAX_STATES)
+        self.k = int(cmdp.cost_dims[0]) if self.constrained else None
+        self.b = float(cmdp.thresholds[0]) if self.constrained else 0.0
+        self.n_calls = 0
+        self._lo: _Evaluated | None = None  # previous bracket (or the λ = 0 optimum)
+        self._hi: _Evaluated | None = None
+        self._min_cost: _Evaluated | None = None
+        self._v: np.ndarray | None = None
+        self._acts0 = np.zeros(cmdp.S, dtype=np.int64)
+        # the known policies: a ring of ORACLE_POLICY_CACHE slots (oldest overwritten),
+        # with their value vectors and costs as arrays for the bracket search
+        n = ORACLE_POLICY_CACHE
+        self._slot: dict[bytes, int] = {}
+        self._pols: list[_Evaluated | None] = [None] * n
+        self._Vs = np.zeros((n, cmdp.d))
+        self._Cs = np.full(n, np.nan)
+        self._n_added = 0
+
+    def _evaluate(self, acts: np.ndarray, v, w) -> _Evaluated:
+        key = acts.tobytes()
+        i = self._slot.get(key)
+        if i is not None:
+            p = self._pols[i]
+            p.v, p.task = v, float(w @ p.V)
+            return p
+        p = _Evaluated(self.cmdp, acts, v, self.solver, w, self.k)
+        i = self._n_added % len(self._pols)
+        old = self._pols[i]
+        if old is not None:
+            del self._slot[old.acts.tobytes()]
+        self._pols[i], self._slot[key] = p, i
+        self._Vs[i], self._Cs[i] = p.V, p.cost
+        self._n_added += 1
+        return p
+
+    def _bracket(self, w, b: float, tol_b: float):
+        """The pair of known policies (``C_lo > b ≥ C_hi``) whose mixture at ``C = b`` has
+        the highest ``w·V``: the tightest lower bound on the optimum that the known lines
+        give, hence the first ``λ'`` closest to ``λ*``. ``(None, None)`` if no known policy
+        is infeasible."""
+        n = min(self._n_added, len(self._pols))
+        ps = self._pols
+        T = self._Vs[:n] @ w
+        C = self._Cs[:n]
+        feas = C <= b + tol_b
+        if feas.all() or not feas.any():
+            return None, None
+        i_lo, i_hi = np.nonzero(~feas)[0], np.nonzero(feas)[0]
+        Tl, Cl = T[i_lo][:, None], C[i_lo][:, None]
+        Th, Ch = T[i_hi][None, :], C[i_hi][None, :]
+        phi = Th + (Tl - Th) * (b - Ch) / (Cl - Ch)
+        a, j = np.unravel_index(int(np.argmax(phi)), phi.shape)
+        lo, hi = ps[int(i_lo[a])], ps[int(i_hi[j])]
+        lo.task, hi.task = float(T[i_lo[a]]), float(T[i_hi[j]])
+        return lo, hi
+
+    def _retask(self, p: _Evaluated | None, w) -> _Evaluated | None:
+        if p is not None:
+            p.task = float(w @ p.V)
+        return p
+
+    def _solve_at(self, w, lam: float, init: np.ndarray) -> tuple[_Evaluated, float]:
+        c = self.cmdp
+        r = (c.R @ w) + (lam * c.R[:, :, self.k] if lam else 0.0)
+        acts, v = _policy_iteration(c, r, init, self.solver)
+        self._v = v
+        return self._evaluate(acts, v, w), float(c.mu @ v)
+
+    def certificate(self):
+        """No basis certificates (``lp_front`` then queries every corner)."""
+        return None
+
+    def solve(self, w, basic=None):
+        """The CMDP's optimum at weights ``w`` (``basic`` is ignored)."""
+        from tabular.lp import CMDPSolution, _weights
+
+        t0 = time.perf_counter()
+        c = self.cmdp
+        w = _weights(c, w)
+        self.n_calls += 1
+        S, A, b, k = c.S, c.A, self.b, self.k
+        tol_b = FEAS_TOL * max(1.0, b)
+
+        def occupancy(p: _Evaluated) -> np.ndarray:
+            x = np.zeros((S, A))
+            x[np.arange(S), p.acts] = p.state_occ
+            return x
+
+        def result(occ, V, v, lam, status="optimal", min_cost=None) -> CMDPSolution:
+            obj = float(w @ V)
+            return CMDPSolution(
+                status=status, message=status,
+                objective=obj if status == "optimal" else float("nan"), values=V,
+                costs=-V[c.cost_dims],
+                multipliers=(np.full(c.m, lam if status == "optimal" else np.nan)
+                             if self.constrained else np.zeros(c.m)),
+                policy=policy_from_occupancy(occ), occupancy=occ, state_duals=v,
+                min_cost=min_cost, method="lagrangian-pi",
+                solve_time=time.perf_counter() - t0)
+
+        if not self.constrained:
+            init = self._lo.acts if self._lo is not None else self._acts0
+            p, _ = self._solve_at(w, 0.0, init)
+            self._lo = p
+            return result(occupancy(p), p.V, p.v, 0.0)
+        if self._min_cost is None:
+            acts_c, _ = _policy_iteration(c, c.R[:, :, k], self._acts0, self.solver)
+            self._min_cost = self._evaluate(acts_c, None, w)
+        pc = self._min_cost
+        if pc.cost > b + tol_b:
+            return result(occupancy(pc), pc.V, np.full(S, np.nan), float("nan"),
+                          status="infeasible", min_cost=np.array([pc.cost]))
+        lo, hi = self._bracket(w, b, tol_b)
+        if lo is None:  # no infeasible line known: start at λ = 0
+            p, _ = self._solve_at(w, 0.0, self._lo.acts if self._lo is not None else pc.acts)
+            hi = self._retask(pc, w)
+            if p.cost <= b + tol_b:
+                self._lo, self._hi = p, hi
+                return result(occupancy(p), p.V, p.v, 0.0)
+            lo = p
+        for _ in range(MAX_STEPS):
+            lam = max(0.0, (lo.task - hi.task) / (lo.cost - hi.cost))
+            p, g = self._solve_at(w, lam, lo.acts if lam == 0.0 else hi.acts)
+            g += lam * b
+            ell = max(lo.task - lam * (lo.cost - b), hi.task - lam * (hi.cost - b))
+            if p.cost <= b + tol_b and (lam == 0.0 or p.cost >= b - tol_b):
+                # feasible and Lagrangian-optimal with λ = 0 or C = b: optimal by itself
+                self._lo, self._hi = lo, p
+                return result(occupancy(p), p.V, p.v, lam)
+            tied = g - ell <= DUAL_TOL * max(1.0, abs(g))
+            if tied and lam == 0.0:  # the lines crossed left of 0: π_hi is optimal at 0
+                self._lo, self._hi = lo, hi
+                return result(occupancy(hi), hi.V, p.v, 0.0)
+            if tied:
+                theta = (b - hi.cost) / (lo.cost - hi.cost)
+                occ = theta * occupancy(lo) + (1 - theta) * occupancy(hi)
+                V = theta * lo.V + (1 - theta) * hi.V
+                self._lo, self._hi = lo, hi
+                return result(occ, V, p.v, lam)
+            if p.cost > b + tol_b:
+                lo = p
+            else:
+                hi = p
+        raise RuntimeError(f"Lagrangian search did not finish in {MAX_STEPS} steps")

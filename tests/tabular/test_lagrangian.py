@@ -139,3 +139,96 @@ def test_lu_preconditioned_gmres_path_is_exact(monkeypatch):
     cmdp = set_binding_thresholds(corridor_of_size(600, gamma=0.99), 0.5)
     _compare(cmdp)
     assert lag.STATS["gmres"] > 0
+
+
+# ------------------------------------------------- the warm-started front oracle
+
+
+def _oracle_sequence(cmdp, W, dense):
+    """Solve the weights W in order with one LagrangianOracle; compare each with HiGHS."""
+    import tabular.lagrangian as lag
+
+    orc = lag.LagrangianOracle(cmdp)
+    orc.solver = lag._PolicySolver(cmdp, dense=dense)
+    for w in W:
+        a = orc.solve(w)
+        b = solve_cmdp(cmdp, w, method="highs-ds")
+        assert a.status == b.status
+        if b.status != "optimal":
+            np.testing.assert_allclose(a.min_cost, b.min_cost, rtol=1e-6, atol=1e-12)
+            continue
+        scale = max(1.0, abs(b.objective))
+        assert abs(a.objective - b.objective) <= MATCH_TOL * scale
+        assert np.all(a.costs <= cmdp.thresholds + MATCH_TOL * scale)
+        # the (mixed) policy realises the reported values
+        np.testing.assert_allclose(policy_return(cmdp, a.policy), a.values,
+                                   atol=MATCH_TOL * scale)
+    assert orc.n_calls == len(W)
+    return orc
+
+
+@pytest.mark.parametrize("dense", [True, False])
+@settings(max_examples=8, deadline=None)
+@given(seed=st.integers(0, 10_000), frac=st.floats(-0.3, 1.5), S=st.integers(4, 25))
+def test_oracle_matches_lp_along_a_weight_path(dense, seed, frac, S):
+    """Consecutive close weights (as the front queries them), random far jumps, λ* = 0
+    (loose b) and infeasible (b below the least cost) instances: each warm-started answer
+    equals a cold HiGHS solve."""
+    rng = np.random.default_rng(seed)
+    cmdp = garnet(S, 3, d=4, n_costs=1, branching=3, rng=rng)
+    cmdp = set_binding_thresholds(cmdp, frac)  # < 0: infeasible, > 1: often λ* = 0
+    base = rng.dirichlet(np.ones(3))
+    W = []
+    for i in range(12):
+        w3 = np.clip(base + 0.05 * rng.normal(size=3), 0, None) if i % 4 else \
+            rng.dirichlet(np.ones(3))
+        W.append(np.append(w3 / w3.sum(), 0.0))
+    _oracle_sequence(cmdp, W, dense)
+
+
+def test_oracle_ties_at_lambda_star_and_zero():
+    """The one-state instances with exact ties, solved in sequence by one oracle."""
+    from tabular.lagrangian import LagrangianOracle
+
+    for cmdp, obj in ((_one_state([1.0, 0.0], [1.0, 0.0], 1.0), 1.0),
+                      (_one_state([1.0, 1.0, 0.0], [1.0, 0.0, 0.0], 0.5), 2.0)):
+        orc = LagrangianOracle(cmdp)
+        for _ in range(3):  # cold, then warm from its own bracket
+            a = orc.solve(np.array([1.0, 0.0]))
+            assert a.objective == pytest.approx(obj, abs=1e-12)
+            assert a.costs[0] <= cmdp.thresholds[0] + 1e-12
+
+
+def test_front_with_lagrangian_oracle_equals_lp_front_on_an_option_smdp():
+    """The corridor's option SMDP (the compare front): both oracles give the same front
+    (support gap at random weights within the front's tolerance) and the auto choice picks
+    the Lagrangian oracle there, the LP on the corridor itself."""
+    from smorl.zgrid import product_grid
+    from tabular.fronts import lp_front
+    from tabular.options import option_models, option_smdp_cmdp
+
+    cmdp = corridor()
+    smdp = option_smdp_cmdp(cmdp, option_models(cmdp, product_grid(2, cmdp.d), 2))
+    O = [0, 1, 2]
+    fa = lp_front(smdp, objectives=O, return_policies=False, tol=1e-6, oracle="lagrangian")
+    fb = lp_front(smdp, objectives=O, return_policies=False, tol=1e-6, oracle="lp")
+    W = np.random.default_rng(0).dirichlet(np.ones(3), 500)
+    gap = np.abs((fa.points @ W.T).max(0) - (fb.points @ W.T).max(0))
+    assert gap.max() <= 2e-6 * np.ptp(fb.points, axis=0).max()
+    assert fa.n_certified == 0 and len(fa.points) > 10
+    with pytest.raises(ValueError, match="oracle"):
+        lp_front(smdp, objectives=O, oracle="simplex")
+    import tabular.lagrangian as lag
+
+    made = []
+    real = lag.LagrangianOracle
+    monkey = pytest.MonkeyPatch()
+    monkey.setattr(lag, "LagrangianOracle", lambda *a, **k: made.append(1) or real(*a, **k))
+    try:
+        lp_front(smdp, objectives=[0, 2], return_policies=False, tol=1e-3)
+        assert made  # S·A = 152·U ≥ CERTIFY_MIN_COLUMNS, one constraint
+        made.clear()
+        lp_front(cmdp, objectives=[0, 2], return_policies=False)
+        assert not made  # the corridor itself: 760 columns, the LP
+    finally:
+        monkey.undo()
