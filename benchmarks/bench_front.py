@@ -2,6 +2,7 @@
 
     python -m benchmarks.bench_front [--only fronts compare scaling] [--no-random]
                                      [--compare-K 5] [--compare-tol 1e-9 1e-6]
+                                     [--compare-oracles auto lp]
                                      [--scaling-S 4 6 8 12 16 20 25] [--plot P.png]
 
 ``fronts``  The default corridor (``tabular.gridworld.corridor()``, constrained ``F_LP``)
@@ -13,7 +14,8 @@
             second baseline: how many of the vertices as many random simplex weights find.
 ``compare`` ``compare_fronts`` on the default corridor with the 3^4 grid and 3 objectives
             at ``K``: seconds for ``F_LP``, ``F_switch`` (the option SMDP's LP front) and
-            the rest, per ``tol``.
+            the rest, per ``tol``, with ``lp_front``'s default oracle for ``F_switch``
+            (the warm-started Lagrangian one) and HiGHS (``--compare-oracles``).
 ``scaling`` Seconds per vertex of the 4-objective unconstrained front of ``random_cmdp(S)``
             as the vertex count grows (default vs plain); ``--plot`` draws it.
 """
@@ -93,20 +95,23 @@ def bench_compare(args) -> None:
     Z = product_grid(3, cmdp.d)
     O = np.array([0, 1, 2])
     print(f"compare on the corridor: 3^4 z, objectives {O.tolist()}, K = {args.compare_K}")
-    print(f"{'tol':>7} {'F_LP pts':>8} {'s':>6} {'F_switch pts':>12} {'LP calls':>9} "
-          f"{'certified':>9} {'s':>7} {'sum s':>7}")
+    print(f"{'tol':>7} {'F_switch oracle':>15} {'F_LP pts':>8} {'s':>6} {'F_switch pts':>12} "
+          f"{'calls':>7} {'certified':>9} {'s':>7} {'sum s':>7}")
     for tol in args.compare_tol:
-        t0 = time.perf_counter()
-        f_lp, t_lp = timed_front(cmdp, O, False, tol=tol)
-        t = time.perf_counter()
-        smdp = option_smdp_cmdp(cmdp, option_models(cmdp, Z, args.compare_K))
-        fixed_front(cmdp, Z, objectives=O, return_policies=False)
-        t_models = time.perf_counter() - t
-        f_sw, t_sw = timed_front(smdp, O, False, tol=tol)
-        total = time.perf_counter() - t0
-        print(f"{tol:>7.0e} {len(f_lp.points):>8} {t_lp:>6.1f} {len(f_sw.points):>12} "
-              f"{f_sw.n_oracle_calls:>9} {f_sw.n_certified:>9} {t_sw:>7.1f} "
-              f"{total:>7.1f}  (models + F_fixed {t_models:.1f} s)", flush=True)
+        for orc in args.compare_oracles:
+            t0 = time.perf_counter()
+            f_lp, t_lp = timed_front(cmdp, O, False, tol=tol)
+            t = time.perf_counter()
+            smdp = option_smdp_cmdp(cmdp, option_models(cmdp, Z, args.compare_K))
+            fixed_front(cmdp, Z, objectives=O, return_policies=False)
+            t_models = time.perf_counter() - t
+            f_sw, t_sw = timed_front(smdp, O, False, tol=tol,
+                                     oracle=None if orc == "auto" else orc)
+            total = time.perf_counter() - t0
+            print(f"{tol:>7.0e} {orc:>15} {len(f_lp.points):>8} {t_lp:>6.1f} "
+                  f"{len(f_sw.points):>12} {f_sw.n_oracle_calls:>7} {f_sw.n_certified:>9} "
+                  f"{t_sw:>7.1f} {total:>7.1f}  (models + F_fixed {t_models:.1f} s)",
+                  flush=True)
 
 
 def bench_scaling(args) -> None:
@@ -160,6 +165,10 @@ def main(argv=None) -> None:
     ap.add_argument("--no-random", action="store_true", help="skip the random-weight baseline")
     ap.add_argument("--compare-K", type=int, default=5)
     ap.add_argument("--compare-tol", type=float, nargs="*", default=[1e-6, 1e-9])
+    ap.add_argument("--compare-oracles", nargs="*", default=["auto", "lp"],
+                    choices=["auto", "lp", "lagrangian"],
+                    help="F_switch's oracle: the default choice (the Lagrangian one on this "
+                         "SMDP) and, as the baseline in the same run, HiGHS")
     ap.add_argument("--scaling-S", type=int, nargs="*", default=[4, 6, 8, 12, 16, 20, 25])
     ap.add_argument("--plot", help="PNG of the scaling sweep")
     ap.add_argument("--seed", type=int, default=0)

@@ -1,9 +1,9 @@
 """``smorl tabular front`` — the exact feasible Pareto front by its extreme points (MATH.md §3).
 
 JSON: ``objectives[k], points[n][k], reference_point[k], hypervolume`` (+ ``objective_names``,
-``n_oracle_calls``, ``n_certified``, ``tol``, ``status``). The reference point defaults to
-:func:`smorl.pareto.default_reference_point` of the front (10% of the range below the worst
-point per objective); ``--reference`` overrides it.
+``n_oracle_calls``, ``n_certified``, ``oracle``, ``tol``, ``status``). The reference point
+defaults to :func:`smorl.pareto.default_reference_point` of the front (10% of the range below
+the worst point per objective); ``--reference`` overrides it.
 """
 
 from __future__ import annotations
@@ -94,6 +94,7 @@ def run(args: argparse.Namespace) -> int:
         hypervolume=hv,
         n_oracle_calls=res.n_oracle_calls,
         n_certified=res.n_certified,
+        oracle=res.oracle,
     )
     if args.plot:
         from tabular.plots import plot_fronts
@@ -112,7 +113,7 @@ def run(args: argparse.Namespace) -> int:
         )
     write_json(args.json, out)
     print(
-        f"{len(res.points)} extreme points ({res.n_oracle_calls} LP calls, "
+        f"{len(res.points)} extreme points ({res.n_oracle_calls} {res.oracle} oracle calls, "
         f"{res.n_certified} corners certified without one), hypervolume {hv:.6g}",
         file=sys.stderr,
     )

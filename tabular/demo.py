@@ -2,10 +2,9 @@
 
 1. ``smorl tabular grid`` — the corridor gridworld (12 × 7, 8 obstacle cells, b = 0.02);
 2. ``smorl tabular solve`` — the exact constrained optimum, with a policy/occupancy plot;
-3. ``smorl tabular front`` — the exact feasible Pareto front of goal vs energy (extreme
-   points, hypervolume). The default objectives (every non-cost dimension) give ~10^3
-   extreme points on this corridor and take minutes, so the demo shows the 2-D trade-off
-   (goal and progress are aligned here);
+3. ``smorl tabular front`` — the exact feasible Pareto front (extreme points, hypervolume)
+   of goal vs energy, and in 3 objectives (goal, progress, energy; ~1 100 extreme points,
+   a few seconds);
 4. ``smorl tabular meta`` — the exact Boltzmann meta-policy (K = 5, α ∈ {2, 0.2}, 3^4 z);
 5. ``smorl tabular compare`` — F_LP, F_fixed and F_switch for K ∈ {1, 5} over 2^4 z.
 
@@ -24,6 +23,8 @@ from smorl.cli import main as smorl
 
 #: goal vs energy: the corridor's 2-D trade-off
 OBJECTIVES = "0,2"
+#: goal, progress, energy (under the collision constraint)
+OBJECTIVES3 = "0,1,2"
 
 
 def _run(argv: list[str]) -> tuple[int, float]:
@@ -71,6 +72,20 @@ def main() -> int:
     rows.append(
         (
             "front",
+            f"{len(fr['points'])} extreme points over {fr['objective_names']}, "
+            f"HV = {fr['hypervolume']:.4g}",
+            dt,
+        )
+    )
+
+    argv = ["tabular", "front", f, "--objectives", OBJECTIVES3, "--json", str(out / "front3.json")]
+    rc, dt = _run([*argv, "--plot", str(out / "front3.png")])
+    if rc not in ok:
+        return rc
+    fr = _json(out / "front3.json")
+    rows.append(
+        (
+            "front (3 objectives)",
             f"{len(fr['points'])} extreme points over {fr['objective_names']}, "
             f"HV = {fr['hypervolume']:.4g}",
             dt,

@@ -49,7 +49,7 @@ Hypervolume: :func:`smorl.pareto.hypervolume` with :func:`smorl.pareto.default_r
 from __future__ import annotations
 
 import itertools
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -94,6 +94,8 @@ class FrontResult:
         policies: the ``(S, A)`` policy of each point (or ``None``).
         n_certified: ``lp_front``: corner weights certified by a known point's optimal
             basis instead of an LP solve.
+        oracle: ``lp_front``: the oracle that answered the queries (``"lp"`` or
+            ``"lagrangian"``); ``fixed_front``: ``"options"``.
     """
 
     objectives: np.ndarray
@@ -103,6 +105,7 @@ class FrontResult:
     weights: np.ndarray
     policies: list | None
     n_certified: int = 0
+    oracle: str = "lp"
 
 
 def _objectives(cmdp: TabularCMDP, objectives, unconstrained: bool) -> np.ndarray:
@@ -315,6 +318,7 @@ def lp_front(
         oracle = "lagrangian" if one and big else "lp"
     if oracle not in ("lp", "lagrangian"):
         raise ValueError(f"oracle must be 'lp' or 'lagrangian', got {oracle!r}")
+    oracle_name = oracle
     if oracle == "lagrangian":
         from tabular.lagrangian import LagrangianOracle
 
@@ -357,12 +361,14 @@ def lp_front(
                 np.array(queried),
                 [] if return_policies else None,
                 0,
+                oracle_name,
             )
         sols = [first] + [query(np.eye(k)[j]) for j in range(1, k)]
         pts = [s.values[O] for s in sols]
         pols = [s.policy for s in sols] if return_policies else None
         if k == 1:
-            return _finish(O, pts, pols, oracle.n_calls, queried, np.ones(1), np.zeros(1), None, 0)
+            return replace(_finish(O, pts, pols, oracle.n_calls, queried, np.ones(1),
+                                   np.zeros(1), None, 0), oracle=oracle_name)
         P0 = np.array(pts)
         lo = P0.min(axis=0)
         scale = P0.max(axis=0) - lo
@@ -435,9 +441,8 @@ def lp_front(
                 RuntimeWarning,
                 stacklevel=2,
             )
-        return _finish(
-            O, pts, pols, oracle.n_calls, queried, scale, lo, np.array(found_at), n_certified
-        )
+        return replace(_finish(O, pts, pols, oracle.n_calls, queried, scale, lo,
+                               np.array(found_at), n_certified), oracle=oracle_name)
     finally:
         if bar is not None:
             bar.close()
@@ -543,7 +548,8 @@ def fixed_front(
         pols.append(pi)
     if not pts:
         return FrontResult(
-            O, np.zeros((0, O.size)), "infeasible", len(Z), Z, [] if return_policies else None
+            O, np.zeros((0, O.size)), "infeasible", len(Z), Z, [] if return_policies else None,
+            oracle="options",
         )
     P = np.array(pts)
     keep = np.nonzero(pareto_mask(P))[0]
@@ -555,4 +561,5 @@ def fixed_front(
         n_oracle_calls=len(Z),
         weights=Z,
         policies=[pols[i] for i in order] if return_policies else None,
+        oracle="options",
     )

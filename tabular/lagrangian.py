@@ -394,7 +394,7 @@ class LagrangianOracle:
         ps = self._pols
         T = self._Vs[:n] @ w
         C = self._Cs[:n]
-        feas = C <= b + tol_b
+        feas = np.less_equal(C, b + tol_b)
         if feas.all() or not feas.any():
             return None, None
         i_lo, i_hi = np.nonzero(~feas)[0], np.nonzero(feas)[0]

@@ -66,6 +66,28 @@ def test_lp_front_is_exact_on_random_cmdps(seed, S, d, unconstrained, frac):
     _check_front(cmdp, front, unconstrained, rng)
 
 
+@settings(max_examples=10, deadline=None)
+@given(
+    seed=st.integers(0, 10_000),
+    S=st.integers(3, 9),
+    d=st.sampled_from([3, 4]),
+    unconstrained=st.booleans(),
+    frac=st.floats(0.05, 1.3),
+)
+def test_lagrangian_oracle_front_is_exact_on_random_cmdps(seed, S, d, unconstrained, frac):
+    """The front from the warm-started Lagrangian oracle passes the same exactness checks
+    (support function = HiGHS at random weights, every point achieved by its policy and
+    feasible) and equals the LP oracle's front."""
+    rng = np.random.default_rng(seed)
+    cmdp = set_binding_thresholds(garnet(S, 3, d=d, n_costs=1, branching=2, rng=rng), frac)
+    objectives = None if not unconstrained else np.arange(d - 1)
+    front = lp_front(cmdp, objectives, unconstrained=unconstrained, oracle="lagrangian")
+    assert front.oracle == "lagrangian"
+    _check_front(cmdp, front, unconstrained, rng)
+    plain = lp_front(cmdp, objectives, unconstrained=unconstrained, oracle="lp")
+    assert _support_gap(front.points, plain.points, rng) <= SUPPORT_TOL
+
+
 def test_lp_front_corridor_two_objectives():
     cmdp = corridor()
     rng = np.random.default_rng(0)
@@ -141,7 +163,8 @@ def test_fixed_front_is_dominated_by_lp_front(seed, frac):
 def _support_gap(A, B, rng, n=2000):
     """max over random simplex weights of |max_a w·a − max_b w·b|, relative to the range."""
     lo, hi = np.vstack([A, B]).min(axis=0), np.vstack([A, B]).max(axis=0)
-    sc = np.where(hi - lo > 0, hi - lo, 1.0)
+    # a range at rounding level (a one-point front found twice) is no range
+    sc = np.where(hi - lo > 1e-9 * np.maximum(1.0, np.abs(lo)), hi - lo, 1.0)
     W = rng.dirichlet(np.ones(A.shape[1]), size=n)
     a = (((A - lo) / sc) @ W.T).max(axis=0)
     b = (((B - lo) / sc) @ W.T).max(axis=0)

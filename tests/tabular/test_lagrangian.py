@@ -216,6 +216,7 @@ def test_front_with_lagrangian_oracle_equals_lp_front_on_an_option_smdp():
     gap = np.abs((fa.points @ W.T).max(0) - (fb.points @ W.T).max(0))
     assert gap.max() <= 2e-6 * np.ptp(fb.points, axis=0).max()
     assert fa.n_certified == 0 and len(fa.points) > 10
+    assert (fa.oracle, fb.oracle) == ("lagrangian", "lp")
     with pytest.raises(ValueError, match="oracle"):
         lp_front(smdp, objectives=O, oracle="simplex")
     import tabular.lagrangian as lag
