@@ -215,6 +215,60 @@ class BudgetSweep:
         return task, least_sol
 
 
+#: From this many columns (``S'·U`` of the budget SMDP) the budget sweep uses
+#: :class:`LagrangianBudgetSweep` (one constraint besides the switches): the default
+#: 12 × 7 corridor's budget LP (2^4 grid, K = 5: 31 920 columns, 1.1 M nonzeros) did not
+#: finish in 10 minutes with HiGHS; the nested Lagrangian solves five budgets in 14 s. On
+#: the 9 × 5 corridor (14 924 columns) HiGHS is faster (6 s against 17 s).
+BUDGET_LAGRANGIAN_MIN_COLUMNS = 20_000
+
+
+class LagrangianBudgetSweep:
+    """:class:`BudgetSweep`'s answers by :class:`tabular.lagrangian.NestedLagrangian`
+    (exact; the switch budget is the outer constraint, the CMDP's own constraint the inner
+    one), for budget SMDPs too large for the LP. One solver for the whole sweep, so the
+    inner oracle's known policies and factorisations carry over from budget to budget. The
+    least-switching optimum is the same perturbed objective ``task + ε·switch`` as the LP
+    sweep's, solved exactly."""
+
+    def __init__(self, aug: TabularCMDP):
+        from tabular.lagrangian import NestedLagrangian
+
+        if aug.m != 2:
+            raise ValueError("the Lagrangian budget sweep needs exactly one constraint "
+                             "besides the switch budget")
+        self.aug = aug
+        self.solver = NestedLagrangian(aug)
+        self.sw = int(aug.extras["switch_dim"])
+
+    def solve(self, budget: float, least: bool = True):
+        """``(task optimum, least-switching optimum or None)`` at switching budget ``B``."""
+        from dataclasses import replace
+
+        a = self.aug
+        b = np.concatenate([a.thresholds[:-1], [min(float(budget), 1e12)]])
+        task = self.solver.solve(a.w_task, thresholds=b)
+        if task.status != "optimal" or not least:
+            return task, None
+        T = task.objective
+        w = a.w_task.astype(float).copy()
+        w[self.sw] += LEX_EPS * max(1.0, abs(T)) * (1.0 - a.gamma)
+        lex = self.solver.solve(w, thresholds=b)
+        lex = replace(lex, objective=float(a.w_task @ lex.values))
+        if lex.status != "optimal" or lex.objective < T - TASK_KEEP_RTOL * max(1.0, abs(T)):
+            return task, None  # not expected: ε bounds the task return given up
+        return task, lex
+
+
+def budget_sweep(aug: TabularCMDP):
+    """The budget sweep for ``aug``: :class:`LagrangianBudgetSweep` from
+    :data:`BUDGET_LAGRANGIAN_MIN_COLUMNS` columns (one constraint besides the switches),
+    else the HiGHS :class:`BudgetSweep`."""
+    if aug.m == 2 and aug.S * aug.A >= BUDGET_LAGRANGIAN_MIN_COLUMNS:
+        return LagrangianBudgetSweep(aug)
+    return BudgetSweep(aug)
+
+
 def decision_occupancy(aug: TabularCMDP, occupancy: np.ndarray, S: int) -> np.ndarray:
     """``(S,)``: the discounted occupancy of decision states ``s`` (summed over the previous
     option and the option chosen, the first decision included)."""
@@ -349,7 +403,7 @@ def interventions(cmdp: TabularCMDP, grids: dict[str, np.ndarray], Ks: list[int]
     if budgets:
         m = models[(b_grid, b_K)]
         aug = switching_budget_cmdp(cmdp, m)
-        sweep = BudgetSweep(aug)
+        sweep = budget_sweep(aug)
         for B in budgets:
             fb = None
             if budget_fronts:  # the budget's own CMDP (validated once per budget)

@@ -494,3 +494,119 @@ class LagrangianOracle:
             else:
                 hi = p
         raise RuntimeError(f"Lagrangian search did not finish in {MAX_STEPS} steps")
+
+
+#: Outer search of :class:`NestedLagrangian`: stop when ``g(μ') − ℓ(μ') ≤ OUTER_DUAL_TOL ·
+#: max(1, |g(μ')|)``. Looser than :data:`DUAL_TOL`: each outer value is an inner optimum
+#: (itself a mixture found to ≈ 1e-12), and a tie missed by rounding costs steps, not
+#: exactness (the answer's optimality is argued from the inner optima at one ``μ``).
+OUTER_DUAL_TOL = 1e-9
+
+
+class NestedLagrangian:
+    """Exact solves of a CMDP with **two** constraints, for large models where the LP is out
+    of reach (the switching-budget SMDP of :mod:`tabular.interventions`).
+
+    The second constraint ``C_2 ≤ b_2`` is dualised with ``μ ≥ 0``; for a given ``μ`` the
+    rest is a one-constraint CMDP with weights ``w + μ e_{k_2}`` (``R[k_2] = −c_2``),
+    solved exactly by a warm :class:`LagrangianOracle`. Its optimum ``x_μ`` (an occupancy
+    with ``C_1 ≤ b_1``) gives the line ``ℓ(μ) = w·V(x_μ) − μ (C_2(x_μ) − b_2)`` of the
+    convex, piecewise-linear dual ``g(μ) = max_{x: C_1 ≤ b_1} w·V(x) − μ (C_2(x) − b_2)``,
+    and the outer search is the Eisner–Severance search of :func:`solve_lagrangian` over
+    these lines: start from ``x_0`` (``μ = 0``; feasible: done) and the least-``C_2``
+    point ``x_c`` (inner weights ``e_{k_2}``; ``C_2 > b_2``: infeasible). At the end two
+    inner optima ``x_lo, x_hi`` at the same ``μ*`` bracket ``b_2`` and the answer is their
+    mixture with ``C_2 = b_2``: it satisfies both constraints (``C_1`` is linear and ``≤
+    b_1`` at both), and for every feasible ``x``, ``w·V(x) ≤ w·V(x) − μ*(C_2(x) − b_2) ≤
+    g(μ*) = w·V(mixture)`` — optimal. The solution's ``multipliers`` are ``(λ, μ*)`` with
+    ``λ`` the inner multiplier of the last inner solve.
+    """
+
+    def __init__(self, cmdp: TabularCMDP):
+        if cmdp.m != 2:
+            raise ValueError("the nested Lagrangian solver handles exactly two constraints")
+        self.cmdp = cmdp
+        self.k2 = int(cmdp.cost_dims[1])
+        self.inner = LagrangianOracle(self._inner_cmdp(cmdp))
+        self.n_inner = 0
+        self._min_c2 = None  # the inner least-C_2 solution (does not depend on w)
+
+    @staticmethod
+    def _inner_cmdp(cmdp: TabularCMDP) -> TabularCMDP:
+        return TabularCMDP.from_arrays(cmdp.P, cmdp.R, cmdp.mu, cmdp.gamma,
+                                       cmdp.cost_dims[:1], cmdp.thresholds[:1], cmdp.w_task,
+                                       cmdp.reward_names, cmdp.extras)
+
+    def _inner(self, w):
+        self.n_inner += 1
+        return self.inner.solve(w)
+
+    def solve(self, w=None, thresholds=None):
+        """The optimum at weights ``w`` (default ``w_task``) and thresholds ``(b_1, b_2)``
+        (default the CMDP's; the inner oracle is rebuilt when ``b_1`` changes)."""
+        from tabular.lp import CMDPSolution, _weights
+
+        t0 = time.perf_counter()
+        c = self.cmdp
+        w = _weights(c, w)
+        b = np.asarray(c.thresholds if thresholds is None else thresholds, float)
+        if b[0] != self.inner.b:
+            self.inner = LagrangianOracle(self._inner_cmdp(c.with_thresholds(b)))
+            self._min_c2 = None
+        b2, k2 = float(b[1]), self.k2
+        tol_b = FEAS_TOL * max(1.0, b2)
+        e2 = np.zeros(c.d)
+        e2[k2] = 1.0
+
+        def done(V, occ, v, lam, mu, status="optimal", min_cost=None):
+            ok = status == "optimal"
+            return CMDPSolution(
+                status=status, message=f"{status}: {self.n_inner} inner solves",
+                objective=float(w @ V) if ok else float("nan"), values=V,
+                costs=-V[c.cost_dims],
+                multipliers=np.array([lam, mu]) if ok else np.full(2, np.nan),
+                policy=policy_from_occupancy(occ), occupancy=occ, state_duals=v,
+                min_cost=min_cost, method="lagrangian-nested",
+                solve_time=time.perf_counter() - t0)
+
+        def line(x):  # (T, C_2) of an inner solution
+            return float(w @ x.values), float(-x.values[k2])
+
+        x0 = self._inner(w)
+        if x0.status != "optimal":  # C_1 ≤ b_1 alone is infeasible
+            return done(x0.values, x0.occupancy, x0.state_duals, np.nan, np.nan,
+                        "infeasible", np.array([x0.min_cost[0], np.nan]))
+        t0_, c0 = line(x0)
+        if c0 <= b2 + tol_b:
+            return done(x0.values, x0.occupancy, x0.state_duals, x0.multipliers[0], 0.0)
+        if self._min_c2 is None:
+            self._min_c2 = self._inner(e2)
+        xc = self._min_c2
+        if -xc.values[k2] > b2 + tol_b:
+            return done(xc.values, xc.occupancy, xc.state_duals, np.nan, np.nan,
+                        "infeasible", np.array([-xc.values[c.cost_dims[0]],
+                                                -xc.values[k2]]))
+        lo, hi = x0, xc
+        (tl, cl), (th, ch) = (t0_, c0), line(xc)
+        for _ in range(MAX_STEPS):
+            mu = max(0.0, (tl - th) / (cl - ch))
+            x = self._inner(w + mu * e2)
+            tk, c2 = line(x)
+            g = tk - mu * (c2 - b2)
+            ell = max(tl - mu * (cl - b2), th - mu * (ch - b2))
+            lam = float(x.multipliers[0])
+            if c2 <= b2 + tol_b and (mu == 0.0 or c2 >= b2 - tol_b):
+                return done(x.values, x.occupancy, x.state_duals, lam, mu)
+            tied = g - ell <= OUTER_DUAL_TOL * max(1.0, abs(g))
+            if tied and mu == 0.0:
+                return done(hi.values, hi.occupancy, hi.state_duals, lam, 0.0)
+            if tied:
+                theta = (b2 - ch) / (cl - ch)
+                V = theta * lo.values + (1 - theta) * hi.values
+                occ = theta * lo.occupancy + (1 - theta) * hi.occupancy
+                return done(V, occ, x.state_duals, lam, mu)
+            if c2 > b2 + tol_b:
+                lo, tl, cl = x, tk, c2
+            else:
+                hi, th, ch = x, tk, c2
+        raise RuntimeError(f"nested Lagrangian search did not finish in {MAX_STEPS} steps")

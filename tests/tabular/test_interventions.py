@@ -224,6 +224,50 @@ def test_warm_started_budget_sweep_equals_fresh_solves():
         assert own.values[sw_dim] == pytest.approx(least.values[sw_dim], abs=1e-3)
 
 
+def test_lagrangian_budget_sweep_equals_the_lp_sweep():
+    """:class:`LagrangianBudgetSweep` (nested Lagrangian, exact) against fresh LPs per
+    budget, budgets moving both ways, infeasible and loose budgets included; the
+    dispatch picks it only for large budget SMDPs."""
+    import tabular.interventions as iv
+    from tabular.interventions import (
+        TASK_KEEP_RTOL,
+        LagrangianBudgetSweep,
+        budget_sweep,
+        min_switch_solution,
+    )
+
+    cmdp = _small_corridor()
+    aug = switching_budget_cmdp(cmdp, option_models(cmdp, product_grid(2, cmdp.d), 3))
+    sw_dim = int(aug.extras["switch_dim"])
+    sweep = LagrangianBudgetSweep(aug)
+    for B in (0.5, 0.0, 2.0, 0.1, 1e12, 0.25):
+        a = aug.with_thresholds(np.concatenate([cmdp.thresholds, [B]]))
+        fresh = solve_cmdp(a, method="highs-ds")
+        task, least = sweep.solve(B)
+        assert task.status == least.status == "optimal" == fresh.status
+        assert task.objective == pytest.approx(fresh.objective, rel=1e-8, abs=1e-10)
+        assert np.all(task.costs <= a.thresholds + 1e-9)
+        T = task.objective
+        assert least.objective >= T - TASK_KEEP_RTOL * max(1.0, abs(T))
+        assert -least.values[sw_dim] <= -task.values[sw_dim] + 1e-9
+        # the least-switching answer is Pareto-optimal in (task, switches): no policy with
+        # its task return switches less (a fresh LP)
+        own = min_switch_solution(a, least.objective, rtol=0.0)
+        assert own.values[sw_dim] == pytest.approx(least.values[sw_dim], abs=1e-3)
+        np.testing.assert_allclose(policy_return(a, least.policy), least.values, atol=1e-8)
+    tight = cmdp.with_thresholds([0.0])
+    aug0 = switching_budget_cmdp(tight, option_models(tight, product_grid(2, cmdp.d), 3))
+    task, least = LagrangianBudgetSweep(aug0).solve(0.5)
+    assert task.status == solve_cmdp(aug0.with_thresholds([0.0, 0.5])).status
+    assert isinstance(budget_sweep(aug), iv.BudgetSweep)  # small: HiGHS
+    old = iv.BUDGET_LAGRANGIAN_MIN_COLUMNS
+    try:
+        iv.BUDGET_LAGRANGIAN_MIN_COLUMNS = 1
+        assert isinstance(budget_sweep(aug), LagrangianBudgetSweep)
+    finally:
+        iv.BUDGET_LAGRANGIAN_MIN_COLUMNS = old
+
+
 def test_interventions_cli_task_only_budgets_and_switch_map(tmp_path):
     import json
 

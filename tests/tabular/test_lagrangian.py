@@ -233,3 +233,32 @@ def test_front_with_lagrangian_oracle_equals_lp_front_on_an_option_smdp():
         assert not made  # the corridor itself: 760 columns, the LP
     finally:
         monkey.undo()
+
+
+# ------------------------------------------------- two constraints, nested
+
+
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 10_000), f1=st.floats(-0.2, 1.3), f2=st.floats(-0.2, 1.3),
+       S=st.integers(3, 20))
+def test_nested_lagrangian_matches_lp_with_two_constraints(seed, f1, f2, S):
+    """Binding, loose and infeasible pairs of thresholds: status, objective, costs and the
+    returned (mixed) policy's values agree with HiGHS; one solver reused across weights."""
+    from tabular.lagrangian import NestedLagrangian
+
+    rng = np.random.default_rng(seed)
+    cmdp = garnet(S, 3, d=4, n_costs=2, branching=3, rng=rng)
+    b = np.array([set_binding_thresholds(cmdp, f).thresholds[i] for i, f in enumerate((f1, f2))])
+    cmdp = cmdp.with_thresholds(b)
+    solver = NestedLagrangian(cmdp)
+    for w in (None, np.append(rng.dirichlet(np.ones(2)), [0.0, 0.0])):
+        a = solver.solve(w)
+        ref = solve_cmdp(cmdp, w, method="highs-ds")
+        assert a.status == ref.status
+        if ref.status != "optimal":
+            continue
+        scale = max(1.0, abs(ref.objective))
+        assert abs(a.objective - ref.objective) <= MATCH_TOL * scale
+        assert np.all(a.costs <= cmdp.thresholds + MATCH_TOL * scale)
+        np.testing.assert_allclose(policy_return(cmdp, a.policy), a.values,
+                                   atol=MATCH_TOL * scale)
