@@ -74,6 +74,10 @@ WEIGHT_DECIMALS = 10
 #: certificate (sparse LU of the basis and the reduced costs): on the corridor (760
 #: columns) the plain loop is faster, on its option SMDP (6 384) certificates win.
 CERTIFY_MIN_COLUMNS = 2000
+#: Two-constraint fronts use the nested Lagrangian oracle from this many columns (the
+#: budget SMDP of the default corridor, 31 920 columns, is out of HiGHS's reach; a 9 × 5
+#: corridor's, 14 924, is faster with HiGHS).
+NESTED_MIN_COLUMNS = 20_000
 #: Safety cap on oracle calls of :func:`lp_front`.
 MAX_CALLS = 20_000
 
@@ -293,14 +297,18 @@ def lp_front(
             weight (``V*`` is convex and ``≤ u + ε`` at every corner of ``u``), with far
             fewer points (most vertices of large fronts protrude by less than 1e-7).
         oracle: ``"lp"`` (:class:`tabular.lp.WeightedLP`, HiGHS), ``"lagrangian"``
-            (:class:`tabular.lagrangian.LagrangianOracle`: one constraint at most, exact
-            policy iteration on the Lagrangian, warm-started between queries; no basis
-            certificates) or ``None`` (default): ``"lagrangian"`` for one constraint on
+            (:class:`tabular.lagrangian.LagrangianOracle` for at most one constraint:
+            exact policy iteration on the Lagrangian, warm-started between queries;
+            :class:`tabular.lagrangian.NestedLagrangian` for two; no basis certificates)
+            or ``None`` (default): ``"lagrangian"`` for one constraint on
             an LP of at least :data:`CERTIFY_MIN_COLUMNS` columns with at most
             :data:`tabular.lagrangian.DENSE_MAX_STATES` states (an option SMDP: its dense
             ``P^K`` makes each simplex solve slow — 335 s vs 39 s for the corridor's
-            3-objective ``F_switch`` at K = 5, docs in ``benchmarks/README.md``), else
-            ``"lp"`` (on the sparse corridor itself the LP is as fast).
+            3-objective ``F_switch`` at K = 5, docs in ``benchmarks/README.md``) and for
+            two constraints from :data:`NESTED_MIN_COLUMNS` columns
+            (:class:`tabular.lagrangian.NestedLagrangian`: the switching-budget SMDPs of
+            :mod:`tabular.interventions`), else ``"lp"`` (on the sparse corridor itself
+            the LP is as fast).
 
     Returns:
         A :class:`FrontResult`; ``status="infeasible"`` with no points when no policy
@@ -315,15 +323,20 @@ def lp_front(
 
         one = cmdp.m == 1 and not unconstrained
         big = cmdp.S * cmdp.A >= CERTIFY_MIN_COLUMNS and cmdp.S <= DENSE_MAX_STATES
-        oracle = "lagrangian" if one and big else "lp"
+        two = cmdp.m == 2 and not unconstrained and \
+            cmdp.S * cmdp.A >= NESTED_MIN_COLUMNS
+        oracle = "lagrangian" if (one and big) or two else "lp"
     if oracle not in ("lp", "lagrangian"):
         raise ValueError(f"oracle must be 'lp' or 'lagrangian', got {oracle!r}")
     oracle_name = oracle
     if oracle == "lagrangian":
-        from tabular.lagrangian import LagrangianOracle
+        from tabular.lagrangian import LagrangianOracle, NestedLagrangian
 
         certify = False
-        oracle = LagrangianOracle(cmdp, unconstrained=unconstrained)
+        if cmdp.m == 2 and not unconstrained:
+            oracle = NestedLagrangian(cmdp)
+        else:
+            oracle = LagrangianOracle(cmdp, unconstrained=unconstrained)
     else:
         if certify is None:
             certify = cmdp.S * cmdp.A >= CERTIFY_MIN_COLUMNS

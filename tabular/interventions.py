@@ -31,7 +31,10 @@ of changing option at each state, from its occupancy).
 
 Sizes: the augmented SMDP has ``S·(U+1)`` states and ``U`` actions, ``U`` the distinct
 options of the grid (10–20 for a ``2^4`` grid on the corridor, 42 for ``3^4``), so the
-budget sweep is meant for small grids.
+budget sweep is meant for small grids. From :data:`BUDGET_LAGRANGIAN_MIN_COLUMNS`
+columns the task optima of the sweep come from the exact nested Lagrangian
+(:class:`LagrangianBudgetSweep`; the default corridor's 2^4 grid at K = 5 in seconds,
+where HiGHS did not finish in 10 minutes); the budget *fronts* still use the LP.
 """
 
 from __future__ import annotations
@@ -43,6 +46,7 @@ import scipy.sparse as sp
 
 from smorl.pareto import default_reference_point
 from tabular.compare import hull_hypervolume
+from tabular.fronts import NESTED_MIN_COLUMNS
 from tabular.model import TabularCMDP
 from tabular.options import OptionModels, option_models, option_smdp_cmdp
 
@@ -220,7 +224,7 @@ class BudgetSweep:
 #: 12 × 7 corridor's budget LP (2^4 grid, K = 5: 31 920 columns, 1.1 M nonzeros) did not
 #: finish in 10 minutes with HiGHS; the nested Lagrangian solves five budgets in 14 s. On
 #: the 9 × 5 corridor (14 924 columns) HiGHS is faster (6 s against 17 s).
-BUDGET_LAGRANGIAN_MIN_COLUMNS = 20_000
+BUDGET_LAGRANGIAN_MIN_COLUMNS = NESTED_MIN_COLUMNS
 
 
 class LagrangianBudgetSweep:

@@ -529,7 +529,12 @@ class NestedLagrangian:
         self.k2 = int(cmdp.cost_dims[1])
         self.inner = LagrangianOracle(self._inner_cmdp(cmdp))
         self.n_inner = 0
+        self.n_calls = 0  # solves (the front oracle's counter)
         self._min_c2 = None  # the inner least-C_2 solution (does not depend on w)
+
+    def certificate(self):
+        """No basis certificates (as :class:`LagrangianOracle`; the front oracle API)."""
+        return None
 
     @staticmethod
     def _inner_cmdp(cmdp: TabularCMDP) -> TabularCMDP:
@@ -541,14 +546,16 @@ class NestedLagrangian:
         self.n_inner += 1
         return self.inner.solve(w)
 
-    def solve(self, w=None, thresholds=None):
+    def solve(self, w=None, thresholds=None, basic=None):
         """The optimum at weights ``w`` (default ``w_task``) and thresholds ``(b_1, b_2)``
-        (default the CMDP's; the inner oracle is rebuilt when ``b_1`` changes)."""
+        (default the CMDP's; the inner oracle is rebuilt when ``b_1`` changes); ``basic``
+        is ignored (the front oracle API)."""
         from tabular.lp import CMDPSolution, _weights
 
         t0 = time.perf_counter()
         c = self.cmdp
         w = _weights(c, w)
+        self.n_calls += 1
         b = np.asarray(c.thresholds if thresholds is None else thresholds, float)
         if b[0] != self.inner.b:
             self.inner = LagrangianOracle(self._inner_cmdp(c.with_thresholds(b)))

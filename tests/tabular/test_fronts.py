@@ -73,13 +73,15 @@ def test_lp_front_is_exact_on_random_cmdps(seed, S, d, unconstrained, frac):
     d=st.sampled_from([3, 4]),
     unconstrained=st.booleans(),
     frac=st.floats(0.05, 1.3),
+    m=st.sampled_from([1, 2]),
 )
-def test_lagrangian_oracle_front_is_exact_on_random_cmdps(seed, S, d, unconstrained, frac):
-    """The front from the warm-started Lagrangian oracle passes the same exactness checks
-    (support function = HiGHS at random weights, every point achieved by its policy and
-    feasible) and equals the LP oracle's front."""
+def test_lagrangian_oracle_front_is_exact_on_random_cmdps(seed, S, d, unconstrained, frac, m):
+    """The front from the warm-started Lagrangian oracle (one constraint) or the nested one
+    (two) passes the same exactness checks (support function = HiGHS at random weights,
+    every point achieved by its policy and feasible) and equals the LP oracle's front."""
     rng = np.random.default_rng(seed)
-    cmdp = set_binding_thresholds(garnet(S, 3, d=d, n_costs=1, branching=2, rng=rng), frac)
+    d = max(d, m + 2)
+    cmdp = set_binding_thresholds(garnet(S, 3, d=d, n_costs=m, branching=2, rng=rng), frac)
     objectives = None if not unconstrained else np.arange(d - 1)
     front = lp_front(cmdp, objectives, unconstrained=unconstrained, oracle="lagrangian")
     assert front.oracle == "lagrangian"
