@@ -85,8 +85,11 @@ def test_lagrangian_oracle_front_is_exact_on_random_cmdps(seed, S, d, unconstrai
     objectives = None if not unconstrained else np.arange(d - 1)
     front = lp_front(cmdp, objectives, unconstrained=unconstrained, oracle="lagrangian")
     assert front.oracle == "lagrangian"
-    _check_front(cmdp, front, unconstrained, rng)
     plain = lp_front(cmdp, objectives, unconstrained=unconstrained, oracle="lp")
+    assert front.status == plain.status  # two thresholds feasible apart may clash
+    if plain.status != "optimal":
+        return
+    _check_front(cmdp, front, unconstrained, rng)
     assert _support_gap(front.points, plain.points, rng) <= SUPPORT_TOL
 
 
