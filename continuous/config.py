@@ -168,6 +168,13 @@ class MetaConfig:
     on, learned from every env step and relabelled ``z``; the actor's optimum is then a
     soft generalised policy improvement over the fixed-``z`` policies, whose value is at
     least the best fixed ``z``'s. The meta critics are not trained)."""
+    value_clip: bool = False
+    """With ``critic = low_level``: clip each channel of ``ψ_lo`` to the range its
+    discounted return can take, ``[low_k, high_k]/(1 − γ)`` from the env's
+    ``reward_space`` bounds (channels with an infinite bound are not clipped). The true
+    value lies in that interval, so clipping never increases a channel's error; it
+    removes the impossible values (a negative collision count, a negative goal reward)
+    that a critic extrapolates at ``z`` its actor stands still for."""
 
 
 @dataclass(frozen=True)
@@ -516,6 +523,9 @@ def validate(cfg: TrainConfig) -> TrainConfig:
         raise _bad(f"must be min or mean, got {m.actor_q!r}", "meta.actor_q")
     if m.critic not in ("learned", "low_level"):
         raise _bad(f"must be learned or low_level, got {m.critic!r}", "meta.critic")
+    if m.value_clip and m.critic != "low_level":
+        raise _bad("clips the low level's values, so it needs --meta.critic low_level",
+                   "meta.value_clip")
     positive("meta.alpha", m.alpha)
     pos_int("meta.K", m.K)
     in_open01("meta.tau", m.tau, right_closed=True)

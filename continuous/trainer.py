@@ -104,6 +104,7 @@ STAGE1_INVARIANT = PRE_STAGE3_INVARIANT | {
     "meta.learning_starts", "meta.updates_per_decision", "meta.log_std_min",
     "meta.log_std_max", "meta.buffer_size", "meta.z_gain", "meta.critic_norm",
     "meta.activation", "meta.lr_decay", "meta.actor_q", "meta.target", "meta.critic",
+    "meta.value_clip",
 }
 
 
@@ -505,7 +506,20 @@ class Trainer:
         a = torch.tanh(self.td3.actor(torch.cat([obs, z * g], -1), detach_params=True)[0])
         q = critic_values(self.td3.critic, obs, z, a, detach_params=True)
         scale = torch.as_tensor(self.reward_scale(), dtype=q.dtype, device=q.device)
-        return q / scale
+        q = q / scale
+        if self.cfg.meta.value_clip:
+            lo, hi = self._value_bounds(q)
+            q = torch.maximum(torch.minimum(q, hi), lo)
+        return q
+
+    def _value_bounds(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Per-channel bounds of a discounted return, ``reward_space`` bounds ``/(1 − γ)``
+        (``meta.value_clip``); ``±inf`` where the reward is unbounded."""
+        space = self.env.unwrapped.reward_space
+        f = 1.0 / (1.0 - self.cfg.td3.gamma)
+        lo = torch.as_tensor(np.asarray(space.low, np.float64) * f, dtype=q.dtype)
+        hi = torch.as_tensor(np.asarray(space.high, np.float64) * f, dtype=q.dtype)
+        return lo.to(q.device), hi.to(q.device)
 
     def _meta_update(self) -> None:
         m = self.cfg.meta

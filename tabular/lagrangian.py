@@ -110,6 +110,9 @@ STEP_SWEEPS = 100
 DENSE_MAX_STATES = 1500
 #: Dense factorisations kept (the bracket's policies recur from one query to the next).
 DENSE_LU_CACHE = 32
+#: Sparse factorisations a :class:`LagrangianOracle` keeps above DENSE_MAX_STATES (the
+#: bracket's policies recur between queries; a 2 280-state budget SMDP's LU is ≈ 0.1 s).
+SPARSE_LU_CACHE = 16
 #: Evaluated policies a :class:`LagrangianOracle` keeps to pick each query's starting
 #: bracket from (most recently used).
 ORACLE_POLICY_CACHE = 256
@@ -127,7 +130,7 @@ class _PolicySolver:
     the new policy is factorised instead. Exactness therefore never depends on GMRES.
     """
 
-    def __init__(self, cmdp: TabularCMDP, dense: bool = False):
+    def __init__(self, cmdp: TabularCMDP, dense: bool = False, cache: int = 0):
         self.cmdp = cmdp
         self.acts_f: np.ndarray | None = None
         self.lu = None
@@ -137,7 +140,10 @@ class _PolicySolver:
         self.P_dense = cmdp.P.toarray() if dense else None
         from collections import OrderedDict
 
-        self._lus: OrderedDict = OrderedDict()  # dense mode: recent factorisations
+        self._lus: OrderedDict = OrderedDict()  # recent factorisations (acts bytes → LU)
+        #: factorisations kept: DENSE_LU_CACHE in dense mode, else ``cache`` (0: only the
+        #: last one, as :func:`solve_lagrangian` at S = 10^5 needs)
+        self.cache = DENSE_LU_CACHE if dense else int(cache)
 
     def matrix(self, acts: np.ndarray) -> sp.csr_matrix:
         c = self.cmdp
@@ -149,6 +155,14 @@ class _PolicySolver:
         self.acts_f = acts.copy()
         STATS["lu"] += 1
         STATS["lu_time"] += time.perf_counter() - t
+        self._remember(acts, self.lu)
+
+    def _remember(self, acts: np.ndarray, lu) -> None:
+        if self.cache <= 0:
+            return
+        self._lus[acts.tobytes()] = lu  # most recently used last
+        if len(self._lus) > self.cache:
+            self._lus.popitem(last=False)
 
     def _solve_dense(self, acts: np.ndarray, f: np.ndarray, trans: bool) -> np.ndarray:
         import scipy.linalg as sla
@@ -163,9 +177,7 @@ class _PolicySolver:
                 lu = sla.lu_factor(M, check_finite=False)
                 STATS["lu"] += 1
                 STATS["lu_time"] += time.perf_counter() - t
-            self._lus[key] = lu  # most recently used last
-            if len(self._lus) > DENSE_LU_CACHE:
-                self._lus.popitem(last=False)
+            self._remember(acts, lu)
             self.lu, self.acts_f = lu, acts.copy()
         return sla.lu_solve(self.lu, f, trans=1 if trans else 0, check_finite=False)
 
@@ -180,6 +192,11 @@ class _PolicySolver:
         mode = "T" if trans else "N"
         if self.lu is not None and np.array_equal(acts, self.acts_f):
             return self.lu.solve(f, trans=mode)
+        lu = self._lus.pop(acts.tobytes(), None) if self.cache > 0 else None
+        if lu is not None:
+            self._remember(acts, lu)
+            self.lu, self.acts_f = lu, acts.copy()
+            return lu.solve(f, trans=mode)
         M = self.matrix(acts)
         Mop = M.T if trans else M
         tol = SOLVE_TOL * max(1.0, float(np.max(np.abs(f))))
@@ -350,7 +367,8 @@ class LagrangianOracle:
             raise ValueError("the Lagrangian oracle handles one constraint")
         self.cmdp = cmdp
         self.constrained = cmdp.m == 1 and not unconstrained
-        self.solver = _PolicySolver(cmdp, dense=cmdp.S <= DENSE_MAX_STATES)
+        self.solver = _PolicySolver(cmdp, dense=cmdp.S <= DENSE_MAX_STATES,
+                                    cache=SPARSE_LU_CACHE)
         self.k = int(cmdp.cost_dims[0]) if self.constrained else None
         self.b = float(cmdp.thresholds[0]) if self.constrained else 0.0
         self.n_calls = 0

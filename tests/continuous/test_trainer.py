@@ -382,3 +382,35 @@ def test_checkpoints_from_before_a_new_config_field_still_resume():
     edited["meta"]["alpha"] = 0.123  # a recorded field that differs is still refused
     with pytest.raises(InputError, match=r"meta\.alpha"):
         check_config_record(cfg, edited, 350, "config.json")
+
+
+def test_meta_value_clip_keeps_low_level_values_in_their_possible_range(tmp_path):
+    """``meta.value_clip``: every channel of ψ_lo lies in ``reward_space``-bounds/(1 − γ),
+    values already inside are untouched, and the option needs ``meta.critic low_level``."""
+    cfg = tiny(stage1_steps=100, stage2_steps=0, stage3_steps=0,
+               meta=replace(tiny().meta, critic="low_level", value_clip=True))
+    train(cfg, tmp_path / "r")
+    tr = Trainer(cfg, tmp_path / "r", resume=True)
+    try:
+        import gymnasium as gym
+
+        # the test env's rewards are unbounded: give two channels finite bounds
+        tr.env.unwrapped.reward_space = gym.spaces.Box(
+            np.array([0.0, -np.inf, -0.01, -np.inf]), np.array([0.01, np.inf, 0.0, np.inf]),
+            dtype=np.float64)
+        g = torch.Generator().manual_seed(0)
+        obs = torch.randn(64, tr.obs_dim, generator=g) * 3.0
+        z = torch.rand(64, tr.d, generator=g)
+        clipped = tr.low_level_values(obs, z)
+        lo, hi = tr._value_bounds(clipped)
+        assert torch.all(clipped >= lo) and torch.all(clipped <= hi)
+        raw = replace(cfg, meta=replace(cfg.meta, value_clip=False))
+        tr.cfg = raw
+        free = tr.low_level_values(obs, z)
+        inside = (free >= lo) & (free <= hi)
+        assert torch.equal(clipped[inside], free[inside])
+        assert not torch.all(inside)  # an untrained critic leaves the range somewhere
+    finally:
+        tr.close()
+    with pytest.raises(InputError, match="value_clip"):
+        validate(replace(cfg, meta=replace(cfg.meta, critic="learned")))

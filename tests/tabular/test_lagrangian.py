@@ -149,7 +149,7 @@ def _oracle_sequence(cmdp, W, dense):
     import tabular.lagrangian as lag
 
     orc = lag.LagrangianOracle(cmdp)
-    orc.solver = lag._PolicySolver(cmdp, dense=dense)
+    orc.solver = lag._PolicySolver(cmdp, dense=dense, cache=4)  # LU cache path too
     for w in W:
         a = orc.solve(w)
         b = solve_cmdp(cmdp, w, method="highs-ds")
