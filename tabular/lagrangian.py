@@ -350,16 +350,18 @@ class LagrangianOracle:
     interface as :class:`tabular.lp.WeightedLP`.
 
     Each solve is the Eisner–Severance search of :func:`solve_lagrangian`, warm-started
-    from the previous solve: a deterministic policy's value vector ``V(π)`` does not depend
-    on ``w``, so the previous bracket ``(π_lo, π_hi)`` gives the first ``λ'`` at once, and
-    policy iteration at ``λ'`` starts from their actions and the last Lagrangian values.
-    When the weights of consecutive queries are close (the front orders them so), the
-    bracket is often still optimal and a solve is one policy evaluation and one improvement
-    check. The cost-minimising policy (the feasibility test) is computed once. No
-    value-iteration sweeps: on small dense models (option SMDPs) a factorisation is cheaper
-    than the sweeps (measured on the corridor's 3^4-option SMDP at K = 5: 51 vs 285 ms per
-    cold solve). Exactness is :func:`solve_lagrangian`'s: every returned pair is confirmed
-    optimal at ``λ*`` by policy iteration, ``C(x) = b`` or ``λ* = 0``.
+    from the policies found so far: a deterministic policy's value vector ``V(π)`` does not
+    depend on ``w``, so among the last :data:`ORACLE_POLICY_CACHE` policies the pair
+    ``(π_lo, π_hi)`` whose mixture at ``C = b`` is best at the new ``w`` gives the first
+    ``λ'`` at once, and policy iteration at ``λ'`` starts from ``π_hi``'s actions (recent
+    factorisations are cached). When the weights of consecutive queries are close (the
+    front orders them so), that pair is often still optimal and a solve is one policy
+    evaluation and one improvement check. The cost-minimising policy (the feasibility
+    test) is computed once. No value-iteration sweeps: on small dense models (option
+    SMDPs) a factorisation is cheaper than the sweeps (measured on the corridor's
+    3^4-option SMDP at K = 5: 51 vs 285 ms per cold solve). Exactness is
+    :func:`solve_lagrangian`'s: every returned pair is confirmed optimal at ``λ*`` by
+    policy iteration, ``C(x) = b`` or ``λ* = 0``.
     """
 
     def __init__(self, cmdp: TabularCMDP, unconstrained: bool = False):
@@ -372,10 +374,8 @@ class LagrangianOracle:
         self.k = int(cmdp.cost_dims[0]) if self.constrained else None
         self.b = float(cmdp.thresholds[0]) if self.constrained else 0.0
         self.n_calls = 0
-        self._lo: _Evaluated | None = None  # previous bracket (or the λ = 0 optimum)
-        self._hi: _Evaluated | None = None
+        self._last: _Evaluated | None = None  # the last λ = 0 optimum (a PI start)
         self._min_cost: _Evaluated | None = None
-        self._v: np.ndarray | None = None
         self._acts0 = np.zeros(cmdp.S, dtype=np.int64)
         # the known policies: a ring of ORACLE_POLICY_CACHE slots (oldest overwritten),
         # with their value vectors and costs as arrays for the bracket search
@@ -424,16 +424,10 @@ class LagrangianOracle:
         lo.task, hi.task = float(T[i_lo[a]]), float(T[i_hi[j]])
         return lo, hi
 
-    def _retask(self, p: _Evaluated | None, w) -> _Evaluated | None:
-        if p is not None:
-            p.task = float(w @ p.V)
-        return p
-
     def _solve_at(self, w, lam: float, init: np.ndarray) -> tuple[_Evaluated, float]:
         c = self.cmdp
         r = (c.R @ w) + (lam * c.R[:, :, self.k] if lam else 0.0)
         acts, v = _policy_iteration(c, r, init, self.solver)
-        self._v = v
         return self._evaluate(acts, v, w), float(c.mu @ v)
 
     def certificate(self):
@@ -469,9 +463,9 @@ class LagrangianOracle:
                 solve_time=time.perf_counter() - t0)
 
         if not self.constrained:
-            init = self._lo.acts if self._lo is not None else self._acts0
+            init = self._last.acts if self._last is not None else self._acts0
             p, _ = self._solve_at(w, 0.0, init)
-            self._lo = p
+            self._last = p
             return result(occupancy(p), p.V, p.v, 0.0)
         if self._min_cost is None:
             acts_c, _ = _policy_iteration(c, c.R[:, :, k], self._acts0, self.solver)
@@ -482,10 +476,12 @@ class LagrangianOracle:
                           status="infeasible", min_cost=np.array([pc.cost]))
         lo, hi = self._bracket(w, b, tol_b)
         if lo is None:  # no infeasible line known: start at λ = 0
-            p, _ = self._solve_at(w, 0.0, self._lo.acts if self._lo is not None else pc.acts)
-            hi = self._retask(pc, w)
+            p, _ = self._solve_at(w, 0.0, self._last.acts if self._last is not None
+                                  else pc.acts)
+            self._last = p
+            pc.task = float(w @ pc.V)
+            hi = pc
             if p.cost <= b + tol_b:
-                self._lo, self._hi = p, hi
                 return result(occupancy(p), p.V, p.v, 0.0)
             lo = p
         for _ in range(MAX_STEPS):
@@ -495,17 +491,14 @@ class LagrangianOracle:
             ell = max(lo.task - lam * (lo.cost - b), hi.task - lam * (hi.cost - b))
             if p.cost <= b + tol_b and (lam == 0.0 or p.cost >= b - tol_b):
                 # feasible and Lagrangian-optimal with λ = 0 or C = b: optimal by itself
-                self._lo, self._hi = lo, p
                 return result(occupancy(p), p.V, p.v, lam)
             tied = g - ell <= DUAL_TOL * max(1.0, abs(g))
             if tied and lam == 0.0:  # the lines crossed left of 0: π_hi is optimal at 0
-                self._lo, self._hi = lo, hi
                 return result(occupancy(hi), hi.V, p.v, 0.0)
             if tied:
                 theta = (b - hi.cost) / (lo.cost - hi.cost)
                 occ = theta * occupancy(lo) + (1 - theta) * occupancy(hi)
                 V = theta * lo.V + (1 - theta) * hi.V
-                self._lo, self._hi = lo, hi
                 return result(occ, V, p.v, lam)
             if p.cost > b + tol_b:
                 lo = p
