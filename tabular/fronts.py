@@ -308,7 +308,9 @@ def lp_front(
             two constraints from :data:`NESTED_MIN_COLUMNS` columns
             (:class:`tabular.lagrangian.NestedLagrangian`: the switching-budget SMDPs of
             :mod:`tabular.interventions`), else ``"lp"`` (on the sparse corridor itself
-            the LP is as fast).
+            the LP is as fast). An object with ``solve(w, basic=None)``,
+            ``certificate()`` and ``n_calls`` (e.g. ``NestedLagrangian.at``) is used as
+            it is, so that one solver's caches serve several fronts.
 
     Returns:
         A :class:`FrontResult`; ``status="infeasible"`` with no points when no policy
@@ -318,29 +320,32 @@ def lp_front(
     k = O.size
     if not (np.isfinite(tol) and tol > 0):
         raise ValueError(f"tol must be a positive number, got {tol}")
-    if oracle is None:
-        from tabular.lagrangian import DENSE_MAX_STATES
-
-        one = cmdp.m == 1 and not unconstrained
-        big = cmdp.S * cmdp.A >= CERTIFY_MIN_COLUMNS and cmdp.S <= DENSE_MAX_STATES
-        two = cmdp.m == 2 and not unconstrained and \
-            cmdp.S * cmdp.A >= NESTED_MIN_COLUMNS
-        oracle = "lagrangian" if (one and big) or two else "lp"
-    if oracle not in ("lp", "lagrangian"):
-        raise ValueError(f"oracle must be 'lp' or 'lagrangian', got {oracle!r}")
-    oracle_name = oracle
-    if oracle == "lagrangian":
-        from tabular.lagrangian import LagrangianOracle, NestedLagrangian
-
-        certify = False
-        if cmdp.m == 2 and not unconstrained:
-            oracle = NestedLagrangian(cmdp)
-        else:
-            oracle = LagrangianOracle(cmdp, unconstrained=unconstrained)
+    if oracle is not None and not isinstance(oracle, str):  # a prepared oracle object
+        oracle_name, certify = getattr(oracle, "name", type(oracle).__name__), False
     else:
-        if certify is None:
-            certify = cmdp.S * cmdp.A >= CERTIFY_MIN_COLUMNS
-        oracle = WeightedLP(cmdp, unconstrained=unconstrained)
+        if oracle is None:
+            from tabular.lagrangian import DENSE_MAX_STATES
+
+            one = cmdp.m == 1 and not unconstrained
+            big = cmdp.S * cmdp.A >= CERTIFY_MIN_COLUMNS and cmdp.S <= DENSE_MAX_STATES
+            two = cmdp.m == 2 and not unconstrained and \
+                cmdp.S * cmdp.A >= NESTED_MIN_COLUMNS
+            oracle = "lagrangian" if (one and big) or two else "lp"
+        if oracle not in ("lp", "lagrangian"):
+            raise ValueError(f"oracle must be 'lp' or 'lagrangian', got {oracle!r}")
+        oracle_name = oracle
+        if oracle == "lagrangian":
+            from tabular.lagrangian import LagrangianOracle, NestedLagrangian
+
+            certify = False
+            if cmdp.m == 2 and not unconstrained:
+                oracle = NestedLagrangian(cmdp)
+            else:
+                oracle = LagrangianOracle(cmdp, unconstrained=unconstrained)
+        else:
+            if certify is None:
+                certify = cmdp.S * cmdp.A >= CERTIFY_MIN_COLUMNS
+            oracle = WeightedLP(cmdp, unconstrained=unconstrained)
     bar = None
     if progress:
         from tqdm import tqdm

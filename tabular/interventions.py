@@ -412,7 +412,10 @@ def interventions(cmdp: TabularCMDP, grids: dict[str, np.ndarray], Ks: list[int]
             fb = None
             if budget_fronts:  # the budget's own CMDP (validated once per budget)
                 a = aug.with_thresholds(np.concatenate([cmdp.thresholds, [min(B, 1e12)]]))
-                fb = lp_front(a, objectives=obj, return_policies=False, tol=tol)
+                # the nested solver of the sweep carries its caches from budget to budget
+                orc = (sweep.solver.at(a.thresholds)
+                       if isinstance(sweep, LagrangianBudgetSweep) else None)
+                fb = lp_front(a, objectives=obj, return_policies=False, tol=tol, oracle=orc)
             sol, least = sweep.solve(B, least=min_switches)
             budget_raw.append((B, fb, sol, least))
     sets = [f_lp.points, *fixed_pts.values(), *(v[0] for v in switch_pts.values()),

@@ -557,6 +557,12 @@ class NestedLagrangian:
         self.n_inner += 1
         return self.inner.solve(w)
 
+    def at(self, thresholds) -> _AtThresholds:
+        """This solver as a front oracle at other thresholds ``(b_1, b_2)`` (own call
+        counter; the inner oracle's known policies and factorisations are shared): one
+        solver serves the fronts of a whole budget sweep."""
+        return _AtThresholds(self, np.asarray(thresholds, float))
+
     def solve(self, w=None, thresholds=None, basic=None):
         """The optimum at weights ``w`` (default ``w_task``) and thresholds ``(b_1, b_2)``
         (default the CMDP's; the inner oracle is rebuilt when ``b_1`` changes); ``basic``
@@ -628,3 +634,20 @@ class NestedLagrangian:
             else:
                 hi, th, ch = x, tk, c2
         raise RuntimeError(f"nested Lagrangian search did not finish in {MAX_STEPS} steps")
+
+
+class _AtThresholds:
+    """:meth:`NestedLagrangian.at`: the front-oracle API (``solve``, ``certificate``,
+    ``n_calls``, ``name``) at fixed thresholds."""
+
+    name = "lagrangian"
+
+    def __init__(self, solver: NestedLagrangian, thresholds: np.ndarray):
+        self.solver, self.thresholds, self.n_calls = solver, thresholds, 0
+
+    def certificate(self):
+        return None
+
+    def solve(self, w, basic=None):
+        self.n_calls += 1
+        return self.solver.solve(w, thresholds=self.thresholds)

@@ -268,6 +268,29 @@ def test_lagrangian_budget_sweep_equals_the_lp_sweep():
         iv.BUDGET_LAGRANGIAN_MIN_COLUMNS = old
 
 
+def test_budget_study_with_the_nested_solver_equals_the_lp_study(monkeypatch):
+    """The whole budget study (fronts and task optima per budget) through one nested
+    Lagrangian solver, shared by every budget's front, equals the HiGHS study."""
+    import tabular.interventions as iv
+
+    cmdp = _small_corridor()
+    kw = dict(grids={"2^4": product_grid(2, cmdp.d)}, Ks=(3,), budgets=(0.0, 0.25, np.inf),
+              objectives=[0, 3])
+    lp = iv.interventions(cmdp, **kw)
+    monkeypatch.setattr(iv, "BUDGET_LAGRANGIAN_MIN_COLUMNS", 1)
+    made = []
+    real = iv.LagrangianBudgetSweep
+    monkeypatch.setattr(iv, "LagrangianBudgetSweep",
+                        type("Spy", (real,), {"__init__": lambda self, aug: (
+                            made.append(1), real.__init__(self, aug))[1]}))
+    nested = iv.interventions(cmdp, **kw)
+    assert made == [1]
+    for a, b in zip(lp.budget, nested.budget):
+        assert b.task_return == pytest.approx(a.task_return, rel=1e-7, abs=1e-9)
+        assert b.hv_hull == pytest.approx(a.hv_hull, rel=1e-6, abs=1e-9)
+        assert b.switches == pytest.approx(a.switches, abs=1e-3)
+
+
 def test_interventions_cli_task_only_budgets_and_switch_map(tmp_path):
     import json
 
