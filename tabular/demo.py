@@ -64,33 +64,22 @@ def main() -> int:
         )
     )
 
-    argv = ["tabular", "front", f, "--objectives", OBJECTIVES, "--json", str(out / "front.json")]
-    rc, dt = _run([*argv, "--plot", str(out / "front.png")])
-    if rc not in ok:
-        return rc
-    fr = _json(out / "front.json")
-    rows.append(
-        (
-            "front",
-            f"{len(fr['points'])} extreme points over {fr['objective_names']}, "
-            f"HV = {fr['hypervolume']:.4g}",
-            dt,
+    for name, objectives, stem in (("front", OBJECTIVES, "front"),
+                                   ("front (3 objectives)", OBJECTIVES3, "front3")):
+        argv = ["tabular", "front", f, "--objectives", objectives,
+                "--json", str(out / f"{stem}.json")]
+        rc, dt = _run([*argv, "--plot", str(out / f"{stem}.png")])
+        if rc not in ok:
+            return rc
+        fr = _json(out / f"{stem}.json")
+        rows.append(
+            (
+                name,
+                f"{len(fr['points'])} extreme points over {fr['objective_names']}, "
+                f"HV = {fr['hypervolume']:.4g}",
+                dt,
+            )
         )
-    )
-
-    argv = ["tabular", "front", f, "--objectives", OBJECTIVES3, "--json", str(out / "front3.json")]
-    rc, dt = _run([*argv, "--plot", str(out / "front3.png")])
-    if rc not in ok:
-        return rc
-    fr = _json(out / "front3.json")
-    rows.append(
-        (
-            "front (3 objectives)",
-            f"{len(fr['points'])} extreme points over {fr['objective_names']}, "
-            f"HV = {fr['hypervolume']:.4g}",
-            dt,
-        )
-    )
 
     for alpha in (2.0, 0.2):
         j = out / f"meta_K5_a{alpha}.json"

@@ -175,6 +175,10 @@ class BudgetSweep:
         for opt in ("primal_feasibility_tolerance", "dual_feasibility_tolerance"):
             self.hs.h.setOptionValue(opt, BUDGET_FEAS_TOL)
 
+    def front_oracle(self, thresholds):
+        """``None``: the budget's front is :func:`tabular.fronts.lp_front`'s own choice."""
+        return None
+
     def solve(self, budget: float, least: bool = True):
         """``(task optimum, least-switching optimum or None)`` at switching budget ``B``,
         as :class:`tabular.lp.CMDPSolution`."""
@@ -244,6 +248,11 @@ class LagrangianBudgetSweep:
         self.aug = aug
         self.solver = NestedLagrangian(aug)
         self.sw = int(aug.extras["switch_dim"])
+
+    def front_oracle(self, thresholds):
+        """The budget's front oracle: this sweep's nested solver at ``thresholds``, so its
+        known policies and factorisations carry over from budget to budget."""
+        return self.solver.at(thresholds)
 
     def solve(self, budget: float, least: bool = True):
         """``(task optimum, least-switching optimum or None)`` at switching budget ``B``."""
@@ -412,10 +421,8 @@ def interventions(cmdp: TabularCMDP, grids: dict[str, np.ndarray], Ks: list[int]
             fb = None
             if budget_fronts:  # the budget's own CMDP (validated once per budget)
                 a = aug.with_thresholds(np.concatenate([cmdp.thresholds, [min(B, 1e12)]]))
-                # the nested solver of the sweep carries its caches from budget to budget
-                orc = (sweep.solver.at(a.thresholds)
-                       if isinstance(sweep, LagrangianBudgetSweep) else None)
-                fb = lp_front(a, objectives=obj, return_policies=False, tol=tol, oracle=orc)
+                fb = lp_front(a, objectives=obj, return_policies=False, tol=tol,
+                              oracle=sweep.front_oracle(a.thresholds))
             sol, least = sweep.solve(B, least=min_switches)
             budget_raw.append((B, fb, sol, least))
     sets = [f_lp.points, *fixed_pts.values(), *(v[0] for v in switch_pts.values()),

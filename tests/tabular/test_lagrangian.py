@@ -144,6 +144,19 @@ def test_lu_preconditioned_gmres_path_is_exact(monkeypatch):
 # ------------------------------------------------- the warm-started front oracle
 
 
+def _assert_same_optimum(cmdp, a, ref) -> bool:
+    """``a`` has HiGHS's status and, if optimal, its objective, is feasible, and its (mixed)
+    policy realises the reported values; returns whether the instance is feasible."""
+    assert a.status == ref.status
+    if ref.status != "optimal":
+        return False
+    scale = max(1.0, abs(ref.objective))
+    assert abs(a.objective - ref.objective) <= MATCH_TOL * scale
+    assert np.all(a.costs <= cmdp.thresholds + MATCH_TOL * scale)
+    np.testing.assert_allclose(policy_return(cmdp, a.policy), a.values, atol=MATCH_TOL * scale)
+    return True
+
+
 def _oracle_sequence(cmdp, W, dense):
     """Solve the weights W in order with one LagrangianOracle; compare each with HiGHS."""
     import tabular.lagrangian as lag
@@ -153,16 +166,8 @@ def _oracle_sequence(cmdp, W, dense):
     for w in W:
         a = orc.solve(w)
         b = solve_cmdp(cmdp, w, method="highs-ds")
-        assert a.status == b.status
-        if b.status != "optimal":
+        if not _assert_same_optimum(cmdp, a, b):
             np.testing.assert_allclose(a.min_cost, b.min_cost, rtol=1e-6, atol=1e-12)
-            continue
-        scale = max(1.0, abs(b.objective))
-        assert abs(a.objective - b.objective) <= MATCH_TOL * scale
-        assert np.all(a.costs <= cmdp.thresholds + MATCH_TOL * scale)
-        # the (mixed) policy realises the reported values
-        np.testing.assert_allclose(policy_return(cmdp, a.policy), a.values,
-                                   atol=MATCH_TOL * scale)
     assert orc.n_calls == len(W)
     return orc
 
@@ -252,13 +257,4 @@ def test_nested_lagrangian_matches_lp_with_two_constraints(seed, f1, f2, S):
     cmdp = cmdp.with_thresholds(b)
     solver = NestedLagrangian(cmdp)
     for w in (None, np.append(rng.dirichlet(np.ones(2)), [0.0, 0.0])):
-        a = solver.solve(w)
-        ref = solve_cmdp(cmdp, w, method="highs-ds")
-        assert a.status == ref.status
-        if ref.status != "optimal":
-            continue
-        scale = max(1.0, abs(ref.objective))
-        assert abs(a.objective - ref.objective) <= MATCH_TOL * scale
-        assert np.all(a.costs <= cmdp.thresholds + MATCH_TOL * scale)
-        np.testing.assert_allclose(policy_return(cmdp, a.policy), a.values,
-                                   atol=MATCH_TOL * scale)
+        _assert_same_optimum(cmdp, solver.solve(w), solve_cmdp(cmdp, w, method="highs-ds"))
