@@ -28,9 +28,9 @@ import time
 import numpy as np
 import scipy.sparse as sp
 
-from tabular.fronts import lp_front
+from tabular.exact.fronts import lp_front
+from tabular.exact.lp import WeightedLP
 from tabular.gridworld import corridor
-from tabular.lp import WeightedLP
 from tabular.model import TabularCMDP
 
 
@@ -88,8 +88,8 @@ def bench_fronts(args, rng) -> None:
 
 def bench_compare(args) -> None:
     from smorl.zgrid import product_grid
-    from tabular.fronts import fixed_front
-    from tabular.options import option_models, option_smdp_cmdp
+    from tabular.exact.fronts import fixed_front
+    from tabular.exact.options import option_models, option_smdp_cmdp
 
     cmdp = corridor()
     Z = product_grid(3, cmdp.d)

@@ -6,7 +6,7 @@ Points: ``n`` draws on the positive orthant of the unit sphere in ``k`` objectiv
 mutually non-dominated, the hard case), reference ``−0.1``. For each set: wall seconds of
 :func:`smorl.pareto.hypervolume` (moocore) and :func:`smorl.pareto.hypervolume_slicing`
 (the exact slicing code the package used before, kept as the test oracle), their ratio,
-the relative difference, and the hull hypervolume of :func:`tabular.compare.hull_hypervolume`
+the relative difference, and the hull hypervolume of :func:`tabular.exact.compare.hull_hypervolume`
 (Qhull on the pruned corners) with its time. The slicing code is skipped above
 ``--oracle-limit`` estimated seconds (it grows like ``n^(k−1)``).
 """
@@ -19,7 +19,7 @@ import time
 import numpy as np
 
 from smorl.pareto import hypervolume, hypervolume_slicing
-from tabular.compare import hull_hypervolume
+from tabular.exact.compare import hull_hypervolume
 
 
 def sphere_points(n: int, k: int, rng: np.random.Generator) -> np.ndarray:

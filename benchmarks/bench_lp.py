@@ -25,9 +25,9 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.optimize import linprog
 
+from tabular.exact.lp import solve_cmdp
+from tabular.exact.planning import q_from_v
 from tabular.gridworld import corridor_of_size
-from tabular.lp import solve_cmdp
-from tabular.planning import q_from_v
 
 
 def instance(n_states: int, gamma: float):

@@ -4,7 +4,7 @@ For each size: a corridor with about ``S`` states, the product grid ``Z`` of
 ``linspace(0,1,4)^4`` (nz = 256), ``K = 5``, α = 1, and a binding threshold (half the
 cost of ``ω_0``, chosen in an untimed warm-up on a copy of the CMDP). Timed cold: the
 options ``π_z`` (policy iteration for every z), the K-step models, and the λ* search
-(:func:`tabular.meta.solve_meta`).
+(:func:`tabular.exact.meta.solve_meta`).
 
 Dense baseline — the same algorithm on dense arrays, no deduplication of options:
 per z a dense policy iteration (``numpy.linalg.solve``), ``P^K_z`` by
@@ -27,10 +27,10 @@ import time
 import numpy as np
 
 from smorl.zgrid import product_grid
+from tabular.exact.meta import solve_meta
+from tabular.exact.options import OptionModels, option_models
+from tabular.exact.planning import PI_IMPROVE_TOL, tie_policy
 from tabular.gridworld import corridor_of_size
-from tabular.meta import solve_meta
-from tabular.options import OptionModels, option_models
-from tabular.planning import PI_IMPROVE_TOL, tie_policy
 
 _COUNT = {"backups": 0}
 _orig_apply = OptionModels.apply_PK

@@ -3,10 +3,10 @@
 ``L(π, λ) = w_task·V(π) − λ(C(π) − b) = w_λ·V(π) + λb`` with
 ``w_λ = lagrangian_weights(w_task, cost_dims, λ)`` (MATH.md §1). The dual function
 ``g(λ) = max_π L(π, λ) = μ·v*_{w_λ} + λb`` is computed by **value iteration**
-(:func:`tabular.planning.value_iteration`); ``g`` is convex and piecewise linear in ``λ``
+(:func:`tabular.exact.planning.value_iteration`); ``g`` is convex and piecewise linear in ``λ``
 and is minimised over ``λ ∈ [0, λ_hi]`` by bounded Brent (``λ_hi`` doubled until the
 greedy policy of ``w_λ`` is feasible, so the minimiser lies inside). The primal optimum
-is the occupancy LP (:func:`tabular.lp.solve_cmdp`, HiGHS dual simplex). Measured on
+is the occupancy LP (:func:`tabular.exact.lp.solve_cmdp`, HiGHS dual simplex). Measured on
 seeded Garnet CMDPs with binding and with slack thresholds (and, in the full run, the
 corridor gridworld): the duality gap, weak duality on a λ grid, and the distance of the
 dual minimiser to the LP's multiplier.
@@ -21,10 +21,10 @@ from scipy.optimize import minimize_scalar
 
 from proofs_checks.base import CONVENTION, CheckResult
 from smorl.conventions import lagrangian_weights
+from tabular.exact.lp import solve_cmdp
+from tabular.exact.planning import policy_return, value_iteration
 from tabular.gridworld import corridor, garnet, set_binding_thresholds
-from tabular.lp import solve_cmdp
 from tabular.model import TabularCMDP
-from tabular.planning import policy_return, value_iteration
 
 #: |min_λ g(λ) − LP| / max(1, |LP|).
 GAP_TOL = 1e-7

@@ -3,7 +3,7 @@
 The occupancy LP (MATH.md §2) has ``S`` flow rows and ``m`` cost rows, so a basic
 optimal solution has at most ``S + m`` positive ``x[s,a]``; every visited state needs at
 least one, hence at most ``m`` visited states carry a second action (Altman 1999,
-Thm 3.8). The vertex solution of :func:`tabular.lp.solve_cmdp` (HiGHS dual simplex) is
+Thm 3.8). The vertex solution of :func:`tabular.exact.lp.solve_cmdp` (HiGHS dual simplex) is
 inspected on seeded Garnet CMDPs with ``m ∈ {1, 2, 3}`` binding constraints: count the
 visited states whose policy puts mass ``> RANDOMISED_TOL`` on two or more actions, and
 the number of active cost rows. The flow equations of the returned occupancy are checked
@@ -17,9 +17,9 @@ from pathlib import Path
 import numpy as np
 
 from proofs_checks.base import CONVENTION, CheckResult
+from tabular.exact.lp import solve_cmdp
+from tabular.exact.planning import occupancy
 from tabular.gridworld import garnet, set_binding_thresholds
-from tabular.lp import solve_cmdp
-from tabular.planning import occupancy
 
 #: A state randomises if ≥ 2 actions have policy mass above this.
 RANDOMISED_TOL = 1e-7

@@ -18,7 +18,7 @@ halfway into the gap, so every inequality of the witness holds with a margin. Th
 witness is then **verified exactly**: the instance is saved (``TabularCMDP.save``; extras
 ``option_z``, ``option_policies``, ``switch_pattern``, ``option_K``), reloaded with
 :func:`tabular.model.load_cmdp`, the options are recomputed by
-:func:`tabular.planning.canonical_option` and compared with the saved ones, and every
+:func:`tabular.exact.planning.canonical_option` and compared with the saved ones, and every
 cost/return of the witness is evaluated in exact rational arithmetic (option models and
 the SMDP solve over the rationals, :func:`proofs_checks._exact.exact_switching_return`)
 and compared with ``b``. For (b) the best switching
@@ -37,10 +37,10 @@ import numpy as np
 from proofs_checks._exact import exact_switching_return
 from proofs_checks._soft import option_models as dense_option_models
 from proofs_checks.base import PAPER, CheckResult
+from tabular.exact.lp import solve_cmdp
+from tabular.exact.planning import canonical_option
 from tabular.gridworld import garnet
-from tabular.lp import solve_cmdp
 from tabular.model import TabularCMDP, load_cmdp
-from tabular.planning import canonical_option
 
 #: (a) is accepted when the switch's cost exceeds the larger fixed cost by this fraction.
 MIN_REL_VIOLATION = 0.05

@@ -9,7 +9,7 @@ For options ``π_z`` (canonical, MATH.md §4) and a meta-policy ``ω(z|s)`` choo
   ``ω(·|s')``) is evaluated with one linear solve on ``S·|Z|·K`` states; its value at
   ``(s, z, 0)`` must equal ``ψ(s, z)`` (all ``d`` dims), and ``μ·Σ_z ω ψ`` equals the flat
   return of the same process. The option models are computed here independently; when
-  :mod:`tabular.options` is importable its models are compared too.
+  :mod:`tabular.exact.options` is importable its models are compared too.
 * **Contraction.** The policy operator ``T_ω ψ = R^K + γ^K P^K Ω ψ`` and the soft
   optimality operator ``T ψ = u + γ^K P^K α logΣexp(ψ/α)`` are applied to random pairs;
   the measured modulus ``max ‖Tψ₁ − Tψ₂‖∞ / ‖ψ₁ − ψ₂‖∞`` must be ``≤ γ^K`` and is attained
@@ -28,8 +28,8 @@ import numpy as np
 from proofs_checks._soft import option_models
 from proofs_checks.base import CONVENTION, CheckResult
 from smorl.boltzmann import soft_value
+from tabular.exact.planning import canonical_option
 from tabular.gridworld import garnet
-from tabular.planning import canonical_option
 
 #: |flat augmented value − SMDP ψ|, relative to max(1, |ψ|).
 CONSISTENCY_TOL = 1e-9
@@ -91,9 +91,9 @@ def _modulus(op, shape, rng: np.random.Generator, n: int) -> tuple[float, float]
 def _options_py_diff(
     cmdp, Z: np.ndarray, K: int, options: np.ndarray, RK: np.ndarray, PK: np.ndarray
 ) -> float | None:
-    """Max abs difference to :func:`tabular.options.option_models` (``None`` if absent)."""
+    """Max abs difference to :func:`tabular.exact.options.option_models` (``None`` if absent)."""
     try:
-        from tabular.options import option_models as lib_models
+        from tabular.exact.options import option_models as lib_models
     except ImportError:
         return None
     models = lib_models(cmdp, Z, K)

@@ -12,9 +12,9 @@ B. *Control, from relabelled data.* A batch of transitions is collected under on
    model ``(P̂, R̂)`` of the batch defines the batch-TD fixed point of the relabelled vector
    critic ``ψ_z̃ = R̂ + γ P̂ ψ_z̃(s', argmax_a z̃·ψ_z̃(s', a))`` for each relabelled ``z̃``.
    Its scalarisation ``z̃·ψ_z̃`` is compared with the scalar optimal ``Q*`` for reward
-   ``z̃·R̂`` computed by :func:`tabular.planning.value_iteration` on the empirical CMDP.
+   ``z̃·R̂`` computed by :func:`tabular.exact.planning.value_iteration` on the empirical CMDP.
 C. *Against planning.* On the true model, ``μ·max_a z·ψ_z(·, a)`` vs
-   ``z·V(π_z)`` from :func:`tabular.planning.canonical_option` / ``policy_return``.
+   ``z·V(π_z)`` from :func:`tabular.exact.planning.canonical_option` / ``policy_return``.
 """
 
 from __future__ import annotations
@@ -24,9 +24,9 @@ from pathlib import Path
 import numpy as np
 
 from proofs_checks.base import CONVENTION, CheckResult
+from tabular.exact.planning import canonical_option, policy_return, value_iteration
 from tabular.gridworld import garnet
 from tabular.model import TabularCMDP
-from tabular.planning import canonical_option, policy_return, value_iteration
 
 #: Max abs difference allowed between scalarised vector fixed points and scalar ones.
 FIXED_POINT_TOL = 1e-7

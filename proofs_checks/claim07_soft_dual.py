@@ -5,7 +5,7 @@ random ``Z`` (deduplicated: distinct options only), ``K = 3``. Computed here
 independently (:mod:`proofs_checks._soft`):
 ``u_λ = w_task·R^K + λ R^K_cost``, ``Q_λ = u_λ + γ^K P^K V_λ``, ``V_λ = α logΣ_z exp(Q_λ/α)``,
 ``ω_λ ∝ exp(Q_λ/α)``, the dual ``g(λ) = μ·V_λ + λb`` and ``C(ω) = μ·ψ_c(·, ω)``; λ* and
-``ω_λ*`` are compared with :func:`tabular.meta.solve_meta` (the library solver).
+``ω_λ*`` are compared with :func:`tabular.exact.meta.solve_meta` (the library solver).
 
 1. **Dual.** On a λ grid: central finite differences of ``g`` vs ``b − C(ω_λ)``; second
    differences ``≥ 0`` (convexity); at ``λ*`` (bisection on ``C(ω_λ) = b``) strong duality
@@ -47,11 +47,11 @@ from proofs_checks._soft import (
 )
 from proofs_checks.base import ISSUE, CheckResult
 from smorl.boltzmann import entropy
+from tabular.exact.lp import solve_cmdp
+from tabular.exact.meta import solve_meta
+from tabular.exact.planning import canonical_option
 from tabular.gridworld import garnet
-from tabular.lp import solve_cmdp
-from tabular.meta import solve_meta
 from tabular.model import TabularCMDP
-from tabular.planning import canonical_option
 
 #: |FD derivative − (b − C)| relative to max(1, |b − C|).
 DERIVATIVE_TOL = 1e-5
@@ -62,7 +62,7 @@ SOFT_GAP_TOL = 1e-7
 #: H̄ may decrease along the α grid by this much before it counts (the numerical
 #: accuracy of ω at α = 1e-7: logits Q/α carry the fixed point's rounding divided by α).
 MONOTONE_TOL = 1e-6
-#: agreement with :func:`tabular.meta.solve_meta` (λ* relative, ω absolute).
+#: agreement with :func:`tabular.exact.meta.solve_meta` (λ* relative, ω absolute).
 LIB_TOL = 1e-6
 #: soft value iteration runs to (relative) machine precision.
 SOFT_VI_TOL = 1e-15
@@ -252,7 +252,7 @@ def check(*, quick: bool = False, seed: int = 0, out_dir: Path | None = None) ->
     lib = solve_meta(cmdp.with_thresholds([b_binding]), zs, K_OPT, a_dual)
     lib_lam = abs(float(lib.lam[0]) - ls) / max(1.0, ls)
     lib_om = float(np.max(np.abs(lib.omega - rs["omega"])))
-    sub["tabular.meta.solve_meta agrees (λ*, ω)"] = lib_lam <= LIB_TOL and lib_om <= LIB_TOL
+    sub["tabular.exact.meta.solve_meta agrees (λ*, ω)"] = lib_lam <= LIB_TOL and lib_om <= LIB_TOL
     measured["dual"] = {
         "tabular_meta_lambda_rel_diff": lib_lam,
         "tabular_meta_omega_max_diff": lib_om,

@@ -13,9 +13,9 @@ Three parts:
    policy iteration step, exact soft ``Q^π``); the cost fed to the controller is the
    exact ``C(π)``. Starting from the unconstrained soft optimum (cost above ``b``, as in
    the paper's Stage 3), the integral-only multiplier must converge to ``λ*``.
-   The same on the exact soft **meta-policy** (option SMDP of :mod:`tabular.options`,
-   best response ``ω_λ`` from :func:`tabular.meta.soft_solve` each update): the integral
-   multiplier must converge to ``λ*`` of :func:`tabular.meta.solve_meta`.
+   The same on the exact soft **meta-policy** (option SMDP of :mod:`tabular.exact.options`,
+   best response ``ω_λ`` from :func:`tabular.exact.meta.soft_solve` each update): the integral
+   multiplier must converge to ``λ*`` of :func:`tabular.exact.meta.solve_meta`.
 3. *Stooke's claim.* With ``K_P > 0`` the cost overshoot is smaller. Overshoot =
    ``max_t (C_t − b)_+`` over the updates after the cost first reaches ``b`` (the
    re-violation of an oscillating loop); the total violation ``Σ_t (C_t − b)_+`` is
@@ -33,9 +33,9 @@ from proofs_checks._soft import eval_dense, soft_q_of_policy, soft_vi
 from proofs_checks.base import PAPER, CheckResult
 from smorl.boltzmann import boltzmann
 from smorl.pid import PIDConfig, PIDLagrangian
+from tabular.exact.meta import meta_costs, min_cost, soft_solve, solve_meta
+from tabular.exact.options import option_models
 from tabular.gridworld import garnet, set_binding_thresholds
-from tabular.meta import meta_costs, min_cost, soft_solve, solve_meta
-from tabular.options import option_models
 
 #: PID(K_P=K_D=0) vs projected gradient ascent, max abs difference.
 PGA_TOL = 1e-12

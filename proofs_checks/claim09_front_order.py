@@ -2,7 +2,7 @@
 
 On seeded Garnet CMDPs (``d = 3``: two objectives and one cost; binding threshold) and
 the grid ``Z = {0, ½, 1}^3``, the three fronts come from
-:func:`tabular.compare.compare_fronts` (OLS with the LP as oracle). Then, independently
+:func:`tabular.exact.compare.compare_fronts` (OLS with the LP as oracle). Then, independently
 (own occupancy LPs through :func:`scipy.optimize.linprog`, own ``K``-step option models):
 
 * **Dominance, exactly.** For every point ``p`` of ``F_fixed``:
@@ -34,9 +34,9 @@ from proofs_checks._soft import option_models as dense_option_models
 from proofs_checks.base import CONVENTION, CheckResult
 from smorl.pareto import hypervolume, pareto_mask
 from smorl.zgrid import product_grid
-from tabular.compare import compare_fronts
+from tabular.exact.compare import compare_fronts
+from tabular.exact.planning import canonical_option
 from tabular.gridworld import garnet, set_binding_thresholds
-from tabular.planning import canonical_option
 
 #: t* ≥ −DOMINANCE_TOL·max(1, |p|) counts as weakly dominated.
 DOMINANCE_TOL = 1e-7
@@ -214,7 +214,7 @@ def check(*, quick: bool = False, seed: int = 0, out_dir: Path | None = None) ->
         title="F_fixed ⊑ F_switch ⊑ F_LP, hypervolume gaps",
         description=(
             f"{len(rows)} Garnet CMDPs (d=3: 2 objectives + 1 cost, binding b), Z={{0,½,1}}^3, "
-            f"K in {[r['K'] for r in rows]}; fronts from tabular.compare.compare_fronts; "
+            f"K in {[r['K'] for r in rows]}; fronts from tabular.exact.compare.compare_fronts; "
             "dominance and support checked with independent occupancy LPs; exact 2-D "
             "polytope hypervolumes at compare_fronts' reference point."
         ),

@@ -12,7 +12,7 @@ far apart they are on the corridor (defaults, seed 0), ``Z = {0, ½, 1}^4``, ``K
 * at the same ``λ`` (the soft ``λ*``): the paper fixed point's cost — how much the
   paper backup violates the constraint if the soft multiplier is used.
 
-The soft solution is :func:`tabular.meta.solve_meta`; the paper fixed point and its
+The soft solution is :func:`tabular.exact.meta.solve_meta`; the paper fixed point and its
 ``λ*`` are computed here independently (damped iteration with exact dense evaluation,
 :func:`proofs_checks._soft.paper_fixed_point`, Brent's method on ``C(ω_λ) − b``); in the
 full run the paper fixed point at the soft ``λ*`` is compared with
@@ -35,9 +35,9 @@ from proofs_checks.base import MEASUREMENT, CheckResult
 from smorl.boltzmann import total_variation
 from smorl.conventions import lagrangian_weights
 from smorl.zgrid import product_grid
+from tabular.exact.meta import solve_meta
+from tabular.exact.options import option_models
 from tabular.gridworld import corridor
-from tabular.meta import solve_meta
-from tabular.options import option_models
 
 K_PAPER = 5
 ALPHA_PER_GOAL = 0.02
@@ -147,7 +147,7 @@ def check(*, quick: bool = False, seed: int = 0, out_dir: Path | None = None) ->
         title="paper backup vs soft backup on the corridor (measured)",
         description=(
             f"corridor S={cmdp.S}, b={b:g}, Z={{0,½,1}}^4, K={K_PAPER}, α={alpha:g}; soft = "
-            "tabular.meta.solve_meta; paper fixed point and its λ* computed independently."
+            "tabular.exact.meta.solve_meta; paper fixed point and its λ* computed independently."
         ),
         measured=measured,
         tolerance={"fixed_point": FIXED_POINT_TOL, "cost": COST_TOL, "library": LIB_TOL},

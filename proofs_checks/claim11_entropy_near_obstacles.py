@@ -5,7 +5,7 @@ Instance: the corridor gridworld (:func:`tabular.gridworld.corridor`, defaults, 
 ``b`` on the discounted collision cost), the product grid ``Z = {0, ½, 1}^4`` over
 ``[goal, progress, energy, collision]``, options of ``K = 5`` steps (paper §3.3), soft
 backup, ``α = 0.02 · goal_reward`` (the paper's ``α = 2`` for a goal reward of 100). The
-exact meta-policy ``ω_λ*`` comes from :func:`tabular.meta.solve_meta`.
+exact meta-policy ``ω_λ*`` comes from :func:`tabular.exact.meta.solve_meta`.
 
 * *Near* states: an obstacle cell is a 4-neighbour (a collision is one move away).
   *Open* states: no obstacle within Chebyshev distance 2. Only states the meta-policy
@@ -33,10 +33,10 @@ from scipy.stats import spearmanr
 from proofs_checks.base import PAPER, CheckResult
 from smorl.boltzmann import entropy
 from smorl.zgrid import product_grid
+from tabular.exact.meta import solve_meta
+from tabular.exact.options import option_models
 from tabular.gridworld import corridor
-from tabular.meta import solve_meta
 from tabular.model import TabularCMDP
-from tabular.options import option_models
 
 K_PAPER = 5
 ALPHA_PER_GOAL = 0.02

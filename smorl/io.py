@@ -36,7 +36,10 @@ def atomic_path(path: str | os.PathLike, suffix: str | None = None) -> Iterator[
 
 
 def to_jsonable(obj: Any) -> Any:
-    """Convert numpy scalars/arrays (recursively) to plain Python for ``json``."""
+    """Convert numpy scalars/arrays (recursively) to plain Python for ``json``.
+
+    Non-finite floats (Python or NumPy) become strict JSON: NaN → ``null``, ±∞ → ±1e308.
+    """
     if isinstance(obj, dict):
         return {str(k): to_jsonable(v) for k, v in obj.items()}
     if isinstance(obj, list | tuple):
@@ -44,7 +47,7 @@ def to_jsonable(obj: Any) -> Any:
     if isinstance(obj, np.ndarray):
         return to_jsonable(obj.tolist())
     if isinstance(obj, np.generic):
-        return obj.item()
+        return to_jsonable(obj.item())
     if isinstance(obj, float) and not np.isfinite(obj):
         return None if np.isnan(obj) else (1e308 if obj > 0 else -1e308)
     return obj

@@ -245,7 +245,7 @@ def set_binding_thresholds(cmdp: TabularCMDP, fraction: float = 0.5) -> TabularC
     unconstrained task-optimal policy, so ``0 < fraction < 1`` gives a binding constraint
     (when the two differ). Computed exactly by policy iteration.
     """
-    from tabular.planning import optimal_actions, policy_return
+    from tabular.exact.planning import optimal_actions, policy_return
 
     free_pi = optimal_actions(cmdp, cmdp.w_task)
     c_free = -policy_return(cmdp, free_pi)[cmdp.cost_dims]

@@ -25,7 +25,7 @@ Description
     The optimal policy of ``max E[Σ_t γ^t z·r_t]`` is linear, ``u = −K_z x``, with value
     ``−xᵀP_z x`` (:func:`discounted_lqr`); each channel's value under any linear policy
     solves a discounted Lyapunov equation (:func:`channel_values`). This is the
-    known-answer problem for the TD3 low level (``continuous.crosscheck_lqr``).
+    known-answer problem for the TD3 low level (``continuous.crosscheck.lqr``).
 
 Action Space
     ``Box(−u_max, u_max, (axes,))``; ``u_max`` (default 3) is chosen so that the optimal

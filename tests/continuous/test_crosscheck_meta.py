@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from continuous.config import MetaConfig
-from continuous.crosscheck_meta import (
+from continuous.crosscheck.meta import (
     GaussianFamily,
     SmoothOptions,
     best_in_family,
@@ -23,7 +23,7 @@ from continuous.crosscheck_meta import (
 )
 from continuous.meta_policy import make_meta, sample
 from smorl.zgrid import product_grid
-from tabular.options import option_models, option_policies
+from tabular.exact.options import option_models, option_policies
 
 K, ALPHA = 3, 0.05
 
@@ -49,7 +49,7 @@ def test_tent_weights_are_a_partition_of_unity_and_hit_vertices():
 
 
 def test_models_at_vertices_equal_the_option_models_of_the_tabular_solver(opts):
-    # independent computation: tabular.options builds the K-step models of canonical options
+    # independent computation: tabular.exact.options builds the K-step models of canonical options
     cmdp = opts.cmdp
     V = product_grid(3, 2)
     RK, PK = opts.models(V)
@@ -72,7 +72,7 @@ def test_cell_probabilities_and_entropy_match_the_learners_sampler(opts, fam):
     n = 200_000
     with torch.no_grad():
         z, logp = sample(state, obs.repeat_interleave(n, 0), cfg, gen)
-    from continuous.crosscheck_meta import learned_theta
+    from continuous.crosscheck.meta import learned_theta
 
     theta = learned_theta(state, cfg, S)[[3, 7]]
     probs, H = fam.parts(theta)
@@ -97,7 +97,7 @@ def test_family_evaluation_agrees_with_cell_evaluation(opts, fam):
     vals = evaluate_cells(opts, probs.numpy())
     np.testing.assert_allclose(opts.cmdp.mu @ V.numpy(), vals["values"], rtol=1e-10)
     # F = μ·J + α · Σ_s occ(s) H(s) (the entropy bonus once per decision)
-    from continuous.crosscheck_meta import decision_occupancy
+    from continuous.crosscheck.meta import decision_occupancy
 
     occ = decision_occupancy(fam, theta)
     expect = opts.cmdp.mu @ J.numpy() + ALPHA * occ @ H.numpy()
@@ -136,7 +136,7 @@ def test_lambda_star_meets_the_threshold_for_both_backups(fam):
 
 
 def _quick(backup="soft", **kw):
-    from continuous.crosscheck_meta import exact_reference, run_meta_check
+    from continuous.crosscheck.meta import exact_reference, run_meta_check
 
     cmdp = check_cmdp()
     key = ("quick", backup)
@@ -183,7 +183,7 @@ def test_critic_diagnosis_is_exact_where_it_can_be_checked():
 
 
 def _full(backup, mode, seed):
-    from continuous.crosscheck_meta import exact_reference, run_meta_check
+    from continuous.crosscheck.meta import exact_reference, run_meta_check
 
     cmdp = check_cmdp()
     if backup not in _REFS:
@@ -203,7 +203,7 @@ REACHED = {"objective": 0.07, "cost": 0.60, "lambda": 0.10}
 def test_slow_meta_policy_reaches_the_exact_optimum(backup, mode, seed):
     # what holds today is asserted; the full thresholds (THRESHOLDS) are reported as
     # xfail until the learner meets them (measured: only soft/fixed/seed 0 does)
-    from continuous.crosscheck_meta import format_check
+    from continuous.crosscheck.meta import format_check
 
     res = _full(backup, mode, seed)
     assert res.objective_error <= REACHED["objective"], format_check(res)

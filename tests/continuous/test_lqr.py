@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from continuous.crosscheck_lqr import GAMMA, HELD_OUT_Z, evaluate_low_level, rollout_returns
+from continuous.crosscheck.lqr import GAMMA, HELD_OUT_Z, evaluate_low_level, rollout_returns
 from continuous.envs.lqr import VectorLQREnv, discounted_lqr
 
 
@@ -144,7 +144,7 @@ def test_slow_td3_reaches_the_lqr_optimum(seed):
     # 0.994 / 0.988, worst z 0.983 / 0.981 / 0.971); the critic thresholds (≤ 5 %, channels
     # ≤ 10 %) are reported as xfail until met (measured: critic error up to 25 / 31 / 38 %,
     # pessimistic, largest at the corners of the z-cube)
-    from continuous.crosscheck_lqr import THRESHOLDS, format_check, run_lqr_check
+    from continuous.crosscheck.lqr import THRESHOLDS, format_check, run_lqr_check
 
     res = run_lqr_check(seed=seed)
     print(format_check(res))
@@ -157,7 +157,7 @@ def test_slow_td3_reaches_the_lqr_optimum(seed):
 def test_slow_relabeling_helps_at_the_same_budget():
     # measured (seed 0, the check's 256×256): mean ratio 0.994 with relabeling vs 0.610
     # without (two z at 0.04-0.05); at 64×64 over seeds 0-2: 0.987 vs 0.973
-    from continuous.crosscheck_lqr import run_lqr_check
+    from continuous.crosscheck.lqr import run_lqr_check
 
     on = run_lqr_check(seed=0)
     off = run_lqr_check(seed=0, n_relabel=0)
@@ -173,7 +173,7 @@ QUICK_HARD = 0.75  # at z = (.05, 1, .05) (measured 0.815; the best z-blind gain
 
 
 def _quick(monkeypatch=None, blind=False):
-    from continuous.crosscheck_lqr import run_lqr_check
+    from continuous.crosscheck.lqr import run_lqr_check
 
     if blind:  # break the z-conditioning: every network sees z = 0
         import continuous.td3 as td3

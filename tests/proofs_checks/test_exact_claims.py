@@ -10,8 +10,8 @@ import numpy as np
 
 from proofs_checks._exact import exact_return
 from proofs_checks.registry import run_check
+from tabular.exact.planning import canonical_option, policy_return
 from tabular.model import load_cmdp
-from tabular.planning import canonical_option, policy_return
 
 
 def test_exact_return_matches_float_evaluation():

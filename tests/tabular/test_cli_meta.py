@@ -94,7 +94,7 @@ def test_infeasible_exits_3_with_json(cmdp_file, tmp_path):
 
 
 def test_compare_cli(cmdp_file, tmp_path):
-    pytest.importorskip("tabular.fronts")
+    pytest.importorskip("tabular.exact.fronts")
     _, path = cmdp_file
     out = tmp_path / "c.json"
     plot = tmp_path / "c.png"

@@ -8,12 +8,12 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from scipy.optimize import linprog
 
-pytest.importorskip("tabular.fronts")
+pytest.importorskip("tabular.exact.fronts")
 
-from tabular.compare import compare_fronts
+from tabular.exact.compare import compare_fronts
+from tabular.exact.options import option_models
+from tabular.exact.planning import policy_return
 from tabular.gridworld import garnet, set_binding_thresholds
-from tabular.options import option_models
-from tabular.planning import policy_return
 
 
 def dominated_by_hull(p: np.ndarray, Q: np.ndarray, tol: float = 1e-6) -> bool:
@@ -48,7 +48,7 @@ def test_fronts_nested(seed, K, nz, frac):
 
 def test_hull_hypervolume_hand_derived():
     from smorl.pareto import hypervolume
-    from tabular.compare import hull_hypervolume
+    from tabular.exact.compare import hull_hypervolume
 
     ref = np.zeros(2)
     P = np.array([[2.0, 0.5], [0.5, 2.0]])
@@ -83,7 +83,7 @@ def test_hull_hypervolume_pruned_corners_equal_all_corners():
     from scipy.spatial import ConvexHull
 
     from proofs_checks.claim09_front_order import hull_hypervolume_2d
-    from tabular.compare import hull_hypervolume
+    from tabular.exact.compare import hull_hypervolume
 
     rng = np.random.default_rng(0)
     for k, n in ((2, 30), (3, 40), (3, 200), (4, 60)):

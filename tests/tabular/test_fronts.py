@@ -9,10 +9,10 @@ from scipy.optimize import linprog
 
 from smorl.pareto import pareto_mask
 from smorl.zgrid import product_grid
-from tabular.fronts import corner_weights, fixed_front, lp_front
+from tabular.exact.fronts import corner_weights, fixed_front, lp_front
+from tabular.exact.lp import solve_cmdp
+from tabular.exact.planning import policy_return
 from tabular.gridworld import corridor, garnet, set_binding_thresholds
-from tabular.lp import solve_cmdp
-from tabular.planning import policy_return
 
 #: max_p w·p over the front vs the LP optimum for w, relative to max(1, |LP optimum|).
 SUPPORT_TOL = 1e-6
@@ -210,7 +210,7 @@ def test_certificates_save_lp_calls_on_a_nondegenerate_cmdp():
 def test_basis_certificate_is_sound():
     """Where the certificate says the last basis is optimal, the LP agrees (and at the
     weight it was solved for, the certificate holds)."""
-    from tabular.lp import WeightedLP
+    from tabular.exact.lp import WeightedLP
 
     rng = np.random.default_rng(0)
     for cmdp in (corridor(), set_binding_thresholds(garnet(8, 3, d=3, rng=rng), 0.5)):
@@ -269,7 +269,7 @@ def test_unconstrained_front_against_all_deterministic_policies():
 @settings(max_examples=30, deadline=None)
 @given(st.lists(st.lists(st.integers(0, 3), min_size=2, max_size=2), min_size=0, max_size=30))
 def test_unique_index_brute_force(rows):
-    from tabular.fronts import _unique_index
+    from tabular.exact.fronts import _unique_index
 
     X = np.array(rows, dtype=float).reshape(-1, 2) * 0.5e-9  # neighbours within 1e-9
     tol = 1e-9
@@ -281,7 +281,7 @@ def test_unique_index_brute_force(rows):
 
 
 def test_nearest_neighbour_order_is_a_greedy_tour():
-    from tabular.fronts import nearest_neighbour_order
+    from tabular.exact.fronts import nearest_neighbour_order
 
     rng = np.random.default_rng(0)
     W = rng.dirichlet(np.ones(3), size=200)

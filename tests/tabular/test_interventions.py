@@ -1,4 +1,4 @@
-"""Switching period and switching budget (tabular/interventions.py) against independent
+"""Switching period and switching budget (tabular/exact/interventions.py) against independent
 computations: the B = 0 front is the front of mixtures of fixed options drawn once (a
 one-state CMDP whose actions are the options), a budget that cannot bind gives
 F_switch(Z, K), the fronts grow with B, and F_switch(Z, 1) ⊒ F_switch(Z, K)."""
@@ -15,14 +15,14 @@ from hypothesis import strategies as st
 
 from smorl.pareto import default_reference_point
 from smorl.zgrid import product_grid
-from tabular.compare import hull_hypervolume
-from tabular.fronts import lp_front
+from tabular.exact.compare import hull_hypervolume
+from tabular.exact.fronts import lp_front
+from tabular.exact.interventions import switch_probability, switching_budget_cmdp
+from tabular.exact.lp import solve_cmdp
+from tabular.exact.options import option_models, option_smdp_cmdp
+from tabular.exact.planning import policy_return
 from tabular.gridworld import garnet, set_binding_thresholds
-from tabular.interventions import switch_probability, switching_budget_cmdp
-from tabular.lp import solve_cmdp
 from tabular.model import TabularCMDP
-from tabular.options import option_models, option_smdp_cmdp
-from tabular.planning import policy_return
 
 #: Hull hypervolumes of fronts that must be equal agree to this (relative).
 HV_TOL = 1e-7
@@ -141,7 +141,7 @@ def test_interventions_cli(tmp_path, capsys):
 
 
 def test_class_study_runs_on_one_instance():
-    from tabular.interventions import class_study
+    from tabular.exact.interventions import class_study
 
     (row,) = class_study([0], Ks=(1, 3), budgets=(0.0, np.inf), budget_K=3)
     assert set(row["K_task"]) == {1, 3} and set(row["B_task"]) == {0.0, np.inf}
@@ -163,7 +163,7 @@ def test_switch_map_accounts_for_every_discounted_switch():
     """The per-state switch probability, weighted by the decision occupancy that has a
     previous option (all of it but the start mass μ), adds up to the LP's own discounted
     switch count, at every budget: the map is the optimum's switching, not a proxy."""
-    from tabular.interventions import TASK_KEEP_RTOL, decision_occupancy, min_switch_solution
+    from tabular.exact.interventions import TASK_KEEP_RTOL, decision_occupancy, min_switch_solution
 
     cmdp = _small_corridor()
     m = option_models(cmdp, product_grid(2, cmdp.d), 3)
@@ -197,7 +197,7 @@ def test_warm_started_budget_sweep_equals_fresh_solves():
     """:class:`BudgetSweep` (one HiGHS session, budgets as right-hand sides, the
     least-switching row added and removed) against a fresh LP per budget, in an order
     that moves the budget both ways."""
-    from tabular.interventions import TASK_KEEP_RTOL, BudgetSweep, min_switch_solution
+    from tabular.exact.interventions import TASK_KEEP_RTOL, BudgetSweep, min_switch_solution
 
     cmdp = _small_corridor()
     aug = switching_budget_cmdp(cmdp, option_models(cmdp, product_grid(2, cmdp.d), 3))
@@ -228,8 +228,8 @@ def test_lagrangian_budget_sweep_equals_the_lp_sweep():
     """:class:`LagrangianBudgetSweep` (nested Lagrangian, exact) against fresh LPs per
     budget, budgets moving both ways, infeasible and loose budgets included; the
     dispatch picks it only for large budget SMDPs."""
-    import tabular.interventions as iv
-    from tabular.interventions import (
+    import tabular.exact.interventions as iv
+    from tabular.exact.interventions import (
         TASK_KEEP_RTOL,
         LagrangianBudgetSweep,
         budget_sweep,
@@ -271,7 +271,7 @@ def test_lagrangian_budget_sweep_equals_the_lp_sweep():
 def test_budget_study_with_the_nested_solver_equals_the_lp_study(monkeypatch):
     """The whole budget study (fronts and task optima per budget) through one nested
     Lagrangian solver, shared by every budget's front, equals the HiGHS study."""
-    import tabular.interventions as iv
+    import tabular.exact.interventions as iv
 
     cmdp = _small_corridor()
     kw = dict(grids={"2^4": product_grid(2, cmdp.d)}, Ks=(3,), budgets=(0.0, 0.25, np.inf),

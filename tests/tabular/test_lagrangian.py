@@ -1,4 +1,4 @@
-"""The exact Lagrangian method (tabular.lagrangian) against the occupancy LP."""
+"""The exact Lagrangian method (tabular.exact.lagrangian) against the occupancy LP."""
 
 from __future__ import annotations
 
@@ -7,11 +7,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import tabular.lp as lp_mod
+import tabular.exact.lp as lp_mod
+from tabular.exact.lp import solve_cmdp
+from tabular.exact.planning import policy_return, value_iteration
 from tabular.gridworld import corridor, corridor_of_size, garnet, set_binding_thresholds
-from tabular.lp import solve_cmdp
 from tabular.model import TabularCMDP
-from tabular.planning import policy_return, value_iteration
 
 #: Objective, costs and values against the LP (relative to max(1, |objective|)).
 MATCH_TOL = 1e-7
@@ -133,7 +133,7 @@ def test_auto_routes_large_single_constraint(monkeypatch):
 
 def test_lu_preconditioned_gmres_path_is_exact(monkeypatch):
     """The optional low-rank path (GMRES preconditioned by the previous LU) stays exact."""
-    import tabular.lagrangian as lag
+    import tabular.exact.lagrangian as lag
 
     monkeypatch.setattr(lag, "LOWRANK_MAX_SWITCHED", 300)
     cmdp = set_binding_thresholds(corridor_of_size(600, gamma=0.99), 0.5)
@@ -159,7 +159,7 @@ def _assert_same_optimum(cmdp, a, ref) -> bool:
 
 def _oracle_sequence(cmdp, W, dense):
     """Solve the weights W in order with one LagrangianOracle; compare each with HiGHS."""
-    import tabular.lagrangian as lag
+    import tabular.exact.lagrangian as lag
 
     orc = lag.LagrangianOracle(cmdp)
     orc.solver = lag._PolicySolver(cmdp, dense=dense, cache=4)  # LU cache path too
@@ -193,7 +193,7 @@ def test_oracle_matches_lp_along_a_weight_path(dense, seed, frac, S):
 
 def test_oracle_ties_at_lambda_star_and_zero():
     """The one-state instances with exact ties, solved in sequence by one oracle."""
-    from tabular.lagrangian import LagrangianOracle
+    from tabular.exact.lagrangian import LagrangianOracle
 
     for cmdp, obj in ((_one_state([1.0, 0.0], [1.0, 0.0], 1.0), 1.0),
                       (_one_state([1.0, 1.0, 0.0], [1.0, 0.0, 0.0], 0.5), 2.0)):
@@ -209,8 +209,8 @@ def test_front_with_lagrangian_oracle_equals_lp_front_on_an_option_smdp():
     (support gap at random weights within the front's tolerance) and the auto choice picks
     the Lagrangian oracle there, the LP on the corridor itself."""
     from smorl.zgrid import product_grid
-    from tabular.fronts import lp_front
-    from tabular.options import option_models, option_smdp_cmdp
+    from tabular.exact.fronts import lp_front
+    from tabular.exact.options import option_models, option_smdp_cmdp
 
     cmdp = corridor()
     smdp = option_smdp_cmdp(cmdp, option_models(cmdp, product_grid(2, cmdp.d), 2))
@@ -224,7 +224,7 @@ def test_front_with_lagrangian_oracle_equals_lp_front_on_an_option_smdp():
     assert (fa.oracle, fb.oracle) == ("lagrangian", "lp")
     with pytest.raises(ValueError, match="oracle"):
         lp_front(smdp, objectives=O, oracle="simplex")
-    import tabular.lagrangian as lag
+    import tabular.exact.lagrangian as lag
 
     made = []
     real = lag.LagrangianOracle
@@ -249,7 +249,7 @@ def test_front_with_lagrangian_oracle_equals_lp_front_on_an_option_smdp():
 def test_nested_lagrangian_matches_lp_with_two_constraints(seed, f1, f2, S):
     """Binding, loose and infeasible pairs of thresholds: status, objective, costs and the
     returned (mixed) policy's values agree with HiGHS; one solver reused across weights."""
-    from tabular.lagrangian import NestedLagrangian
+    from tabular.exact.lagrangian import NestedLagrangian
 
     rng = np.random.default_rng(seed)
     cmdp = garnet(S, 3, d=4, n_costs=2, branching=3, rng=rng)

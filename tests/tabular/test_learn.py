@@ -1,8 +1,9 @@
-"""Tests of the tabular Algorithm 1 (tabular.learn*): hand-derived units, then learned vs exact.
+"""Tests of the tabular Algorithm 1 (:mod:`tabular.learn.algorithm`):
+hand-derived units, then learned vs exact.
 
 Layers: unit checks of the update equations on hand-derived cases; the sampler against
 ``P``; the low level against value iteration for every ``z`` (random Garnet CMDPs); the
-meta-policy learner (Stage 3 on the exact options) against :func:`tabular.meta.solve_meta`
+meta-policy learner (Stage 3 on the exact options) against :func:`tabular.exact.meta.solve_meta`
 on a small corridor, both backups; seeded-twice determinism; the CLI end to end.
 """
 
@@ -15,9 +16,12 @@ import pytest
 
 from smorl.boltzmann import boltzmann, entropy
 from smorl.pid import PIDConfig
+from tabular.exact.meta import solve_meta
+from tabular.exact.options import option_models
+from tabular.exact.planning import value_iteration
 from tabular.gridworld import corridor, garnet
-from tabular.learn import LearnConfig, cross_check, learn, models_for_policies
-from tabular.learn_high import (
+from tabular.learn.algorithm.algorithm import LearnConfig, cross_check, learn, models_for_policies
+from tabular.learn.algorithm.high import (
     HighLevelConfig,
     MetaTables,
     actor_gradient,
@@ -25,11 +29,8 @@ from tabular.learn_high import (
     new_buffer,
     objective,
 )
-from tabular.learn_low import LowLevelConfig, tie_probs
-from tabular.learn_sim import VecCMDP
-from tabular.meta import solve_meta
-from tabular.options import option_models
-from tabular.planning import value_iteration
+from tabular.learn.algorithm.low import LowLevelConfig, tie_probs
+from tabular.learn.algorithm.sim import VecCMDP
 
 # The small corridor of the meta-policy tests: 6x3 cells, 2 obstacles, 32 states, slip 0.2,
 # γ = 0.9, goal reward 1, and four scalarizations with four distinct canonical options.

@@ -9,9 +9,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from tabular.exact.lp import build_occupancy_lp, solve_cmdp
+from tabular.exact.planning import optimal_actions, policy_return, q_from_v, value_iteration
 from tabular.gridworld import corridor, garnet, set_binding_thresholds
-from tabular.lp import build_occupancy_lp, solve_cmdp
-from tabular.planning import optimal_actions, policy_return, q_from_v, value_iteration
 
 #: Relative tolerance for the LP optimum against brute force / value iteration.
 OPT_TOL = 1e-7

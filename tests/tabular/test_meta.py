@@ -1,7 +1,8 @@
 """The exact meta-policy (MATH.md §6): soft and paper fixed points, λ*, the dual.
 
-The references here are built independently of :mod:`tabular.options` / :mod:`tabular.meta`:
-dense ``P^K_z`` from :func:`tabular.planning.canonical_option`, dense linear solves.
+The references here are built independently of the library's
+:mod:`tabular.exact.options` / :mod:`tabular.exact.meta`:
+dense ``P^K_z`` from :func:`tabular.exact.planning.canonical_option`, dense linear solves.
 """
 
 from __future__ import annotations
@@ -14,10 +15,10 @@ import pytest
 from smorl.boltzmann import boltzmann, logsumexp
 from smorl.conventions import lagrangian_weights
 from smorl.zgrid import product_grid
+from tabular.exact.meta import dual, min_cost, paper_solve, soft_solve, solve_meta
+from tabular.exact.options import option_models, option_smdp_cmdp
+from tabular.exact.planning import canonical_option, policy_iteration
 from tabular.gridworld import corridor, garnet
-from tabular.meta import dual, min_cost, paper_solve, soft_solve, solve_meta
-from tabular.options import option_models, option_smdp_cmdp
-from tabular.planning import canonical_option, policy_iteration
 
 
 def dense_models(cmdp, Z, K):
@@ -196,7 +197,7 @@ def test_paper_backup_warns_when_not_converged(setup):
 
 def test_infeasible_reports_min_cost(setup):
     c, Z, K, _ = setup
-    from tabular.lp import solve_cmdp
+    from tabular.exact.lp import solve_cmdp
 
     models = option_models(c, Z, K)
     mc = min_cost(c, models)

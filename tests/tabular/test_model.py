@@ -174,7 +174,7 @@ def test_console_script_no_traceback(tmp_path):
 
 
 def test_solve_json_keys(tmp_path):
-    pytest.importorskip("tabular.lp")
+    pytest.importorskip("tabular.exact.lp")
     f = tmp_path / "g.npz"
     main(["tabular", "grid", "--out", str(f)])
     assert main(["tabular", "solve", str(f), "--json", str(tmp_path / "s.json")]) == 0

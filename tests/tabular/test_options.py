@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from smorl.zgrid import product_grid
+from tabular.exact.options import option_models, option_policies, option_smdp_cmdp
+from tabular.exact.planning import canonical_option
 from tabular.gridworld import corridor, garnet
-from tabular.options import option_models, option_policies, option_smdp_cmdp
-from tabular.planning import canonical_option
 
 
 def dense_option(cmdp, z, K):

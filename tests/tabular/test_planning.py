@@ -7,8 +7,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from tabular.gridworld import corridor, garnet
-from tabular.planning import (
+from tabular.exact.planning import (
     TIE_TOL,
     canonical_option,
     evaluate_policy,
@@ -19,6 +18,7 @@ from tabular.planning import (
     transition_matrix,
     value_iteration,
 )
+from tabular.gridworld import corridor, garnet
 
 #: Agreement of two exact computations (direct solve vs long iteration).
 EXACT_TOL = 1e-8

@@ -1,0 +1,145 @@
+"""``smorl continuous baseline``: the flat TD3-PID-Lagrangian and best-fixed-z baselines.
+
+The library part lives in :mod:`continuous.baselines`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from continuous.baselines import (
+    best_fixed_z,
+    evaluate_fixed_z,
+    train_td3_lagrangian,
+)
+from smorl.errors import EXIT_INFEASIBLE, InputError
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    sub = parser.add_subparsers(
+        dest="method", metavar="{td3-lagrangian,fixed-z}", parser_class=type(parser)
+    )
+    p = sub.add_parser(
+        "td3-lagrangian",
+        help="flat TD3 with a PID-Lagrangian penalty",
+        description="flat TD3 + PID Lagrangian on w_task·r − λ c, the same "
+        "budget (sum of the stage budgets) and constraint",
+    )
+    from continuous.cli import train as train_cli
+
+    train_cli.add_arguments(p)
+    p = sub.add_parser(
+        "fixed-z",
+        help="best fixed z for a run's frozen low level",
+        description="evaluate a grid of fixed z with a trained low level; pick "
+        "the best feasible one",
+    )
+    p.add_argument("run_dir", metavar="RUN_DIR", help="a hierarchical training run")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument(
+        "--zgrid",
+        type=int,
+        default=3,
+        help="product grid linspace(0,1,N)^d (default 3: 81 z for d = 4)",
+    )
+    g.add_argument("--z-file", default=None, metavar="Z.npy", help="(n, d) array of z")
+    p.add_argument("--episodes", type=int, default=2, help="episodes per z (default 2)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the evaluation episodes")
+    p.add_argument("--device", default="cpu", help="cpu or cuda")
+    p.add_argument("--out", required=True, metavar="DIR", help="writes DIR/fixed_z.json")
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.method is None:
+        raise InputError("choose td3-lagrangian or fixed-z", "method", "argument")
+    if args.method == "td3-lagrangian":
+        return _run_flat(args)
+    return _run_fixed(args)
+
+
+def _run_flat(args: argparse.Namespace) -> int:
+    from continuous.cli.train import build_config
+
+    if args.resume:
+        raise InputError("the flat baseline is not resumable", "--resume", "argument")
+    if args.out is None:
+        from continuous.config import PRESETS, override
+
+        cfg0 = override(PRESETS[args.preset], {"seed": str(args.seed or 0)})
+        args.out = f"runs/continuous/td3lag-{args.preset}-seed{cfg0.seed}"
+    cfg, out = build_config(args)
+    print(
+        f"smorl continuous baseline td3-lagrangian: {out} ({cfg.total_steps} steps, seed "
+        f"{cfg.seed})",
+        file=sys.stderr,
+    )
+    res = train_td3_lagrangian(cfg, out)
+    tail = res["returns"][-5:], res["costs"][-5:]
+    print(
+        f"done: {res['steps']} steps, {res['episodes']} episodes, final λ "
+        f"{res['final_lambda']:.3f}; last returns {tail[0]}, costs {tail[1]}",
+        file=sys.stderr,
+    )
+    return 0
+
+
+def _run_fixed(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from smorl.io import write_json
+    from smorl.zgrid import product_grid
+
+    if args.episodes < 1:
+        raise InputError(f"must be >= 1, got {args.episodes}", "--episodes", "argument")
+    from continuous.evaluate import load_run
+
+    cfg, _ = load_run(args.run_dir)
+    d = len(cfg.meta.w_task)
+    if args.z_file:
+        try:
+            Z = np.load(args.z_file, allow_pickle=False)
+        except (OSError, ValueError) as exc:
+            raise InputError(f"cannot read ({exc})", "--z-file", args.z_file) from None
+    else:
+        if args.zgrid < 2:
+            raise InputError(f"must be >= 2, got {args.zgrid}", "--zgrid", "argument")
+        Z = product_grid(args.zgrid, d)
+    res = evaluate_fixed_z(
+        args.run_dir, Z, episodes=args.episodes, seed=args.seed, device=args.device
+    )
+    pick = best_fixed_z(res)
+    table = [
+        {"z": z.tolist(), "task_return": float(r), "cost": float(c)}
+        for z, r, c in zip(res["z"], res["task_return"], res["cost"])
+    ]
+    out = Path(args.out)
+    write_json(
+        out / "fixed_z.json",
+        {
+            **pick,
+            "run_dir": res["run_dir"],
+            "checkpoint": res["checkpoint"],
+            "step": res["step"],
+            "threshold": res["threshold"],
+            "episodes": args.episodes,
+            "seed": args.seed,
+            "table": table,
+        },
+    )
+    if pick["best"] is None:
+        print(
+            f"no fixed z is feasible (min cost {pick['min_cost']:.2f} > b = "
+            f"{res['threshold']:g}); wrote {out / 'fixed_z.json'}",
+            file=sys.stderr,
+        )
+        return EXIT_INFEASIBLE
+    b = pick["best"]
+    print(
+        f"best fixed z {np.round(b['z'], 3).tolist()}: task return {b['task_return']:.2f}, "
+        f"cost {b['cost']:.2f} ({pick['n_feasible']}/{pick['n_z']} feasible); wrote "
+        f"{out / 'fixed_z.json'}",
+        file=sys.stderr,
+    )
+    return 0

@@ -1,0 +1,718 @@
+"""Known answer for the continuous meta-policy: a tabular CMDP with options smooth in ``z``.
+
+**The problem.** A small corridor gridworld (:func:`check_cmdp`: 6×3 cells, 3 obstacle
+cells, two reward channels ``[goal, collision]``, one constraint on the discounted
+collision cost) seen by the meta-policy through :class:`~continuous.option_env.OptionEnv`
+on :class:`~tabular.gym_env.TabularCMDPEnv` (one-hot observations).
+
+**Options that respond smoothly to z.** The low level for ``z ∈ [0,1]^2`` is the per-step
+mixture of the canonical options ``π_v`` (MATH.md §4) of the vertices ``v`` of a coarse
+grid, with the multilinear ("tent") weights ``w_v(z)`` of ``z`` in its cell::
+
+    π_z(a|s) = Σ_v w_v(z) π_v(a|s)
+
+so ``π_z`` is continuous and piecewise polynomial in ``z`` and so are its ``K``-step model
+``(R^K_z, P^K_z)`` and the critic ``ψ(s, z)`` — the reparameterised actor gets a gradient
+everywhere (with piecewise-constant options it gets none inside a cell). Like the
+canonical options it is blind to ``w_task`` and the constraint.
+
+**Exact references** (all from the known model, on a fine midpoint grid of ``N_f^2``
+cells over which each model is taken at the cell's centre — :class:`SmoothOptions`):
+
+- the **soft optimum** over densities on ``[0,1]^2`` (differential entropy, one bonus per
+  decision): ``V(s) = α log ∫ exp(Q(s,z)/α) dz`` by the midpoint rule; converged when two
+  resolutions agree to :data:`QUADRATURE_RTOL` (reported);
+- the **best squashed Gaussian** per state: ``(μ(s), log σ(s))`` of the learner's own
+  family (same ``log σ`` bounds) optimised directly on the exact objective
+  ``F(ω) = μ_0·(I − γ^K P_ω)^{-1}(r_ω + α H_ω)`` with autograd and L-BFGS — ``ω``'s cell
+  probabilities are exact (normal CDF in ``u = atanh(2z − 1)``) and ``H_ω`` is the exact
+  differential entropy of the squashed Gaussian (Gauss–Hermite in ``u``). This is the
+  soft-backup learner's target;
+- the **paper fixed point** in the same family: ``θ(s) = argmax E_ω[J^ω(s, z)] +
+  αH(ω(·|s))`` with the critic ``J^ω`` of ``ω`` *without* entropy (Eq. 1 as printed),
+  found by damped iteration — the paper-backup learner's target;
+- ``λ*`` of each (bisection on ``C(ω_λ) = b``).
+
+**The learner** is the corridor's trainer (:class:`continuous.trainer.Trainer`) with the
+smooth low level frozen (the Stage-3 setting), ``meta.backup`` soft or paper, either with
+``λ`` held at ``λ*`` (PID gains 0, ``lambda_init = λ*``) or with the PID in the loop
+measuring the discounted episodic cost from the start state (``pid.measure =
+discounted``: the CMDP constraint, since episodes start from ``μ``). The learned ``ω`` is
+read off the actor at every state's one-hot observation and evaluated exactly.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from smorl.zgrid import product_grid
+from tabular.model import TabularCMDP
+
+#: Two fine-grid resolutions must agree to this relative tolerance on the soft optimum.
+QUADRATURE_RTOL = 1e-4
+#: Cells per dimension of the fine grid used for every exact number.
+N_FINE = 120
+#: Vertices per dimension of the coarse grid whose canonical options are mixed.
+N_VERTEX = 3
+#: |u| standing in for the infinite end edges of the cube in u = atanh(2z − 1).
+U_END = 40.0
+#: Gauss–Hermite nodes for the squashed-Gaussian entropy.
+GH_NODES = 64
+#: Pass thresholds (``make slow``): objective within 2 % of the in-family optimum (of
+#: ``|F*|`` or of the objective's range, whichever is larger), discounted cost within 5 %
+#: of ``b`` with λ = λ*, and with the PID: final λ within 10 % of λ*, cost within 5 %.
+THRESHOLDS = {"objective": 0.02, "cost": 0.05, "lambda": 0.10, "pid_cost": 0.05}
+
+
+def check_cmdp(threshold: float = 0.05, gamma: float = 0.9) -> TabularCMDP:
+    """The 6×3 corridor with rewards ``[goal, collision]`` (``w_task = e_0``, one constraint)."""
+    from tabular.gridworld import corridor
+
+    c = corridor(length=6, width=3, n_obstacles=3, gamma=gamma, threshold=threshold,
+                 goal_reward=1.0, seed=0)
+    keep = [0, 3]
+    return TabularCMDP.from_arrays(c.P, c.R[..., keep], c.mu, c.gamma, [1], [threshold],
+                                   [1.0, 0.0], ["goal", "collision"])
+
+
+def tent_weights(z: np.ndarray, n: int) -> np.ndarray:
+    """Multilinear weights ``(m, n^d)`` of points ``z (m, d)`` on the product grid ``(n, d)``."""
+    z = np.atleast_2d(np.asarray(z, dtype=float))
+    m, d = z.shape
+    t = np.clip(z, 0.0, 1.0) * (n - 1)
+    lo = np.minimum(np.floor(t).astype(int), n - 2)
+    f = t - lo
+    W = np.zeros((m, n**d))
+    for corner in range(2**d):
+        bits = [(corner >> k) & 1 for k in range(d)]
+        idx = np.zeros(m, dtype=int)
+        w = np.ones(m)
+        for k in range(d):
+            idx = idx * n + lo[:, k] + bits[k]
+            w = w * (f[:, k] if bits[k] else 1.0 - f[:, k])
+        np.add.at(W, (np.arange(m), idx), w)
+    return W
+
+
+class SmoothOptions:
+    """The smooth low level and its exact ``K``-step models on a fine grid of ``z``.
+
+    Attributes:
+        vertex_policies: ``(n_vertex^d, S, A)`` canonical options of the coarse grid.
+        z_fine: ``(N_f^d, d)`` cell centres; ``log_cell``: ``log Δ`` of one fine cell.
+        RK: ``(J, S, d)`` and PK: ``(J, S, S)`` the ``K``-step models at the centres.
+    """
+
+    def __init__(self, cmdp: TabularCMDP, K: int, n_vertex: int = N_VERTEX,
+                 n_fine: int = N_FINE):
+        from tabular.exact.options import option_policies
+
+        self.cmdp, self.K, self.n_vertex, self.n_fine = cmdp, int(K), n_vertex, n_fine
+        d = cmdp.d
+        pols = option_policies(cmdp, product_grid(n_vertex, d))
+        self.vertex_policies = pols.policies[pols.option_of_z]
+        centres = (np.arange(n_fine) + 0.5) / n_fine
+        grids = np.meshgrid(*([centres] * d), indexing="ij")
+        self.z_fine = np.stack([g.ravel() for g in grids], -1)
+        self.log_cell = -d * math.log(n_fine)
+        self.edges = np.linspace(0.0, 1.0, n_fine + 1)
+        self.RK, self.PK = self.models(self.z_fine)
+        # state-major copies: the model of a meta-policy only needs row s of each P^K_z
+        self.RK_s = np.ascontiguousarray(self.RK.transpose(1, 0, 2))  # (S, J, d)
+        self.PK_s = np.ascontiguousarray(self.PK.transpose(1, 0, 2))  # (S, J, S)
+
+    def policy(self, z: np.ndarray) -> np.ndarray:
+        """``π_z`` ``(S, A)`` (or ``(m, S, A)`` for ``z (m, d)``)."""
+        z = np.asarray(z, dtype=float)
+        W = tent_weights(z, self.n_vertex)
+        out = np.einsum("mv,vsa->msa", W, self.vertex_policies)
+        return out[0] if z.ndim == 1 else out
+
+    def models(self, Z: np.ndarray, chunk: int = 2048) -> tuple[np.ndarray, np.ndarray]:
+        """Exact ``K``-step models ``(R^K (m, S, d), P^K (m, S, S))`` of ``π_z`` for rows of Z."""
+        c = self.cmdp
+        P = c.P_dense()
+        RK, PK = [], []
+        for i in range(0, len(Z), chunk):
+            pi = self.policy(Z[i:i + chunk])  # (m, S, A)
+            P1 = np.einsum("msa,sat->mst", pi, P)
+            r1 = np.einsum("msa,sad->msd", pi, c.R)
+            Rk = np.zeros_like(r1)
+            Pk = np.broadcast_to(np.eye(c.S), P1.shape).copy()
+            for k in range(self.K):
+                Rk += c.gamma**k * np.einsum("mst,mtd->msd", Pk, r1)
+                Pk = Pk @ P1
+            RK.append(Rk)
+            PK.append(Pk)
+        return np.concatenate(RK), np.concatenate(PK)
+
+    @property
+    def discount(self) -> float:
+        return self.cmdp.gamma**self.K
+
+    def weights(self, lam: np.ndarray) -> np.ndarray:
+        """``w_λ`` with ``u_λ = w_λ·R^K`` (MATH.md §6: ``w_task + λ`` on the cost dims)."""
+        from smorl.conventions import lagrangian_weights
+
+        return lagrangian_weights(self.cmdp.w_task, self.cmdp.cost_dims, np.atleast_1d(lam))
+
+
+# ---------------------------------------------------------------- exact soft optimum
+
+
+def soft_optimum(opts: SmoothOptions, lam: float, alpha: float, tol: float = 1e-12,
+                 max_iter: int = 100_000) -> dict:
+    """The soft optimum over densities on the cube (midpoint quadrature; module docstring).
+
+    Returns ``V (S,)``, ``F = μ·V``, ``omega (S, J)`` cell probabilities, ``cost``, ``task``.
+    """
+    from scipy.special import logsumexp
+
+    w = opts.weights(lam)
+    u = opts.RK @ w  # (J, S)
+    V = np.zeros(opts.cmdp.S)
+    g = opts.discount
+    for _ in range(max_iter):
+        Q = u + g * opts.PK @ V  # (J, S)
+        V2 = alpha * (logsumexp(Q / alpha, axis=0) + opts.log_cell)
+        if np.max(np.abs(V2 - V)) < tol * max(1.0, np.max(np.abs(V2))):
+            V = V2
+            break
+        V = V2
+    Q = u + g * opts.PK @ V
+    omega = np.exp((Q - Q.max(0)) / alpha)
+    omega /= omega.sum(0)
+    vals = evaluate_cells(opts, omega.T)
+    return {"V": V, "F": float(opts.cmdp.mu @ V), "omega": omega.T, **vals}
+
+
+def evaluate_cells(opts: SmoothOptions, omega: np.ndarray) -> dict:
+    """Vector values of a meta-policy given by fine-cell probabilities ``omega (S, J)``."""
+    c = opts.cmdp
+    r = np.matmul(omega[:, None, :], opts.RK_s)[:, 0]
+    P = np.matmul(omega[:, None, :], opts.PK_s)[:, 0]
+    V = np.linalg.solve(np.eye(c.S) - opts.discount * P, r)
+    values = c.mu @ V
+    return {"values": values, "cost": float(-values[c.cost_dims][0]),
+            "task": float(c.w_task @ values)}
+
+
+# ---------------------------------------------------------------- the squashed-Gaussian family
+
+
+class GaussianFamily:
+    """Exact objective of per-state squashed Gaussians ``θ = (μ (S, d), raw log σ (S, d))``.
+
+    ``log σ = lo + (hi − lo)(tanh(raw) + 1)/2`` exactly as the learner's actor.
+    """
+
+    def __init__(self, opts: SmoothOptions, log_std_min: float, log_std_max: float):
+        import torch
+
+        self.opts, self.lo, self.hi = opts, log_std_min, log_std_max
+        t = torch.float64
+        self.RK = torch.as_tensor(opts.RK, dtype=t)
+        self.PK = torch.as_tensor(opts.PK, dtype=t)
+        self.RK_s = torch.as_tensor(opts.RK_s, dtype=t)
+        self.PK_s = torch.as_tensor(opts.PK_s, dtype=t)
+        e = np.clip(2.0 * opts.edges - 1.0, -1.0, 1.0)
+        with np.errstate(divide="ignore"):
+            u = np.arctanh(e)
+        # the end edges are ±∞ in u; ±U_END is the same in float64 (tanh(±40) = ±1) and keeps
+        # the CDF's gradient finite
+        self.u_edges = torch.as_tensor(np.clip(u, -U_END, U_END), dtype=t)
+        x, wgh = np.polynomial.hermite_e.hermegauss(GH_NODES)
+        self.gh_x = torch.as_tensor(x, dtype=t)
+        self.gh_w = torch.as_tensor(wgh / wgh.sum(), dtype=t)
+        self.mu0 = torch.as_tensor(opts.cmdp.mu, dtype=t)
+
+    def log_std(self, raw):
+        import torch
+
+        return self.lo + 0.5 * (self.hi - self.lo) * (torch.tanh(raw) + 1.0)
+
+    def cell_probs(self, mu, log_std):
+        """``(S, J)`` probabilities of the fine cells (product over dimensions, C order)."""
+        from torch.special import ndtr
+
+        sd = log_std.exp()
+        cdf = ndtr((self.u_edges.view(1, 1, -1) - mu.unsqueeze(-1)) / sd.unsqueeze(-1))
+        p = (cdf[..., 1:] - cdf[..., :-1]).clamp_min(0.0)  # (S, d, N)
+        out = p[:, 0]
+        for k in range(1, p.shape[1]):
+            out = (out.unsqueeze(-1) * p[:, k].unsqueeze(1)).reshape(p.shape[0], -1)
+        return out / out.sum(-1, keepdim=True)
+
+    def entropy(self, mu, log_std):
+        """Differential entropy ``(S,)`` of ``z = (1 + tanh u)/2``, ``u ~ N(μ, σ²)``."""
+        import torch.nn.functional as F
+
+        u = mu.unsqueeze(-1) + log_std.exp().unsqueeze(-1) * self.gh_x  # (S, d, n)
+        log_jac = math.log(2.0) - 2.0 * u - 2.0 * F.softplus(-2.0 * u)  # log dz/du
+        h_u = 0.5 * math.log(2.0 * math.pi * math.e) + log_std
+        return (h_u + (log_jac * self.gh_w).sum(-1)).sum(-1)
+
+    def parts(self, theta):
+        d = self.opts.cmdp.d
+        mu, log_std = theta[:, :d], self.log_std(theta[:, d:])
+        return self.cell_probs(mu, log_std), self.entropy(mu, log_std)
+
+    def evaluate(self, theta, lam: float, alpha: float, entropy_in_value: bool = True):
+        """``(F, V (S, d) vector values, J (S,) scalar values)`` of the family member θ."""
+        import torch
+
+        Vvec, Vh = self.value_parts(theta, alpha)
+        w = torch.as_tensor(self.opts.weights(lam), dtype=Vvec.dtype)
+        J = Vvec @ w
+        F = self.mu0 @ (J + Vh) if entropy_in_value else None
+        return F, Vvec, J
+
+    def value_parts(self, theta, alpha: float):
+        """``(V (S, d), V_h (S,))``: θ's vector values and its discounted entropy bonus
+        ``α H`` per decision, from every state (one linear solve)."""
+        import torch
+
+        probs, H = self.parts(theta)
+        r = torch.bmm(probs.unsqueeze(1), self.RK_s).squeeze(1)
+        P = torch.bmm(probs.unsqueeze(1), self.PK_s).squeeze(1)
+        A = torch.eye(P.shape[0], dtype=P.dtype) - self.opts.discount * P
+        sol = torch.linalg.solve(A, torch.cat([r, (alpha * H).unsqueeze(-1)], -1))
+        return sol[:, :-1], sol[:, -1]
+
+    def per_state_objective(self, theta, Qbar, alpha: float):
+        """``Σ_s [E_ω[Qbar(s, z)] + α H(ω(·|s))]`` for a fixed table ``Qbar (S, J)``."""
+        probs, H = self.parts(theta)
+        return (probs * Qbar).sum() + alpha * H.sum()
+
+
+def _lbfgs(fun, theta0, iters: int = 200, tol: float = 1e-12):
+    import torch
+
+    theta = theta0.clone().requires_grad_(True)
+    opt = torch.optim.LBFGS([theta], lr=1.0, max_iter=iters, tolerance_grad=tol,
+                            tolerance_change=tol, history_size=50,
+                            line_search_fn="strong_wolfe")
+
+    def closure():
+        opt.zero_grad()
+        loss = -fun(theta)
+        loss.backward()
+        return loss
+
+    opt.step(closure)
+    return theta.detach()
+
+
+def best_in_family(fam: GaussianFamily, lam: float, alpha: float, theta0=None):
+    """The squashed Gaussian maximising the exact soft objective ``F`` (soft backup's target)."""
+    import torch
+
+    S, d = fam.opts.cmdp.S, fam.opts.cmdp.d
+    if theta0 is None:
+        theta0 = torch.zeros(S, 2 * d, dtype=torch.float64)
+    theta = theta0
+    for _ in range(5):  # restarts of L-BFGS until F stops improving
+        new = _lbfgs(lambda th: fam.evaluate(th, lam, alpha)[0], theta)
+        f_new = float(fam.evaluate(new, lam, alpha)[0])
+        f_old = float(fam.evaluate(theta, lam, alpha)[0])
+        theta = new
+        if abs(f_new - f_old) <= 1e-11 * max(1.0, abs(f_new)):
+            break
+    return theta
+
+
+def paper_fixed_point(fam: GaussianFamily, lam: float, alpha: float, theta0=None,
+                      damping: float = 0.5, tol: float = 1e-9, max_iter: int = 500):
+    """The paper backup's fixed point in the family (module docstring); damped iteration.
+
+    Returns ``(theta, residual)`` with the residual the max change of θ in the last step.
+    """
+    import torch
+
+    S, d = fam.opts.cmdp.S, fam.opts.cmdp.d
+    theta = torch.zeros(S, 2 * d, dtype=torch.float64) if theta0 is None else theta0
+    w = torch.as_tensor(fam.opts.weights(lam), dtype=torch.float64)
+    u = fam.RK @ w  # (J, S)
+    res = float("inf")
+    for _ in range(max_iter):
+        with torch.no_grad():
+            _, _, J = fam.evaluate(theta, lam, alpha, entropy_in_value=False)
+            Qbar = (u + fam.opts.discount * fam.PK @ J).T  # (S, J)
+        new = _lbfgs(lambda th, Q=Qbar: fam.per_state_objective(th, Q, alpha), theta)
+        res = float((new - theta).abs().max())
+        theta = damping * new + (1.0 - damping) * theta
+        if res < tol:
+            break
+    return theta, res
+
+
+def family_cost(fam: GaussianFamily, theta, lam: float, alpha: float) -> float:
+    import torch
+
+    with torch.no_grad():
+        _, V, _ = fam.evaluate(theta, lam, alpha, entropy_in_value=False)
+        values = fam.mu0 @ V
+    return float(-values[fam.opts.cmdp.cost_dims[0]])
+
+
+def family_lambda_star(fam: GaussianFamily, alpha: float, backup: str, lam_hi: float = 1e4,
+                       cost_rtol: float = 1e-6):
+    """``λ*`` with ``C(ω_λ) = b`` for the family optimum (soft) or fixed point (paper).
+
+    Bracketing by doubling, then Illinois regula falsi on ``C(ω_λ) − b`` (the solver of
+    :func:`tabular.exact.meta.solve_meta`), each solve warm-started from the last. Returns
+    ``(λ*, θ*)``; ``λ* = 0`` when the constraint does not bind.
+    """
+    from tabular.exact.meta import _bracketed_root
+
+    b = float(fam.opts.cmdp.thresholds[0])
+    cache: dict[float, object] = {}
+    last = [None]
+
+    def solve(lam):
+        if lam not in cache:
+            th = (best_in_family(fam, lam, alpha, last[0]) if backup == "soft"
+                  else paper_fixed_point(fam, lam, alpha, last[0])[0])
+            cache[lam] = last[0] = th
+        return cache[lam]
+
+    def f(lam):
+        return family_cost(fam, solve(lam), lam, alpha) - b
+
+    f0 = f(0.0)
+    if f0 <= 0:
+        return 0.0, solve(0.0)
+    lo, flo, hi = 0.0, f0, 1.0
+    fhi = f(hi)
+    while fhi > 0:
+        lo, flo, hi = hi, fhi, hi * 4.0
+        if hi > lam_hi:
+            raise RuntimeError(f"constraint infeasible within the family up to λ = {lam_hi}")
+        fhi = f(hi)
+    lam = _bracketed_root(f, lo, flo, hi, fhi, ftol=cost_rtol * b)
+    return lam, solve(lam)
+
+
+# ---------------------------------------------------------------- the learner
+
+
+def meta_check_config(cmdp: TabularCMDP, K: int, alpha: float, backup: str, steps: int,
+                      seed: int, lam: float | None, horizon: int, **meta: object):
+    """Trainer config: Stage 3 only with a frozen smooth low level; λ fixed or PID."""
+    from continuous.config import MetaConfig, PIDSettings, TD3Config, TrainConfig
+
+    pid = (PIDSettings(cost_dims=tuple(int(k) for k in cmdp.cost_dims),
+                       thresholds=tuple(float(b) for b in cmdp.thresholds), k_p=0.0, k_i=0.0,
+                       lambda_init=float(lam), lambda_max=0.0, measure="discounted")
+           if lam is not None else
+           PIDSettings(cost_dims=tuple(int(k) for k in cmdp.cost_dims),
+                       thresholds=tuple(float(b) for b in cmdp.thresholds), k_p=20.0,
+                       k_i=20.0, a_p=0.9, lambda_max=0.0, update_every=10,
+                       measure="discounted"))
+    m = dict(hidden=(64, 64), actor_lr=1e-3, critic_lr=1e-3, alpha=alpha, K=K,
+             batch_size=256, buffer_size=100_000, learning_starts=1_000,
+             w_task=tuple(float(w) for w in cmdp.w_task), backup=backup)
+    m.update(meta)
+    return TrainConfig(
+        env_id="tabular-check", seed=seed, stage1_steps=0, stage2_steps=0, stage3_steps=steps,
+        log_every=max(1, steps // 50), checkpoint_every=steps, keep_checkpoints=1,
+        torch_threads=1, progress=False, tensorboard=False,
+        td3=TD3Config(hidden=(8,), gamma=cmdp.gamma), meta=MetaConfig(**m), pid=pid)
+
+
+@dataclass(frozen=True)
+class MetaCheck:
+    """Learned vs exact for one run (numbers in the module docstring's terms)."""
+
+    backup: str
+    mode: str
+    seed: int
+    steps: int
+    alpha: float
+    K: int
+    threshold: float
+    lam_star: float
+    lam_final: float
+    objective: float
+    objective_exact: float
+    objective_soft_optimum: float
+    objective_scale: float
+    cost: float
+    cost_exact: float
+    entropy: float
+    entropy_exact: float
+    quadrature_rel_diff: float
+    diagnosis: dict | None = None
+    """:func:`critic_diagnosis` of the run (``run_meta_check(diagnose=True)``)."""
+
+    @property
+    def objective_error(self) -> float:
+        return abs(self.objective - self.objective_exact) / self.objective_scale
+
+    @property
+    def cost_error(self) -> float:
+        return abs(self.cost - self.threshold) / self.threshold
+
+    @property
+    def lambda_error(self) -> float:
+        return abs(self.lam_final - self.lam_star) / max(self.lam_star, 1e-12)
+
+    def passed(self, thresholds: dict[str, float] = THRESHOLDS) -> bool:
+        ok = self.objective_error <= thresholds["objective"]
+        if self.mode == "fixed":
+            return ok and self.cost_error <= thresholds["cost"]
+        return ok and self.cost_error <= thresholds["pid_cost"] and \
+            self.lambda_error <= thresholds["lambda"]
+
+    def to_dict(self) -> dict:
+        out = dataclasses.asdict(self)
+        out.update(objective_error=self.objective_error, cost_error=self.cost_error,
+                   lambda_error=self.lambda_error, passed=self.passed())
+        return out
+
+
+@dataclass
+class ExactReference:
+    """Everything exact for one (CMDP, K, α, backup)."""
+
+    opts: SmoothOptions
+    fam: GaussianFamily
+    lam_star: float
+    theta_star: object
+    F_star: float
+    cost_star: float
+    entropy_star: float
+    F_soft_optimum: float
+    quadrature_rel_diff: float
+    scale: float
+
+
+def exact_reference(cmdp: TabularCMDP, K: int, alpha: float, backup: str,
+                    log_std_min: float = -5.0, log_std_max: float = 2.0,
+                    n_fine: int = N_FINE) -> ExactReference:
+    """λ*, the in-family target and the soft optimum (with its quadrature check)."""
+    import torch
+
+    opts = SmoothOptions(cmdp, K, n_fine=n_fine)
+    fam = GaussianFamily(opts, log_std_min, log_std_max)
+    lam, theta = family_lambda_star(fam, alpha, backup)
+    with torch.no_grad():
+        F = float(fam.evaluate(theta, lam, alpha)[0])
+        _, H = fam.parts(theta)
+    occ = decision_occupancy(fam, theta)
+    soft = soft_optimum(opts, lam, alpha)
+    # quadrature check: the soft optimum at twice the resolution
+    fine = soft_optimum(SmoothOptions(cmdp, K, n_fine=2 * opts.n_fine), lam, alpha)
+    qdiff = abs(soft["F"] - fine["F"]) / max(abs(fine["F"]), 1e-12)
+    # the objective's range: the soft optimum's values over states vs the worst state's
+    scale = max(abs(F), float(np.ptp(soft["V"])))
+    return ExactReference(opts, fam, lam, theta, F, family_cost(fam, theta, lam, alpha),
+                          float(occ @ H.numpy() / occ.sum()), fine["F"], qdiff, scale)
+
+
+def decision_occupancy(fam: GaussianFamily, theta) -> np.ndarray:
+    """``μ_0ᵀ(I − γ^K P_ω)^{-1}``: discounted visits of decision states."""
+    import torch
+
+    with torch.no_grad():
+        probs, _ = fam.parts(theta)
+        P = torch.bmm(probs.unsqueeze(1), fam.PK_s).squeeze(1).numpy()
+    S = P.shape[0]
+    return np.linalg.solve((np.eye(S) - fam.opts.discount * P).T, fam.opts.cmdp.mu)
+
+
+def learned_theta(meta_state, meta_cfg, S: int):
+    """The actor's ``(μ, raw log σ)`` at each state's one-hot observation, ``(S, 2d)``.
+
+    The raw part is mapped back through the actor's log σ squash, so the family evaluates
+    exactly the learner's distribution."""
+    import torch
+
+    from continuous.meta_policy import gaussian_params
+
+    with torch.no_grad():
+        mu, log_std = gaussian_params(meta_state, torch.eye(S), meta_cfg)
+    lo, hi = meta_cfg.log_std_min, meta_cfg.log_std_max
+    x = (2.0 * (log_std.double() - lo) / (hi - lo) - 1.0).clamp(-1 + 1e-15, 1 - 1e-15)
+    return torch.cat([mu.double(), torch.atanh(x)], -1)
+
+
+def run_meta_check(backup: str = "soft", mode: str = "fixed", seed: int = 0,
+                   steps: int = 90_000, K: int = 3, alpha: float = 0.05, horizon: int = 100,
+                   reference: ExactReference | None = None, run_dir: str | Path | None = None,
+                   cmdp: TabularCMDP | None = None, return_theta: bool = False,
+                   diagnose: bool = False, **meta: object) -> MetaCheck:
+    """Train the meta-policy with the corridor's trainer and compare it with the exact one.
+
+    ``mode`` is ``fixed`` (λ = λ*) or ``pid`` (λ learned by the PID from 0);
+    ``diagnose`` adds :func:`critic_diagnosis` of the final networks.
+    """
+    import tempfile
+
+    import torch
+
+    from continuous.trainer import Trainer
+    from tabular.gym_env import TabularCMDPEnv
+
+    cmdp = cmdp if cmdp is not None else check_cmdp()
+    ref = reference if reference is not None else exact_reference(cmdp, K, alpha, backup)
+    opts = ref.opts
+    cfg = meta_check_config(cmdp, K, alpha, backup, steps, seed,
+                            ref.lam_star if mode == "fixed" else None, horizon, **meta)
+
+    def low_level(obs, z):
+        return opts.policy(np.asarray(z, dtype=float))[int(np.argmax(obs))]
+
+    def env_fn():
+        return TabularCMDPEnv(cmdp, horizon, action_mode="distribution")
+
+    lam_hist: list[float] = []
+
+    with tempfile.TemporaryDirectory() as tmp:
+        trainer = Trainer(cfg, run_dir if run_dir is not None else Path(tmp) / "run",
+                          env_fn=env_fn, low_level=low_level)
+        try:
+            n_pid = [0]
+
+            def cb(tr):
+                c = tr.pid.controllers[0]
+                if tr.episode != n_pid[0]:
+                    n_pid[0] = tr.episode
+                    lam_hist.append(c.lam)
+
+            result = trainer.run(callback=cb)
+            if result.status != "done":
+                raise RuntimeError(f"meta training did not finish: {result.message}")
+            theta = learned_theta(trainer.meta, trainer.cfg.meta, cmdp.S)
+            diag = (critic_diagnosis(trainer.meta, trainer.cfg.meta, ref, cmdp, alpha)
+                    if diagnose else None)
+        finally:
+            trainer.close()
+    lam_run = ref.lam_star if mode == "fixed" else float(np.mean(
+        lam_hist[-max(1, len(lam_hist) // 5):]))
+    fam = ref.fam
+    with torch.no_grad():
+        # the objective at λ*: the learned ω and the target compared on the same J_λ*
+        F = float(fam.evaluate(theta, ref.lam_star, alpha)[0])
+        _, H = fam.parts(theta)
+    occ = decision_occupancy(fam, theta)
+    res = MetaCheck(
+        backup=backup, mode=mode, seed=seed, steps=steps, alpha=alpha, K=K,
+        threshold=float(cmdp.thresholds[0]), lam_star=ref.lam_star, lam_final=lam_run,
+        objective=F, objective_exact=ref.F_star, objective_soft_optimum=ref.F_soft_optimum,
+        objective_scale=ref.scale, cost=family_cost(fam, theta, ref.lam_star, alpha),
+        cost_exact=ref.cost_star, entropy=float(occ @ H.numpy() / occ.sum()),
+        entropy_exact=ref.entropy_star, quadrature_rel_diff=ref.quadrature_rel_diff,
+        diagnosis=diag)
+    return (res, theta) if return_theta else res
+
+
+def exact_q(fam: GaussianFamily, theta, lam: float, alpha: float, soft: bool):
+    """The exact ``Q^ω(s, z)`` of the family member θ on the fine grid, ``(S, J)``: the
+    scalarised ``K``-step reward plus ``γ^K P^K_z`` times ``ω``'s value (with its entropy
+    bonus to go for the soft backup; ``J`` only for the paper backup)."""
+    import torch
+
+    opts = fam.opts
+    with torch.no_grad():
+        Vvec, Vh = fam.value_parts(theta, alpha)
+        w = torch.as_tensor(opts.weights(lam), dtype=Vvec.dtype)
+        V = Vvec @ w + (Vh if soft else 0.0)
+        return (fam.RK @ w + opts.discount * fam.PK @ V).T
+
+
+def learned_q(meta_state, meta_cfg, ref: ExactReference, cmdp: TabularCMDP):
+    """The learned critics' value at λ* (twin-min of ``J_λ`` [+ h]) on the fine grid at
+    every one-hot state, ``(S, J)`` float64 (what the actor climbs)."""
+    import torch
+
+    from continuous.meta_policy import critic_value, meta_critic
+
+    Z = torch.as_tensor(ref.opts.z_fine, dtype=torch.float32)
+    w = torch.tensor(meta_cfg.w_task, dtype=torch.float32)
+    lam = torch.tensor([ref.lam_star], dtype=torch.float32)
+    b = torch.tensor(np.asarray(cmdp.thresholds), dtype=torch.float32)
+    out = np.zeros((cmdp.S, len(Z)))
+    with torch.no_grad():
+        for s in range(cmdp.S):
+            obs = torch.zeros(len(Z), cmdp.S)
+            obs[:, s] = 1.0
+            q = meta_critic(meta_state.critic, obs, Z, meta_cfg)
+            out[s] = critic_value(q, cmdp.d, w, list(cmdp.cost_dims), lam, b).min(0).values
+    return torch.as_tensor(out, dtype=torch.float64)
+
+
+def critic_diagnosis(meta_state, meta_cfg, ref: ExactReference, cmdp: TabularCMDP,
+                     alpha: float) -> dict:
+    """Is the learned ω's error the critic's or the actor's? (README, "Where the bias
+    comes from".) Evaluated exactly in the family at λ*:
+
+    - ``learned``: the actor's own ω; ``target``: θ*;
+    - ``greedy_learned_critic``: per state ``argmax E_ω[Q̂] + αH`` for the learned critic
+      ``Q̂`` (where the actor is headed);
+    - ``greedy_exact_critic``: the same against the exact ``Q`` of the learned ω (one exact
+      policy-improvement step);
+
+    each with its ``cost``, ``entropy`` (averaged over θ*'s decision occupancy) and
+    ``objective``; and, over the learned ω and θ*'s occupancy, the RMS of the centred
+    ``Q̂ − Q`` (``shape_rms_error``) against the spreads of ``Q̂`` and ``Q``.
+    """
+    import torch
+
+    fam, S = ref.fam, cmdp.S
+    soft = meta_cfg.backup == "soft"
+    th_l = learned_theta(meta_state, meta_cfg, S)
+    q_hat, q_ex = learned_q(meta_state, meta_cfg, ref, cmdp), exact_q(
+        fam, th_l, ref.lam_star, alpha, soft)
+
+    def greedy(Q):
+        return _lbfgs(lambda th: fam.per_state_objective(th, Q, alpha), th_l.clone())
+
+    occ = decision_occupancy(fam, ref.theta_star)
+    occ = occ / occ.sum()
+
+    def summary(th):
+        with torch.no_grad():
+            _, H = fam.parts(th)
+            F = float(fam.evaluate(th, ref.lam_star, alpha)[0])
+        return {"cost": family_cost(fam, th, ref.lam_star, alpha),
+                "entropy": float(occ @ H.numpy()), "objective": F}
+
+    with torch.no_grad():
+        probs = fam.parts(th_l)[0].numpy()
+    centred = [Q.numpy() - (probs * Q.numpy()).sum(1, keepdims=True) for Q in (q_hat, q_ex)]
+    spread = [float(occ @ np.sqrt((probs * c**2).sum(1))) for c in centred]
+    err = float(occ @ np.sqrt((probs * (centred[0] - centred[1]) ** 2).sum(1)))
+    return {"learned": summary(th_l), "target": summary(ref.theta_star),
+            "greedy_learned_critic": summary(greedy(q_hat)),
+            "greedy_exact_critic": summary(greedy(q_ex)),
+            "shape_rms_error": err, "shape_spread_learned": spread[0],
+            "shape_spread_exact": spread[1]}
+
+
+def format_diagnosis(d: dict) -> str:
+    rows = [f"  {name:<22} cost {v['cost']:.4f}  entropy {v['entropy']:.3f}  F "
+            f"{v['objective']:.4f}" for name, v in d.items() if isinstance(v, dict)]
+    return "\n".join(["critic diagnosis (exact, at λ*):", *rows,
+                      f"  shape of Q̂(s,·) over ω: RMS error {d['shape_rms_error']:.4f}, "
+                      f"spread {d['shape_spread_learned']:.4f} (exact "
+                      f"{d['shape_spread_exact']:.4f})"])
+
+
+def format_check(r: MetaCheck, thresholds: dict[str, float] = THRESHOLDS) -> str:
+    lam = (f"λ = λ* = {r.lam_star:.4g}" if r.mode == "fixed" else
+           f"λ {r.lam_final:.4g} vs λ* {r.lam_star:.4g} (err {r.lambda_error:.3f}, "
+           f"tol {thresholds['lambda']})")
+    ctol = thresholds["cost" if r.mode == "fixed" else "pid_cost"]
+    return (f"meta-policy, backup {r.backup}, {r.mode}, seed {r.seed}, {r.steps} steps: "
+            f"F {r.objective:.5g} vs in-family {r.objective_exact:.5g} (err "
+            f"{r.objective_error:.4f}, tol {thresholds['objective']}; soft optimum over all "
+            f"densities {r.objective_soft_optimum:.5g}, quadrature rel diff "
+            f"{r.quadrature_rel_diff:.1e}); cost {r.cost:.4g} vs b {r.threshold:.4g} (err "
+            f"{r.cost_error:.3f}, tol {ctol}); {lam}; entropy {r.entropy:.3f} vs "
+            f"{r.entropy_exact:.3f} nats -> {'PASS' if r.passed(thresholds) else 'FAIL'}")

@@ -1,0 +1,101 @@
+"""Figures of the known-answer checks (``smorl continuous crosscheck … --plot``)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+
+def plot_lqr(results, path: str | Path) -> None:
+    """Discounted cost of the learned greedy low level vs the LQR optimum, per held-out z."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from smorl.io import atomic_path
+
+    z = results[0].z
+    n = len(z)
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
+    x = np.arange(n)
+    ax = axes[0]
+    ax.plot(x, results[0].cost_opt, "k_", ms=22, mew=2.5, label="LQR optimum $x^TP_zx$")
+    ax.plot(x, results[0].cost_fixed, "s", mfc="none", color="0.5", ms=8,
+            label="best z-blind gain (LQR of z=(½,½,½))")
+    for r in results:
+        ax.plot(x, r.cost_learned, "o" if r.n_relabel else "x", alpha=0.8,
+                label=f"learned, seed {r.seed} ({'relabel' if r.n_relabel else 'no relabel'})")
+    ax.set_xticks(x, [np.array2string(zz, precision=2, separator=",") for zz in z],
+                  rotation=25, fontsize=8)
+    ax.set_xlabel("held-out z = (position, velocity, effort)")
+    ax.set_ylabel("discounted cost from the start states (lower is better)")
+    ax.set_title("TD3 low level vs closed-form LQR")
+    top = max(float(np.max(results[0].cost_fixed)), *(float(r.cost_learned.max()) for r in results))
+    ax.set_ylim(0, top * 1.55)
+    ax.legend(fontsize=6.5, loc="upper center", ncol=2)
+    ax = axes[1]
+    for r in results:
+        ax.plot(x, r.return_ratio, "o-" if r.n_relabel else "x--",
+                label=f"seed {r.seed}{'' if r.n_relabel else ', no relabel'}")
+    ax.axhline(0.97, color="r", ls="--", label="pass: 0.97")
+    ax.set_xticks(x, [np.array2string(zz, precision=2, separator=",") for zz in z],
+                  rotation=25, fontsize=8)
+    ax.set_xlabel("held-out z")
+    ax.set_ylabel("optimal cost / learned cost")
+    lo = min(float(min(r.return_ratio.min() for r in results)), 0.97)
+    ax.set_ylim(lo - 0.02, 1.005)
+    ax.set_title(f"return ratio after {results[0].steps} steps")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=120, format="png")
+    plt.close(fig)
+
+
+def plot_meta_densities(runs, path: str | Path, states: tuple[int, ...] | None = None) -> None:
+    """Learned vs exact meta-policy densities ω(z|s) on [0,1]² for 3 visited states.
+
+    ``runs`` are ``(MetaCheck, theta_learned, ExactReference)``; columns: learned (first run
+    of each backup), the in-family target, the soft optimum over all densities.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import torch
+
+    from continuous.crosscheck.meta import decision_occupancy, soft_optimum
+    from smorl.io import atomic_path
+
+    r0, th0, ref0 = runs[0]
+    occ = decision_occupancy(ref0.fam, ref0.theta_star)
+    if states is None:
+        states = tuple(int(s) for s in np.argsort(-occ)[:3])
+    soft = soft_optimum(ref0.opts, ref0.lam_star, r0.alpha)["omega"]
+    N = ref0.opts.n_fine
+    fig, axes = plt.subplots(len(states), 3, figsize=(11, 3.4 * len(states)), squeeze=False,
+                             layout="constrained")
+    with torch.no_grad():
+        learned, _ = ref0.fam.parts(th0)
+        target, _ = ref0.fam.parts(ref0.theta_star)
+    cols = [(learned.numpy(), f"learned ({r0.backup} backup, λ = λ*, seed {r0.seed})"),
+            (target.numpy(), "best squashed Gaussian (exact)"),
+            (soft, "soft optimum over all densities (exact)")]
+    for i, s in enumerate(states):
+        vmax = max(c[0][s].max() for c in cols) * N * N
+        for j, (om, title) in enumerate(cols):
+            ax = axes[i, j]
+            im = ax.imshow(om[s].reshape(N, N).T * N * N, origin="lower", extent=(0, 1, 0, 1),
+                           vmin=0, vmax=vmax, cmap="viridis", aspect="equal")
+            if i == 0:
+                ax.set_title(title, fontsize=9)
+            ax.set_xlabel("$z_{goal}$")
+            ax.set_ylabel(f"state {s}\n$z_{{collision}}$" if j == 0 else "$z_{collision}$")
+        fig.colorbar(im, ax=axes[i, :].tolist(), shrink=0.9, label="density ω(z|s)")
+    fig.suptitle(f"meta-policy densities in the 3 most visited states (λ* = {ref0.lam_star:.3g},"
+                 f" α = {r0.alpha}, K = {r0.K})")
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)

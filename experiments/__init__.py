@@ -1,0 +1,1 @@
+"""Scripts that regenerate the tables of docs/experiments.md (run from the repository root)."""

@@ -1,0 +1,150 @@
+"""Argument parsing helpers shared by the ``smorl tabular`` subcommands."""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+from smorl.errors import InputError
+from smorl.zgrid import product_grid, validate_z
+from tabular.model import TabularCMDP, load_cmdp
+
+
+def add_cmdp_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument("cmdp", metavar="F.npz", help="tabular CMDP file (INTERFACE.md format)")
+
+
+def load(args: argparse.Namespace) -> TabularCMDP:
+    return load_cmdp(args.cmdp)
+
+
+def parse_floats(text: str | None, name: str, length: int | None = None) -> np.ndarray | None:
+    """``"1,0,0.5"`` → array; ``InputError`` naming the option on a bad value."""
+    if text is None:
+        return None
+    try:
+        vals = np.array([float(t) for t in text.split(",") if t.strip() != ""])
+    except ValueError:
+        raise InputError(
+            f"expected comma-separated numbers, got {text!r}", name, "argument"
+        ) from None
+    if vals.size == 0 or not np.all(np.isfinite(vals)):
+        raise InputError(f"expected finite comma-separated numbers, got {text!r}", name, "argument")
+    if length is not None and vals.size != length:
+        raise InputError(f"expected {length} numbers, got {vals.size}", name, "argument")
+    return vals
+
+
+def parse_ints(text: str | None, name: str, upper: int) -> np.ndarray | None:
+    """``"0,1,2"`` → int array with entries in ``[0, upper)``, distinct."""
+    if text is None:
+        return None
+    try:
+        vals = np.array([int(t) for t in text.split(",") if t.strip() != ""], dtype=int)
+    except ValueError:
+        raise InputError(
+            f"expected comma-separated integers, got {text!r}", name, "argument"
+        ) from None
+    if vals.size == 0:
+        raise InputError("expected at least one index", name, "argument")
+    if vals.min() < 0 or vals.max() >= upper:
+        raise InputError(f"indices must be in [0, {upper}), got {vals.tolist()}", name, "argument")
+    if len(set(vals.tolist())) != vals.size:
+        raise InputError(f"repeated index in {vals.tolist()}", name, "argument")
+    return vals
+
+
+def add_z_arguments(p: argparse.ArgumentParser) -> None:
+    g = p.add_mutually_exclusive_group(required=True)
+    g.add_argument("--z-file", metavar="Z.npy", help="(nz, d) array of scalarizations in [0, 1]")
+    g.add_argument(
+        "--zgrid",
+        type=int,
+        metavar="N",
+        help="product grid of linspace(0, 1, N) in each dimension, C order",
+    )
+
+
+def load_z(args: argparse.Namespace, d: int) -> np.ndarray:
+    """The z grid from ``--z-file`` or ``--zgrid`` (validated)."""
+    if args.zgrid is not None:
+        if args.zgrid < 1:
+            raise InputError(f"must be >= 1, got {args.zgrid}", "--zgrid", "argument")
+        if args.zgrid**d > 100_000:
+            raise InputError(
+                f"{args.zgrid}^{d} grid points is too many (max 100000)", "--zgrid", "argument"
+            )
+        return product_grid(args.zgrid, d)
+    path = args.z_file
+    try:
+        z = np.load(path, allow_pickle=False)
+    except FileNotFoundError:
+        raise InputError("file does not exist", None, path) from None
+    except (ValueError, OSError, EOFError):
+        raise InputError("not a readable .npy array", None, path) from None
+    if not isinstance(z, np.ndarray) or z.dtype.kind not in "biuf":
+        raise InputError("must hold a numeric (nz, d) array", "z", path)
+    return validate_z(z, d, path)
+
+
+def positive_float(name: str):
+    def conv(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be a number, got {text!r}") from None
+        if not np.isfinite(v) or v <= 0:
+            raise argparse.ArgumentTypeError(f"{name} must be > 0, got {text!r}")
+        return v
+
+    return conv
+
+
+def front_tolerance(text: str) -> float:
+    """``--tol``: a positive finite number (argparse type; exit 2 with one line otherwise)."""
+    import argparse
+    import math
+
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--tol must be a number, got {text!r}") from None
+    if not (math.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"--tol must be a positive number, got {text!r}")
+    return v
+
+
+def add_tol_argument(p) -> None:
+    """``--tol ε`` of the front commands (default :data:`~tabular.exact.fronts.FRONT_TOL`)."""
+    from tabular.exact.fronts import FRONT_TOL
+
+    p.add_argument(
+        "--tol",
+        type=front_tolerance,
+        default=FRONT_TOL,
+        metavar="EPS",
+        help=(
+            "front accuracy: the reported points' support function is within EPS of the "
+            "exact one at every weight, objectives rescaled to unit range "
+            f"(default {FRONT_TOL:g}: exact to the LP's accuracy; 1e-6 gives far fewer points)"
+        ),
+    )
+
+
+def add_objectives_argument(p) -> None:
+    """``--objectives i,j,...`` of the front commands."""
+    p.add_argument("--objectives", metavar="i,j,...",
+                   help="reward dimensions of the fronts (default: every non-cost dimension)")
+
+
+def resolve_objectives(text: str | None, cmdp, default=None) -> np.ndarray:
+    """The objective dims from ``--objectives`` (default ``default``, else every non-cost
+    dimension); ``InputError`` if there are none."""
+    obj = parse_ints(text, "--objectives", cmdp.d)
+    if obj is None:
+        obj = cmdp.objective_dims if default is None else np.asarray(default, dtype=int)
+    if obj.size == 0:
+        raise InputError("no objectives: every dimension is a cost; pass --objectives",
+                         "--objectives", "argument")
+    return obj
