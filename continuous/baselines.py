@@ -2,7 +2,7 @@
 
 ``td3-lagrangian`` — the single-policy CMDP answer
     Flat TD3 (no meta-policy, no ``z``) maximising ``w_task·r − λ·c`` with ``λ`` from
-    the PID Lagrangian (``smorl.pid``, MATH.md §7) on the mean undiscounted episodic cost,
+    the PID Lagrangian (``smorl.pid``, docs/math.md §7) on the mean undiscounted episodic cost,
     threshold ``b`` and gains from the config's ``pid`` section, active from the first
     episode. Budget: the same total environment steps as the hierarchical run
     (``stage1_steps + stage2_steps + stage3_steps``), the same networks, batch and update
@@ -23,7 +23,7 @@
     ``(z, episode)`` pairs run in lockstep with one batched actor call per step, with the
     same episode seeds for every ``z``. The best ``z`` is the one with the highest mean
     task return among those whose mean episodic cost is ``≤ b`` (stationary
-    scalarisation, MATH.md §3 ``F_fixed``). Writes ``OUT/fixed_z.json`` (``status``,
+    scalarisation, docs/math.md §3 ``F_fixed``). Writes ``OUT/fixed_z.json`` (``status``,
     ``best``, ``min_cost``, one row per ``z``); exit 3 with ``"status": "infeasible"`` if
     no ``z`` is feasible.
 """

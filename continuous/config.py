@@ -179,7 +179,7 @@ class MetaConfig:
 
 @dataclass(frozen=True)
 class PIDSettings:
-    """PID Lagrangian (MATH.md §7) on the mean undiscounted episodic cost; Stage 3 only."""
+    """PID Lagrangian (docs/math.md §7) on the mean undiscounted episodic cost; Stage 3 only."""
 
     cost_dims: tuple[int, ...] = CORRIDOR_COST_DIMS
     """Indices of the (negated) cost dimensions of the reward vector."""

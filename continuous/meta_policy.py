@@ -1,4 +1,4 @@
-"""The high level: an entropy-regularised meta-policy ω(z|s) on [0,1]^d (MATH.md §5, §6, §8).
+"""The high level: an entropy-regularised meta-policy ω(z|s) on [0,1]^d (docs/math.md §5, §6, §8).
 
 **Actor.** A squashed Gaussian mapped onto the unit cube: ``u ~ N(μ(s), σ(s)²)`` per
 dimension and ``z = (1 + tanh u)/2``. Its log-density is exact by the change of variables
@@ -12,14 +12,14 @@ dimension and ``z = (1 + tanh u)/2``. Its log-density is exact by the change of 
 
 **Critics.** Twin vector critics ``ψ_i(s, z) ∈ R^d``, one ensemble. With
 ``J_λ(s,z) = w_task·ψ(s,z) − λ·(ψ_c(s,z) − b)``, ``ψ_c = −ψ[cost dims]`` (Eq. 3), the
-SMDP target (MATH.md §5; ``k`` = steps actually executed, ``δ`` = terminated)::
+SMDP target (docs/math.md §5; ``k`` = steps actually executed, ``δ`` = terminated)::
 
     z' ~ ω(·|s'),   i* = argmin_i J_λ(s', z'; ψ_i^targ)
     y  = r^K + γ^k (1 − δ) ψ_{i*}^targ(s', z')          (smorl.smdp.smdp_target)
 
 (``MetaConfig.target = "mean"`` bootstraps from ``½ Σ_i ψ_i^targ(s', z')`` instead.)
 
-``MetaConfig.backup`` picks the fixed point (MATH.md §6):
+``MetaConfig.backup`` picks the fixed point (docs/math.md §6):
 
 - ``paper`` — the target above carries no entropy term (Eq. 1 as printed, with the
   bootstrap factor read as ``γ^k(1 − δ)``).

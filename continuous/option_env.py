@@ -2,7 +2,7 @@
 
 Its action is a scalarisation ``z``; one ``step(z)`` runs the low level
 ``a = low_level(obs, z)`` in the wrapped env for up to ``K`` steps (fewer if the
-episode terminates or truncates) and returns (MATH.md §5)::
+episode terminates or truncates) and returns (docs/math.md §5)::
 
     obs'        the state at the next decision
     reward      r^K = Σ_{j<k} γ^j r_j   (discounted vector return, SMDPAccumulator)

@@ -1,4 +1,4 @@
-"""The low level: TD3 with twin *vector* critics and preference relabeling (MATH.md §8).
+"""The low level: TD3 with twin *vector* critics and preference relabeling (docs/math.md §8).
 
 Actor ``a = π(s, z) ∈ [−1, 1]^A`` (tanh; the env's bounds are applied outside), twin
 critics ``ψ_i(s, z, a) ∈ R^d`` fused as one ensemble of 2. For a relabelled batch of

@@ -1,4 +1,4 @@
-"""The three-stage hierarchical trainer (paper §3.3–3.4, Algorithm 1; MATH.md §8).
+"""The three-stage hierarchical trainer (paper §3.3–3.4, Algorithm 1; docs/math.md §8).
 
 The meta-policy acts on :class:`~continuous.option_env.OptionEnv`: every decision picks
 ``z`` (Stage 1: ``z ~ U[0,1]^d``; later ``z ~ ω(·|s)``) and the low level runs up to

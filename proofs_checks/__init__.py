@@ -1,4 +1,5 @@
-"""Numerical checks of the paper's claims and of the project's conventions (issue 5).
+"""Numerical checks of the paper's claims and of the project's conventions
+(the claims and their numbering: docs/claims.md).
 
 One module per claim (``claim01_boltzmann`` … ``claim11_entropy_near_obstacles``), each
 with ``check(*, quick=False, seed=0, out_dir=None) -> CheckResult``; the registry runs

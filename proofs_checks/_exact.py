@@ -77,7 +77,7 @@ def exact_switching_return(
     """Exact ``μ·V`` of the switching meta-policy ``σ(s) = pattern[s]`` over ``K``-step options.
 
     The option models are built in rational arithmetic — ``P_u = Σ_a π_u(a|s) P[s,a,·]``,
-    ``R^K_u = Σ_{k<K} γ^k P_u^k R_u``, ``P^K_u = P_u^K`` (MATH.md §5) — and the SMDP system
+    ``R^K_u = Σ_{k<K} γ^k P_u^k R_u``, ``P^K_u = P_u^K`` (docs/math.md §5) — and the SMDP system
     ``(I − γ^K P^K_σ) V = R^K_σ`` is solved exactly (its values are the flat values of the
     hierarchical policy; claim 5 checks that numerically). ``K = 1`` is the flat policy
     ``π(·|s) = π_{σ(s)}(·|s)``.

@@ -8,7 +8,7 @@ Flat soft MDP with temperature ``α`` and scalar reward ``r`` ``(S, A)``::
     Q(s,a) = r(s,a) + γ Σ_s' P(s'|s,a) V(s')      V(s) = α log Σ_a exp(Q(s,a)/α)
     π(a|s) = exp((Q(s,a) − V(s))/α)
 
-Soft SMDP over options (MATH.md §6, one entropy bonus per decision): the same with
+Soft SMDP over options (docs/math.md §6, one entropy bonus per decision): the same with
 ``r → u_λ[z, s]``, ``P → P^K_z`` and ``γ → γ^K``.
 """
 
@@ -65,7 +65,7 @@ def option_models(
 ) -> tuple[np.ndarray, np.ndarray]:
     """``R^K_z`` ``(nz, S, d)`` and ``P^K_z`` ``(nz, S, S)`` of option policies ``(nz, S, A)``.
 
-    ``R^K_z = Σ_{k<K} γ^k P_z^k R_z`` (discounted inner sum, MATH.md §5), ``P^K_z = P_z^K``.
+    ``R^K_z = Σ_{k<K} γ^k P_z^k R_z`` (discounted inner sum, docs/math.md §5), ``P^K_z = P_z^K``.
     """
     nz = options.shape[0]
     S, _, d = cmdp_R.shape
@@ -96,7 +96,7 @@ def soft_smdp(
     tol: float = 1e-12,
     v0: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Soft option-SMDP fixed point (MATH.md §6, soft).
+    """Soft option-SMDP fixed point (docs/math.md §6, soft).
 
     ``u`` ``(nz, S)``, ``P^K`` ``(nz, S, S)`` → ``(Q (nz, S), V (S,), ω (S, nz))``.
     """
@@ -144,7 +144,7 @@ def paper_fixed_point(
     tol: float = 1e-10,
     max_iter: int = 20_000,
 ) -> tuple[np.ndarray, np.ndarray, float, int]:
-    """The paper's fixed point ``ω = softmax(J^ω/α)``, ``J^ω = w·ψ^ω`` (MATH.md §6 "paper").
+    """The paper's fixed point ``ω = softmax(J^ω/α)``, ``J^ω = w·ψ^ω`` (docs/math.md §6 "paper").
 
     Damped iteration ``ω ← (1 − η) ω + η softmax(J^ω/α)`` with ``J^ω`` evaluated exactly
     (one dense solve of the scalar reward ``w·R`` per step). Works on option classes:

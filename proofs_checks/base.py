@@ -19,8 +19,6 @@ from typing import Any, Protocol
 #: project's own conventions/derivations (must pass; a failure is a bug somewhere).
 PAPER = "paper"
 CONVENTION = "convention"
-#: a statement of issue 5 tested as written (neither the paper's nor a convention).
-ISSUE = "issue"
 MEASUREMENT = "measurement"
 
 
@@ -29,16 +27,15 @@ class CheckResult:
     """Outcome of one claim check.
 
     Attributes:
-        claim: claim number (issue 5 numbering, 1–11).
+        claim: claim number, 1–11, as numbered in docs/claims.md.
         title: a few words naming the claim.
         description: what was built, measured and compared (one paragraph).
         measured: the measured numbers (JSON-able: floats, ints, lists, short strings).
         tolerance: named tolerances the verdict used, e.g. ``{"objective_gap": 1e-7}``.
         passed: the verdict.
         kind: :data:`PAPER` (the paper's claim, may honestly fail), :data:`CONVENTION`
-            (must pass: a failure is a bug), :data:`ISSUE` (a statement of issue 5 tested
-            as written) or :data:`MEASUREMENT` (numbers; passes when they were computed
-            to tolerance).
+            (must pass: a failure is a bug) or :data:`MEASUREMENT` (numbers;
+            passes when they were computed to tolerance).
         instance_paths: saved ``.npz`` instances (counterexamples, witnesses).
         notes: why it passed or failed, in words.
         seconds: wall time of the check.

@@ -1,7 +1,7 @@
 """Claim 2: CMDP strong duality, ``LP optimum = min_{λ≥0} max_π L(π, λ)``.
 
 ``L(π, λ) = w_task·V(π) − λ(C(π) − b) = w_λ·V(π) + λb`` with
-``w_λ = lagrangian_weights(w_task, cost_dims, λ)`` (MATH.md §1). The dual function
+``w_λ = lagrangian_weights(w_task, cost_dims, λ)`` (docs/math.md §1). The dual function
 ``g(λ) = max_π L(π, λ) = μ·v*_{w_λ} + λb`` is computed by **value iteration**
 (:func:`tabular.exact.planning.value_iteration`); ``g`` is convex and piecewise linear in ``λ``
 and is minimised over ``λ ∈ [0, λ_hi]`` by bounded Brent (``λ_hi`` doubled until the

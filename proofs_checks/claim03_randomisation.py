@@ -1,6 +1,6 @@
 """Claim 3: with ``m`` constraints an optimal policy randomises in at most ``m`` states.
 
-The occupancy LP (MATH.md §2) has ``S`` flow rows and ``m`` cost rows, so a basic
+The occupancy LP (docs/math.md §2) has ``S`` flow rows and ``m`` cost rows, so a basic
 optimal solution has at most ``S + m`` positive ``x[s,a]``; every visited state needs at
 least one, hence at most ``m`` visited states carry a second action (Altman 1999,
 Thm 3.8). The vertex solution of :func:`tabular.exact.lp.solve_cmdp` (HiGHS dual simplex) is

@@ -1,7 +1,7 @@
 """Claim 4 (the paper's motivation, §1): switching breaks stationary feasibility — and
 the converse.
 
-(a) **Switching violates.** Two canonical options ``π_z1``, ``π_z2`` (MATH.md §4) that are
+(a) **Switching violates.** Two canonical options ``π_z1``, ``π_z2`` (docs/math.md §4) that are
     each feasible (``C ≤ b``), and a state-dependent switch between them
     (``z(s) ∈ {z1, z2}`` re-chosen at each decision: every step, ``K = 1``, and every
     ``K = 5`` steps as in the paper) whose cost exceeds ``b``.
@@ -12,7 +12,7 @@ the converse.
 Both are found by a seeded search over small Garnet CMDPs (``S = 5``, ``A = 3``,
 ``d = 3`` = task, secondary objective, cost; 4 random ``z ∈ [0, 1]^3``): every
 deterministic switching pattern ``σ : S → options`` (the option chosen at a decision
-state) is evaluated on the option SMDP (dense solve; MATH.md §5),
+state) is evaluated on the option SMDP (dense solve; docs/math.md §5),
 and the instance with the largest relative effect is kept. The threshold is placed
 halfway into the gap, so every inequality of the witness holds with a margin. The
 witness is then **verified exactly**: the instance is saved (``TabularCMDP.save``; extras

@@ -1,6 +1,6 @@
-"""Claim 5: SMDP consistency of the option models (MATH.md §5).
+"""Claim 5: SMDP consistency of the option models (docs/math.md §5).
 
-For options ``π_z`` (canonical, MATH.md §4) and a meta-policy ``ω(z|s)`` choosing every
+For options ``π_z`` (canonical, docs/math.md §4) and a meta-policy ``ω(z|s)`` choosing every
 ``K`` steps, the vector critic solves ``ψ = R^K + γ^K P^K Ω ψ`` with
 ``R^K_z = Σ_{k<K} γ^k P_z^k R_z`` and ``P^K_z = P_z^K``. Checked on a seeded Garnet CMDP:
 
@@ -16,7 +16,7 @@ For options ``π_z`` (canonical, MATH.md §4) and a meta-policy ``ω(z|s)`` choo
   (``= γ^K``) by a constant shift.
 * The literal reading of the paper's Eq. 1 (bootstrap ``(1 − γ)``, undiscounted ``K``-step
   sum) is evaluated the same way and its distance to the flat values is *reported*
-  (it is not a consistent SMDP backup; MATH.md §5 explains the reading we use).
+  (it is not a consistent SMDP backup; docs/math.md §5 explains the reading we use).
 """
 
 from __future__ import annotations

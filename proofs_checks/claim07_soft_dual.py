@@ -1,6 +1,6 @@
 """Claim 7: the soft dual of the meta-policy problem, and the entropy of ``ω_λ*`` vs ``α``.
 
-Option SMDP (MATH.md §5–6, soft backup) on a seeded Garnet CMDP, canonical options of a
+Option SMDP (docs/math.md §5–6, soft backup) on a seeded Garnet CMDP, canonical options of a
 random ``Z`` (deduplicated: distinct options only), ``K = 3``. Computed here
 independently (:mod:`proofs_checks._soft`):
 ``u_λ = w_task·R^K + λ R^K_cost``, ``Q_λ = u_λ + γ^K P^K V_λ``, ``V_λ = α logΣ_z exp(Q_λ/α)``,
@@ -15,20 +15,20 @@ independently (:mod:`proofs_checks._soft`):
    ``H̄ = Σ_s d(s) H(ω(·|s)) / Σ_s d(s)``, at two thresholds: one where the uniform
    meta-policy is feasible and one (binding at every α) where it is not.
 
-   *As stated* (issue 5): ``H̄`` rises with ``α`` (no decrease beyond ``MONOTONE_TOL``),
-   tends to 0 as ``α → 0`` and to ``log|Z|`` as ``α → ∞``. Options with *identical*
-   ``Q(s, ·)`` (they act alike on everything reachable from ``s`` within the option)
-   stay tied at every ``α``, so "→ 0" is judged on the entropy over distinct ``Q``
-   values (``H_distinct``).
+   The statement checked (docs/math.md §6.5). At a *fixed* λ: ``α → 0`` gives the hard
+   SMDP optimum (``H_distinct → 0``: options with *identical* ``Q(s, ·)`` act alike on
+   everything reachable from ``s`` and stay tied at every ``α``, so "→ 0" is judged on the
+   entropy over distinct ``Q`` values) and ``α → ∞`` the uniform ``ω`` (``H̄ → log|Z|``).
+   With ``λ = λ*(α)`` re-solved at each α the limits are those of the entropy-regularised
+   LP, each computed independently with cvxpy (conditional entropy
+   ``−Σ rel_entr(x[s,z], Σ_z x)`` over the option-SMDP occupancy polytope with the cost
+   row): ``α → 0``: task return → the LP optimum and ``ω`` → the *maximum-entropy optimal*
+   meta-policy of the LP (a binding constraint makes that limit randomise, so ``H̄`` does
+   not go to 0); ``α → ∞``: ``ω`` → the *maximum-entropy feasible* meta-policy
+   (``= log|Z|`` exactly when the uniform meta-policy is feasible).
 
-   *The limits that hold in general* (proved by the entropy-regularised LP; each limit
-   computed independently with cvxpy, conditional entropy ``−Σ rel_entr(x[s,z], Σ_z x)``
-   over the option-SMDP occupancy polytope with the cost row):
-   ``α → 0``: task return → the LP optimum, and ``ω`` → the *maximum-entropy optimal*
-   meta-policy of the LP (the optimal face is a face, not always a vertex: a binding
-   constraint makes the limit randomise, so ``H̄`` does not go to 0);
-   ``α → ∞``: ``ω`` → the *maximum-entropy feasible* meta-policy (``= log|Z|`` exactly
-   when the uniform meta-policy is feasible).
+   Reported, not judged: whether ``H̄`` rises with α along ``λ*(α)`` (it did in every
+   instance tried, but nothing proves it in general).
 """
 
 from __future__ import annotations
@@ -45,7 +45,7 @@ from proofs_checks._soft import (
     smdp_vector_values,
     soft_smdp,
 )
-from proofs_checks.base import ISSUE, CheckResult
+from proofs_checks.base import CONVENTION, CheckResult
 from smorl.boltzmann import entropy
 from tabular.exact.lp import solve_cmdp
 from tabular.exact.meta import solve_meta
@@ -304,10 +304,22 @@ def check(*, quick: bool = False, seed: int = 0, out_dir: Path | None = None) ->
         sub[f"{name}: H → max-entropy feasible ω (α→∞)"] = (
             errs["H_large_alpha_vs_maxent_feasible"] <= LIMIT_TOL
         )
-        sub[f"{name}: [as stated] H rises with α"] = decreases == 0
-        sub[f"{name}: [as stated] H → 0 (α→0, distinct-Q)"] = lo["H_distinct_mean"] <= ZERO_NATS
-        sub[f"{name}: [as stated] H → log|Z| (α→∞)"] = abs(
-            hi["H_mean"] - np.log(nz)
+        # the fixed-λ limits (λ held at this threshold's λ* at the middle α)
+        lam_fix = rows[len(rows) // 2]["lambda_star"]
+        fix_lo = meta.solve(lam_fix, float(alphas[0]))
+        fix_hi = meta.solve(lam_fix, float(alphas[-1]))
+        w_lo = fix_lo["d"] / fix_lo["d"].sum()
+        w_hi = fix_hi["d"] / fix_hi["d"].sum()
+        fixed = {
+            "lambda": lam_fix,
+            "H_distinct_small_alpha": float(w_lo @ _distinct_entropy(fix_lo["q"], fix_lo["omega"])),
+            "H_large_alpha": float(w_hi @ entropy(fix_hi["omega"], axis=1)),
+        }
+        sub[f"{name}: fixed λ: H → 0 (α→0, distinct-Q)"] = (
+            fixed["H_distinct_small_alpha"] <= ZERO_NATS
+        )
+        sub[f"{name}: fixed λ: H → log|Z| (α→∞)"] = abs(
+            fixed["H_large_alpha"] - np.log(nz)
         ) <= LIMIT_TOL * np.log(nz)
         measured[name] = {
             "threshold": b,
@@ -317,6 +329,7 @@ def check(*, quick: bool = False, seed: int = 0, out_dir: Path | None = None) ->
             "H_maxent_lp_optimal": lim_lo,
             "H_maxent_feasible": lim_hi,
             "H_decreases": decreases,
+            "fixed_lambda": fixed,
             **errs,
             "per_alpha": rows,
         }
@@ -345,13 +358,16 @@ def check(*, quick: bool = False, seed: int = 0, out_dir: Path | None = None) ->
             "q_tie": Q_TIE_TOL,
         },
         passed=bool(passed),
-        kind=ISSUE,
+        kind=CONVENTION,
         notes=(
-            ("" if passed else "fails as stated: " + "; ".join(failing) + " — ")
+            ("" if passed else "fails: " + "; ".join(failing) + " — ")
             + f"binding b: H̄(α=1e-7) {lo_b['H_mean']:.3f} = max-ent LP-optimal "
             f"{mb['H_maxent_lp_optimal']:.3f} ({lo_b['randomised_states']} randomised states), "
             f"H̄(α=1e4) {mb['per_alpha'][-1]['H_mean']:.4f} = max-ent feasible "
-            f"{mb['H_maxent_feasible']:.4f} < log|Z| {np.log(nz):.4f}; dual: g' err {d_err:.1e}, "
+            f"{mb['H_maxent_feasible']:.4f} < log|Z| {np.log(nz):.4f}; fixed λ: H_distinct(α=1e-7) "
+            f"{mb['fixed_lambda']['H_distinct_small_alpha']:.1e}, H(α=1e4) "
+            f"{mb['fixed_lambda']['H_large_alpha']:.4f}; H̄ rises with α: "
+            f"{'yes' if mb['H_decreases'] == 0 else 'no'}; dual: g' err {d_err:.1e}, "
             f"soft gap {soft_gap:.1e}"
         ),
     )

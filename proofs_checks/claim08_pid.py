@@ -1,4 +1,4 @@
-"""Claim 8: the PID Lagrangian (MATH.md §7, Stooke et al. 2020) on a tabular CMDP.
+"""Claim 8: the PID Lagrangian (docs/math.md §7, Stooke et al. 2020) on a tabular CMDP.
 
 Three parts:
 

@@ -1,4 +1,4 @@
-"""Claim 9: ``F_fixed ⊑ F_switch ⊑ F_LP`` (MATH.md §3), with the hypervolume gaps.
+"""Claim 9: ``F_fixed ⊑ F_switch ⊑ F_LP`` (docs/math.md §3), with the hypervolume gaps.
 
 On seeded Garnet CMDPs (``d = 3``: two objectives and one cost; binding threshold) and
 the grid ``Z = {0, ½, 1}^3``, the three fronts come from
@@ -9,7 +9,7 @@ the grid ``Z = {0, ½, 1}^3``, the three fronts come from
   ``max t`` s.t. some feasible switching meta-policy has ``V_O ≥ p + t·1`` (LP on the
   option SMDP); ``t* ≥ −DOMINANCE_TOL`` means ``p`` is weakly dominated by ``F_switch``.
   The same for every extreme point of ``F_switch`` against the flat LP (``F_LP``).
-* **Exactness of the reported fronts** (MATH.md §3's check): for random weights ``w`` on
+* **Exactness of the reported fronts** (docs/math.md §3's check): for random weights ``w`` on
   the simplex, ``max_{p∈front} w·p`` equals the LP optimum for ``w`` (flat for ``F_LP``,
   option SMDP for ``F_switch``).
 * **Hypervolume.** The fronts are polytopes reported by their extreme points; with two

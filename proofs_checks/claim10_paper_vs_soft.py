@@ -1,6 +1,6 @@
 """Claim 10: the paper's critic target (no entropy in the backup) vs the soft backup.
 
-MATH.md §6 offers two fixed points for the meta-policy: **soft** (the exact optimum of
+docs/math.md §6 offers two fixed points for the meta-policy: **soft** (the exact optimum of
 Eq. 4, one entropy bonus per decision) and **paper** (the critic of Eq. 1 carries no
 entropy term; ``ω = softmax(J^ω_λ/α)`` with ``J^ω = w_λ·ψ^ω``). This check *measures* how
 far apart they are on the corridor (defaults, seed 0), ``Z = {0, ½, 1}^4``, ``K = 5``,

@@ -1,4 +1,4 @@
-"""The registry of claim checks, in claim order (issue 5 numbering).
+"""The registry of claim checks, in claim order (numbered as in docs/claims.md).
 
 Each entry imports its module lazily, so ``smorl checks --only 1`` never imports the
 meta-policy solvers.
@@ -9,7 +9,7 @@ from __future__ import annotations
 import importlib
 from pathlib import Path
 
-from proofs_checks.base import CONVENTION, ISSUE, MEASUREMENT, PAPER, Check, CheckResult
+from proofs_checks.base import CONVENTION, MEASUREMENT, PAPER, Check, CheckResult
 
 #: claim → (module, title, kind)
 CLAIMS: dict[int, tuple[str, str, str]] = {
@@ -19,7 +19,7 @@ CLAIMS: dict[int, tuple[str, str, str]] = {
     4: ("claim04_switching", "switching breaks stationary feasibility (and the converse)", PAPER),
     5: ("claim05_smdp", "option-SMDP = flat on augmented state; contraction γ^K", CONVENTION),
     6: ("claim06_relabeling", "relabeling: z·(vector TD fixed point) = scalar TD", CONVENTION),
-    7: ("claim07_soft_dual", "soft dual convex, g' = b − C; entropy vs α", ISSUE),
+    7: ("claim07_soft_dual", "soft dual convex, g' = b − C; entropy vs α", CONVENTION),
     8: ("claim08_pid", "PID: PGA, converges to λ*, K_P>0 smaller overshoot", PAPER),
     9: ("claim09_front_order", "F_fixed ⊑ F_switch ⊑ F_LP, hypervolume gaps", CONVENTION),
     10: ("claim10_paper_vs_soft", "paper backup vs soft backup on the corridor", MEASUREMENT),

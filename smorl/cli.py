@@ -4,7 +4,7 @@ Each command group lives in its own package (``tabular.cli``, ``continuous.cli``
 ``proofs_checks.cli``) and exposes ``add_commands(parser, argv)`` (``argv``: the words
 after the group name). Groups are imported lazily, so ``smorl tabular`` never imports
 torch or MuJoCo. Every command handler returns an exit code;
-:class:`smorl.errors.InputError` becomes one line on stderr and exit 2 (INTERFACE.md),
+:class:`smorl.errors.InputError` becomes one line on stderr and exit 2 (docs/formats.md),
 and an argparse usage error is exit 2 as well.
 """
 

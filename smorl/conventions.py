@@ -1,4 +1,4 @@
-"""The reward/cost sign convention (MATH.md §1), in one place.
+"""The reward/cost sign convention (docs/math.md §1), in one place.
 
 A reward vector ``r ∈ R^d`` is "higher is better" in every dimension. A cost
 dimension ``k`` stores the *negated* cost, ``r_k = -c_k`` with ``c_k ≥ 0``, so a
@@ -36,7 +36,7 @@ def task_dims(d: int, cost_dims) -> np.ndarray:
 
 
 def default_w_task(d: int) -> np.ndarray:
-    """``e_0``: the first reward dimension is the task (INTERFACE.md)."""
+    """``e_0``: the first reward dimension is the task (docs/formats.md)."""
     w = np.zeros(d)
     w[0] = 1.0
     return w

@@ -1,4 +1,4 @@
-"""Errors that the CLI turns into exit codes (INTERFACE.md "Exit codes")."""
+"""Errors that the CLI turns into exit codes (docs/formats.md "Exit codes")."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """Pareto dominance and exact hypervolume (maximisation convention).
 
-All objectives are "higher is better" (MATH.md §1). A point ``p`` dominates ``q`` if
+All objectives are "higher is better" (docs/math.md §1). A point ``p`` dominates ``q`` if
 ``p ≥ q`` componentwise and ``p ≠ q``.
 
 Hypervolume ``HV(P; r) = vol(∪_{p∈P, p>r} [r, p])``.

@@ -1,4 +1,4 @@
-"""PID Lagrangian multiplier (Stooke, Achiam & Abbeel 2020), exactly as MATH.md §7.
+"""PID Lagrangian multiplier (Stooke, Achiam & Abbeel 2020), exactly as docs/math.md §7.
 
 Once per update period, with measured cost ``J`` and threshold ``b``::
 

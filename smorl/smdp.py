@@ -1,10 +1,10 @@
-"""SMDP return accumulation and targets (MATH.md §5).
+"""SMDP return accumulation and targets (docs/math.md §5).
 
 An option started at step ``t`` runs ``k ≤ K`` steps (fewer when the episode
 terminates or truncates). Its discounted vector return and bootstrap factor are::
 
     r^K = Σ_{j<k} γ^j r_{t+j}              (the discounted inner sum; the paper prints
-                                            an undiscounted sum — see MATH.md §5)
+                                            an undiscounted sum — see docs/math.md §5)
     y   = r^K + γ^k (1 − δ) · V(s_{t+k})   (δ = 1 only on *termination*; on truncation
                                             the next state is bootstrapped, Gymnasium's rule)
 

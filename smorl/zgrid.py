@@ -1,6 +1,6 @@
 """Scalarization grids ``Z ⊂ [0, 1]^d``.
 
-* :func:`product_grid` — ``linspace(0, 1, N)`` in each dimension, C order (INTERFACE.md
+* :func:`product_grid` — ``linspace(0, 1, N)`` in each dimension, C order (docs/formats.md
   ``--zgrid N``): row ``i`` is ``np.unravel_index(i, (N,)*d)`` scaled to ``[0,1]``.
 * :func:`simplex_grid` — all ``z ≥ 0`` with ``Σz = 1`` and coordinates in multiples of ``1/n``.
 * :func:`sample_uniform` — ``U[0,1]^d`` samples from a passed Generator.

@@ -13,7 +13,7 @@ Corridor (``corridor``)
     leaves it in place and is a *collision*. Entering the active goal column gives the
     goal reward and flips ``g`` (the task is continuing, discounted).
 
-    Reward vector ``[goal, progress, energy, collision]`` (MATH.md §1: higher is better):
+    Reward vector ``[goal, progress, energy, collision]`` (docs/math.md §1: higher is better):
     ``goal = goal_reward`` on reaching the active goal; ``progress = dist_g(x) −
     dist_g(x')``, the decrease of the shortest-path distance (around obstacles) to the
     active goal column; ``energy = −1`` for every commanded move (actions 0–3, slipped or

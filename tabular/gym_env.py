@@ -21,7 +21,7 @@ Rewards
     with a ``reward_space`` attribute); each component by name in ``info``.
 
 Costs
-    ``info["cost"]``: ``c = −R[s, a, cost_dims]`` (``(m,)``; MATH.md §1), and their sum in
+    ``info["cost"]``: ``c = −R[s, a, cost_dims]`` (``(m,)``; docs/math.md §1), and their sum in
     ``info["cost_total"]``.
 
 Starting State

@@ -1,8 +1,8 @@
-"""The tabular CMDP (MATH.md §2) and its ``.npz`` file format (INTERFACE.md).
+"""The tabular CMDP (docs/math.md §2) and its ``.npz`` file format (docs/formats.md).
 
 A :class:`TabularCMDP` is validated once, when built; code inside trusts it.
 Internally ``P`` is always a CSR matrix of shape ``(S·A, S)`` whose row ``s·A + a`` is
-``P[s, a, :]``; ``R`` is dense ``(S, A, d)``. Costs follow MATH.md §1: reward dimension
+``P[s, a, :]``; ``R`` is dense ``(S, A, d)``. Costs follow docs/math.md §1: reward dimension
 ``cost_dims[i]`` stores ``−c_i``.
 """
 
@@ -55,7 +55,7 @@ class TabularCMDP:
 
     Attributes:
         P: CSR ``(S·A, S)``; row ``s·A + a`` is the next-state distribution.
-        R: ``(S, A, d)`` expected reward vectors (costs negated, MATH.md §1).
+        R: ``(S, A, d)`` expected reward vectors (costs negated, docs/math.md §1).
         mu: ``(S,)`` initial distribution.
         gamma: discount in ``[0, 1)``.
         cost_dims: ``(m,)`` indices of cost dimensions in ``R``.
@@ -232,7 +232,7 @@ class TabularCMDP:
 
     @property
     def objective_dims(self) -> np.ndarray:
-        """Default front objectives: every non-cost dimension (MATH.md §3)."""
+        """Default front objectives: every non-cost dimension (docs/math.md §3)."""
         return task_dims(self.d, self.cost_dims)
 
     def P_dense(self) -> np.ndarray:
@@ -255,7 +255,7 @@ class TabularCMDP:
 
     # ------------------------------------------------------------------ I/O
     def to_npz_dict(self, sparse: bool | None = None) -> dict[str, np.ndarray]:
-        """The INTERFACE.md keys. ``sparse=None`` picks CSR when ``S > 2000``."""
+        """The docs/formats.md keys. ``sparse=None`` picks CSR when ``S > 2000``."""
         out: dict[str, np.ndarray] = {}
         if sparse is None:
             sparse = self.S > 2000
@@ -288,7 +288,7 @@ class TabularCMDP:
 
 
 def load_cmdp(path: str | os.PathLike) -> TabularCMDP:
-    """Load and validate a CMDP ``.npz`` (INTERFACE.md).
+    """Load and validate a CMDP ``.npz`` (docs/formats.md).
 
     Raises:
         CMDPValidationError: file missing, not an npz, a key missing, or a field invalid;

@@ -6,7 +6,7 @@ collision cost) seen by the meta-policy through :class:`~continuous.option_env.O
 on :class:`~tabular.gym_env.TabularCMDPEnv` (one-hot observations).
 
 **Options that respond smoothly to z.** The low level for ``z ∈ [0,1]^2`` is the per-step
-mixture of the canonical options ``π_v`` (MATH.md §4) of the vertices ``v`` of a coarse
+mixture of the canonical options ``π_v`` (docs/math.md §4) of the vertices ``v`` of a coarse
 grid, with the multilinear ("tent") weights ``w_v(z)`` of ``z`` in its cell::
 
     π_z(a|s) = Σ_v w_v(z) π_v(a|s)
@@ -156,7 +156,7 @@ class SmoothOptions:
         return self.cmdp.gamma**self.K
 
     def weights(self, lam: np.ndarray) -> np.ndarray:
-        """``w_λ`` with ``u_λ = w_λ·R^K`` (MATH.md §6: ``w_task + λ`` on the cost dims)."""
+        """``w_λ`` with ``u_λ = w_λ·R^K`` (docs/math.md §6: ``w_task + λ`` on the cost dims)."""
         from smorl.conventions import lagrangian_weights
 
         return lagrangian_weights(self.cmdp.w_task, self.cmdp.cost_dims, np.atleast_1d(lam))

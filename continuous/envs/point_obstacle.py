@@ -152,7 +152,7 @@ class PointObstacleCorridorEnv(gym.Env, EzPickle):
     opposite end (a continuing task: it shuttles back and forth). ``n_obstacles`` solid
     cylinders, moved as mocap bodies by a reflected Brownian motion, stay inside a
     central ``obstacle_region``, so every crossing passes through them. The reward is a
-    vector; the collision dimension stores the negated cost (MATH.md §1).
+    vector; the collision dimension stores the negated cost (docs/math.md §1).
 
     ## Action Space
     ``Box(-1, 1, (2,), float32)``: the force on the ball along ``x`` and ``y`` (times the

@@ -13,7 +13,7 @@ class ScalarizeReward(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     ``info["vector_reward"]`` keeps the vector ``r`` (float32, as returned by the env);
     the weights are :attr:`weights` (not copied into every ``info``: Gymnasium's vector
-    envs pay per ``info`` key and step). With the sign convention of MATH.md §1 a
+    envs pay per ``info`` key and step). With the sign convention of docs/math.md §1 a
     positive weight on the collision dimension penalises collisions:
     ``w = [1, 0, 0, λ]`` gives ``r_goal − λ c``.
 

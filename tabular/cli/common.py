@@ -12,7 +12,7 @@ from tabular.model import TabularCMDP, load_cmdp
 
 
 def add_cmdp_argument(p: argparse.ArgumentParser) -> None:
-    p.add_argument("cmdp", metavar="F.npz", help="tabular CMDP file (INTERFACE.md format)")
+    p.add_argument("cmdp", metavar="F.npz", help="tabular CMDP file (docs/formats.md format)")
 
 
 def load(args: argparse.Namespace) -> TabularCMDP:

@@ -1,6 +1,8 @@
-"""``smorl tabular compare`` — fronts of the LP, fixed and switching scalarizations (MATH.md §3).
+"""``smorl tabular compare`` — fronts of the LP, fixed and switching scalarizations.
 
-JSON (INTERFACE.md): ``lp, fixed, switch``, each ``{points, hypervolume}``, and one shared
+The fronts are those of docs/math.md §3.
+
+JSON (docs/formats.md): ``lp, fixed, switch``, each ``{points, hypervolume}``, and one shared
 ``reference_point``; plus ``objectives, objective_names, K, n_options, rescued`` (grid
 points whose fixed policy violates the constraint yet which the task-optimal feasible
 switching meta-policy uses: ``index, z, fixed_cost, switch_share``) and

@@ -1,4 +1,6 @@
-"""``smorl tabular front`` — the exact feasible Pareto front by its extreme points (MATH.md §3).
+"""``smorl tabular front`` — the exact feasible Pareto front by its extreme points.
+
+The front is that of docs/math.md §3.
 
 JSON: ``objectives[k], points[n][k], reference_point[k], hypervolume`` (+ ``objective_names``,
 ``n_oracle_calls``, ``n_certified``, ``oracle``, ``tol``, ``status``). The reference point

@@ -1,6 +1,6 @@
 """``smorl tabular learn`` — the paper's Algorithm 1 with tables, checked against the exact answer.
 
-JSON (INTERFACE.md): the keys of ``smorl tabular meta`` — ``backup, z[nz][d], omega[S][nz],
+JSON (docs/formats.md): the keys of ``smorl tabular meta`` — ``backup, z[nz][d], omega[S][nz],
 lambda[m], values[d], costs[m], entropy[S], residual`` — for the *learned* meta-policy,
 plus ``history`` (one row per logged round: ``step, stage, lambda, cost, entropy, tv``).
 Here ``values``/``costs`` are the exact evaluation of the learned ``ω`` over the low-level
@@ -71,7 +71,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="environment steps over all three stages (default 400000)")
     p.add_argument("--low-level", choices=("learned", "exact"), default="learned",
                    help="learned: vector Q-learning (Stage 1 runs); exact: the canonical "
-                        "options π_z (MATH.md §4), Stage 1 skipped")
+                        "options π_z (docs/math.md §4), Stage 1 skipped")
     p.add_argument("--stages", default="0.4,0.2,0.4", metavar="f1,f2,f3",
                    help="share of --steps for Stages 1, 2, 3 (default 0.4,0.2,0.4)")
     p.add_argument("--n-envs", type=_int_at_least("--n-envs", 1), default=32,

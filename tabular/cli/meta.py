@@ -1,6 +1,8 @@
-"""``smorl tabular meta`` — the exact Boltzmann meta-policy over a z grid, with λ* (MATH.md §6).
+"""``smorl tabular meta`` — the exact Boltzmann meta-policy over a z grid, with λ*.
 
-JSON (INTERFACE.md): ``backup, z[nz][d], omega[S][nz], lambda[m], values[d], costs[m],
+The objective and fixed points are those of docs/math.md §6.
+
+JSON (docs/formats.md): ``backup, z[nz][d], omega[S][nz], lambda[m], values[d], costs[m],
 entropy[S], residual`` plus ``status, message, alpha, K, thresholds, reward_names,
 option_of_z, iterations, lambda_evaluations`` and, for ``--zgrid``, ``log_cell_volume``
 (``entropy + log_cell_volume`` approximates a continuous meta-policy's differential

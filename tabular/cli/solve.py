@@ -1,4 +1,4 @@
-"""``smorl tabular solve`` — the exact CMDP optimum by the occupancy LP (MATH.md §2).
+"""``smorl tabular solve`` — the exact CMDP optimum by the occupancy LP (docs/math.md §2).
 
 JSON: ``status, objective, values[d], costs[m], multipliers[m], policy[S][A]`` (+ ``min_cost``
 when infeasible, ``method``, ``solve_time``). Exit 3 when the constraint is infeasible.

@@ -1,4 +1,4 @@
-"""Fixed vs switching scalarizations: ``F_fixed(Z) ⊑ F_switch(Z, K) ⊑ F_LP`` (MATH.md §3).
+"""Fixed vs switching scalarizations: ``F_fixed(Z) ⊑ F_switch(Z, K) ⊑ F_LP`` (docs/math.md §3).
 
 * ``F_LP`` — :func:`tabular.exact.fronts.lp_front` on the CMDP (all stationary policies, ``C ≤ b``).
 * ``F_fixed(Z)`` — :func:`tabular.exact.fronts.fixed_front`: the feasible canonical options.
@@ -138,7 +138,7 @@ class Comparison:
     n_options: int
 
     def to_json(self, z: np.ndarray, thresholds: np.ndarray) -> dict:
-        """The INTERFACE.md keys (``lp, fixed, switch, reference_point``) and extras."""
+        """The docs/formats.md keys (``lp, fixed, switch, reference_point``) and extras."""
 
         def front(f: FrontSummary) -> dict:
             return {"points": f.points, "hypervolume": f.hypervolume,

@@ -1,4 +1,4 @@
-"""Exact fronts of a tabular CMDP (MATH.md §3): ``F_LP`` and ``F_fixed(Z)``.
+"""Exact fronts of a tabular CMDP (docs/math.md §3): ``F_LP`` and ``F_fixed(Z)``.
 
 ``F_LP``
     The returns ``V_O(π)`` (objective dims ``O``) of all stationary policies with
@@ -36,10 +36,10 @@
     Objectives are rescaled to the range found at the simplex vertices before corners are
     computed (the corner set is invariant under this, and tolerances become relative).
     Defaults: ``O`` = every non-cost dimension when constrained, every dimension when
-    ``unconstrained`` (MATH.md §3: "also: unconstrained, all dims").
+    ``unconstrained`` (docs/math.md §3: "also: unconstrained, all dims").
 
 ``F_fixed(Z)``
-    ``V(π_z)`` of the canonical options (MATH.md §4) that meet ``C ≤ b``, non-dominated
+    ``V(π_z)`` of the canonical options (docs/math.md §4) that meet ``C ≤ b``, non-dominated
     ones kept (a finite set, reported as is).
 
 Hypervolume: :func:`smorl.pareto.hypervolume` with :func:`smorl.pareto.default_reference_point`
@@ -544,7 +544,7 @@ def fixed_front(
 
     Args:
         cmdp: the CMDP.
-        Z: ``(nz, d)`` scalarizations (MATH.md §4).
+        Z: ``(nz, d)`` scalarizations (docs/math.md §4).
         objectives: as in :func:`lp_front`.
         unconstrained: keep every option (no feasibility filter).
         return_policies: keep each point's ``π_z``.

@@ -7,7 +7,7 @@ For a deterministic policy ``π`` let ``T(π) = w·V(π)`` and ``C(π)`` its cos
 the upper envelope of finitely many lines ``ℓ_π`` (slope ``b − C(π)``); the maximiser at a
 given ``λ`` is found by policy iteration on the scalar reward ``w·r − λ c`` (Howard, exact
 sparse LU evaluations, warm-started from the previous policy). ``g`` is convex and
-piecewise linear and ``min_{λ≥0} g = `` the CMDP optimum (LP duality, MATH.md §2).
+piecewise linear and ``min_{λ≥0} g = `` the CMDP optimum (LP duality, docs/math.md §2).
 
 Exact search (Eisner–Severance): keep ``π_lo`` with ``C > b`` (negative slope) and
 ``π_hi`` with ``C ≤ b`` (slope ≥ 0). Their lines cross at

@@ -1,4 +1,4 @@
-"""The occupancy LP of a tabular CMDP (MATH.md §2), solved exactly by HiGHS dual simplex.
+"""The occupancy LP of a tabular CMDP (docs/math.md §2), solved exactly by HiGHS dual simplex.
 
 Variables ``x[s,a] ≥ 0`` (unnormalised occupancy, ``Σx = 1/(1−γ)``), for weights ``w``::
 
@@ -20,7 +20,7 @@ is stored column-wise, and the CSR ``(S·A, S+m)`` matrix ``[E − γP, −R[:,:
 the state selector) *is* its CSC form, so it goes to HiGHS without a transpose. The
 same matrix, with other costs and row bounds, answers the infeasibility questions.
 
-Route: cvxpy's compile time dominates at ``S = 10^4`` (ANCHORS.md), so HiGHS is called
+Route: cvxpy's compile time dominates at ``S = 10^4`` (benchmarks/README.md), so HiGHS is called
 directly through ``highspy`` on the matrices built here (``method="highs-ds"``, the
 default for small and medium ``S``). ``method="cvxpy"`` solves the same LP through cvxpy
 (an independent cross-check). For large ``S`` with one constraint ``method="auto"`` picks
@@ -116,7 +116,7 @@ class OccupancyLP:
 
 
 def build_occupancy_lp(cmdp: TabularCMDP) -> OccupancyLP:
-    """Build the constraint matrix of MATH.md §2 (column-wise) in one sparse pass."""
+    """Build the constraint matrix of docs/math.md §2 (column-wise) in one sparse pass."""
     S, A, m = cmdp.S, cmdp.A, cmdp.m
     SA = S * A
     P = cmdp.P
@@ -280,7 +280,7 @@ def solve_cmdp(
     method: str = "auto",
     lp: OccupancyLP | None = None,
 ) -> CMDPSolution:
-    """Solve ``max_π w·V(π)`` s.t. ``C(π) ≤ b`` exactly (MATH.md §2).
+    """Solve ``max_π w·V(π)`` s.t. ``C(π) ≤ b`` exactly (docs/math.md §2).
 
     Args:
         cmdp: the CMDP.

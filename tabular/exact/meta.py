@@ -1,8 +1,8 @@
-"""The exact Boltzmann meta-policy over a grid of scalarizations (MATH.md §5–6).
+"""The exact Boltzmann meta-policy over a grid of scalarizations (docs/math.md §5–6).
 
 On the option SMDP of :mod:`tabular.exact.options` (decisions every ``K`` steps, discount
 ``γ^K``), with Lagrangian weights ``w_λ = w_task + Σ_i λ_i e_{k_i}`` (so that
-``w_λ·r = w_task·r − λ·c``, MATH.md §1)::
+``w_λ·r = w_task·r − λ·c``, docs/math.md §1)::
 
     u_λ(s,z) = w_λ·R^K_z[s]
     soft:   Q_λ(s,z) = u_λ(s,z) + γ^K (P^K_z V_λ)(s)
@@ -14,7 +14,7 @@ The vector critic of a meta-policy ``ω`` is
 ``ψ(s,z) = R^K_z[s] + γ^K Σ_{s'} P^K_z[s,s'] Σ_{z'} ω(z'|s') ψ(s',z')`` and its cost is
 ``C(ω) = −μ·Σ_z ω(z|·) ψ(·,z)[cost dims]``.
 
-λ* (MATH.md §6). The dual ``g(λ) = μ·V_λ + λ·b`` is convex with ``∂g/∂λ = b − C(ω_λ)``
+λ* (docs/math.md §6). The dual ``g(λ) = μ·V_λ + λ·b`` is convex with ``∂g/∂λ = b − C(ω_λ)``
 (envelope theorem). ``λ* = 0`` if ``C(ω_0) ≤ b``; otherwise, with one constraint, the
 root of ``C(ω_λ) = b`` found by bracketing and Brent's method (safeguarded bisection:
 every step keeps a sign-changing bracket); with several, L-BFGS-B on ``g`` over
@@ -253,7 +253,7 @@ def paper_solve(
     max_iter: int = 2000,
     warn: bool = True,
 ) -> PaperSolution:
-    """The paper's fixed point (MATH.md §6 "paper") by damped iteration.
+    """The paper's fixed point (docs/math.md §6 "paper") by damped iteration.
 
     ``ω ← (1 − η) ω + η softmax(J^ω_λ/α)`` with ``J^ω_λ = w_λ·ψ^ω`` evaluated exactly each
     step; ``η = damping``. Not guaranteed to converge or to be unique: ``warnings.warn``
@@ -451,7 +451,7 @@ def solve_meta(
     models: OptionModels | None = None,
     tol: float = TOL,
 ) -> MetaSolution:
-    """The exact meta-policy ``ω_λ*`` (MATH.md §6), or ``ω_λ`` for a given ``lam``.
+    """The exact meta-policy ``ω_λ*`` (docs/math.md §6), or ``ω_λ`` for a given ``lam``.
 
     Args:
         cmdp: the CMDP.

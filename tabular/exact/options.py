@@ -1,4 +1,4 @@
-"""Option models of the canonical low-level policies (MATH.md §4–5).
+"""Option models of the canonical low-level policies (docs/math.md §4–5).
 
 For every ``z`` of a grid ``Z`` (shape ``(nz, d)``) the canonical option ``π_z`` is the
 optimal policy of the scalar MDP with reward ``z·R`` (uniform over tied actions,
@@ -9,7 +9,7 @@ optimal policy of the scalar MDP with reward ``z·R`` (uniform over tied actions
     P^K_z[s, s'] = Pr(s_K = s' | s_0 = s)      = (P_z^K)[s, s']
 
 with ``P_z = Σ_a π_z[s,a] P[s,a,·]`` and ``R_z = Σ_a π_z[s,a] R[s,a,:]``. The inner sum is
-discounted (MATH.md §5; the paper prints an undiscounted sum), so that the SMDP with
+discounted (docs/math.md §5; the paper prints an undiscounted sum), so that the SMDP with
 discount ``γ^K`` has the same values as the flat process.
 
 Storage. Many ``z`` share one option (``z`` and ``2z`` give the same ``π_z``; so do
@@ -326,7 +326,7 @@ def models_from_policies(
 
 
 def option_smdp_cmdp(cmdp: TabularCMDP, models: OptionModels) -> TabularCMDP:
-    """The option SMDP as a :class:`TabularCMDP` (MATH.md §3 ``F_switch``).
+    """The option SMDP as a :class:`TabularCMDP` (docs/math.md §3 ``F_switch``).
 
     States ``S``; action ``u`` = the ``u``-th distinct option (``extras["option_z"]`` holds
     one grid point per option and ``extras["option_of_z"]`` the map from grid points);

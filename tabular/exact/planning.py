@@ -5,10 +5,10 @@ For a stationary policy ``π`` (``(S, A)`` rows on the simplex)::
     P_π[s, s'] = Σ_a π[s,a] P[s,a,s']          R_π[s] = Σ_a π[s,a] R[s,a,:]
     V^π = (I − γ P_π)^{-1} R_π   ∈ R^{S×d}      (sparse direct solve, all d at once)
     d^π = (I − γ P_π^T)^{-1} μ                  (discounted state occupancy, Σ = 1/(1−γ))
-    x^π[s,a] = d^π[s] π[s,a]                    (the occupancy of the LP, MATH.md §2)
+    x^π[s,a] = d^π[s] π[s,a]                    (the occupancy of the LP, docs/math.md §2)
 
 For a scalarization ``w``: ``Q_w = R·w + γ P V``; value iteration, policy iteration
-(Howard; exact up to the linear solve), and the canonical option ``π_z`` of MATH.md §4.
+(Howard; exact up to the linear solve), and the canonical option ``π_z`` of docs/math.md §4.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ import scipy.sparse.linalg as spla
 
 from tabular.model import TabularCMDP
 
-#: MATH.md §4: actions whose optimal Q is within TIE_TOL·max(1, |max Q|) of the max tie.
+#: docs/math.md §4: actions whose optimal Q is within TIE_TOL·max(1, |max Q|) of the max tie.
 TIE_TOL = 1e-8
 #: Policy iteration switches an action only if it improves Q by more than this (relative).
 PI_IMPROVE_TOL = 1e-12
@@ -109,7 +109,7 @@ def occupancy(cmdp: TabularCMDP, policy: np.ndarray) -> np.ndarray:
 
 
 def policy_from_occupancy(x: np.ndarray) -> np.ndarray:
-    """``π[a|s] = x[s,a] / Σ_a x[s,a]``, uniform where the state is never visited (MATH.md §2)."""
+    """``π[a|s] = x[s,a] / Σ_a x[s,a]``, uniform where never visited (docs/math.md §2)."""
     x = np.maximum(np.asarray(x, float), 0.0)
     tot = x.sum(axis=1, keepdims=True)
     A = x.shape[1]
@@ -209,7 +209,7 @@ def tie_policy(q: np.ndarray, tie_tol: float = TIE_TOL) -> np.ndarray:
 def canonical_option(
     cmdp: TabularCMDP, z: np.ndarray, init: np.ndarray | None = None
 ) -> np.ndarray:
-    """The canonical low-level policy ``π_z`` (MATH.md §4), shape ``(S, A)``.
+    """The canonical low-level policy ``π_z`` (docs/math.md §4), shape ``(S, A)``.
 
     Optimal for reward ``z·R`` with discount γ, uniform over the actions whose optimal Q
     is within ``TIE_TOL·max(1, |max Q|)`` of the maximum; ``z = 0`` gives the uniform policy.

@@ -1,9 +1,9 @@
-"""The paper's Algorithm 1 with tables: three stages on a tabular CMDP (MATH.md §8).
+"""The paper's Algorithm 1 with tables: three stages on a tabular CMDP (docs/math.md §8).
 
 The grid ``Z`` (``(nz, d)``) plays the role of ``[0, 1]^d``: the low level is a vector
 Q-table over ``Z`` (:mod:`tabular.learn.algorithm.low`), the meta-policy a logits table over ``Z``
 with a vector critic table (:mod:`tabular.learn.algorithm.high`), and the multiplier a PID
-Lagrangian (:mod:`smorl.pid`, MATH.md §7). Training runs in *rounds*: ``n_envs`` copies
+Lagrangian (:mod:`smorl.pid`, docs/math.md §7). Training runs in *rounds*: ``n_envs`` copies
 of the CMDP start from ``μ`` and run ``horizon`` steps (a truncation, not a termination:
 the last option bootstraps). Every ``K`` steps a new ``z`` is drawn.
 
@@ -20,10 +20,10 @@ Stages (the step budget is split by ``stage_fractions``):
    options just changed — ``reset_high_at_stage3``). After every
    ``pid_period`` rounds the PID controller gets the mean sampled *discounted* episode
    cost ``Σ_t γ^t c_t`` of the episodes since its last update (an estimate of
-   ``C(ω) = μ·ψ_c``, MATH.md §6; the truncation bias is at most ``γ^H c_max/(1−γ)``).
+   ``C(ω) = μ·ψ_c``, docs/math.md §6; the truncation bias is at most ``γ^H c_max/(1−γ)``).
 
 ``low_level="exact"`` skips Stage 1 and runs Stages 2–3 on the canonical options ``π_z``
-(MATH.md §4) instead of the learned table: the Stage 3 setting with a perfect low level,
+(docs/math.md §4) instead of the learned table: the Stage 3 setting with a perfect low level,
 which isolates the meta-policy learner for the comparison with the exact answer.
 
 Everything random flows from the one ``np.random.Generator`` passed to :func:`learn`:
@@ -78,7 +78,7 @@ class LearnConfig:
     stage_fractions: tuple[float, float, float] = (0.4, 0.2, 0.4)
     """Share of ``steps`` for Stages 1, 2, 3 (Stage 1's share is dropped for exact options)."""
     low_level: str = "learned"
-    """``learned`` (vector Q-learning) or ``exact`` (the canonical options π_z, MATH.md §4)."""
+    """``learned`` (vector Q-learning) or ``exact`` (the canonical options π_z, docs/math.md §4)."""
     n_envs: int = 32
     """Copies of the CMDP stepped together (one round = ``n_envs`` episodes)."""
     horizon: int = 100
@@ -88,7 +88,7 @@ class LearnConfig:
     high: HighLevelConfig = field(default_factory=HighLevelConfig)
     """High-level (critic table + logits actor) settings."""
     pid: PIDConfig = field(default_factory=lambda: PIDConfig(k_i=1.0))
-    """PID Lagrangian gains (MATH.md §7); one controller per constraint."""
+    """PID Lagrangian gains (docs/math.md §7); one controller per constraint."""
     pid_period: int = 1
     """Rounds per PID update (the cost estimate averages their episodes)."""
     log_every: int = 1
@@ -182,7 +182,7 @@ def weighted_tv(omega: np.ndarray, omega_ref: np.ndarray, weights: np.ndarray) -
 
 
 def canonical_policies(cmdp: TabularCMDP, z: np.ndarray) -> np.ndarray:
-    """``(nz, S, A)``: the canonical option ``π_z`` of every grid point (MATH.md §4)."""
+    """``(nz, S, A)``: the canonical option ``π_z`` of every grid point (docs/math.md §4)."""
     from tabular.exact.options import option_policies
 
     opts = option_policies(cmdp, z)
@@ -350,7 +350,7 @@ def omega_per_option(omega: np.ndarray, option_of_z: np.ndarray, n_options: int)
 
 @dataclass(frozen=True)
 class CrossCheck:
-    """Learned vs exact (MATH.md §6) on the same grid, ``K``, ``α`` and backup.
+    """Learned vs exact (docs/math.md §6) on the same grid, ``K``, ``α`` and backup.
 
     Attributes:
         values: ``(d,)`` exact value of the learned ``ω`` over the options in force.

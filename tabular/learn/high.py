@@ -1,7 +1,7 @@
 """The tabular high level of Algorithm 1: a vector critic table and a logits-table actor.
 
 **Critic.** ``psi[s, i] ∈ R^{d+1}``: channels ``0..d−1`` are the vector critic
-``ψ_hi(s, z_i)`` of the paper (Eq. 1–2, with the SMDP reading of MATH.md §5); channel
+``ψ_hi(s, z_i)`` of the paper (Eq. 1–2, with the SMDP reading of docs/math.md §5); channel
 ``d`` is the discounted *entropy to go* ``h(s, z_i)``, used only by the soft backup.
 From an SMDP transition ``(s, i, r^K, k, s', δ)`` (``r^K`` the discounted K-step return,
 ``k`` the steps executed)::
@@ -15,10 +15,10 @@ The critic is blind to ``λ``: the Lagrangian enters only the actor's objective
     Q(s, z) = J_λ(s, z) [+ h(s, z) for soft],   J_λ = w_task·ψ − λ·(ψ_c − b)   (Eq. 3)
 
 so the multiplier can move without invalidating the critic. At a fixed point with
-``ω = softmax(Q/α)`` the soft ``Q`` equals MATH.md §6's ``Q_λ`` (up to the constant
+``ω = softmax(Q/α)`` the soft ``Q`` equals docs/math.md §6's ``Q_λ`` (up to the constant
 ``λ·b``, which no softmax sees): ``V_λ(s) = Σ_z ω (J_λ + h) + α H(ω)`` and the two
 channels unroll exactly the soft Bellman equation. The paper backup (``h ≡ 0``) gives
-MATH.md §6's "paper" fixed point ``ω = softmax(J^ω_λ/α)``. Steps are count-based,
+docs/math.md §6's "paper" fixed point ``ω = softmax(J^ω_λ/α)``. Steps are count-based,
 ``η = max(η_min, n^{−p})`` per entry, as in the low level. No twin critics and no target
 table: the target is an expectation over ``ω`` (no max), so there is no overestimation
 for double critics to correct, and a table has no generalisation to stabilise.

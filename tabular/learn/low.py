@@ -9,7 +9,7 @@ One update on a replay batch ``(s, i, a, r, s', δ)``:
    in the buffer.
 2. **Target**, for every pair (transition, ``z̃``)::
 
-       π̃(a'|s')  = uniform over argmax_a' z̃·Q_lo[s', z̃, a']     (ties as in MATH.md §4)
+       π̃(a'|s')  = uniform over argmax_a' z̃·Q_lo[s', z̃, a']     (ties as in docs/math.md §4)
        y         = r + γ (1 − δ) Σ_a' π̃(a'|s') Q_lo[s', z̃, a']   ∈ R^d
 
    Averaging over tied maximisers (rather than taking the first) makes the vector
@@ -37,7 +37,7 @@ from tabular.exact.planning import TIE_TOL
 
 
 def tie_probs(q: np.ndarray, tie_tol: float = TIE_TOL) -> np.ndarray:
-    """Uniform over the maximisers along the last axis (MATH.md §4 tie rule), any shape."""
+    """Uniform over the maximisers along the last axis (docs/math.md §4 tie rule), any shape."""
     qmax = q.max(axis=-1, keepdims=True)
     ties = q >= qmax - tie_tol * np.maximum(1.0, np.abs(qmax))
     return ties / ties.sum(axis=-1, keepdims=True)

@@ -1,4 +1,4 @@
-"""Learning curves of the tabular Algorithm 1 against the exact answer (MATH.md §6).
+"""Learning curves of the tabular Algorithm 1 against the exact answer (docs/math.md §6).
 
 Four panels over environment steps: the multiplier ``λ`` with the exact ``λ*``; the
 sampled discounted cost with the threshold ``b``; the visitation-weighted entropy of the

@@ -1,4 +1,4 @@
-"""Figures for the exact meta-policy (issue 3, plots (a)–(d)).
+"""Figures for the exact meta-policy (plots (a)–(d) of docs/tabular.md).
 
 (a) :func:`plot_meta_policy` top row — the corridor with the per-state entropy of
     ``ω_λ*`` as a heat map (one panel per active goal) and each state's most likely ``z``

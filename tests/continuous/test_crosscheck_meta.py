@@ -201,7 +201,7 @@ REACHED = {"objective": 0.07, "cost": 0.60, "lambda": 0.10}
 @pytest.mark.parametrize("mode", ["fixed", "pid"])
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_slow_meta_policy_reaches_the_exact_optimum(backup, mode, seed):
-    # what holds today is asserted; the full thresholds (THRESHOLDS) are reported as
+    # what holds today is asserted; the full targets (THRESHOLDS) are reported as
     # xfail until the learner meets them (measured: only soft/fixed/seed 0 does)
     from continuous.crosscheck.meta import format_check
 

@@ -1,5 +1,5 @@
 """The PointObstacle corridor: spaces, determinism, rewards, lidar, collisions, goals,
-obstacles, truncation, check_env and the wrappers (issue 6)."""
+obstacles, truncation, check_env and the wrappers."""
 
 from __future__ import annotations
 

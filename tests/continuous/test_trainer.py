@@ -115,7 +115,7 @@ def test_same_seed_identical_and_other_seed_differs(tmp_path):
 
 def test_stages_lambda_and_pid_round_trip(tmp_path):
     # b = 0 and K_I = 0.5 with K_P = K_D = 0: after each Stage-3 episode with cost c,
-    # λ ← max(0, λ + 0.5·c) (MATH §7), so λ = 0.5·Σ costs of Stage-3 episodes
+    # λ ← max(0, λ + 0.5·c) (docs/math.md §7), so λ = 0.5·Σ costs of Stage-3 episodes
     cfg = tiny(stage1_steps=100, stage2_steps=100, stage3_steps=300)
     costs = []
     trainer = Trainer(cfg, tmp_path / "r")

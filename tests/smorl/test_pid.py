@@ -1,4 +1,4 @@
-"""PID Lagrangian (MATH.md §7) against a hand-derived sequence."""
+"""PID Lagrangian (docs/math.md §7) against a hand-derived sequence."""
 
 import numpy as np
 import pytest

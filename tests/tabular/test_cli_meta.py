@@ -1,4 +1,4 @@
-"""``smorl tabular meta|compare``: JSON keys (INTERFACE.md) and exit codes 0 / 2 / 3."""
+"""``smorl tabular meta|compare``: JSON keys (docs/formats.md) and exit codes 0 / 2 / 3."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""``F_fixed ⊑ F_switch ⊑ F_LP`` (MATH.md §3) on random CMDPs, by LP dominance checks."""
+"""``F_fixed ⊑ F_switch ⊑ F_LP`` (docs/math.md §3) on random CMDPs, by LP dominance checks."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Exact fronts (MATH.md §3): F_LP by OLS against the LP oracle, and F_fixed ⊑ F_LP."""
+"""Exact fronts (docs/math.md §3): F_LP by OLS against the LP oracle, and F_fixed ⊑ F_LP."""
 
 from __future__ import annotations
 

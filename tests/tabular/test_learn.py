@@ -186,7 +186,7 @@ def meta_run(backup: str, seed: int = 0, steps: int = 300_000):
 
 @pytest.mark.parametrize("backup", ["soft", "paper"])
 def test_meta_policy_matches_exact_on_small_corridor(backup):
-    # Stage 3 on the exact options π_z (MATH.md §4): isolates the meta-policy learner.
+    # Stage 3 on the exact options π_z (docs/math.md §4): isolates the meta-policy learner.
     _, exact, res, cc = meta_run(backup)
     print(f"{backup}: TV visits {cc.tv_visits:.4f} occupancy {cc.tv_occupancy:.4f}; "
           f"λ {cc.lam} vs λ* {cc.lam_exact}; cost {cc.costs} (sampled {cc.sampled_costs}) "

@@ -1,4 +1,4 @@
-"""The occupancy LP (MATH.md §2) against brute force, value iteration and its own duals."""
+"""The occupancy LP (docs/math.md §2) against brute force, value iteration and its own duals."""
 
 from __future__ import annotations
 
@@ -200,7 +200,7 @@ def test_infeasible_two_constraints():
 
 
 def test_occupancy_lp_matrix_is_the_flow_equation():
-    """Each column of the built matrix is ``e_s − γP[s,a,:]`` plus the costs (MATH §2)."""
+    """Each column of the built matrix is ``e_s − γP[s,a,:]`` plus the costs (docs/math.md §2)."""
     cmdp = garnet(6, 2, d=3, n_costs=1, rng=np.random.default_rng(0))
     lp = build_occupancy_lp(cmdp)
     M = lp.flow_cost.toarray()

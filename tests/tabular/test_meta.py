@@ -1,4 +1,4 @@
-"""The exact meta-policy (MATH.md §6): soft and paper fixed points, λ*, the dual.
+"""The exact meta-policy (docs/math.md §6): soft and paper fixed points, λ*, the dual.
 
 The references here are built independently of the library's
 :mod:`tabular.exact.options` / :mod:`tabular.exact.meta`:

@@ -1,4 +1,4 @@
-"""Option models (MATH.md §5) against dense, independently built K-step models."""
+"""Option models (docs/math.md §5) against dense, independently built K-step models."""
 
 from __future__ import annotations
 

@@ -46,7 +46,7 @@ def test_evaluation_occupancy_consistency(seed):
     assert x.sum() == pytest.approx(1 / (1 - c.gamma))
     # μ·V = Σ x R  (the LP objective identity)
     np.testing.assert_allclose(c.mu @ V, np.einsum("sa,sad->d", x, c.R), atol=EXACT_TOL)
-    # flow constraints of MATH §2: Σ_a x[s',a] − γ Σ P x = μ
+    # flow constraints of docs/math.md §2: Σ_a x[s',a] − γ Σ P x = μ
     flow = x.sum(1) - c.gamma * (c.P.T @ x.ravel())
     np.testing.assert_allclose(flow, c.mu, atol=EXACT_TOL)
 
