@@ -61,7 +61,7 @@ def run(args: argparse.Namespace) -> int:
         return EXIT_INFEASIBLE
     out["status"] = "optimal"
     if args.plot:
-        from tabular.plots.fronts.meta import plot_compare
+        from tabular.plots.meta import plot_compare
 
         plot_compare(cmdp, res, args.plot)
     write_json(args.json, out)

@@ -99,7 +99,7 @@ def run(args: argparse.Namespace) -> int:
         oracle=res.oracle,
     )
     if args.plot:
-        from tabular.plots.fronts.fronts import plot_fronts
+        from tabular.plots.fronts import plot_fronts
 
         kind = (
             "unconstrained"

@@ -129,11 +129,11 @@ def run(args: argparse.Namespace) -> int:
     out["status"] = "optimal"
     out["objective_names"] = [cmdp.reward_names[i] for i in obj]
     if args.plot:
-        from tabular.plots.fronts.meta import plot_interventions
+        from tabular.plots.meta import plot_interventions
 
         plot_interventions(cmdp, res, args.plot)
     if args.switch_map:
-        from tabular.plots.fronts.meta import plot_switch_map
+        from tabular.plots.meta import plot_switch_map
 
         plot_switch_map(cmdp, res, args.switch_map)
     write_json(args.json, out)

@@ -114,9 +114,9 @@ def default_horizon(gamma: float, K: int) -> int:
 def run(args: argparse.Namespace) -> int:
     cmdp = load(args)
     Z = load_z(args, cmdp.d)
-    from tabular.learn.algorithm.algorithm import LearnConfig, cross_check, learn
-    from tabular.learn.algorithm.high import HighLevelConfig
-    from tabular.learn.algorithm.low import LowLevelConfig
+    from tabular.learn.algorithm import LearnConfig, cross_check, learn
+    from tabular.learn.high import HighLevelConfig
+    from tabular.learn.low import LowLevelConfig
 
     if args.epsilon > 1:
         raise InputError(f"must be in [0, 1], got {args.epsilon}", "--epsilon", "argument")
@@ -140,7 +140,7 @@ def run(args: argparse.Namespace) -> int:
     def reference_for_options(policies: np.ndarray) -> np.ndarray | None:
         """Exact ω* over the frozen learned options (for the Stage-3 TV in history)."""
         from tabular.exact.meta import solve_meta
-        from tabular.learn.algorithm.algorithm import models_for_policies
+        from tabular.learn.algorithm import models_for_policies
 
         mods = models_for_policies(cmdp, Z, cfg.K, policies)
         own = solve_meta(cmdp, Z, cfg.K, cfg.alpha, backup=cfg.backup, models=mods)
@@ -182,7 +182,7 @@ def run(args: argparse.Namespace) -> int:
                     "omega_tv_occupancy": cc2.tv_occupancy, "tv_max": cc2.tv_max}
     else:
         from tabular.exact.meta import evaluate_meta
-        from tabular.learn.algorithm.algorithm import models_for_policies, omega_per_option
+        from tabular.learn.algorithm import models_for_policies, omega_per_option
 
         mods = models_for_policies(cmdp, Z, cfg.K, res.option_policies)
         V, _ = evaluate_meta(mods, omega_per_option(res.omega, mods.option_of_z, mods.n_options))
@@ -196,7 +196,7 @@ def run(args: argparse.Namespace) -> int:
         decision_visits=res.decision_visits, config=cfg.to_dict(), history=res.history,
     )
     if args.plot:
-        from tabular.plots.fronts.learn import plot_learning_curves
+        from tabular.plots.learn import plot_learning_curves
 
         ent_exact = out["exact"]["entropy"] if exact is not None else None
         own = own_ref.get("solution")

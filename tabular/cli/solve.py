@@ -46,7 +46,7 @@ def run(args: argparse.Namespace) -> int:
         out["min_cost"] = sol.min_cost
     if args.plot and sol.status == "optimal":
         if "layout" in cmdp.extras:
-            from tabular.plots.fronts.fronts import plot_corridor_policy
+            from tabular.plots.fronts import plot_corridor_policy
 
             plot_corridor_policy(
                 cmdp,

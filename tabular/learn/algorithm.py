@@ -1,8 +1,8 @@
 """The paper's Algorithm 1 with tables: three stages on a tabular CMDP (docs/math.md §8).
 
 The grid ``Z`` (``(nz, d)``) plays the role of ``[0, 1]^d``: the low level is a vector
-Q-table over ``Z`` (:mod:`tabular.learn.algorithm.low`), the meta-policy a logits table over ``Z``
-with a vector critic table (:mod:`tabular.learn.algorithm.high`), and the multiplier a PID
+Q-table over ``Z`` (:mod:`tabular.learn.low`), the meta-policy a logits table over ``Z``
+with a vector critic table (:mod:`tabular.learn.high`), and the multiplier a PID
 Lagrangian (:mod:`smorl.pid`, docs/math.md §7). Training runs in *rounds*: ``n_envs`` copies
 of the CMDP start from ``μ`` and run ``horizon`` steps (a truncation, not a termination:
 the last option bootstraps). Every ``K`` steps a new ``z`` is drawn.
@@ -41,7 +41,7 @@ import numpy as np
 from smorl.boltzmann import boltzmann, entropy, total_variation
 from smorl.pid import PIDConfig, PIDLagrangianVector
 from smorl.smdp import SMDPAccumulator
-from tabular.learn.algorithm.high import (
+from tabular.learn.high import (
     BACKUPS,
     HighLevelConfig,
     MetaTables,
@@ -49,15 +49,15 @@ from tabular.learn.algorithm.high import (
     critic_update,
     objective,
 )
-from tabular.learn.algorithm.high import new_buffer as new_hi_buffer
-from tabular.learn.algorithm.low import (
+from tabular.learn.high import new_buffer as new_hi_buffer
+from tabular.learn.low import (
     LowLevelConfig,
     VectorQ,
     sample_categorical,
     vector_q_update,
 )
-from tabular.learn.algorithm.low import new_buffer as new_lo_buffer
-from tabular.learn.algorithm.sim import VecCMDP
+from tabular.learn.low import new_buffer as new_lo_buffer
+from tabular.learn.sim import VecCMDP
 from tabular.model import TabularCMDP
 
 LOW_LEVELS = ("learned", "exact")

@@ -44,7 +44,7 @@ import numpy as np
 from smorl.boltzmann import boltzmann, logsumexp
 from smorl.conventions import lagrangian_weights
 from smorl.smdp import smdp_target
-from tabular.learn.algorithm.low import ReplayBuffer, scatter_mean
+from tabular.learn.low import ReplayBuffer, scatter_mean
 
 BACKUPS = ("soft", "paper")
 

@@ -42,7 +42,7 @@ def plot_learning_curves(
     """Write the four learning-curve panels (module docstring) to ``path`` (PNG).
 
     Args:
-        history: :attr:`tabular.learn.algorithm.algorithm.LearnResult.history` rows.
+        history: :attr:`tabular.learn.algorithm.LearnResult.history` rows.
         lam_exact: ``(m,)`` exact ``λ*`` (dashed).
         thresholds: ``(m,)`` ``b`` (dashed).
         entropy_exact: the exact ``ω*``'s entropy (weighted by its decision occupancy).

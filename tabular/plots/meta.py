@@ -9,7 +9,7 @@
 (c) :func:`plot_compare` — ``F_LP``, ``F_switch``, ``F_fixed`` overlaid in 2-D projections.
 (d) :func:`plot_alpha_sweep` — entropy, cost and λ* against α.
 
-``python -m tabular.plots.fronts.meta --out docs/figures`` draws all four on the default corridor.
+``python -m tabular.plots.meta --out docs/figures`` draws all four on the default corridor.
 """
 
 from __future__ import annotations

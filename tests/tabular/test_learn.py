@@ -20,8 +20,8 @@ from tabular.exact.meta import solve_meta
 from tabular.exact.options import option_models
 from tabular.exact.planning import value_iteration
 from tabular.gridworld import corridor, garnet
-from tabular.learn.algorithm.algorithm import LearnConfig, cross_check, learn, models_for_policies
-from tabular.learn.algorithm.high import (
+from tabular.learn.algorithm import LearnConfig, cross_check, learn, models_for_policies
+from tabular.learn.high import (
     HighLevelConfig,
     MetaTables,
     actor_gradient,
@@ -29,8 +29,8 @@ from tabular.learn.algorithm.high import (
     new_buffer,
     objective,
 )
-from tabular.learn.algorithm.low import LowLevelConfig, tie_probs
-from tabular.learn.algorithm.sim import VecCMDP
+from tabular.learn.low import LowLevelConfig, tie_probs
+from tabular.learn.sim import VecCMDP
 
 # The small corridor of the meta-policy tests: 6x3 cells, 2 obstacles, 32 states, slip 0.2,
 # γ = 0.9, goal reward 1, and four scalarizations with four distinct canonical options.
