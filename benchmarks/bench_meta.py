@@ -26,10 +26,10 @@ import time
 
 import numpy as np
 
+from smorl import reference
 from smorl.zgrid import product_grid
 from tabular.exact.meta import solve_meta
 from tabular.exact.options import OptionModels, option_models
-from tabular.exact.planning import PI_IMPROVE_TOL, tie_policy
 from tabular.gridworld import corridor_of_size
 
 _COUNT = {"backups": 0}
@@ -42,28 +42,8 @@ def _counting_apply(self, V):
 
 
 def dense_option(P: np.ndarray, R: np.ndarray, gamma: float, z: np.ndarray, K: int):
-    """Dense policy iteration + matrix power: ``(P^K_z, R^K_z)``."""
-    S, A, _ = R.shape
-    r = R @ z
-    acts = np.zeros(S, dtype=int)
-    idx = np.arange(S)
-    while True:
-        v = np.linalg.solve(np.eye(S) - gamma * P[idx, acts], r[idx, acts])
-        q = r + gamma * P @ v
-        cur = q[idx, acts]
-        best = q.argmax(1)
-        sw = q[idx, best] - cur > PI_IMPROVE_TOL * np.maximum(1, np.abs(cur))
-        if not sw.any():
-            break
-        acts = np.where(sw, best, acts)
-    pi = tie_policy(q) if np.any(z) else np.full((S, A), 1.0 / A)
-    Pz = np.einsum("sa,sat->st", pi, P)
-    rz = np.einsum("sa,sad->sd", pi, R)
-    RK, Pk = np.zeros_like(rz), np.eye(S)
-    for k in range(K):
-        RK += gamma**k * Pk @ rz
-        Pk = Pk @ Pz
-    return Pk, RK
+    """Dense policy iteration + matrix power: ``(P^K_z, R^K_z)`` (:mod:`smorl.reference`)."""
+    return reference.option_model(P, R, gamma, reference.canonical_option(P, R, gamma, z), K)
 
 
 def bench_size(n_states: int, K: int, alpha: float, dense_max: int, sample: int) -> dict:

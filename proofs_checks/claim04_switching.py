@@ -35,8 +35,8 @@ from pathlib import Path
 import numpy as np
 
 from proofs_checks._exact import exact_switching_return
-from proofs_checks._soft import option_models as dense_option_models
 from proofs_checks.base import PAPER, CheckResult
+from smorl.reference import option_models as dense_option_models
 from tabular.exact.lp import solve_cmdp
 from tabular.exact.planning import canonical_option
 from tabular.gridworld import garnet

@@ -25,9 +25,9 @@ from pathlib import Path
 
 import numpy as np
 
-from proofs_checks._soft import option_models
 from proofs_checks.base import CONVENTION, CheckResult
 from smorl.boltzmann import soft_value
+from smorl.reference import option_models
 from tabular.exact.planning import canonical_option
 from tabular.gridworld import garnet
 

@@ -2,7 +2,7 @@
 
 Option SMDP (docs/math.md §5–6, soft backup) on a seeded Garnet CMDP, canonical options of a
 random ``Z`` (deduplicated: distinct options only), ``K = 3``. Computed here
-independently (:mod:`proofs_checks._soft`):
+independently (:mod:`smorl.reference`):
 ``u_λ = w_task·R^K + λ R^K_cost``, ``Q_λ = u_λ + γ^K P^K V_λ``, ``V_λ = α logΣ_z exp(Q_λ/α)``,
 ``ω_λ ∝ exp(Q_λ/α)``, the dual ``g(λ) = μ·V_λ + λb`` and ``C(ω) = μ·ψ_c(·, ω)``; λ* and
 ``ω_λ*`` are compared with :func:`tabular.exact.meta.solve_meta` (the library solver).
@@ -39,14 +39,14 @@ from pathlib import Path
 import cvxpy as cp
 import numpy as np
 
-from proofs_checks._soft import (
+from proofs_checks.base import CONVENTION, CheckResult
+from smorl.boltzmann import entropy
+from smorl.reference import (
     decision_occupancy,
     option_models,
     smdp_vector_values,
     soft_smdp,
 )
-from proofs_checks.base import CONVENTION, CheckResult
-from smorl.boltzmann import entropy
 from tabular.exact.lp import solve_cmdp
 from tabular.exact.meta import solve_meta
 from tabular.exact.planning import canonical_option

@@ -29,10 +29,10 @@ from pathlib import Path
 
 import numpy as np
 
-from proofs_checks._soft import eval_dense, soft_q_of_policy, soft_vi
 from proofs_checks.base import PAPER, CheckResult
 from smorl.boltzmann import boltzmann
 from smorl.pid import PIDConfig, PIDLagrangian
+from smorl.reference import eval_dense, soft_q_of_policy, soft_vi
 from tabular.exact.meta import meta_costs, min_cost, soft_solve, solve_meta
 from tabular.exact.options import option_models
 from tabular.gridworld import garnet, set_binding_thresholds

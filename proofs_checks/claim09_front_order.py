@@ -30,9 +30,9 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import linprog
 
-from proofs_checks._soft import option_models as dense_option_models
 from proofs_checks.base import CONVENTION, CheckResult
 from smorl.pareto import hypervolume, pareto_mask
+from smorl.reference import option_models as dense_option_models
 from smorl.zgrid import product_grid
 from tabular.exact.compare import compare_fronts
 from tabular.exact.planning import canonical_option

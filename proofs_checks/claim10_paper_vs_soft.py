@@ -14,7 +14,7 @@ far apart they are on the corridor (defaults, seed 0), ``Z = {0, ½, 1}^4``, ``K
 
 The soft solution is :func:`tabular.exact.meta.solve_meta`; the paper fixed point and its
 ``λ*`` are computed here independently (damped iteration with exact dense evaluation,
-:func:`proofs_checks._soft.paper_fixed_point`, Brent's method on ``C(ω_λ) − b``); in the
+:func:`smorl.reference.paper_fixed_point`, Brent's method on ``C(ω_λ) − b``); in the
 full run the paper fixed point at the soft ``λ*`` is compared with
 ``solve_meta(..., backup="paper", lam=λ)`` as well.
 
@@ -30,10 +30,10 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import brentq
 
-from proofs_checks._soft import meta_return, paper_fixed_point
 from proofs_checks.base import MEASUREMENT, CheckResult
 from smorl.boltzmann import total_variation
 from smorl.conventions import lagrangian_weights
+from smorl.reference import meta_return, paper_fixed_point
 from smorl.zgrid import product_grid
 from tabular.exact.meta import solve_meta
 from tabular.exact.options import option_models

@@ -68,7 +68,7 @@ def _section_numbers(md: Path) -> set[str]:
 def test_section_references_resolve():
     bad = []
     files = _tracked(".py", ".md", ".toml", "Makefile")
-    for f in files:
+    for f in (f for f in files if f != Path(__file__).resolve()):
         for ln, line in enumerate(f.read_text().splitlines(), 1):
             for m in _SECTION_REF.finditer(line):
                 name = m.group("file")
@@ -107,9 +107,9 @@ def test_markdown_links_resolve():
             target = (md.parent / path).resolve() if path else md
             if not target.exists():
                 bad.append(f"{md.relative_to(ROOT)}: {link} (no such file)")
-            elif anchor and target.suffix == ".md":
-                if anchor not in {_github_anchor(h) for h in _headings(target)}:
-                    bad.append(f"{md.relative_to(ROOT)}: {link} (no such heading)")
+            elif (anchor and target.suffix == ".md"
+                  and anchor not in {_github_anchor(h) for h in _headings(target)}):
+                bad.append(f"{md.relative_to(ROOT)}: {link} (no such heading)")
     assert not bad, "\n".join(bad)
 
 

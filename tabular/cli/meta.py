@@ -99,7 +99,7 @@ def run(args: argparse.Namespace) -> int:
     if sol.min_cost is not None:
         out["min_cost"] = sol.min_cost
     if sol.status == "optimal" and (args.plot or args.sweep_plot):
-        from tabular.plots.fronts import meta as meta_plots
+        from tabular.plots import meta as meta_plots
 
         if args.plot:
             if "layout" in cmdp.extras:

@@ -12,6 +12,7 @@ import warnings
 import numpy as np
 import pytest
 
+from smorl import reference
 from smorl.boltzmann import boltzmann, logsumexp
 from smorl.conventions import lagrangian_weights
 from smorl.zgrid import product_grid
@@ -22,18 +23,13 @@ from tabular.gridworld import corridor, garnet
 
 
 def dense_models(cmdp, Z, K):
-    """``(PK (nz,S,S), RK (nz,S,d), P1 (nz,S,S), R1 (nz,S,d))`` with dense numpy."""
+    """``(PK (nz,S,S), RK (nz,S,d), P1 (nz,S,S), R1 (nz,S,d))`` with the dense reference."""
     Pd = cmdp.P_dense()
     out = []
     for z in Z:
         pi = canonical_option(cmdp, z)
-        P = np.einsum("sa,sat->st", pi, Pd)
-        r = np.einsum("sa,sad->sd", pi, cmdp.R)
-        RK, Pk = np.zeros_like(r), np.eye(cmdp.S)
-        for k in range(K):
-            RK += cmdp.gamma**k * Pk @ r
-            Pk = Pk @ P
-        out.append((Pk, RK, P, r))
+        out.append((*reference.option_model(Pd, cmdp.R, cmdp.gamma, pi, K),
+                    *reference.policy_matrices(Pd, cmdp.R, pi)))
     return tuple(np.stack(x) for x in zip(*out))
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from smorl import reference
 from smorl.zgrid import product_grid
 from tabular.exact.options import option_models, option_policies, option_smdp_cmdp
 from tabular.exact.planning import canonical_option
@@ -12,16 +13,8 @@ from tabular.gridworld import corridor, garnet
 
 
 def dense_option(cmdp, z, K):
-    """(P^K_z, R^K_z) from canonical_option with dense numpy (independent of options.py)."""
-    pi = canonical_option(cmdp, z)
-    P = np.einsum("sa,sat->st", pi, cmdp.P_dense())
-    r = np.einsum("sa,sad->sd", pi, cmdp.R)
-    RK = np.zeros_like(r)
-    Pk = np.eye(cmdp.S)
-    for k in range(K):
-        RK += cmdp.gamma**k * Pk @ r
-        Pk = Pk @ P
-    return Pk, RK
+    """(P^K_z, R^K_z) of the library's canonical option by the dense reference model."""
+    return reference.option_model(cmdp.P_dense(), cmdp.R, cmdp.gamma, canonical_option(cmdp, z), K)
 
 
 @pytest.fixture(scope="module")

@@ -1,7 +1,11 @@
-"""Independent entropy-regularised computations used by several checks.
+"""Dense reference implementations: the computations the fast solvers are checked against.
 
-These are written here, not imported from ``tabular``, so that a check compares two
-independent computations. All dense NumPy (the check instances are small).
+Tests, benchmarks and the claim checks import these; the fast code in ``tabular.exact``
+never does, and this module imports nothing from ``tabular``, so a check always compares
+two independent computations. Everything is dense NumPy and written for clarity (the
+instances it serves are small): policy evaluation by one dense solve, the ``K``-step
+option model by repeated products, the canonical option by dense policy iteration, soft
+value iteration, and the soft and paper fixed points of the option SMDP.
 
 Flat soft MDP with temperature ``α`` and scalar reward ``r`` ``(S, A)``::
 
@@ -17,6 +21,53 @@ from __future__ import annotations
 import numpy as np
 
 from smorl.boltzmann import boltzmann, entropy, soft_value
+
+#: the canonical option is uniform over actions whose optimal Q is within this (relative,
+#: ``max(1, |max Q|)``) of the maximum (docs/math.md §4).
+TIE_TOL = 1e-8
+#: policy iteration switches an action only when it improves Q by more than this (relative).
+IMPROVE_TOL = 1e-12
+
+
+def policy_matrices(P: np.ndarray, R: np.ndarray, pi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``P_π`` ``(S, S)`` and ``R_π`` ``(S, d)`` of a stochastic policy ``π`` ``(S, A)``."""
+    return np.einsum("sa,sat->st", pi, P), np.einsum("sa,sad->sd", pi, R)
+
+
+def option_model(
+    P: np.ndarray, R: np.ndarray, gamma: float, pi: np.ndarray, K: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(P^K, R^K)`` of one policy: ``P^K = P_π^K``, ``R^K = Σ_{k<K} γ^k P_π^k R_π``."""
+    Pz, Rz = policy_matrices(P, R, pi)
+    M, acc = np.eye(P.shape[0]), np.zeros_like(Rz)
+    for k in range(K):
+        acc += gamma**k * M @ Rz
+        M = M @ Pz
+    return M, acc
+
+
+def canonical_option(P: np.ndarray, R: np.ndarray, gamma: float, z: np.ndarray) -> np.ndarray:
+    """``π_z`` ``(S, A)`` by dense policy iteration on ``z·R`` (docs/math.md §4).
+
+    Uniform over the actions within :data:`TIE_TOL` of the optimal ``Q``; ``z = 0`` gives
+    the uniform policy.
+    """
+    S = R.shape[0]
+    r = R @ np.asarray(z, float)
+    idx = np.arange(S)
+    acts = np.zeros(S, dtype=int)
+    while True:
+        v = np.linalg.solve(np.eye(S) - gamma * P[idx, acts], r[idx, acts])
+        q = r + gamma * P @ v
+        cur = q[idx, acts]
+        best = q.argmax(1)
+        better = q[idx, best] - cur > IMPROVE_TOL * np.maximum(1.0, np.abs(cur))
+        if not better.any():
+            break
+        acts = np.where(better, best, acts)
+    top = q.max(axis=1, keepdims=True)
+    tied = q >= top - TIE_TOL * np.maximum(1.0, np.abs(top))
+    return tied / tied.sum(axis=1, keepdims=True)
 
 
 def soft_vi(
@@ -43,10 +94,8 @@ def soft_vi(
 
 def eval_dense(R: np.ndarray, P: np.ndarray, gamma: float, pi: np.ndarray) -> np.ndarray:
     """``V^π`` ``(S, d)`` for vector rewards ``R`` ``(S, A, d)``, ``P`` ``(S, A, S)``."""
-    S = R.shape[0]
-    Ppi = np.einsum("sa,sat->st", pi, P)
-    Rpi = np.einsum("sa,sad->sd", pi, R)
-    return np.linalg.solve(np.eye(S) - gamma * Ppi, Rpi)
+    Ppi, Rpi = policy_matrices(P, R, pi)
+    return np.linalg.solve(np.eye(R.shape[0]) - gamma * Ppi, Rpi)
 
 
 def soft_q_of_policy(
@@ -67,20 +116,8 @@ def option_models(
 
     ``R^K_z = Σ_{k<K} γ^k P_z^k R_z`` (discounted inner sum, docs/math.md §5), ``P^K_z = P_z^K``.
     """
-    nz = options.shape[0]
-    S, _, d = cmdp_R.shape
-    RK = np.zeros((nz, S, d))
-    PK = np.zeros((nz, S, S))
-    for i, pi in enumerate(options):
-        Pz = np.einsum("sa,sat->st", pi, cmdp_P)
-        Rz = np.einsum("sa,sad->sd", pi, cmdp_R)
-        M = np.eye(S)
-        acc = np.zeros((S, d))
-        for k in range(K):
-            acc += gamma**k * M @ Rz
-            M = M @ Pz
-        RK[i], PK[i] = acc, M
-    return RK, PK
+    pairs = [option_model(cmdp_P, cmdp_R, gamma, pi, K) for pi in options]
+    return np.stack([r for _, r in pairs]), np.stack([p for p, _ in pairs])
 
 
 def smdp_arrays(RK: np.ndarray, PK: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
