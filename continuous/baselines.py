@@ -108,7 +108,7 @@ def train_td3_lagrangian(cfg, run_dir: str | Path, env_fn=None) -> dict[str, Any
         },
     )
     pid = PIDLagrangianVector(
-        p.to_pid_config(),
+        p,
         np.array(p.thresholds),
     )
 

@@ -1,7 +1,7 @@
 """Typed configuration of the hierarchical learner (one docstring per field).
 
 A run is described by one :class:`TrainConfig` (nested: :class:`TD3Config` for the low
-level, :class:`MetaConfig` for the meta-policy, :class:`PIDSettings` for the Lagrangian).
+level, :class:`MetaConfig` for the meta-policy, :class:`smorl.pid.PIDConfig` for the Lagrangian).
 Presets are values of that dataclass (:data:`PRESETS`); the CLI exposes every field as
 ``--section.field VALUE`` and :func:`validate` rejects bad values with
 :class:`smorl.errors.InputError` naming the field (exit 2).
@@ -27,14 +27,13 @@ from __future__ import annotations
 
 import ast
 import dataclasses
-import inspect
-import itertools
 import math
 import os
-import textwrap
-from dataclasses import dataclass, field, fields, is_dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Any
 
+# the machinery (flags, overrides, JSON) is shared with the tabular learner: smorl.config
+from smorl.config import from_dict, override, to_dict  # noqa: F401 (re-exported)
 from smorl.conventions import CORRIDOR_COST_DIMS, CORRIDOR_W_TASK
 from smorl.errors import InputError
 from smorl.pid import PIDConfig
@@ -177,44 +176,12 @@ class MetaConfig:
     that a critic extrapolates at ``z`` its actor stands still for."""
 
 
-@dataclass(frozen=True)
-class PIDSettings:
-    """PID Lagrangian (docs/math.md §7) on the mean undiscounted episodic cost; Stage 3 only."""
-
-    cost_dims: tuple[int, ...] = CORRIDOR_COST_DIMS
-    """Indices of the (negated) cost dimensions of the reward vector."""
-    thresholds: tuple[float, ...] = (2.0,)
-    """Thresholds b on the undiscounted episodic cost, one per cost dimension (paper: 2)."""
-    k_p: float = 0.1
-    """Proportional gain."""
-    k_i: float = 0.01
-    """Integral gain."""
-    k_d: float = 0.0
-    """Derivative gain."""
-    a_p: float = 0.0
-    """EMA factor of the error for the P term."""
-    a_d: float = 0.0
-    """EMA factor of the cost for the D term."""
-    d_delay: int = 1
-    """Delay (in updates) of the D term."""
-    lambda_init: float = 0.0
-    """Multiplier at the start of Stage 3."""
-    lambda_max: float = 100.0
-    """Cap on λ (a non-positive value means no cap)."""
-    update_every: int = 1
-    """Finished episodes per PID update (the update period)."""
-    measure: str = "undiscounted"
-    """Cost the PID measures per episode: ``undiscounted`` (Σ_t c_t, the paper's budget of
-    collisions per episode) or ``discounted`` (Σ_t γ^t c_t from the episode's start, the
-    CMDP constraint C(ω) ≤ b when episodes start from μ)."""
-
-    def to_pid_config(self) -> PIDConfig:
-        """The controller's gains as :class:`smorl.pid.PIDConfig` (``lambda_max ≤ 0``: no cap)."""
-        return PIDConfig(
-            k_p=self.k_p, k_i=self.k_i, k_d=self.k_d, a_p=self.a_p, a_d=self.a_d,
-            d_delay=self.d_delay, lambda_init=self.lambda_init,
-            lambda_max=self.lambda_max if self.lambda_max > 0 else None,
-        )
+def corridor_pid(**changes: Any) -> PIDConfig:
+    """The corridor's PID Lagrangian: one constraint on the collision channel, b = 2
+    collisions per episode (the paper's), measured undiscounted, λ capped at 100."""
+    base = PIDConfig(k_p=0.1, k_i=0.01, lambda_max=100.0, cost_dims=CORRIDOR_COST_DIMS,
+                     thresholds=(2.0,), measure="undiscounted")
+    return replace(base, **changes)
 
 
 @dataclass(frozen=True)
@@ -252,8 +219,8 @@ class TrainConfig:
     """Low-level TD3 settings."""
     meta: MetaConfig = field(default_factory=MetaConfig)
     """Meta-policy settings."""
-    pid: PIDSettings = field(default_factory=PIDSettings)
-    """PID Lagrangian settings."""
+    pid: PIDConfig = field(default_factory=corridor_pid)
+    """PID Lagrangian settings (Stage 3); empty ``cost_dims`` = unconstrained."""
 
     @property
     def total_steps(self) -> int:
@@ -297,126 +264,9 @@ PRESETS: dict[str, TrainConfig] = {
         meta=dataclasses.replace(_SMOKE.meta, buffer_size=100_000, learning_starts=500, K=25,
                                  critic_norm="std", z_gain=4.0, actor_lr=1e-3,
                                  critic_lr=1e-3),
-        pid=PIDSettings(k_p=0.5, k_i=0.5, lambda_max=1000.0),
+        pid=corridor_pid(k_p=0.5, k_i=0.5, lambda_max=1000.0),
     ),
 }
-
-
-# ---------------------------------------------------------------- dict conversion
-
-
-def to_dict(cfg: Any) -> dict:
-    """Nested plain dict (tuples become lists) for JSON."""
-    return dataclasses.asdict(cfg)
-
-
-def from_dict(cls: type, data: dict, prefix: str = "") -> Any:
-    """Build ``cls`` from a (nested) dict; unknown keys raise :class:`InputError`."""
-    if not isinstance(data, dict):
-        raise InputError(f"must be an object of fields, got {type(data).__name__}",
-                         prefix.rstrip(".") or None, "config")
-    known = {f.name: f for f in fields(cls)}
-    kwargs = {}
-    for key, value in data.items():
-        if key not in known:
-            raise InputError("unknown config field", prefix + key, "config")
-        sub = _dataclass_type(cls, key)
-        if sub is not None:
-            kwargs[key] = from_dict(sub, value, prefix + key + ".")
-        else:
-            kwargs[key] = _coerce(cls, key, value, prefix + key)
-    return cls(**kwargs)
-
-
-def _dataclass_type(cls: type, name: str) -> type | None:
-    default = _default_of(cls, name)
-    return type(default) if is_dataclass(default) else None
-
-
-def _default_of(cls: type, name: str) -> Any:
-    f = {f.name: f for f in fields(cls)}[name]
-    if f.default_factory is not dataclasses.MISSING:
-        return f.default_factory()
-    return f.default
-
-
-def _coerce(cls: type, name: str, value: Any, dotted: str) -> Any:
-    """Coerce ``value`` to the type of the field's default (str values come from the CLI)."""
-    default = _default_of(cls, name)
-    try:
-        if isinstance(default, bool):
-            if isinstance(value, str):
-                low = value.lower()
-                if low not in ("1", "0", "true", "false", "yes", "no"):
-                    raise ValueError(value)
-                return low in ("1", "true", "yes")
-            return bool(value)
-        if isinstance(default, int):
-            if isinstance(value, float) and not value.is_integer():
-                raise ValueError(value)
-            if isinstance(value, str):
-                f = float(value)
-                if not f.is_integer():
-                    raise ValueError(value)
-                return int(f)
-            return int(value)
-        if isinstance(default, float):
-            return float(value)
-        if isinstance(default, tuple):
-            items = value.split(",") if isinstance(value, str) else list(value)
-            elem = type(default[0]) if default else float
-            return tuple(elem(float(v)) if elem is int else elem(v) for v in items if v != "")
-        return str(value)
-    except (TypeError, ValueError):
-        kind = type(default).__name__
-        raise InputError(f"expected {kind}, got {value!r}", dotted, "config") from None
-
-
-def override(cfg: TrainConfig, updates: dict[str, Any]) -> TrainConfig:
-    """Apply dotted overrides (``{"td3.batch_size": "128"}``) to ``cfg``."""
-    for dotted, value in updates.items():
-        cfg = _set(cfg, dotted.split("."), value, dotted)
-    return cfg
-
-
-def _set(obj: Any, path: list[str], value: Any, dotted: str) -> Any:
-    names = {f.name for f in fields(obj)}
-    if path[0] not in names:
-        raise InputError("unknown config field", dotted, "config")
-    if len(path) == 1:
-        if is_dataclass(getattr(obj, path[0])):
-            raise InputError("is a section, not a field", dotted, "config")
-        return replace(obj, **{path[0]: _coerce(type(obj), path[0], value, dotted)})
-    return replace(obj, **{path[0]: _set(getattr(obj, path[0]), path[1:], value, dotted)})
-
-
-def field_docs(cls: type) -> dict[str, str]:
-    """Attribute docstrings of a dataclass (the string literal after each field)."""
-    try:
-        tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
-    except (OSError, TypeError):
-        return {}
-    body = tree.body[0].body
-    docs = {}
-    for node, nxt in itertools.pairwise(body):
-        if (isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name)
-                and isinstance(nxt, ast.Expr) and isinstance(nxt.value, ast.Constant)
-                and isinstance(nxt.value.value, str)):
-            docs[node.target.id] = " ".join(nxt.value.value.split())
-    return docs
-
-
-def flat_fields(cls: type = TrainConfig, prefix: str = "") -> list[tuple[str, type, Any, str]]:
-    """``(dotted name, owner class, default, docstring)`` for every leaf field."""
-    out = []
-    docs = field_docs(cls)
-    for f in fields(cls):
-        default = _default_of(cls, f.name)
-        if is_dataclass(default):
-            out.extend(flat_fields(type(default), prefix + f.name + "."))
-        else:
-            out.append((prefix + f.name, cls, default, docs.get(f.name, "")))
-    return out
 
 
 # ---------------------------------------------------------------- validation
@@ -547,26 +397,14 @@ def validate(cfg: TrainConfig) -> TrainConfig:
     if m.backup not in ("paper", "soft"):
         raise _bad(f"must be 'paper' or 'soft', got {m.backup!r}", "meta.backup")
 
-    p = cfg.pid
+    p = cfg.pid  # PIDConfig checks its own fields; here what the corridor run adds
     if len(p.thresholds) != len(p.cost_dims):
         raise _bad(f"needs one threshold per cost dim {p.cost_dims}, got {p.thresholds}",
                    "pid.thresholds")
-    for b in p.thresholds:
-        positive("pid.thresholds", b, allow_zero=True)
-    for k in p.cost_dims:
-        pos_int("pid.cost_dims", k, 0)
-    for name in ("k_p", "k_i", "k_d", "lambda_init"):
-        positive(f"pid.{name}", getattr(p, name), allow_zero=True)
-    for name in ("a_p", "a_d"):
-        v = getattr(p, name)
-        finite(f"pid.{name}", v)
-        if not 0.0 <= v < 1.0:
-            raise _bad(f"must lie in [0, 1), got {v!r}", f"pid.{name}")
-    pos_int("pid.d_delay", p.d_delay)
-    pos_int("pid.update_every", p.update_every)
-    if p.measure not in ("undiscounted", "discounted"):
-        raise _bad(f"must be 'undiscounted' or 'discounted', got {p.measure!r}", "pid.measure")
-    finite("pid.lambda_max", p.lambda_max)
+    for name in ("k_p", "k_i", "k_d", "lambda_init", "a_p", "a_d"):
+        finite(f"pid.{name}", getattr(p, name))
+    if p.lambda_max is not None:
+        finite("pid.lambda_max", p.lambda_max)
     return cfg
 
 

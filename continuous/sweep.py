@@ -3,17 +3,17 @@
 ::
 
     smorl continuous sweep --preset paper --seeds 0,1,2 --alpha 2,0.2 \\
-        [--set td3.batch_size=128,256 …] [--workers n | --ray ADDRESS] --out DIR
+        [--td3.batch_size 128,256 …] [--workers n | --ray ADDRESS] --out DIR
 
 Every combination is one training run (``smorl continuous train`` semantics: the preset,
-then the ``--set`` overrides, seed and α) followed by an evaluation
+then the config-field overrides, seed and α) followed by an evaluation
 (``smorl continuous eval``). Layout of ``DIR``::
 
     sweep.json          the plan and, per run, status / message / eval summary (rewritten
                         atomically as runs finish)
     runs/<name>/        each run's directory (config.json, progress.csv, tb/,
                         checkpoints/, eval.json, eval_z.npz, result.json, worker.log)
-    figure3.png         Figure 3 of the finished runs (one group per α and --set value)
+    figure3.png         Figure 3 of the finished runs (one group per α and swept field value)
     figure4.png         Figure 4 (when the env knows where its obstacles are)
     summary.json        the numbers behind the figures (Q1 per run, Q2 per group)
 
@@ -79,29 +79,6 @@ def _ints(text: str, name: str) -> list[int]:
     return [int(v) for v in vals]
 
 
-def parse_sets(items: list[str]) -> list[tuple[str, list[str]]]:
-    """``["td3.batch_size=64,128", "log_every=100"]`` → ``[(field, [values…]), …]``.
-
-    Values are separated by ``,`` — except for tuple fields (``td3.hidden``,
-    ``meta.w_task``, …), whose values are separated by ``;`` (``td3.hidden=64,64;128,128``).
-    """
-    from continuous.config import flat_fields
-
-    tuple_fields = {n for n, _, default, _ in flat_fields() if isinstance(default, tuple)}
-    out = []
-    for item in items:
-        if "=" not in item:
-            raise InputError(f"expected FIELD=V1,V2,…, got {item!r}", "--set", "argument")
-        name, vals = item.split("=", 1)
-        name = name.strip()
-        sep = ";" if name in tuple_fields or ";" in vals else ","
-        values = [v.strip() for v in vals.split(sep) if v.strip()]
-        if not name or not values:
-            raise InputError(f"expected FIELD=V1,V2,…, got {item!r}", "--set", "argument")
-        out.append((name, values))
-    return out
-
-
 def _slug(v: str) -> str:
     keep = "".join(c if c.isalnum() or c in ".-" else "_" for c in v)
     return keep[:40]
@@ -149,7 +126,7 @@ def plan(
     names = [s["name"] for s in specs]
     if len(set(names)) != len(names):
         raise InputError(
-            "two combinations share a run name (repeated values?)", "--set", "argument"
+            "two combinations share a run name (repeated values?)", "config fields", "argument"
         )
     return specs
 

@@ -307,7 +307,7 @@ class Trainer:
             "next_obs": ((o,), np.float32)})
         p = cfg.pid
         self.pid = PIDLagrangianVector(
-            p.to_pid_config(), np.array(p.thresholds))
+            p, np.array(p.thresholds))
         self.cost_dims = [int(k) for k in p.cost_dims]
         self.w_task_np = np.array(cfg.meta.w_task, dtype=np.float64)
         self.w_task = torch.tensor(cfg.meta.w_task, dtype=torch.float32, device=self.device)

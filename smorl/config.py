@@ -198,7 +198,13 @@ def _set(obj: Any, path: list[str], value: Any, dotted: str) -> Any:
     if len(path) == 1:
         if is_dataclass(getattr(obj, path[0])):
             raise InputError("is a section, not a field", dotted, SOURCE)
-        return replace(obj, **{path[0]: coerce(type(obj), path[0], value, dotted)})
+        try:
+            return replace(obj, **{path[0]: coerce(type(obj), path[0], value, dotted)})
+        except InputError as exc:  # a config's own __post_init__ check: name the dotted field
+            if exc.field is None or exc.field == dotted:
+                raise
+            prefix = dotted[: len(dotted) - len(path[0])]
+            raise InputError(exc.problem, prefix + exc.field, SOURCE) from None
     if not is_dataclass(getattr(obj, path[0])):
         raise InputError("unknown config field", dotted, SOURCE)
     return replace(obj, **{path[0]: _set(getattr(obj, path[0]), path[1:], value, dotted)})
@@ -248,12 +254,15 @@ def add_config_arguments(
     skip: tuple[str, ...] = (),
     grid: bool = False,
     base_name: str = "default",
+    shown: dict[str, str] | None = None,
 ) -> None:
     """Add ``--section.field VALUE`` for every leaf field of ``cls`` (except ``skip``).
 
     The help text is the field's docstring and its value in ``base`` (shown as
     ``[base_name: value]``). With ``grid=True`` each flag takes comma-separated values
-    (``;`` between the values of a tuple field), one sweep axis per flag.
+    (``;`` between the values of a tuple field), one sweep axis per flag. ``shown`` gives
+    the displayed default of fields whose default depends on the input (``{"pid.k_i":
+    "1/min b"}``).
     """
     for dotted, owner, _default, doc in flat_fields(cls):
         if dotted in skip:
@@ -262,9 +271,9 @@ def add_config_arguments(
         metavar = type_name(tp)
         if grid:
             metavar = "V1;V2" if _is_tuple(tp) else "V1,V2"
-        shown = _shown(get_dotted(base, dotted))
+        value = (shown or {}).get(dotted) or _shown(get_dotted(base, dotted))
         group.add_argument(f"--{dotted}", dest=_dest(dotted), default=None, metavar=metavar,
-                           help=f"{doc} [{base_name}: {shown}]".replace("%", "%%"))
+                           help=f"{doc} [{base_name}: {value}]".replace("%", "%%"))
 
 
 def config_overrides(args: argparse.Namespace, cls: type,

@@ -22,10 +22,20 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from smorl.errors import InputError
+
+#: what the controller may measure per episode (docs/math.md §7).
+MEASURES = ("undiscounted", "discounted")
+
 
 @dataclass(frozen=True)
 class PIDConfig:
-    """Gains and filters of one PID Lagrangian controller."""
+    """The PID Lagrangian of a run (docs/math.md §7): gains, filters, cap, update period,
+    and the constraint it enforces. One controller per constraint, all with these gains.
+
+    ``cost_dims`` and ``thresholds`` left empty mean "the problem's own" (a tabular CMDP
+    file carries both); the continuous corridor sets them here.
+    """
 
     k_p: float = 0.0
     """Proportional gain on the smoothed error ``P_ema``."""
@@ -42,19 +52,48 @@ class PIDConfig:
     lambda_init: float = 0.0
     """Initial multiplier (used as the initial integral ``I``)."""
     lambda_max: float | None = None
-    """Optional cap on ``λ``."""
+    """Cap on ``λ`` (``none``: no cap)."""
+    update_every: int = 1
+    """Update period: finished episodes (continuous) or rounds of episodes (tabular) per
+    PID update; the measured cost averages them."""
+    cost_dims: tuple[int, ...] = ()
+    """Indices of the (negated) cost dimensions of the reward vector (empty: the
+    problem's own)."""
+    thresholds: tuple[float, ...] = ()
+    """Thresholds ``b``, one per cost dimension (empty: the problem's own)."""
+    measure: str = "discounted"
+    """Cost measured per episode: ``discounted`` (Σ_t γ^t c_t from the episode's start,
+    the CMDP constraint C(ω) ≤ b of docs/math.md §1 when episodes start from μ) or
+    ``undiscounted`` (Σ_t c_t, the paper's budget of collisions per episode)."""
 
     def __post_init__(self) -> None:
+        # JSON gives lists; keep the frozen config hashable and comparable
+        object.__setattr__(self, "cost_dims", tuple(int(k) for k in self.cost_dims))
+        object.__setattr__(self, "thresholds", tuple(float(b) for b in self.thresholds))
+        def bad(problem: str, name: str) -> InputError:
+            return InputError(problem, name, "config")
+
         for name in ("k_p", "k_i", "k_d", "lambda_init"):
-            if getattr(self, name) < 0:
-                raise ValueError(f"PIDConfig.{name} must be >= 0, got {getattr(self, name)}")
+            if not getattr(self, name) >= 0:
+                raise bad(f"must be >= 0, got {getattr(self, name)}", name)
         for name in ("a_p", "a_d"):
             if not 0.0 <= getattr(self, name) < 1.0:
-                raise ValueError(f"PIDConfig.{name} must be in [0, 1), got {getattr(self, name)}")
+                raise bad(f"must be in [0, 1), got {getattr(self, name)}", name)
         if self.d_delay < 1:
-            raise ValueError(f"PIDConfig.d_delay must be >= 1, got {self.d_delay}")
-        if self.lambda_max is not None and self.lambda_max < 0:
-            raise ValueError(f"PIDConfig.lambda_max must be >= 0, got {self.lambda_max}")
+            raise bad(f"must be >= 1, got {self.d_delay}", "d_delay")
+        if self.update_every < 1:
+            raise bad(f"must be >= 1, got {self.update_every}", "update_every")
+        if self.lambda_max is not None and not self.lambda_max > 0:
+            raise bad(f"must be > 0 or none, got {self.lambda_max}", "lambda_max")
+        if self.measure not in MEASURES:
+            raise bad(f"must be one of {', '.join(MEASURES)}, got {self.measure!r}", "measure")
+        if any(k < 0 for k in self.cost_dims):
+            raise bad(f"must be non-negative indices, got {self.cost_dims}", "cost_dims")
+        if any(not b >= 0 for b in self.thresholds):
+            raise bad(f"must be >= 0, got {self.thresholds}", "thresholds")
+        if self.thresholds and self.cost_dims and len(self.thresholds) != len(self.cost_dims):
+            raise bad(f"{len(self.thresholds)} thresholds for {len(self.cost_dims)} cost dims",
+                      "thresholds")
 
 
 @dataclass
@@ -95,7 +134,8 @@ class PIDLagrangian:
     def state_dict(self) -> dict:
         """Everything needed to resume exactly (plain Python types)."""
         return {
-            "config": asdict(self.config),
+            "config": {k: list(v) if isinstance(v, tuple) else v  # as JSON stores it
+                       for k, v in asdict(self.config).items()},
             "threshold": self.threshold,
             "integral": self.integral,
             "p_ema": self.p_ema,

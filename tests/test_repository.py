@@ -22,6 +22,7 @@ ALLOWED_IMPORTS = {
     "proofs_checks": {"smorl", "tabular"},
     "experiments": {"smorl", "tabular", "continuous"},
     "benchmarks": {"smorl", "tabular", "continuous"},
+    "tools": {"smorl", "tabular", "continuous", "proofs_checks"},
 }
 #: subpackages of tabular the exact solvers must not import.
 EXACT_FORBIDDEN = ("tabular.learn", "tabular.plots", "tabular.cli")
@@ -139,11 +140,13 @@ def test_nothing_points_outside_the_repository():
     assert not bad, "\n".join(bad)
 
 
-def test_cli_reference_is_current():
-    from smorl.clidoc import CLI_DOC, render
+@pytest.mark.parametrize("page", ["cli", "config"])
+def test_generated_pages_are_current(page):
+    from tools.gendocs import PAGES
 
-    assert (ROOT / CLI_DOC).read_text() == render(), (
-        "docs/cli.md is out of date: run python -m smorl.clidoc"
+    path, render = next((p, r) for p, r in PAGES.items() if p.stem == page)
+    assert (ROOT / path).read_text() == render(), (
+        f"{path} is out of date: run python -m tools.gendocs"
     )
 
 
@@ -173,4 +176,94 @@ def test_import_rule(package):
                 bad.append(f"{rel}: a library module imports the CLI ({name})")
             if mod.startswith("tabular.exact") and name.startswith(EXACT_FORBIDDEN):
                 bad.append(f"{rel}: the exact solvers import {name}")
+    assert not bad, "\n".join(bad)
+
+
+_DOTTED = re.compile(
+    r"`~?((?:smorl|tabular|continuous|proofs_checks)(?:\.[A-Za-z_][A-Za-z0-9_]*)+)`"
+)
+
+
+def _resolves(name: str) -> bool:
+    """``a.b.C.d`` names a module, or an attribute (or dataclass field) inside one."""
+    import dataclasses
+    import importlib
+
+    parts = name.split(".")
+    for i in range(len(parts), 0, -1):
+        try:
+            obj = importlib.import_module(".".join(parts[:i]))
+        except ModuleNotFoundError:
+            continue
+        for attr in parts[i:]:
+            if hasattr(obj, attr):
+                obj = getattr(obj, attr)
+            elif dataclasses.is_dataclass(obj) and attr in {f.name for f in
+                                                             dataclasses.fields(obj)}:
+                obj = None
+            else:
+                return False
+        return True
+    return False
+
+
+def test_documented_python_names_exist():
+    """Every backticked ``smorl.…``/``tabular.…``/``continuous.…`` name in docs and
+    docstrings is a real module, attribute or dataclass field."""
+    bad = set()
+    for f in _tracked(".md", ".py"):
+        for m in _DOTTED.finditer(f.read_text()):
+            if not _resolves(m.group(1)):
+                bad.add(f"{f.relative_to(ROOT)}: {m.group(1)}")
+    assert not bad, "\n".join(sorted(bad))
+
+
+def _documented_commands() -> list[tuple[str, str]]:
+    """``(where, command)`` for every ``smorl …`` / ``python -m …`` line in a shell block
+    of the Markdown (continuations joined; optional ``[--flag v]`` parts taken as given;
+    synopses with placeholders such as ``…`` or ``a|b`` skipped)."""
+    out = []
+    for md in _tracked(".md"):
+        if md.name == "cli.md":
+            continue
+        blocks = re.findall(r"```(?:bash|sh|shell)?\n(.*?)```", md.read_text(), flags=re.S)
+        for block in blocks:
+            text = re.sub(r"\\\n\s*", " ", block)
+            for line in text.splitlines():
+                cmd = line.split(" #")[0].strip()
+                cmd = re.sub(r"^(?:MUJOCO_GL=\S+ |\.venv/bin/)", "", cmd)
+                if not re.match(r"(smorl |python -m )", cmd):
+                    continue
+                if re.search(r"[…|<>{}$]", cmd):
+                    continue
+                cmd = cmd.replace("[", "").replace("]", "")  # optional flags: given all
+                out.append((md.relative_to(ROOT).as_posix(), cmd))
+    return out
+
+
+def test_documented_commands_parse():
+    """Every documented command names real flags (argparse accepts it) and modules."""
+    import importlib.util
+    import shlex
+
+    from smorl.cli import build_parser
+
+    bad = []
+    commands = _documented_commands()
+    assert len(commands) > 20  # the docs are full of commands; the extraction works
+    for where, cmd in commands:
+        words = shlex.split(cmd)
+        if words[0] == "python":
+            mod = words[2]
+            if importlib.util.find_spec(mod) is None:
+                bad.append(f"{where}: {cmd} (no module {mod})")
+            continue
+        argv = words[1:]
+        try:
+            args = build_parser(argv).parse_args(argv)
+        except SystemExit:
+            bad.append(f"{where}: {cmd}")
+            continue
+        if getattr(args, "handler", None) is None:
+            bad.append(f"{where}: {cmd} (no command)")
     assert not bad, "\n".join(bad)

@@ -16,16 +16,19 @@ from typing import Any
 from continuous.sweep import (
     _floats,
     _ints,
-    parse_sets,
     plan,
     run_local,
     run_ray,
 )
+from smorl.config import add_config_arguments, config_grid
 from smorl.errors import InputError
+
+#: fields with their own sweep flags (--seeds, --alpha)
+_AXES = ("seed", "meta.alpha")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from continuous.config import PRESETS
+    from continuous.config import PRESETS, TrainConfig
 
     parser.add_argument(
         "--preset",
@@ -36,15 +39,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seeds", default="0,1,2", help="comma-separated seeds (default 0,1,2)")
     parser.add_argument(
         "--alpha", default="2,0.2", help="comma-separated entropy coefficients α (default 2,0.2)"
-    )
-    parser.add_argument(
-        "--set",
-        action="append",
-        default=[],
-        metavar="FIELD=V1,V2",
-        help="a config field and its values (repeatable; one value = a fixed "
-        "override; values of tuple fields are separated by ';', e.g. "
-        "td3.hidden=64,64;128,128)",
     )
     ex = parser.add_mutually_exclusive_group()
     ex.add_argument(
@@ -75,6 +69,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--smooth", type=int, default=1, help="Figure 3 smoothing (log rows)")
     parser.add_argument("--dry-run", action="store_true", help="print the plan and exit")
+    group = parser.add_argument_group(
+        "config fields (docs/config.md): one value = a fixed override, several = a grid "
+        "axis; values of tuple fields are separated by ';', e.g. --td3.hidden '64,64;128,128'")
+    add_config_arguments(group, TrainConfig, PRESETS["paper"], skip=_AXES, grid=True,
+                         base_name="paper")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -92,7 +91,9 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"must be >= 1, got {args.batch}", "--batch", "argument")
     if args.batch > 1 and args.ray:
         raise InputError("lockstep batches run in local processes only", "--batch", "argument")
-    sets = parse_sets(args.set)
+    from continuous.config import TrainConfig
+
+    sets = config_grid(args, TrainConfig, skip=_AXES)
     specs = plan(args.preset, seeds, alphas, sets)
     out = (
         Path(args.out)

@@ -14,21 +14,11 @@ import argparse
 import sys
 from pathlib import Path
 
-from continuous.config import (
-    PRESETS,
-    TrainConfig,
-    flat_fields,
-    load_run_config,
-    override,
-    validate,
-)
+from continuous.config import PRESETS, TrainConfig, load_run_config, override, validate
+from smorl.config import add_config_arguments, config_overrides
 from smorl.errors import InputError
 
 _EXPLICIT = {"seed", "device"}
-
-
-def _dest(dotted: str) -> str:
-    return "cfg__" + dotted.replace(".", "__")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -43,28 +33,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="continue the run in --out from its latest checkpoint")
     parser.add_argument("--device", default=None, help="cpu or cuda (default cpu)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
-    group = parser.add_argument_group("config fields (override the preset)")
-    paper = PRESETS["paper"]
-    for dotted, _owner, default, doc in flat_fields(TrainConfig):
-        if dotted in _EXPLICIT:
-            continue
-        value = paper
-        for part in dotted.split("."):
-            value = getattr(value, part)
-        shown = ",".join(map(str, value)) if isinstance(value, tuple) else value
-        kind = type(default).__name__
-        group.add_argument(f"--{dotted}", dest=_dest(dotted), default=None, metavar=kind.upper(),
-                           help=f"{doc} [paper: {shown}]".replace("%", "%%"))
+    group = parser.add_argument_group("config fields (override the preset; docs/config.md)")
+    add_config_arguments(group, TrainConfig, PRESETS["paper"], skip=tuple(_EXPLICIT),
+                         base_name="paper")
 
 
 def _overrides(args: argparse.Namespace) -> dict[str, object]:
-    out: dict[str, object] = {}
-    for dotted, *_ in flat_fields(TrainConfig):
-        if dotted in _EXPLICIT:
-            continue
-        v = getattr(args, _dest(dotted), None)
-        if v is not None:
-            out[dotted] = v
+    out: dict[str, object] = dict(config_overrides(args, TrainConfig, skip=tuple(_EXPLICIT)))
     if args.seed is not None:
         out["seed"] = args.seed
     if args.alpha is not None:

@@ -35,7 +35,8 @@ from pathlib import Path
 
 import numpy as np
 
-from continuous.config import MetaConfig, PIDSettings, TD3Config, TrainConfig
+from continuous.config import MetaConfig, TD3Config, TrainConfig
+from smorl.pid import PIDConfig
 
 #: Held-out scalarisations (position, velocity, effort): corners of the trade-off and
 #: interior points; ``z_effort ≥ 0.05`` keeps ``R_z`` well away from 0.
@@ -88,7 +89,7 @@ def lqr_config(steps: int = STEPS, seed: int = 0, n_relabel: int = 3,
         stage3_steps=0, log_every=max(1, steps // 20), checkpoint_every=max(steps, 1),
         keep_checkpoints=1, torch_threads=1, progress=False, tensorboard=False, td3=t,
         meta=MetaConfig(hidden=(16,), w_task=(1.0, 0.0, 0.0)),
-        pid=PIDSettings(cost_dims=(), thresholds=()),
+        pid=PIDConfig(cost_dims=(), thresholds=()),
     )
 
 

@@ -404,16 +404,17 @@ def family_lambda_star(fam: GaussianFamily, alpha: float, backup: str, lam_hi: f
 def meta_check_config(cmdp: TabularCMDP, K: int, alpha: float, backup: str, steps: int,
                       seed: int, lam: float | None, horizon: int, **meta: object):
     """Trainer config: Stage 3 only with a frozen smooth low level; λ fixed or PID."""
-    from continuous.config import MetaConfig, PIDSettings, TD3Config, TrainConfig
+    from continuous.config import MetaConfig, TD3Config, TrainConfig
+    from smorl.pid import PIDConfig
 
-    pid = (PIDSettings(cost_dims=tuple(int(k) for k in cmdp.cost_dims),
-                       thresholds=tuple(float(b) for b in cmdp.thresholds), k_p=0.0, k_i=0.0,
-                       lambda_init=float(lam), lambda_max=0.0, measure="discounted")
+    pid = (PIDConfig(cost_dims=tuple(int(k) for k in cmdp.cost_dims),
+                     thresholds=tuple(float(b) for b in cmdp.thresholds), k_p=0.0, k_i=0.0,
+                     lambda_init=float(lam), lambda_max=None, measure="discounted")
            if lam is not None else
-           PIDSettings(cost_dims=tuple(int(k) for k in cmdp.cost_dims),
-                       thresholds=tuple(float(b) for b in cmdp.thresholds), k_p=20.0,
-                       k_i=20.0, a_p=0.9, lambda_max=0.0, update_every=10,
-                       measure="discounted"))
+           PIDConfig(cost_dims=tuple(int(k) for k in cmdp.cost_dims),
+                     thresholds=tuple(float(b) for b in cmdp.thresholds), k_p=20.0,
+                     k_i=20.0, a_p=0.9, lambda_max=None, update_every=10,
+                     measure="discounted"))
     m = dict(hidden=(64, 64), actor_lr=1e-3, critic_lr=1e-3, alpha=alpha, K=K,
              batch_size=256, buffer_size=100_000, learning_starts=1_000,
              w_task=tuple(float(w) for w in cmdp.w_task), backup=backup)

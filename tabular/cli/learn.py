@@ -24,116 +24,63 @@ import sys
 
 import numpy as np
 
-from smorl.errors import EXIT_INFEASIBLE, InputError
+from smorl.config import add_config_arguments, config_overrides, override
+from smorl.errors import EXIT_INFEASIBLE
 from smorl.io import write_json
-from smorl.pid import PIDConfig
 from tabular.cli.common import add_cmdp_argument, add_z_arguments, load, load_z, positive_float
 
-
-def _int_at_least(name: str, lo: int):
-    def conv(text: str) -> int:
-        try:
-            v = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be an integer, got {text!r}") from None
-        if v < lo:
-            raise argparse.ArgumentTypeError(f"{name} must be >= {lo}, got {text!r}")
-        return v
-
-    return conv
-
-
-def _non_negative(name: str):
-    def conv(text: str) -> float:
-        try:
-            v = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be a number, got {text!r}") from None
-        if not np.isfinite(v) or v < 0:
-            raise argparse.ArgumentTypeError(f"{name} must be >= 0, got {text!r}")
-        return v
-
-    return conv
+#: LearnConfig fields with their own (required) flags.
+_EXPLICIT = ("K", "alpha")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
+    from tabular.learn.algorithm import LearnConfig
+
     add_cmdp_argument(p)
-    p.add_argument("--K", type=_int_at_least("--K", 1), required=True,
+    p.add_argument("--K", type=int, required=True,
                    help="steps per option (the meta-policy decides every K steps)")
     p.add_argument("--alpha", type=positive_float("--alpha"), required=True,
                    help="entropy temperature α > 0 of the meta-policy")
     add_z_arguments(p)
-    p.add_argument("--backup", choices=("soft", "paper"), default="soft",
-                   help="critic target: soft (entropy to go, the optimum of Eq. 4; default) or "
-                        "paper (Eq. 1 without entropy)")
     p.add_argument("--seed", type=int, required=True, help="seed of the one np.random.Generator")
-    p.add_argument("--steps", type=_int_at_least("--steps", 1), default=400_000,
-                   help="environment steps over all three stages (default 400000)")
-    p.add_argument("--low-level", choices=("learned", "exact"), default="learned",
-                   help="learned: vector Q-learning (Stage 1 runs); exact: the canonical "
-                        "options π_z (docs/math.md §4), Stage 1 skipped")
-    p.add_argument("--stages", default="0.4,0.2,0.4", metavar="f1,f2,f3",
-                   help="share of --steps for Stages 1, 2, 3 (default 0.4,0.2,0.4)")
-    p.add_argument("--n-envs", type=_int_at_least("--n-envs", 1), default=32,
-                   help="CMDP copies stepped together; one round = n-envs episodes (default 32)")
-    p.add_argument("--horizon", type=_int_at_least("--horizon", 1), default=None,
-                   help="episode length (default: the multiple of K nearest 5/(1−γ))")
-    p.add_argument("--k-i", type=_non_negative("--k-i"), default=None,
-                   help="PID integral gain (default: 1/b, so a cost error of b moves λ by 1)")
-    p.add_argument("--k-p", type=_non_negative("--k-p"), default=0.0, help="PID proportional gain")
-    p.add_argument("--k-d", type=_non_negative("--k-d"), default=0.0, help="PID derivative gain")
-    p.add_argument("--pid-period", type=_int_at_least("--pid-period", 1), default=1,
-                   help="rounds per PID update (default 1)")
-    p.add_argument("--actor-lr", type=positive_float("--actor-lr"), default=0.5,
-                   help="actor step (applied as actor-lr/α times the gradient of Eq. 4)")
-    p.add_argument("--epsilon", type=_non_negative("--epsilon"), default=0.5,
-                   help="low-level ε-greedy exploration in Stages 1–2 (default 0.5)")
     p.add_argument("--no-exact", action="store_true",
                    help="skip the exact solve (no λ*, no TV in history or JSON)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--json", required=True, metavar="OUT", help="output JSON (written atomically)")
     p.add_argument("--plot", metavar="P.png",
                    help="learning curves: λ vs λ*, cost vs b, entropy, TV to the exact ω*")
+    group = p.add_argument_group("config fields (tabular.learn.algorithm.LearnConfig; "
+                                 "docs/config.md)")
+    add_config_arguments(group, LearnConfig, LearnConfig(), skip=_EXPLICIT,
+                         shown={"pid.k_i": "1/min b (a cost error of b moves λ by 1)"})
 
 
-def _stages(text: str) -> tuple[float, float, float]:
-    from tabular.cli.common import parse_floats
+def build_config(args: argparse.Namespace, cmdp):
+    """The run's :class:`~tabular.learn.algorithm.LearnConfig` on ``cmdp`` (validated)."""
+    from tabular.learn.algorithm import LearnConfig
 
-    f = parse_floats(text, "--stages", 3)
-    if np.any(f < 0) or f.sum() <= 0:
-        raise InputError(f"must be 3 non-negative numbers with a positive sum, got {text!r}",
-                         "--stages", "argument")
-    return (float(f[0]), float(f[1]), float(f[2]))
-
-
-def default_horizon(gamma: float, K: int) -> int:
-    """The multiple of ``K`` nearest ``5/(1−γ)`` (``γ^H ≈ e^{−5}``), at least ``K``."""
-    return max(K, round(5.0 / (1.0 - gamma) / K) * K)
+    updates = config_overrides(args, LearnConfig, skip=_EXPLICIT)
+    if "pid.k_i" not in updates:  # the default depends on the file's thresholds
+        b = cmdp.thresholds
+        updates["pid.k_i"] = repr(1.0 / max(float(b.min()), 1e-3) if cmdp.m else 0.0)
+    cfg = override(LearnConfig(K=args.K, alpha=args.alpha), updates)
+    return cfg.resolve(cmdp)
 
 
 def run(args: argparse.Namespace) -> int:
     cmdp = load(args)
     Z = load_z(args, cmdp.d)
-    from tabular.learn.algorithm import LearnConfig, cross_check, learn
-    from tabular.learn.high import HighLevelConfig
-    from tabular.learn.low import LowLevelConfig
+    from tabular.learn.algorithm import cross_check, learn
 
-    if args.epsilon > 1:
-        raise InputError(f"must be in [0, 1], got {args.epsilon}", "--epsilon", "argument")
+    cfg = build_config(args, cmdp)
+    if cfg.pid.thresholds:  # --pid.thresholds replaces the file's b everywhere
+        cmdp = cmdp.with_thresholds(np.asarray(cfg.pid.thresholds, float))
     b = cmdp.thresholds
-    k_i = args.k_i if args.k_i is not None else (1.0 / max(float(b.min()), 1e-3) if cmdp.m else 0.0)
-    cfg = LearnConfig(
-        K=args.K, alpha=args.alpha, backup=args.backup, steps=args.steps,
-        stage_fractions=_stages(args.stages), low_level=args.low_level, n_envs=args.n_envs,
-        horizon=args.horizon or default_horizon(cmdp.gamma, args.K),
-        low=LowLevelConfig(epsilon=args.epsilon), high=HighLevelConfig(actor_lr=args.actor_lr),
-        pid=PIDConfig(k_p=args.k_p, k_i=k_i, k_d=args.k_d), pid_period=args.pid_period,
-    )
     exact = None
     if not args.no_exact:
         from tabular.exact.meta import solve_meta
 
-        exact = solve_meta(cmdp, Z, args.K, args.alpha, backup=args.backup)
+        exact = solve_meta(cmdp, Z, cfg.K, cfg.alpha, backup=cfg.backup)
     ref = exact.omega if exact is not None and exact.status == "optimal" else None
     own_ref: dict = {}
 

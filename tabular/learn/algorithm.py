@@ -18,7 +18,7 @@ Stages (the step budget is split by ``stage_fractions``):
 3. **Constraints on, low level frozen** (greedy, no exploration, no updates; with a
    learned low level ``D_HL`` is emptied and the critic's step sizes restart, since the
    options just changed — ``reset_high_at_stage3``). After every
-   ``pid_period`` rounds the PID controller gets the mean sampled *discounted* episode
+   ``pid.update_every`` rounds the PID controller gets the mean sampled *discounted* episode
    cost ``Σ_t γ^t c_t`` of the episodes since its last update (an estimate of
    ``C(ω) = μ·ψ_c``, docs/math.md §6; the truncation bias is at most ``γ^H c_max/(1−γ)``).
 
@@ -34,11 +34,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
 from smorl.boltzmann import boltzmann, entropy, total_variation
+from smorl.errors import InputError
 from smorl.pid import PIDConfig, PIDLagrangianVector
 from smorl.smdp import SMDPAccumulator
 from tabular.learn.high import (
@@ -73,7 +74,7 @@ class LearnConfig:
     """Entropy temperature of the meta-policy (Eq. 4)."""
     backup: str = "soft"
     """Critic backup: ``soft`` (entropy to go in the target) or ``paper`` (Eq. 1 as printed)."""
-    steps: int = 1_000_000
+    steps: int = 400_000
     """Environment steps over all stages (summed over the ``n_envs`` copies)."""
     stage_fractions: tuple[float, float, float] = (0.4, 0.2, 0.4)
     """Share of ``steps`` for Stages 1, 2, 3 (Stage 1's share is dropped for exact options)."""
@@ -81,16 +82,17 @@ class LearnConfig:
     """``learned`` (vector Q-learning) or ``exact`` (the canonical options π_z, docs/math.md §4)."""
     n_envs: int = 32
     """Copies of the CMDP stepped together (one round = ``n_envs`` episodes)."""
-    horizon: int = 100
-    """Episode length (truncation); a multiple of ``K`` keeps every option whole."""
+    horizon: int | None = None
+    """Episode length (truncation); a multiple of ``K`` keeps every option whole.
+    ``none``: the multiple of ``K`` nearest ``5/(1−γ)`` (``γ^H ≈ e^{−5}``)."""
     low: LowLevelConfig = field(default_factory=LowLevelConfig)
     """Low-level (vector Q-learning) settings."""
     high: HighLevelConfig = field(default_factory=HighLevelConfig)
     """High-level (critic table + logits actor) settings."""
     pid: PIDConfig = field(default_factory=lambda: PIDConfig(k_i=1.0))
-    """PID Lagrangian gains (docs/math.md §7); one controller per constraint."""
-    pid_period: int = 1
-    """Rounds per PID update (the cost estimate averages their episodes)."""
+    """PID Lagrangian (docs/math.md §7); one controller per constraint, one update per
+    ``pid.update_every`` rounds (the cost estimate averages their episodes). Empty
+    ``pid.thresholds`` and ``pid.cost_dims``: the CMDP's."""
     log_every: int = 1
     """Rounds per ``history`` row."""
     reset_high_at_stage3: bool = True
@@ -99,24 +101,48 @@ class LearnConfig:
     ε-greedy) options, so they are samples of a different SMDP."""
 
     def __post_init__(self) -> None:
+        def bad(problem: str, name: str) -> InputError:
+            return InputError(problem, name, "config")
+
         if int(self.K) != self.K or self.K < 1:
-            raise ValueError(f"K must be a positive integer, got {self.K}")
+            raise bad(f"must be a positive integer, got {self.K}", "K")
         if not self.alpha > 0:
-            raise ValueError(f"alpha must be > 0, got {self.alpha}")
+            raise bad(f"must be > 0, got {self.alpha}", "alpha")
         if self.backup not in BACKUPS:
-            raise ValueError(f"backup must be one of {BACKUPS}, got {self.backup!r}")
+            raise bad(f"must be one of {', '.join(BACKUPS)}, got {self.backup!r}", "backup")
         if self.low_level not in LOW_LEVELS:
-            raise ValueError(f"low_level must be one of {LOW_LEVELS}, got {self.low_level!r}")
-        if self.steps < 1 or self.n_envs < 1 or self.horizon < 1:
-            raise ValueError("steps, n_envs and horizon must be >= 1")
-        if len(self.stage_fractions) != 3 or min(self.stage_fractions) < 0:
-            raise ValueError(f"stage_fractions must be 3 non-negative numbers, got "
-                             f"{self.stage_fractions}")
-        if self.pid_period < 1 or self.log_every < 1:
-            raise ValueError("pid_period and log_every must be >= 1")
+            raise bad(f"must be one of {', '.join(LOW_LEVELS)}, got {self.low_level!r}",
+                      "low_level")
+        for name in ("steps", "n_envs", "log_every"):
+            if getattr(self, name) < 1:
+                raise bad(f"must be >= 1, got {getattr(self, name)}", name)
+        if self.horizon is not None and self.horizon < 1:
+            raise bad(f"must be >= 1 or none, got {self.horizon}", "horizon")
+        if (len(self.stage_fractions) != 3 or min(self.stage_fractions) < 0
+                or sum(self.stage_fractions) <= 0):
+            raise bad(f"must be 3 non-negative numbers with a positive sum, got "
+                      f"{self.stage_fractions}", "stage_fractions")
+        if self.pid.measure != "discounted":
+            raise bad("the tabular learner measures the discounted cost C(ω): must be "
+                      "discounted", "pid.measure")
+
+    def resolve(self, cmdp: TabularCMDP) -> LearnConfig:
+        """This config on ``cmdp``: the default horizon filled in, the constraint checked."""
+        pid = self.pid
+        if pid.cost_dims and tuple(pid.cost_dims) != tuple(int(k) for k in cmdp.cost_dims):
+            raise InputError(f"must be empty or the CMDP's {cmdp.cost_dims.tolist()}",
+                             "pid.cost_dims", "config")
+        if pid.thresholds and len(pid.thresholds) != cmdp.m:
+            raise InputError(f"needs {cmdp.m} thresholds (one per constraint), got "
+                             f"{len(pid.thresholds)}", "pid.thresholds", "config")
+        if self.horizon is not None:
+            return self
+        return replace(self, horizon=default_horizon(cmdp.gamma, self.K))
 
     def stage_rounds(self) -> tuple[int, int, int]:
         """Rounds per stage: ``ceil(steps / (n_envs·horizon))`` split by the fractions."""
+        if self.horizon is None:
+            raise ValueError("horizon is not set: use LearnConfig.resolve(cmdp) first")
         total = max(1, math.ceil(self.steps / (self.n_envs * self.horizon)))
         f = np.array(self.stage_fractions, dtype=float)
         if self.low_level == "exact":
@@ -175,6 +201,11 @@ class LearnResult:
         return float(tv[seen].max()) if np.any(seen) else float(tv.max())
 
 
+def default_horizon(gamma: float, K: int) -> int:
+    """The multiple of ``K`` nearest ``5/(1−γ)`` (``γ^H ≈ e^{−5}``), at least ``K``."""
+    return max(K, round(5.0 / (1.0 - gamma) / K) * K)
+
+
 def weighted_tv(omega: np.ndarray, omega_ref: np.ndarray, weights: np.ndarray) -> float:
     """``Σ_s w_s TV(ω(·|s), ω_ref(·|s)) / Σ_s w_s``."""
     w = np.asarray(weights, dtype=float)
@@ -216,6 +247,9 @@ def learn(
     nz, d = z.shape
     if d != cmdp.d:
         raise ValueError(f"z must have shape (nz, {cmdp.d}), got {z.shape}")
+    config = config.resolve(cmdp)
+    if config.pid.thresholds:
+        cmdp = cmdp.with_thresholds(np.asarray(config.pid.thresholds, float))
     S, A, m, gamma, K = cmdp.S, cmdp.A, cmdp.m, cmdp.gamma, int(config.K)
     n, H = config.n_envs, config.horizon
     cost_dims = cmdp.cost_dims
@@ -297,7 +331,7 @@ def learn(
             visits3 += visits
             stage3_costs.append(cost)
             pending_costs.append(cost)
-            if m and len(pending_costs) >= config.pid_period:
+            if m and len(pending_costs) >= config.pid.update_every:
                 lam = pid.update(np.mean(pending_costs, axis=0))
                 pending_costs = []
         if rnd % config.log_every == 0 or rnd == n1 + n2 + n3 - 1:

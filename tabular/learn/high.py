@@ -43,6 +43,7 @@ import numpy as np
 
 from smorl.boltzmann import boltzmann, logsumexp
 from smorl.conventions import lagrangian_weights
+from smorl.errors import InputError
 from smorl.smdp import smdp_target
 from tabular.learn.low import ReplayBuffer, scatter_mean
 
@@ -69,12 +70,16 @@ class HighLevelConfig:
     """Capacity of the high-level buffer ``D_HL`` (SMDP transitions)."""
 
     def __post_init__(self) -> None:
-        if min(self.critic_batch, self.actor_batch) < 1 or self.updates_per_decision < 0:
-            raise ValueError("HighLevelConfig: batches >= 1, updates_per_decision >= 0")
-        if not 0.0 < self.critic_lr_power <= 1.0 or not 0.0 <= self.critic_lr_min <= 1.0:
-            raise ValueError("HighLevelConfig: critic_lr_power in (0, 1], critic_lr_min in [0, 1]")
-        if self.actor_lr <= 0:
-            raise ValueError(f"HighLevelConfig.actor_lr must be > 0, got {self.actor_lr}")
+        checks = (("critic_batch", self.critic_batch >= 1, ">= 1"),
+                  ("actor_batch", self.actor_batch >= 1, ">= 1"),
+                  ("updates_per_decision", self.updates_per_decision >= 0, ">= 0"),
+                  ("critic_lr_power", 0.0 < self.critic_lr_power <= 1.0, "in (0, 1]"),
+                  ("critic_lr_min", 0.0 <= self.critic_lr_min <= 1.0, "in [0, 1]"),
+                  ("actor_lr", self.actor_lr > 0, "> 0"),
+                  ("buffer_size", self.buffer_size >= 1, ">= 1"))
+        for name, ok, rule in checks:
+            if not ok:
+                raise InputError(f"must be {rule}, got {getattr(self, name)}", name, "config")
 
 
 def new_buffer(capacity: int, d: int) -> ReplayBuffer:

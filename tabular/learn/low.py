@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from smorl.errors import InputError
 from smorl.relabel import relabel_indices
 from tabular.exact.planning import TIE_TOL
 
@@ -129,12 +130,15 @@ class LowLevelConfig:
     """Replay capacity (transitions)."""
 
     def __post_init__(self) -> None:
-        if self.batch < 1 or self.n_extra < 0 or self.updates_per_step < 0:
-            raise ValueError("LowLevelConfig: batch >= 1, n_extra >= 0, updates_per_step >= 0")
-        if not 0.0 < self.lr_power <= 1.0 or not 0.0 <= self.lr_min <= 1.0:
-            raise ValueError("LowLevelConfig: lr_power in (0, 1], lr_min in [0, 1]")
-        if not 0.0 <= self.epsilon <= 1.0:
-            raise ValueError(f"LowLevelConfig.epsilon must be in [0, 1], got {self.epsilon}")
+        checks = (("batch", self.batch >= 1, ">= 1"), ("n_extra", self.n_extra >= 0, ">= 0"),
+                  ("updates_per_step", self.updates_per_step >= 0, ">= 0"),
+                  ("lr_power", 0.0 < self.lr_power <= 1.0, "in (0, 1]"),
+                  ("lr_min", 0.0 <= self.lr_min <= 1.0, "in [0, 1]"),
+                  ("epsilon", 0.0 <= self.epsilon <= 1.0, "in [0, 1]"),
+                  ("buffer_size", self.buffer_size >= 1, ">= 1"))
+        for name, ok, rule in checks:
+            if not ok:
+                raise InputError(f"must be {rule}, got {getattr(self, name)}", name, "config")
 
 
 def new_buffer(capacity: int, d: int) -> ReplayBuffer:

@@ -9,12 +9,11 @@
 (c) :func:`plot_compare` — ``F_LP``, ``F_switch``, ``F_fixed`` overlaid in 2-D projections.
 (d) :func:`plot_alpha_sweep` — entropy, cost and λ* against α.
 
-``python -m tabular.plots.meta --out docs/figures`` draws all four on the default corridor.
+``python -m experiments.meta_figures --out docs/figures`` draws all four on the default corridor.
 """
 
 from __future__ import annotations
 
-import argparse
 import os
 
 import matplotlib
@@ -295,33 +294,6 @@ def plot_compare(cmdp: TabularCMDP, results, path: str | os.PathLike,
     _save(fig, path)
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Draw figures (a)–(d) on the default corridor into ``--out``."""
-    from smorl.zgrid import product_grid
-    from tabular.exact.compare import compare_fronts
-    from tabular.exact.meta import solve_meta
-    from tabular.gridworld import corridor
-
-    p = argparse.ArgumentParser(description=main.__doc__)
-    p.add_argument("--out", default="docs/figures")
-    p.add_argument("--zgrid", type=int, default=3)
-    p.add_argument("--K", type=int, default=5)
-    p.add_argument("--alpha", type=float, default=0.2)
-    p.add_argument("--objectives", default="0,2", help="front objectives for plot (c)")
-    a = p.parse_args(argv)
-    cmdp = corridor()
-    Z = product_grid(a.zgrid, cmdp.d)
-    sol = solve_meta(cmdp, Z, a.K, a.alpha)
-    plot_meta_policy(cmdp, sol, os.path.join(a.out, "meta_policy.png"))
-    plot_alpha_sweep(cmdp, Z, a.K, os.path.join(a.out, "meta_alpha_sweep.png"))
-    obj = np.array([int(x) for x in a.objectives.split(",")])
-    res = [compare_fronts(cmdp, Z, K, objectives=obj) for K in (1, a.K)]
-    plot_compare(cmdp, res, os.path.join(a.out, "meta_fronts.png"))
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
 
 
 def plot_interventions(cmdp: TabularCMDP, res, path: str | os.PathLike) -> None:

@@ -218,7 +218,7 @@ def test_killed_sweep_driver_takes_its_workers_down_and_the_rerun_resumes(tmp_pa
         args = ["continuous", "sweep", "--preset", "smoke", "--seeds", "0", "--alpha", "2,0.2",
                 "--out", str(out), "--episodes", "1", "--workers", "2"]
         for s in [*TINY, "stage3_steps=600", "checkpoint_every=50"]:
-            args += ["--set", s]
+            args += ["--" + s.split("=", 1)[0], s.split("=", 1)[1]]
         return args
 
     code = "import sys; from smorl.cli import main; sys.exit(main(sys.argv[1:]))"
@@ -275,7 +275,7 @@ def test_ray_sweep_with_killed_workers_reports_them_and_the_rerun_resumes(tmp_pa
         args = ["continuous", "sweep", "--preset", "smoke", "--seeds", "0", "--alpha", "2,0.2",
                 "--out", str(out), "--episodes", "1", *extra]
         for s in [*TINY, "checkpoint_every=50"]:
-            args += ["--set", s]
+            args += ["--" + s.split("=", 1)[0], s.split("=", 1)[1]]
         return args
 
     code = "import sys; from smorl.cli import main; sys.exit(main(sys.argv[1:]))"

@@ -12,8 +12,10 @@ import json
 import numpy as np
 import pytest
 
-from continuous.sweep import parse_sets, plan
+from continuous.config import TrainConfig
+from continuous.sweep import plan
 from smorl.cli import main
+from smorl.config import grid_values
 from smorl.errors import InputError
 
 TINY = [
@@ -49,8 +51,14 @@ def sweep_args(out, *extra) -> list[str]:
         "2",
     ]
     for s in TINY:
-        args += ["--set", s]
+        args += ["--" + s.split("=", 1)[0], s.split("=", 1)[1]]
     return args + list(extra)
+
+
+def parse_sets(items):
+    """``["td3.batch_size=32,64"]`` → ``[("td3.batch_size", ["32", "64"])]`` as the CLI does."""
+    pairs = [s.split("=", 1) for s in items]
+    return [(name, grid_values(TrainConfig, name, v)) for name, v in pairs]
 
 
 def test_plan_is_the_product_and_validates_early():
@@ -62,7 +70,7 @@ def test_plan_is_the_product_and_validates_early():
     assert s["overrides"]["log_every"] == "100" and s["overrides"]["meta.alpha"] == "0.2"
     assert s["grid"] == {"meta.alpha": 0.2, "td3.batch_size": "64"}
     with pytest.raises(InputError, match=r"td3\.batch_sise"):
-        plan("smoke", [0], [2.0], parse_sets(["td3.batch_sise=3"]))
+        parse_sets(["td3.batch_sise=3"])
     with pytest.raises(InputError, match=r"meta\.alpha"):
         plan("smoke", [0], [-1.0], [])
     assert parse_sets(["td3.hidden=64,64;32,32"]) == [("td3.hidden", ["64,64", "32,32"])]
@@ -155,7 +163,7 @@ def test_sweep_failed_run_is_reported_and_others_kept(tmp_path, capsys):
     for s in TINY:
         if s.startswith("env_id="):
             s = "env_id=continuous.testing:VectorPoint-v0,continuous.testing:NoSuchEnv-v0"
-        args += ["--set", s]
+        args += ["--" + s.split("=", 1)[0], s.split("=", 1)[1]]
     with pytest.warns(UserWarning, match="Figure 4 skipped"):
         assert main(args) == 1
     state = json.loads((out / "sweep.json").read_text())

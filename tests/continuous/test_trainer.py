@@ -15,9 +15,9 @@ from continuous.checkpoint import latest_checkpoint, load_checkpoint
 from continuous.config import (
     PRESETS,
     MetaConfig,
-    PIDSettings,
     TD3Config,
     TrainConfig,
+    corridor_pid,
     override,
     validate,
 )
@@ -35,7 +35,7 @@ def tiny(**kw) -> TrainConfig:
         td3=TD3Config(hidden=(16, 16), batch_size=8, n_relabel=2, buffer_size=1000,
                       learning_starts=40),
         meta=MetaConfig(hidden=(16, 16), batch_size=8, buffer_size=500, learning_starts=4),
-        pid=PIDSettings(k_p=0.0, k_i=0.5, thresholds=(0.0,)),
+        pid=corridor_pid(k_p=0.0, k_i=0.5, thresholds=(0.0,)),
     )
     return replace(base, **kw)
 
@@ -287,7 +287,7 @@ def test_frozen_low_level_and_discounted_pid_measure(tmp_path):
     cfg = replace(tiny(), env_id="tabular", stage1_steps=0, stage2_steps=0, stage3_steps=3 * H,
                   log_every=H, td3=replace(tiny().td3, gamma=gamma),
                   meta=replace(tiny().meta, w_task=(1.0, 0.0), K=3),
-                  pid=PIDSettings(cost_dims=(1,), thresholds=(0.5,), k_p=0.0, k_i=1.0,
+                  pid=corridor_pid(cost_dims=(1,), thresholds=(0.5,), k_p=0.0, k_i=1.0,
                                   measure="discounted"))
     tr = Trainer(cfg, tmp_path / "r", env_fn=lambda: TabularCMDPEnv(cmdp, H, "distribution"),
                  low_level=low_level)

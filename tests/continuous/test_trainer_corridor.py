@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from continuous.checkpoint import latest_checkpoint, load_checkpoint
-from continuous.config import MetaConfig, PIDSettings, TD3Config, TrainConfig
+from continuous.config import MetaConfig, TD3Config, TrainConfig, corridor_pid
 
 gym = pytest.importorskip("gymnasium")
 
@@ -35,7 +35,7 @@ def corridor_tiny(**kw) -> TrainConfig:
         td3=TD3Config(hidden=(16, 16), batch_size=8, n_relabel=2, buffer_size=1000,
                       learning_starts=50),
         meta=MetaConfig(hidden=(16, 16), batch_size=8, buffer_size=500, learning_starts=4),
-        pid=PIDSettings(),
+        pid=corridor_pid(),
     )
     return replace(base, **kw)
 

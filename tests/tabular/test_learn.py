@@ -251,7 +251,7 @@ def test_cli_learn_writes_meta_keys_history_and_plot(tmp_path):
     np.save(zf, Z_SMALL)
     out, png = tmp_path / "out.json", tmp_path / "curves.png"
     rc = main(["tabular", "learn", str(f), "--K", "3", "--alpha", "0.3", "--z-file", str(zf),
-               "--seed", "1", "--steps", "2400", "--n-envs", "4", "--no-progress",
+               "--seed", "1", "--steps", "2400", "--n_envs", "4", "--no-progress",
                "--json", str(out), "--plot", str(png)])
     assert rc == 0
     data = json.loads(out.read_text())
@@ -272,7 +272,7 @@ def test_cli_learn_infeasible_exits_3_with_min_cost(tmp_path):
     c.save(f)
     out = tmp_path / "out.json"
     rc = main(["tabular", "learn", str(f), "--K", "3", "--alpha", "0.3", "--zgrid", "2",
-               "--seed", "0", "--steps", "2000", "--n-envs", "2", "--low-level", "exact",
+               "--seed", "0", "--steps", "2000", "--n_envs", "2", "--low_level", "exact",
                "--no-progress", "--json", str(out)])
     assert rc == 3
     data = json.loads(out.read_text())
@@ -287,9 +287,9 @@ def test_cli_learn_bad_input_exits_2(tmp_path, capsys):
     c.save(f)
     out = tmp_path / "out.json"
     rc = main(["tabular", "learn", str(f), "--K", "3", "--alpha", "0.3", "--zgrid", "2",
-               "--seed", "0", "--stages", "1,2", "--json", str(out)])
+               "--seed", "0", "--stage_fractions", "1,2", "--json", str(out)])
     assert rc == 2
-    assert "--stages" in capsys.readouterr().err
+    assert "stage_fractions" in capsys.readouterr().err
     assert not out.exists()
 
 
@@ -320,7 +320,7 @@ def test_unconstrained_cmdp_runs_without_multipliers(tmp_path):
     f, out = tmp_path / "c.npz", tmp_path / "out.json"
     c.save(f)
     rc = main(["tabular", "learn", str(f), "--K", "2", "--alpha", "0.5", "--zgrid", "2",
-               "--seed", "0", "--steps", "2000", "--n-envs", "4", "--no-progress",
+               "--seed", "0", "--steps", "2000", "--n_envs", "4", "--no-progress",
                "--json", str(out)])
     assert rc == 0
     data = json.loads(out.read_text())

@@ -1,0 +1,1 @@
+"""Repository tooling: the generated documentation pages (``python -m tools.gendocs``)."""
