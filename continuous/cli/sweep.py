@@ -189,8 +189,8 @@ def _plots(out: Path, dirs: list[str], group_by: list[str], smooth: int) -> None
     """Figure 3 (and 4 where possible) of the finished runs, plus their numbers."""
     import warnings
 
-    from continuous.cli.plot import load_curves, load_zsamples
     from continuous.figures import figure3, figure4, q1_stats
+    from continuous.rundata import load_curves, load_zsamples
     from smorl.io import write_json
 
     paths = [Path(d) for d in dirs]

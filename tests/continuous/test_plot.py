@@ -126,7 +126,7 @@ def test_figure3_cli_draws_the_csv(runs, tmp_path):
 def test_figure3_figure_has_three_panels(runs, tmp_path):
     import matplotlib.pyplot as plt
 
-    from continuous.cli.plot import load_curves
+    from continuous.rundata import load_curves
 
     captured = {}
     real_close = plt.close
@@ -147,7 +147,7 @@ def test_figure3_figure_has_three_panels(runs, tmp_path):
 
 
 def test_q1_stats_weight_episodes(runs, tmp_path):
-    from continuous.cli.plot import load_curves
+    from continuous.rundata import load_curves
 
     c = load_curves(tmp_path / "alpha2-seed0", ["meta.alpha"])
     q = q1_stats(c, 0.2)
@@ -281,7 +281,7 @@ def test_figure4_without_eval_samples_is_exit_2(runs, tmp_path, capsys):
 
 
 def test_stage_bounds_follow_the_log_when_budgets_changed_on_resume():
-    from continuous.cli.plot import stage_bounds
+    from continuous.rundata import stage_bounds
 
     cfg = {"stage1_steps": 1000, "stage2_steps": 0, "stage3_steps": 0}  # original budgets
     steps = np.arange(100, 3001, 100.0)
