@@ -5,12 +5,13 @@ docs/architecture.md."""
 
 from __future__ import annotations
 
-import ast
 import re
 import subprocess
 from pathlib import Path
 
 import pytest
+
+from tools.import_graph import imports_of
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -24,8 +25,8 @@ ALLOWED_IMPORTS = {
     "benchmarks": {"smorl", "tabular", "continuous"},
     "tools": {"smorl", "tabular", "continuous", "proofs_checks"},
 }
-#: subpackages of tabular the exact solvers must not import.
-EXACT_FORBIDDEN = ("tabular.learn", "tabular.plots", "tabular.cli")
+#: modules of tabular the exact solvers must not import (docs/architecture.md).
+EXACT_FORBIDDEN = ("tabular.gridworld", "tabular.learn", "tabular.plots", "tabular.cli")
 
 
 def _tracked(*suffixes: str) -> list[Path]:
@@ -150,16 +151,6 @@ def test_generated_pages_are_current(page):
     )
 
 
-def _imports(path: Path) -> list[str]:
-    names = []
-    for n in ast.walk(ast.parse(path.read_text())):
-        if isinstance(n, ast.Import):
-            names += [a.name for a in n.names]
-        elif isinstance(n, ast.ImportFrom) and n.module and n.level == 0:
-            names += [n.module] + [f"{n.module}.{a.name}" for a in n.names]
-    return names
-
-
 @pytest.mark.parametrize("package", sorted(ALLOWED_IMPORTS))
 def test_import_rule(package):
     """Every import (lazy ones included) goes down the layering, never up."""
@@ -168,7 +159,7 @@ def test_import_rule(package):
         rel = f.relative_to(ROOT)
         mod = ".".join(rel.with_suffix("").parts)
         is_cli = ".cli" in mod or mod.endswith("cli")
-        for name in _imports(f):
+        for name in imports_of(f):
             top = name.split(".")[0]
             if top in ALLOWED_IMPORTS and top != package and top not in ALLOWED_IMPORTS[package]:
                 bad.append(f"{rel}: imports {name}")

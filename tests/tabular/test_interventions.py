@@ -141,7 +141,7 @@ def test_interventions_cli(tmp_path, capsys):
 
 
 def test_class_study_runs_on_one_instance():
-    from tabular.exact.interventions import class_study
+    from experiments.interventions_random_class import class_study
 
     (row,) = class_study([0], Ks=(1, 3), budgets=(0.0, np.inf), budget_K=3)
     assert set(row["K_task"]) == {1, 3} and set(row["B_task"]) == {0.0, np.inf}
