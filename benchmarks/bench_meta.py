@@ -16,7 +16,7 @@ stage is linear in nz): ``T_dense = nz·t_option + n_backups·nz·t_matvec``, wh
 in the same run. Usage::
 
     python -m benchmarks.bench_meta [--sizes 1000,2000] [--dense-max 2500]   # default < 5 min
-    python -m benchmarks.bench_meta --sizes 2000,10000                      # README sizes
+    python -m benchmarks.bench_meta --sizes 2000,10000                      # the README sizes
 """
 
 from __future__ import annotations

@@ -250,7 +250,7 @@ _SMOKE = TrainConfig(
 PRESETS: dict[str, TrainConfig] = {
     "paper": TrainConfig(),
     "smoke": _SMOKE,
-    # Figure 3 on two CPU cores in under two hours (README, "The cpu preset"): the smoke
+    # Figure 3 on two CPU cores in under two hours (docs/experiments.md, "cpu preset"): the smoke
     # networks, budgets at which the low level is competent (Stage 1 = 150 k steps) and
     # Stage 3 has 300 PID updates, the low level whose z expresses safety (SiLU, per-channel
     # reward std, collision x2) and the meta-policy settings measured best on the corridor

@@ -50,7 +50,7 @@ def class_study(seeds, Ks=(1, 2, 5, 10), budgets=(0.0, 0.1, 0.25, 0.5, 1.0, 2.0,
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description="the random-class study of the README: "
+    ap = argparse.ArgumentParser(description="the random-class study of docs/tabular.md: "
                                  "fractions of the constrained task optimum per K and per B")
     ap.add_argument("--instances", type=int, default=10)
     args = ap.parse_args(argv)

@@ -64,7 +64,7 @@ THRESHOLDS = {"return_ratio": 0.97, "critic_error": 0.05, "channel_error": 0.10}
 STEPS = 40_000
 #: Hidden widths of the full check: the trainer's default (256×256). At 64×64 three of 18
 #: (z, seed) pairs missed the 0.97 return target and the critic was off by up to 68 %; at
-#: 256×256 every pair reaches ≥ 0.971 and the critic error falls to ≤ 38 % (README).
+#: 256×256 every pair reaches ≥ 0.971 and the critic error falls to ≤ 38 % (docs/continuous.md).
 HIDDEN = (256, 256)
 
 
@@ -72,7 +72,7 @@ def lqr_config(steps: int = STEPS, seed: int = 0, n_relabel: int = 3,
                hidden: tuple[int, ...] = HIDDEN, **td3: object) -> TrainConfig:
     """The Stage-1-only run of the check.
 
-    Differences from the trainer's TD3 defaults, each measured on this check (README,
+    Differences from the trainer's TD3 defaults, each measured on this check (docs/continuous.md,
     "Known answers"): ``activation = silu`` (a ReLU critic's action gradient is piecewise
     constant: at one fixed z ReLU reached 0.88 of the optimum after 30 k steps and 0.81
     after 80 k, SiLU 0.998 after 30 k); target smoothing ``policy_noise = 0.02``,

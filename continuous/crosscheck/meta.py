@@ -650,7 +650,7 @@ def learned_q(meta_state, meta_cfg, ref: ExactReference, cmdp: TabularCMDP):
 
 def critic_diagnosis(meta_state, meta_cfg, ref: ExactReference, cmdp: TabularCMDP,
                      alpha: float) -> dict:
-    """Is the learned ω's error the critic's or the actor's? (README, "Where the bias
+    """Is the learned ω's error the critic's or the actor's? (docs/continuous.md, "Where the bias
     comes from".) Evaluated exactly in the family at λ*:
 
     - ``learned``: the actor's own ω; ``target``: θ*;

@@ -191,8 +191,8 @@ def _full(backup, mode, seed):
     return run_meta_check(backup, mode, seed, reference=_REFS[backup], cmdp=cmdp)
 
 
-#: What the full runs reach (README, 2 backups × 2 modes × 3 seeds, 90 k steps): objective
-#: error 1.1–6.6 %, final PID λ within 0.3–9.2 % of λ*, discounted cost 3–58 % off b.
+#: What the full runs reach (docs/continuous.md; 2 backups × 2 modes × 3 seeds, 90 k steps):
+#: objective error 1.1–6.6 %, final PID λ within 0.3–9.2 % of λ*, discounted cost 3–58 % off b.
 REACHED = {"objective": 0.07, "cost": 0.60, "lambda": 0.10}
 
 
