@@ -18,8 +18,9 @@ The vector critic of a meta-policy ``ω`` is
 (envelope theorem). ``λ* = 0`` if ``C(ω_0) ≤ b``; otherwise, with one constraint, the
 root of ``C(ω_λ) = b`` found by bracketing and Illinois regula falsi with a bisection
 safeguard (every step keeps a sign-changing bracket; :func:`_bracketed_root`); with
-several, L-BFGS-B on ``g`` over ``λ ≥ 0``. Infeasible when even the hard cost-minimising switching policy over these
-options exceeds ``b`` (``min_cost``, by value iteration on the SMDP).
+several, L-BFGS-B on ``g`` over ``λ ≥ 0``. Infeasible when even the hard cost-minimising
+switching policy over these options exceeds ``b`` (``min_cost``, by value iteration on
+the SMDP).
 
 Numerics. Grid points that share an option (:mod:`tabular.exact.options`) have equal ``Q``;
 the solver works on the ``U`` distinct options with multiplicities ``n_u``
