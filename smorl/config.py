@@ -181,6 +181,14 @@ def coerce(cls: type, name: str, value: Any, dotted: str | None = None) -> Any:
                          dotted or name, SOURCE) from None
 
 
+def check_fields(obj: Any, checks: tuple[tuple[str, bool, str], ...]) -> None:
+    """Raise :class:`InputError` for the first ``(field, ok, rule)`` that is not ok (for a
+    config's ``__post_init__``; :func:`override` adds the section path to the field)."""
+    for name, ok, rule in checks:
+        if not ok:
+            raise InputError(f"must be {rule}, got {getattr(obj, name)}", name, SOURCE)
+
+
 # ---------------------------------------------------------------- overrides and dicts
 
 

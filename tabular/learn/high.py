@@ -42,8 +42,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from smorl.boltzmann import boltzmann, logsumexp
+from smorl.config import check_fields
 from smorl.conventions import lagrangian_weights
-from smorl.errors import InputError
 from smorl.smdp import smdp_target
 from tabular.learn.low import ReplayBuffer, scatter_mean
 
@@ -77,9 +77,7 @@ class HighLevelConfig:
                   ("critic_lr_min", 0.0 <= self.critic_lr_min <= 1.0, "in [0, 1]"),
                   ("actor_lr", self.actor_lr > 0, "> 0"),
                   ("buffer_size", self.buffer_size >= 1, ">= 1"))
-        for name, ok, rule in checks:
-            if not ok:
-                raise InputError(f"must be {rule}, got {getattr(self, name)}", name, "config")
+        check_fields(self, checks)
 
 
 def new_buffer(capacity: int, d: int) -> ReplayBuffer:

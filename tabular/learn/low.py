@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from smorl.errors import InputError
+from smorl.config import check_fields
 from smorl.relabel import relabel_indices
 from tabular.exact.planning import TIE_TOL
 
@@ -136,9 +136,7 @@ class LowLevelConfig:
                   ("lr_min", 0.0 <= self.lr_min <= 1.0, "in [0, 1]"),
                   ("epsilon", 0.0 <= self.epsilon <= 1.0, "in [0, 1]"),
                   ("buffer_size", self.buffer_size >= 1, ">= 1"))
-        for name, ok, rule in checks:
-            if not ok:
-                raise InputError(f"must be {rule}, got {getattr(self, name)}", name, "config")
+        check_fields(self, checks)
 
 
 def new_buffer(capacity: int, d: int) -> ReplayBuffer:
