@@ -174,6 +174,14 @@ class MetaConfig:
     value lies in that interval, so clipping never increases a channel's error; it
     removes the impossible values (a negative collision count, a negative goal reward)
     that a critic extrapolates at ``z`` its actor stands still for."""
+    explore: float = 0.0
+    """Beyond the paper: at the start of Stage 3 this fraction of the decisions draws ``z``
+    uniformly from ``[0, 1]^d`` instead of from ω (stored in the replay buffer like any
+    decision), falling linearly to 0 at :attr:`explore_until` of Stage 3. The critics then
+    see the whole cube, not only ω's mode — in particular the safe ``z`` that a
+    meta-policy fitted at λ = 0 in Stage 2 never visits (0 = off, the paper)."""
+    explore_until: float = 0.5
+    """Fraction of Stage 3 at which :attr:`explore` has fallen to 0 (in ``(0, 1]``)."""
 
 
 def corridor_pid(**changes: Any) -> PIDConfig:
@@ -373,6 +381,9 @@ def validate(cfg: TrainConfig) -> TrainConfig:
         raise _bad(f"must be min or mean, got {m.actor_q!r}", "meta.actor_q")
     if m.critic not in ("learned", "low_level"):
         raise _bad(f"must be learned or low_level, got {m.critic!r}", "meta.critic")
+    if not 0.0 <= m.explore <= 1.0:
+        raise _bad(f"must be in [0, 1], got {m.explore}", "meta.explore")
+    in_open01("meta.explore_until", m.explore_until, right_closed=True)
     if m.value_clip and m.critic != "low_level":
         raise _bad("clips the low level's values, so it needs --meta.critic low_level",
                    "meta.value_clip")

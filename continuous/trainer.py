@@ -96,7 +96,7 @@ RESUMABLE_CHANGES = {"device", "progress", "tensorboard", "torch_threads", "stag
 PRE_STAGE3_INVARIANT = {
     f"pid.{f}" for f in ("thresholds", "k_p", "k_i", "k_d", "a_p", "a_d", "lambda_max",
                          "update_every", "measure")
-}
+} | {"meta.explore", "meta.explore_until"}
 #: Config fields that Stage 1 never reads (the meta-policy's learning, and the above):
 #: a Stage-1 checkpoint may branch into several α.
 STAGE1_INVARIANT = PRE_STAGE3_INVARIANT | {
@@ -581,6 +581,14 @@ class Trainer:
             for group in opt.param_groups:
                 group["lr"] = lr * f
 
+    def explore_rate(self) -> float:
+        """``meta.explore`` falling linearly to 0 at ``meta.explore_until`` of Stage 3 (0
+        outside Stage 3)."""
+        m = self.cfg.meta
+        if m.explore == 0.0 or self.cfg.stage_of(self.global_step) != 3:
+            return 0.0
+        return m.explore * max(0.0, 1.0 - self.stage_fraction(self.global_step) / m.explore_until)
+
     def _choose_z(self, stage: int) -> np.ndarray:
         if stage == 1:
             self.logger.record("charts/meta_entropy", 0.0)  # H(U[0,1]^d) = 0 nats
@@ -591,6 +599,10 @@ class Trainer:
                 zt, logp = sample(self.meta, o.view(1, -1), self.cfg.meta, self.tgen)
             self.logger.record("charts/meta_entropy", -float(logp[0]))
             z = to_numpy_z(zt[0])
+            eps = self.explore_rate()
+            if stage == 3 and eps > 0.0:
+                if self.rng.random() < eps:  # the logged entropy stays ω's
+                    z = self.rng.random(self.d).astype(np.float32)
         for key, v in zip(self._z_keys, z.tolist()):
             self.logger.record(key, v)
         return z

@@ -364,7 +364,7 @@ def family_lambda_star(fam: GaussianFamily, alpha: float, backup: str, lam_hi: f
                        cost_rtol: float = 1e-6):
     """``λ*`` with ``C(ω_λ) = b`` for the family optimum (soft) or fixed point (paper).
 
-    Bracketing by doubling, then Illinois regula falsi on ``C(ω_λ) − b`` (the solver of
+    Bracketing by quadrupling, then Brent's method on ``C(ω_λ) − b`` (the solver of
     :func:`tabular.exact.meta.solve_meta`), each solve warm-started from the last. Returns
     ``(λ*, θ*)``; ``λ* = 0`` when the constraint does not bind.
     """

@@ -16,8 +16,8 @@ The vector critic of a meta-policy ``ω`` is
 
 λ* (docs/math.md §6). The dual ``g(λ) = μ·V_λ + λ·b`` is convex with ``∂g/∂λ = b − C(ω_λ)``
 (envelope theorem). ``λ* = 0`` if ``C(ω_0) ≤ b``; otherwise, with one constraint, the
-root of ``C(ω_λ) = b`` found by bracketing and Illinois regula falsi with a bisection
-safeguard (every step keeps a sign-changing bracket; :func:`_bracketed_root`); with
+root of ``C(ω_λ) = b`` found by bracketing and Brent's method (every step keeps a
+sign-changing bracket; :func:`_bracketed_root`); with
 several, L-BFGS-B on ``g`` over ``λ ≥ 0``. Infeasible when even the hard cost-minimising
 switching policy over these options exceeds ``b`` (``min_cost``, by value iteration on
 the SMDP).
@@ -60,7 +60,8 @@ LAMBDA_COST_TOL = 1e-8
 #: Bellman tolerance of the bracket-expansion solves of the λ search (their costs only
 #: need the right sign); the root-finding steps and the answer use ``TOL``.
 LOOSE_TOL = 1e-6
-#: A loose bracket point whose |C − b| is below this (relative) is re-solved exactly.
+#: A loose bracket point whose |C − b| is below this fraction of ``C(ω_0)`` (> b when
+#: the constraint binds) is re-solved exactly: too close to b to trust its sign.
 LOOSE_MARGIN = 1e-3
 #: Largest λ tried before declaring that no finite λ reaches b.
 LAMBDA_MAX = 1e9
@@ -210,9 +211,11 @@ def evaluate_meta(
 
 
 def meta_costs(cmdp: TabularCMDP, models: OptionModels, omega_u: np.ndarray,
-               v0: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """``C(ω) = −μ·V^ω[:, cost dims]`` ``(m,)`` and the cost-dim state values ``(S, m)``."""
-    V, _ = evaluate_meta(models, omega_u, cmdp.cost_dims, v0=v0, tol=COST_TOL)
+               v0: np.ndarray | None = None,
+               tol: float = COST_TOL) -> tuple[np.ndarray, np.ndarray]:
+    """``C(ω) = −μ·V^ω[:, cost dims]`` ``(m,)`` and the cost-dim state values ``(S, m)``
+    (policy evaluation to residual ``tol``)."""
+    V, _ = evaluate_meta(models, omega_u, cmdp.cost_dims, v0=v0, tol=tol)
     return -(cmdp.mu @ V), V
 
 
@@ -385,10 +388,24 @@ def _omega_u_from_z(omega: np.ndarray, models: OptionModels) -> np.ndarray:
 
 def _expand(cmdp: TabularCMDP, models: OptionModels, backup: str, alpha: float,
             lam: np.ndarray, sol, status: str, message: str, n_eval: int,
-            mc: np.ndarray | None) -> MetaSolution:
+            mc: np.ndarray | None, cost_values: np.ndarray | None = None) -> MetaSolution:
+    """The :class:`MetaSolution` of ``sol``. ``cost_values`` ``(S, m)``: the cost dims'
+    state values of ``sol.omega_u`` already evaluated to ``COST_TOL`` (by the λ search):
+    reused, so only the other dims are evaluated here and ``costs`` is the ``C`` the
+    search saw."""
     oz = models.option_of_z
     mult = models.multiplicity.astype(float)
-    V, psi_u = evaluate_meta(models, sol.omega_u)
+    if cost_values is None or cmdp.m == 0:
+        V, psi_u = evaluate_meta(models, sol.omega_u)
+    else:
+        cd = np.asarray(cmdp.cost_dims, dtype=int)
+        rest = np.setdiff1d(np.arange(models.d), cd)
+        V = np.empty((models.S, models.d))
+        psi_u = np.empty((models.n_options, models.S, models.d))
+        V[:, cd] = cost_values
+        psi_u[:, :, cd] = models.RK[:, :, cd] + models.discount * models.apply_PK(cost_values)
+        if rest.size:
+            V[:, rest], psi_u[:, :, rest] = evaluate_meta(models, sol.omega_u, rest)
     omega = (sol.omega_u / mult[:, None])[oz].T  # (S, nz)
     with np.errstate(divide="ignore", invalid="ignore"):
         plogp = np.where(sol.omega_u > 0, sol.omega_u * np.log(
@@ -406,40 +423,39 @@ def _expand(cmdp: TabularCMDP, models: OptionModels, backup: str, alpha: float,
 
 
 # -------------------------------------------------------------------- λ*
+class _RootFound(Exception):
+    """Raised inside :func:`_bracketed_root` to stop the search at an accepted point."""
+
+
 def _bracketed_root(f: Callable[[float], float], lo: float, flo: float, hi: float, fhi: float,
                     ftol: float, max_iter: int = 200) -> float:
     """A root of the decreasing ``f`` in ``[lo, hi]`` (``f(lo) > 0 ≥ f(hi)``).
 
-    Illinois regula falsi with a bisection safeguard: every step keeps a sign-changing
-    bracket; a bisection step is taken whenever the bracket did not shrink by half over
-    two steps. Stops at ``|f| ≤ ftol`` or when the bracket is at floating-point width.
+    Brent's method (``scipy.optimize.brentq``: inverse quadratic interpolation and secant
+    steps inside a sign-changing bracket, bisection whenever they do not shrink it fast
+    enough), stopped at the first point with ``|f| ≤ ftol`` or when the bracket is at
+    floating-point width. The known end values are not re-evaluated.
     """
     if abs(fhi) <= ftol:
         return hi
-    width = hi - lo
-    side = 0
-    for it in range(max_iter):
-        x = hi - fhi * (hi - lo) / (fhi - flo) if fhi != flo else 0.5 * (lo + hi)
-        if it % 3 == 2 and (hi - lo) > 0.5 * width:
-            x = 0.5 * (lo + hi)  # bisection safeguard
-        if it % 3 == 2:
-            width = hi - lo
-        if not lo < x < hi:
-            x = 0.5 * (lo + hi)
+
+    def g(x: float) -> float:
+        if x == lo:
+            return flo
+        if x == hi:
+            return fhi
         fx = f(x)
-        if abs(fx) <= ftol or hi - lo <= 4 * np.finfo(float).eps * max(1.0, hi):
-            return x
-        if fx > 0:
-            lo, flo = x, fx
-            if side == -1:
-                fhi *= 0.5  # Illinois: the retained end is halved
-            side = -1
-        else:
-            hi, fhi = x, fx
-            if side == 1:
-                flo *= 0.5
-            side = 1
-    return x
+        if abs(fx) <= ftol:
+            raise _RootFound(x)
+        return fx
+
+    try:
+        return float(optimize.brentq(g, lo, hi, xtol=4 * np.finfo(float).tiny,
+                                     rtol=4 * np.finfo(float).eps, maxiter=max_iter))
+    except _RootFound as found:
+        return float(found.args[0])
+    except RuntimeError:  # no convergence in max_iter: the last bracket's better end
+        return hi
 
 
 def solve_meta(
@@ -478,8 +494,8 @@ def solve_meta(
 
     def solve_at(lv: np.ndarray, loose: bool | float = False):
         state["n"] += 1
+        t = loose if isinstance(loose, float) else (LOOSE_TOL if loose else tol)
         if backup == "soft":
-            t = loose if isinstance(loose, float) else (LOOSE_TOL if loose else tol)
             v0 = state["v"]
             if v0 is not None and state["cv"] is not None:
                 # first-order warm start: ∂V_λ/∂λ_i is the value of reward dim k_i under ω_λ
@@ -489,15 +505,21 @@ def solve_meta(
         else:
             sol = paper_solve(cmdp, models, alpha, lv, omega0=state["omega"], warn=False)
             state["omega"] = sol.omega_u
-        C, cv = meta_costs(cmdp, models, sol.omega_u, v0=state["cv"])
+        # a loose solve's cost only needs the accuracy of its ω: evaluate it to the same
+        # residual (an exact solve's to COST_TOL)
+        ctol = COST_TOL if backup == "paper" or t <= tol else max(COST_TOL, t)
+        C, cv = meta_costs(cmdp, models, sol.omega_u, v0=state["cv"], tol=ctol)
         state["cv"], state["lam"] = cv, np.array(lv, dtype=float)
+        state["exact_cv_of"] = sol if ctol == COST_TOL else None
         return sol, C
 
     def finish(lv, sol, status, message, mc=None):
         if backup == "paper" and not getattr(sol, "converged", True):
             warnings.warn(f"paper backup did not converge at λ={lv.tolist()}: residual "
                           f"{sol.residual:.3g}", RuntimeWarning, stacklevel=3)
-        return _expand(cmdp, models, backup, alpha, lv, sol, status, message, state["n"], mc)
+        cv = state["cv"] if state.get("exact_cv_of") is sol else None
+        return _expand(cmdp, models, backup, alpha, lv, sol, status, message, state["n"], mc,
+                       cost_values=cv)
 
     if lam is not None or m == 0:
         lv = np.zeros(m) if lam is None else np.broadcast_to(np.asarray(lam, float), (m,)).copy()
@@ -521,7 +543,7 @@ def solve_meta(
         loose: set[float] = set()  # bracket points solved to LOOSE_TOL only
         while True:
             s_hi, C_hi = solve_at(np.array([hi]), loose=True)
-            if abs(C_hi[0] - b[0]) < LOOSE_MARGIN * max(1.0, b[0]):
+            if abs(C_hi[0] - b[0]) < LOOSE_MARGIN * C0[0]:
                 s_hi, C_hi = solve_at(np.array([hi]))  # too close to call: solve exactly
             else:
                 loose.add(hi)

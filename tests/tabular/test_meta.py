@@ -136,6 +136,38 @@ def test_lambda_star_binds(setup, K, alpha):
     assert sol.status == "optimal"
     assert abs(sol.costs[0] - cb.thresholds[0]) <= 1e-6
     assert sol.lam[0] == pytest.approx(4.0, rel=1e-4)
+    # the cost dims' values are the λ search's own evaluation, the others a fresh one:
+    # together they are the critic of the returned ω (dense reference)
+    PK, RK, _, _ = dense_models(cb, Z, K)
+    psi, V = dense_critic(cb, PK, RK, sol.omega, K)
+    np.testing.assert_allclose(sol.psi, psi, atol=1e-8)
+    np.testing.assert_allclose(sol.state_values, V, atol=1e-8)
+    np.testing.assert_allclose(sol.costs, -(cb.mu @ V)[cb.cost_dims], atol=1e-9)
+
+
+@pytest.mark.parametrize("f,lo,hi", [
+    (lambda x: np.exp(-x) - 0.3, 0.0, 16.0),
+    (lambda x: 1.0 - x**9, 0.0, 4.0),                    # flat, then steep
+    (lambda x: np.where(x < 2.5, 2.5 - x, 0.01 * (2.5 - x)), 0.0, 64.0),  # a kink
+    (lambda x: 1e-3 / (1.0 + x) - 1e-4, 0.0, 1e3),       # a long tail
+])
+def test_bracketed_root(f, lo, hi):
+    """The λ* search's root finder: |f| ≤ ftol inside the bracket, in few evaluations,
+    never outside ``[lo, hi]`` and never at the known ends."""
+    from tabular.exact.meta import _bracketed_root
+
+    seen = []
+
+    def g(x):
+        seen.append(x)
+        return float(f(x))
+
+    flo, fhi = float(f(lo)), float(f(hi))
+    ftol = 1e-10 * max(abs(flo), abs(fhi))
+    root = _bracketed_root(g, lo, flo, hi, fhi, ftol)
+    assert abs(f(root)) <= ftol
+    assert all(lo < x < hi for x in seen)
+    assert len(seen) <= 20  # 7–14 here; bisection alone would need about 50
 
 
 def test_lambda_zero_when_slack(setup):
