@@ -599,10 +599,9 @@ class Trainer:
                 zt, logp = sample(self.meta, o.view(1, -1), self.cfg.meta, self.tgen)
             self.logger.record("charts/meta_entropy", -float(logp[0]))
             z = to_numpy_z(zt[0])
-            eps = self.explore_rate()
-            if stage == 3 and eps > 0.0:
-                if self.rng.random() < eps:  # the logged entropy stays ω's
-                    z = self.rng.random(self.d).astype(np.float32)
+            eps = self.explore_rate()  # 0 outside Stage 3: no draw, the paper's stream
+            if eps > 0.0 and self.rng.random() < eps:  # the logged entropy stays ω's
+                z = self.rng.random(self.d).astype(np.float32)
         for key, v in zip(self._z_keys, z.tolist()):
             self.logger.record(key, v)
         return z
