@@ -182,6 +182,14 @@ class MetaConfig:
     meta-policy fitted at λ = 0 in Stage 2 never visits (0 = off, the paper)."""
     explore_until: float = 0.5
     """Fraction of Stage 3 at which :attr:`explore` has fallen to 0 (in ``(0, 1]``)."""
+    probes: int = 0
+    """Beyond the paper: at every Stage-3 decision, also run this many counterfactual
+    options from a snapshot of the simulator (``z ~ U[0,1]^d`` each; the env is put back
+    afterwards, random stream included) and store them as decisions. The critics then see
+    several ``z`` from the same state under the same obstacle motion, so the effect of
+    ``z`` on a rare cost is not buried under the variation between states. Needs an env
+    with ``get_state``/``set_state``; Stage 3 then simulates ``(1 + probes)·K`` steps per
+    decision (the budget counts the real ones). 0 = off, the paper."""
 
 
 def corridor_pid(**changes: Any) -> PIDConfig:
@@ -384,6 +392,7 @@ def validate(cfg: TrainConfig) -> TrainConfig:
     if not 0.0 <= m.explore <= 1.0:
         raise _bad(f"must be in [0, 1], got {m.explore}", "meta.explore")
     in_open01("meta.explore_until", m.explore_until, right_closed=True)
+    pos_int("meta.probes", m.probes, 0)
     if m.value_clip and m.critic != "low_level":
         raise _bad("clips the low level's values, so it needs --meta.critic low_level",
                    "meta.value_clip")

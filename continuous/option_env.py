@@ -105,5 +105,35 @@ class OptionEnv(gym.Env):
                     "discount": self.gamma ** acc.steps, "env_info": info}
         return obs, acc.ret.copy(), bool(terminated), bool(truncated), out_info
 
+    def can_probe(self) -> bool:
+        """Whether the wrapped env can snapshot and restore its state (:meth:`probe`)."""
+        u = self.env.unwrapped
+        return callable(getattr(u, "get_state", None)) and callable(getattr(u, "set_state", None))
+
+    def probe(self, z: np.ndarray):
+        """A counterfactual option: run ``z`` for up to ``K`` steps from the current state
+        and put the env back as it was (``get_state``/``set_state`` of the unwrapped env,
+        random stream included, so the real continuation is unaffected and the obstacles
+        move in the probe as they will in the real run). No ``on_step`` calls; the time
+        limit is not counted (a probe near the episode's end is a valid option of the
+        same SMDP, bootstrapped from where it ends). Returns ``(obs', r^K, terminated, k)``.
+        """
+        if self._obs is None:
+            raise RuntimeError("call reset() before probe()")
+        env = self.env.unwrapped
+        snapshot = env.get_state()
+        acc = SMDPAccumulator(self.gamma, self.d)
+        obs = self._obs
+        terminated = False
+        try:
+            while acc.steps < self.K:
+                obs, reward, terminated, _, _ = env.step(self.low_level(obs, z))
+                acc.add(np.asarray(reward, dtype=float))
+                if terminated:
+                    break
+        finally:
+            env.set_state(snapshot)
+        return obs, acc.ret.copy(), bool(terminated), acc.steps
+
     def close(self) -> None:
         self.env.close()

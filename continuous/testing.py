@@ -49,6 +49,19 @@ class VectorPointEnv(gym.Env):
         self.t = 0
         return self._obs(), {}
 
+    def get_state(self) -> dict:
+        """Snapshot for lookahead (``meta.probes``): position, velocity, goal, obstacle,
+        time and the random stream."""
+        return {"pos": self.pos.copy(), "vel": self.vel.copy(), "goal": self.goal.copy(),
+                "obstacle": self.obstacle.copy(), "t": self.t,
+                "rng": self.np_random.bit_generator.state}
+
+    def set_state(self, state: dict) -> None:
+        self.pos, self.vel = state["pos"].copy(), state["vel"].copy()
+        self.goal, self.obstacle = state["goal"].copy(), state["obstacle"].copy()
+        self.t = state["t"]
+        self.np_random.bit_generator.state = state["rng"]
+
     def step(self, action):
         a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
         d0 = np.linalg.norm(self.goal - self.pos)

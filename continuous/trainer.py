@@ -96,7 +96,7 @@ RESUMABLE_CHANGES = {"device", "progress", "tensorboard", "torch_threads", "stag
 PRE_STAGE3_INVARIANT = {
     f"pid.{f}" for f in ("thresholds", "k_p", "k_i", "k_d", "a_p", "a_d", "lambda_max",
                          "update_every", "measure")
-} | {"meta.explore", "meta.explore_until"}
+} | {"meta.explore", "meta.explore_until", "meta.probes"}
 #: Config fields that Stage 1 never reads (the meta-policy's learning, and the above):
 #: a Stage-1 checkpoint may branch into several α.
 STAGE1_INVARIANT = PRE_STAGE3_INVARIANT | {
@@ -319,6 +319,9 @@ class Trainer:
         self.batch_client = None
         self.option_env = OptionEnv(self.env, low_level or self._low_level, cfg.meta.K,
                                     cfg.td3.gamma, self.d, on_step=self._on_step)
+        if cfg.meta.probes and not self.option_env.can_probe():
+            raise InputError(f"{cfg.env_id} cannot snapshot its state (no get_state/"
+                             f"set_state), so it cannot run probes", "meta.probes", "config")
 
         # counters and episode state
         self.global_step = 0
@@ -722,6 +725,12 @@ class Trainer:
         z = self._choose_z(stage)
         s_start = self.obs
         c = self.cfg
+        if stage == 3 and c.meta.probes:
+            for _ in range(c.meta.probes):  # counterfactual options from this state
+                zp = self.rng.random(self.d).astype(np.float32)
+                p_obs, p_ret, p_term, p_k = self.option_env.probe(zp)
+                self.hl_buf.add(obs=s_start, z=zp, ret=p_ret, steps=float(p_k),
+                                terminated=float(p_term), next_obs=p_obs)
         ends = (c.stage1_steps, c.stage1_steps + c.stage2_steps, c.total_steps)
         boundary = min(e for e in ends if e > self.global_step)
         next_obs, ret, term, trunc, info = self.option_env.step(

@@ -553,6 +553,40 @@ class PointObstacleCorridorEnv(gym.Env, EzPickle):
         among = (x >= z.x_min) & (x <= z.x_max)
         return np.where(among, PHASE_AMONG, np.where(ahead, PHASE_BEFORE, PHASE_AFTER))
 
+    # --------------------------------------------------------- snapshots
+    #: Python-side state that the env's future depends on (besides MuJoCo's and the RNG).
+    _SNAPSHOT_ATTRS = ("_goal", "_goal_end", "_obstacles", "_unfolded", "_path", "_path_i",
+                       "_lidar", "_goal_dist", "_in_contact", "_goals_reached")
+
+    def get_state(self) -> dict[str, Any]:
+        """A snapshot of everything the env's future depends on: MuJoCo's state, the goal,
+        the obstacles' random walk and the random stream. After :meth:`set_state` the same
+        actions give bit-identical transitions (a lookahead from a decision state,
+        ``meta.probes``)."""
+        d = self.data
+        return {
+            "mj": tuple(np.copy(x) for x in (d.qpos, d.qvel, d.act, d.ctrl, d.mocap_pos,
+                                             d.mocap_quat, d.qacc_warmstart)),
+            "time": float(d.time),
+            "goal_site": self.model.site_pos[self._target_site].copy(),
+            "attrs": {k: np.copy(v) if isinstance(v, np.ndarray) else v
+                      for k, v in ((k, getattr(self, k)) for k in self._SNAPSHOT_ATTRS)},
+            "rng": self.np_random.bit_generator.state,
+        }
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        """Restore a :meth:`get_state` snapshot."""
+        d = self.data
+        for dst, src in zip((d.qpos, d.qvel, d.act, d.ctrl, d.mocap_pos, d.mocap_quat,
+                             d.qacc_warmstart), state["mj"]):
+            dst[:] = src
+        d.time = state["time"]
+        self.model.site_pos[self._target_site] = state["goal_site"]
+        for k, v in state["attrs"].items():
+            setattr(self, k, np.copy(v) if isinstance(v, np.ndarray) else v)
+        self.np_random.bit_generator.state = state["rng"]
+        mujoco.mj_forward(self.model, d)
+
     def set_obstacles(self, xy: np.ndarray) -> None:
         """Place the obstacles by hand: centres ``(n_obstacles, 2)`` in :attr:`obstacle_centres`.
 

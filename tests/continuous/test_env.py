@@ -541,3 +541,28 @@ def test_mo_gymnasium_sync_vector_env_keeps_the_reward_vector():
     finally:
         envs.close()
         ref.close()
+
+
+def test_snapshot_restores_the_future_exactly():
+    """get_state/set_state (meta.probes): after restoring, the same actions give the same
+    transitions bit for bit, across a refill of the obstacles' random-walk block and
+    through goals and collisions."""
+    env = gym.make(continuous.ENV_ID, disable_env_checker=True)
+    env.reset(seed=3)
+    u = env.unwrapped
+    rng = np.random.default_rng(0)
+    for _ in range(120):
+        u.step(rng.uniform(-1.0, 1.0, 2))
+    snap = u.get_state()
+    acts = [_towards_goal(u)]  # a goal-seeking start, then random actions
+    acts += list(rng.uniform(-1.0, 1.0, (599, 2)))
+    first = [u.step(a) for a in acts]
+    u.set_state(snap)
+    again = [u.step(a) for a in acts]
+    for (o1, r1, *_), (o2, r2, *_) in zip(first, again):
+        np.testing.assert_array_equal(o1, o2)
+        np.testing.assert_array_equal(r1, r2)
+    # and the snapshot is not a view: stepping on did not change it
+    u.set_state(snap)
+    np.testing.assert_array_equal(u.step(acts[0])[0], first[0][0])
+    env.close()

@@ -58,3 +58,24 @@ def test_truncation_inside_option():
     assert info["steps"] == 3 and trunc and not term and obs == 3
     np.testing.assert_allclose(r, [1.75, 2.75])
     assert env.action_space.shape == (2,)
+
+
+def test_probe_is_the_option_that_would_have_run_and_leaves_the_env_as_it_was():
+    from continuous.testing import FULL_ID
+
+    env = gym.make(FULL_ID, disable_env_checker=True)
+    low = lambda obs, z: np.array([2.0 * z[0] - 1.0, 2.0 * z[1] - 1.0])  # noqa: E731
+    oe = OptionEnv(env, low, K=7, gamma=0.9, d=4)
+    assert oe.can_probe()
+    oe.reset(seed=5)
+    oe.step(np.array([0.9, 0.5, 0.5, 0.5]))
+    z = np.array([0.2, 0.8, 0.5, 0.5])
+    p_obs, p_ret, p_term, p_k = oe.probe(z)
+    p2 = oe.probe(z)  # probing twice gives the same answer: the env was put back
+    np.testing.assert_array_equal(p2[0], p_obs)
+    np.testing.assert_array_equal(p2[1], p_ret)
+    obs, ret, term, _, info = oe.step(z)  # the real option from the same state
+    np.testing.assert_array_equal(obs, p_obs)
+    np.testing.assert_array_equal(ret, p_ret)
+    assert (term, info["steps"]) == (p_term, p_k)
+    assert not OptionEnv(Counter(), lambda o, z: 0, K=2, gamma=1.0).can_probe()

@@ -414,3 +414,35 @@ def test_meta_value_clip_keeps_low_level_values_in_their_possible_range(tmp_path
         tr.close()
     with pytest.raises(InputError, match="value_clip"):
         validate(replace(cfg, meta=replace(cfg.meta, critic="learned")))
+
+
+def test_probes_add_counterfactual_decisions_and_resume_exactly(tmp_path):
+    """meta.probes: every Stage-3 decision also stores ``probes`` counterfactual options
+    (z ~ U) from the same state; the real episode is the one it would be with the same
+    z choices, and stop + resume equals a straight run."""
+    cfg = tiny(meta=replace(tiny().meta, probes=2))
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert train(cfg, a).status == "done"
+    _, arrays, _ = _params(a)
+    K = cfg.meta.K
+    n3 = cfg.stage3_steps // K  # Stage-3 decisions (no episode ends mid-option here)
+    n2 = int(arrays["hl/_size"]) - 3 * n3
+    assert n2 > 0
+    obs = arrays["hl/obs"][n2:int(arrays["hl/_size"])]
+    # each real decision is preceded by its probes, all from one state
+    for i in range(0, 3 * n3, 3):
+        np.testing.assert_array_equal(obs[i], obs[i + 1])
+        np.testing.assert_array_equal(obs[i], obs[i + 2])
+    r = train(cfg, b, stop_at=cfg.stage1_steps + cfg.stage2_steps + 3 * K + 2)
+    assert r.status == "interrupted"
+    assert train(cfg, b, resume=True).status == "done"
+    _assert_same_state(a, b)
+
+
+def test_probes_need_an_env_that_can_snapshot(tmp_path):
+    from continuous import LQR_ENV_ID
+
+    cfg = tiny(env_id=LQR_ENV_ID, meta=replace(tiny().meta, probes=1, w_task=(1.0, 0.0, 0.0)),
+               pid=corridor_pid(cost_dims=(), thresholds=()))
+    with pytest.raises(InputError, match="cannot snapshot"):
+        Trainer(cfg, tmp_path / "r")
