@@ -182,6 +182,13 @@ class MetaConfig:
     meta-policy fitted at λ = 0 in Stage 2 never visits (0 = off, the paper)."""
     explore_until: float = 0.5
     """Fraction of Stage 3 at which :attr:`explore` has fallen to 0 (in ``(0, 1]``)."""
+    z_head: bool = False
+    """Beyond the paper: from the start of Stage 3 each critic is ``MLP(s, z) + W z + c``
+    with a linear head on ``z`` (zero at that point, so the critic is unchanged there, and
+    trained with it). A critic trained by TD on noisy decisions learns the weak effect of
+    ``z`` on a rare cost last: on the corridor its collision channel's slope along
+    ``z_collision`` was 3.5× flatter than the decisions' own least-squares slope; the
+    head learns the average slope directly. Stage 2 (λ = 0) does not use it."""
     probes: int = 0
     """Beyond the paper: at every Stage-3 decision, also run this many counterfactual
     options from a snapshot of the simulator (``z ~ U[0,1]^d`` each; the env is put back

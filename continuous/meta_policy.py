@@ -76,8 +76,29 @@ class MetaState(ModuleState):
     critic_opt: torch.optim.Optimizer
     d: int
     n_updates: int = 0
+    z_head: EnsembleMLP | None = None
+    """``MetaConfig.z_head``: the twin linear heads ``W_i z + c_i`` (zero at creation)."""
+    z_head_target: EnsembleMLP | None = None
+    z_head_opt: torch.optim.Optimizer | None = None
+    head_on: bool = False
+    """Whether the critics include the heads now (the trainer sets it: Stage 3 only)."""
 
     PARTS = ("actor", "critic", "critic_target", "actor_opt", "critic_opt")
+    HEAD_PARTS = ("z_head", "z_head_target", "z_head_opt")
+
+    def state_dict(self) -> dict:
+        out = super().state_dict()
+        if self.z_head is not None:
+            out.update({name: getattr(self, name).state_dict() for name in self.HEAD_PARTS})
+        return out
+
+    def load_state_dict(self, state: dict) -> None:
+        """Also loads the heads where the checkpoint has them; a checkpoint from before
+        they were used (before Stage 3) leaves them at zero."""
+        super().load_state_dict(state)
+        if self.z_head is not None and "z_head" in state:
+            for name in self.HEAD_PARTS:
+                getattr(self, name).load_state_dict(state[name])
 
 
 def critic_dim(d: int, cfg: MetaConfig) -> int:
@@ -95,8 +116,22 @@ def make_meta(obs_dim: int, d: int, cfg: MetaConfig, generator: torch.Generator,
     critic_t.load_state_dict(critic.state_dict())
     for p in critic_t.parameters():
         p.requires_grad_(False)
-    return MetaState(actor, critic, critic_t, make_adam(actor.parameters(), cfg.actor_lr),
-                     make_adam(critic.parameters(), cfg.critic_lr), d)
+    state = MetaState(actor, critic, critic_t, make_adam(actor.parameters(), cfg.actor_lr),
+                      make_adam(critic.parameters(), cfg.critic_lr), d)
+    if cfg.z_head:
+        # zero weights need no random numbers: the run's generator is not touched, so
+        # everything before Stage 3 is bit-identical to a run without heads
+        heads = [EnsembleMLP(2, d, (), out, torch.Generator().manual_seed(0), device, f)
+                 for _ in range(2)]
+        for h in heads:
+            with torch.no_grad():
+                for prm in h.parameters():
+                    prm.zero_()
+        for prm in heads[1].parameters():
+            prm.requires_grad_(False)
+        state.z_head, state.z_head_target = heads
+        state.z_head_opt = make_adam(heads[0].parameters(), cfg.critic_lr)
+    return state
 
 
 def log_dz_du(u: torch.Tensor) -> torch.Tensor:
@@ -156,11 +191,16 @@ def critic_value(q: torch.Tensor, d: int, w_task: torch.Tensor, cost_dims: list[
 
 
 def meta_critic(critic: EnsembleMLP, obs: torch.Tensor, z: torch.Tensor, cfg: MetaConfig,
-                **kw) -> torch.Tensor:
-    """``ψ_i(s, z)`` of the twin critics, ``(2, B, d[+1])``; they see ``z_gain · z``."""
-    if cfg.z_gain != 1.0:
-        z = z * cfg.z_gain
-    return critic(torch.cat([obs, z], -1), **kw)
+                head: EnsembleMLP | None = None, **kw) -> torch.Tensor:
+    """``ψ_i(s, z)`` of the twin critics, ``(2, B, d[+1])``; they see ``z_gain · z``.
+    ``head`` (``MetaConfig.z_head``) adds ``W_i z + c_i`` to critic ``i``."""
+    out = critic(torch.cat([obs, z * cfg.z_gain if cfg.z_gain != 1.0 else z], -1), **kw)
+    return out if head is None else out + head(z, **kw)
+
+
+def heads(state: MetaState) -> tuple[EnsembleMLP | None, EnsembleMLP | None]:
+    """``(online, target)`` heads when they are in use, else ``(None, None)``."""
+    return (state.z_head, state.z_head_target) if state.head_on else (None, None)
 
 
 def meta_target(state: MetaState, batch: MetaBatch, cfg: MetaConfig, gamma: float,
@@ -170,7 +210,8 @@ def meta_target(state: MetaState, batch: MetaBatch, cfg: MetaConfig, gamma: floa
     d = state.d
     with torch.no_grad():
         z2, logp2 = sample(state, batch.next_obs, cfg, generator)
-        q2 = meta_critic(state.critic_target, batch.next_obs, z2, cfg)  # (2, B, d[+1])
+        q2 = meta_critic(state.critic_target, batch.next_obs, z2, cfg,
+                         head=heads(state)[1])  # (2, B, d[+1])
         if cfg.target == "mean":
             nv = q2.mean(0)
         else:
@@ -191,14 +232,19 @@ def meta_update(state: MetaState, batch: MetaBatch, cfg: MetaConfig, gamma: floa
                 thresholds: torch.Tensor, generator: torch.Generator) -> dict[str, float]:
     """One critic + actor update of the meta-policy; returns statistics."""
     y = meta_target(state, batch, cfg, gamma, w_task, cost_dims, lam, thresholds, generator)
-    q = meta_critic(state.critic, batch.obs, batch.z, cfg)
+    head, head_t = heads(state)
+    q = meta_critic(state.critic, batch.obs, batch.z, cfg, head=head)
     critic_loss = (q - y.unsqueeze(0)).pow(2).sum(-1).mean(-1).sum()
     state.critic_opt.zero_grad(set_to_none=True)
+    if head is not None:
+        state.z_head_opt.zero_grad(set_to_none=True)
     critic_loss.backward()
     state.critic_opt.step()
+    if head is not None:
+        state.z_head_opt.step()
 
     z, logp = sample(state, batch.obs, cfg, generator)
-    qa = meta_critic(state.critic, batch.obs, z, cfg, detach_params=True)
+    qa = meta_critic(state.critic, batch.obs, z, cfg, head=head, detach_params=True)
     j2 = critic_value(qa, state.d, w_task, cost_dims, lam, thresholds)  # (2, B)
     j = j2.mean(0) if cfg.actor_q == "mean" else j2.min(0).values
     actor_loss = (cfg.alpha * logp - j).mean()
@@ -206,6 +252,8 @@ def meta_update(state: MetaState, batch: MetaBatch, cfg: MetaConfig, gamma: floa
     actor_loss.backward()
     state.actor_opt.step()
     polyak(state.critic_target, state.critic, cfg.tau)
+    if head is not None:
+        polyak(head_t, head, cfg.tau)
     state.n_updates += 1
     return {"critic_loss": critic_loss.item(), "actor_loss": actor_loss.item(),
             "entropy": float(-logp.detach().mean().item()), "J": float(j.detach().mean())}

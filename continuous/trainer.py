@@ -96,7 +96,7 @@ RESUMABLE_CHANGES = {"device", "progress", "tensorboard", "torch_threads", "stag
 PRE_STAGE3_INVARIANT = {
     f"pid.{f}" for f in ("thresholds", "k_p", "k_i", "k_d", "a_p", "a_d", "lambda_max",
                          "update_every", "measure")
-} | {"meta.explore", "meta.explore_until", "meta.probes"}
+} | {"meta.explore", "meta.explore_until", "meta.probes", "meta.z_head"}
 #: Config fields that Stage 1 never reads (the meta-policy's learning, and the above):
 #: a Stage-1 checkpoint may branch into several α.
 STAGE1_INVARIANT = PRE_STAGE3_INVARIANT | {
@@ -552,8 +552,11 @@ class Trainer:
             thresholds = thresholds * sc
         batch = MetaBatch(*(self._tensor(b[k]) for k in
                             ("obs", "z", "ret", "steps", "terminated", "next_obs")))
-        self._decay_lr(m.lr_decay, self.global_step, ((self.meta.actor_opt, m.actor_lr),
-                                    (self.meta.critic_opt, m.critic_lr)))
+        self.meta.head_on = m.z_head and self.stage == 3
+        opts = [(self.meta.actor_opt, m.actor_lr), (self.meta.critic_opt, m.critic_lr)]
+        if self.meta.head_on:
+            opts.append((self.meta.z_head_opt, m.critic_lr))
+        self._decay_lr(m.lr_decay, self.global_step, opts)
         info = meta_update(self.meta, batch, m, self.cfg.td3.gamma, w_task, self.cost_dims,
                            lam, thresholds, self.tgen)
         _check_finite(info, "meta-policy", self.global_step)

@@ -157,7 +157,7 @@ def critic_sweeps(run_dir: str | Path, levels: int = 5, n_states: int = 2000,
     with torch.no_grad():
         for i, z in enumerate(sweeps):
             zt = torch.as_tensor(np.tile(z, (len(obs), 1)), device=device)
-            q = meta_critic(meta.critic, o, zt, cfg.meta)
+            q = meta_critic(meta.critic, o, zt, cfg.meta, head=meta.z_head)  # 0 before Stage 3
             j = critic_value(q, d, w, k, lam_t, b_t).min(0).values
             J[i // levels, i % levels] = float(j.mean())
             psi[i // levels, i % levels] = q[..., :d].mean((0, 1)).cpu().numpy() / scale

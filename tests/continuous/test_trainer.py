@@ -446,3 +446,32 @@ def test_probes_need_an_env_that_can_snapshot(tmp_path):
                pid=corridor_pid(cost_dims=(), thresholds=()))
     with pytest.raises(InputError, match="cannot snapshot"):
         Trainer(cfg, tmp_path / "r")
+
+
+def test_z_head_starts_at_stage3_and_resumes_exactly(tmp_path):
+    """meta.z_head: nothing changes before Stage 3 (same weights, same random streams as
+    without it), the heads train in Stage 3, and stop + resume equals a straight run."""
+    plain, with_head = tiny(), tiny(meta=replace(tiny().meta, z_head=True))
+    a, b, c = tmp_path / "a", tmp_path / "b", tmp_path / "c"
+    boundary = plain.stage1_steps + plain.stage2_steps
+    assert train(plain, a, stop_at=boundary).status == "interrupted"
+    assert train(with_head, b, stop_at=boundary).status == "interrupted"
+    ta, aa, ma = _params(a)
+    tb, ab, mb = _params(b)
+    for k, v in ta["meta"]["critic"].items():
+        assert torch.equal(v, tb["meta"]["critic"][k]), k
+    assert torch.equal(ta["torch_rng"], tb["torch_rng"]) and ma["np_rng"] == mb["np_rng"]
+    for k in aa:
+        np.testing.assert_array_equal(aa[k], ab[k], err_msg=k)
+    assert all(not v.any() for v in tb["meta"]["z_head"].values())
+    assert train(with_head, b, resume=True).status == "done"
+    tb, _, _ = _params(b)
+    assert any(v.abs().sum() > 0 for v in tb["meta"]["z_head"].values())
+    assert train(with_head, c, stop_at=boundary + 2 * with_head.meta.K + 1).status \
+        == "interrupted"
+    assert train(with_head, c, resume=True).status == "done"
+    _assert_same_state(b, c)
+    tc, _, _ = _params(c)
+    for part in ("z_head", "z_head_target"):
+        for k, v in tb["meta"][part].items():
+            assert torch.equal(v, tc["meta"][part][k]), (part, k)
