@@ -400,6 +400,9 @@ def validate(cfg: TrainConfig) -> TrainConfig:
         raise _bad(f"must be in [0, 1], got {m.explore}", "meta.explore")
     in_open01("meta.explore_until", m.explore_until, right_closed=True)
     pos_int("meta.probes", m.probes, 0)
+    if m.z_head and m.critic != "learned":
+        raise _bad("is a head on the meta critics, which --meta.critic low_level does not "
+                   "train", "meta.z_head")
     if m.value_clip and m.critic != "low_level":
         raise _bad("clips the low level's values, so it needs --meta.critic low_level",
                    "meta.value_clip")

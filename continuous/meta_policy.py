@@ -29,6 +29,11 @@ SMDP target (docs/math.md §5; ``k`` = steps actually executed, ``δ`` = termina
   is ``J_λ + h``. The actor's fixed point is then the optimum of Eq. 4, the soft
   objective ``E[Σ_n γ^{t_n} (J_λ-reward_n + α H(ω(·|s_n)))]``.
 
+``MetaConfig.z_head`` (beyond the paper) adds a linear head ``W_i z + c_i`` to critic
+``i`` from Stage 3 on (zero there, trained with the critic, Polyak-averaged into its own
+target): the average effect of ``z`` on each channel is then a direct parameter, where
+the MLP alone learns a weak effect on a rare cost last.
+
 **Actor loss** ``E_s E_{z~ω}[α log ω(z|s) − min_i Q_i(s, z)]`` (Eq. 4), reparameterised,
 α fixed, with ``Q = J_λ`` (paper) or ``J_λ + h`` (soft); ``MetaConfig.actor_q = "mean"``
 reads ``½ Σ_i Q_i`` instead of the min. Both rates can fall linearly over each stage
@@ -121,16 +126,16 @@ def make_meta(obs_dim: int, d: int, cfg: MetaConfig, generator: torch.Generator,
     if cfg.z_head:
         # zero weights need no random numbers: the run's generator is not touched, so
         # everything before Stage 3 is bit-identical to a run without heads
-        heads = [EnsembleMLP(2, d, (), out, torch.Generator().manual_seed(0), device, f)
-                 for _ in range(2)]
-        for h in heads:
+        pair = [EnsembleMLP(2, d, (), out, torch.Generator().manual_seed(0), device, f)
+                for _ in range(2)]
+        for h in pair:
             with torch.no_grad():
                 for prm in h.parameters():
                     prm.zero_()
-        for prm in heads[1].parameters():
+        for prm in pair[1].parameters():
             prm.requires_grad_(False)
-        state.z_head, state.z_head_target = heads
-        state.z_head_opt = make_adam(heads[0].parameters(), cfg.critic_lr)
+        state.z_head, state.z_head_target = pair
+        state.z_head_opt = make_adam(pair[0].parameters(), cfg.critic_lr)
     return state
 
 
