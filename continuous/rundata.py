@@ -33,7 +33,22 @@ def expand_dirs(dirs: list[str]) -> list[Path]:
 
 
 def _field(cfg_dict: dict, dotted: str):
+    """``dotted`` of a run's recorded config; a field that smorl added after the run was
+    written reads as its default (the behaviour the run had)."""
     v = cfg_dict
+    for part in dotted.split("."):
+        if not isinstance(v, dict) or part not in v:
+            return _default(dotted)
+        v = v[part]
+    return v
+
+
+def _default(dotted: str):
+    import json
+
+    from continuous.config import TrainConfig, to_dict
+
+    v = json.loads(json.dumps(to_dict(TrainConfig())))
     for part in dotted.split("."):
         if not isinstance(v, dict) or part not in v:
             raise InputError("unknown config field", "--group-by", dotted)

@@ -25,6 +25,7 @@ from continuous.figures import (
     trailing_mean,
 )
 from smorl.cli import main
+from smorl.errors import InputError
 
 KEYS = [
     "charts/stage",
@@ -290,3 +291,12 @@ def test_stage_bounds_follow_the_log_when_budgets_changed_on_resume():
     cfg = {"stage1_steps": 1000, "stage2_steps": 500, "stage3_steps": 1500}  # consistent
     assert stage_bounds(cfg, (steps, stage)) == ((1000, 1500), 3000)
     assert stage_bounds(cfg, (steps[:5], stage[:5])) == ((1000, 1500), 3000)  # in progress
+
+
+def test_group_by_reads_a_field_added_after_the_run_as_its_default():
+    from continuous.rundata import group_label
+
+    old_run = {"meta": {"alpha": 2.0}, "pid": {"k_i": 0.5}}  # no meta.z_head recorded
+    assert group_label(old_run, ["meta.z_head", "pid.k_i"]) == "meta.z_head=False, pid.k_i=0.5"
+    with pytest.raises(InputError, match="unknown config field"):
+        group_label(old_run, ["meta.no_such_field"])
