@@ -450,12 +450,13 @@ def _bracketed_root(f: Callable[[float], float], lo: float, flo: float, hi: floa
         return fx
 
     try:
-        return float(optimize.brentq(g, lo, hi, xtol=4 * np.finfo(float).tiny,
-                                     rtol=4 * np.finfo(float).eps, maxiter=max_iter))
+        # disp=False: after max_iter Brent returns its last iterate instead of raising
+        x, _ = optimize.brentq(g, lo, hi, xtol=4 * np.finfo(float).tiny,
+                               rtol=4 * np.finfo(float).eps, maxiter=max_iter,
+                               full_output=True, disp=False)
+        return float(x)
     except _RootFound as found:
         return float(found.args[0])
-    except RuntimeError:  # no convergence in max_iter: the last bracket's better end
-        return hi
 
 
 def solve_meta(
