@@ -85,8 +85,6 @@ class MetaState(ModuleState):
     """``MetaConfig.z_head``: the twin linear heads ``W_i z + c_i`` (zero at creation)."""
     z_head_target: EnsembleMLP | None = None
     z_head_opt: torch.optim.Optimizer | None = None
-    head_on: bool = False
-    """Whether the critics include the heads now (the trainer sets it: Stage 3 only)."""
 
     PARTS = ("actor", "critic", "critic_target", "actor_opt", "critic_opt")
     HEAD_PARTS = ("z_head", "z_head_target", "z_head_opt")
@@ -203,20 +201,21 @@ def meta_critic(critic: EnsembleMLP, obs: torch.Tensor, z: torch.Tensor, cfg: Me
     return out if head is None else out + head(z, **kw)
 
 
-def heads(state: MetaState) -> tuple[EnsembleMLP | None, EnsembleMLP | None]:
+def heads(state: MetaState, use_head: bool) -> tuple[EnsembleMLP | None, EnsembleMLP | None]:
     """``(online, target)`` heads when they are in use, else ``(None, None)``."""
-    return (state.z_head, state.z_head_target) if state.head_on else (None, None)
+    return (state.z_head, state.z_head_target) if use_head else (None, None)
 
 
 def meta_target(state: MetaState, batch: MetaBatch, cfg: MetaConfig, gamma: float,
                 w_task: torch.Tensor, cost_dims: list[int], lam: torch.Tensor,
-                thresholds: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
+                thresholds: torch.Tensor, generator: torch.Generator,
+                use_head: bool = False) -> torch.Tensor:
     """SMDP target ``y`` of each decision, ``(B, d)`` or ``(B, d + 1)`` (soft; no gradient)."""
     d = state.d
     with torch.no_grad():
         z2, logp2 = sample(state, batch.next_obs, cfg, generator)
         q2 = meta_critic(state.critic_target, batch.next_obs, z2, cfg,
-                         head=heads(state)[1])  # (2, B, d[+1])
+                         head=heads(state, use_head)[1])  # (2, B, d[+1])
         if cfg.target == "mean":
             nv = q2.mean(0)
         else:
@@ -234,10 +233,13 @@ def meta_target(state: MetaState, batch: MetaBatch, cfg: MetaConfig, gamma: floa
 
 def meta_update(state: MetaState, batch: MetaBatch, cfg: MetaConfig, gamma: float,
                 w_task: torch.Tensor, cost_dims: list[int], lam: torch.Tensor,
-                thresholds: torch.Tensor, generator: torch.Generator) -> dict[str, float]:
-    """One critic + actor update of the meta-policy; returns statistics."""
-    y = meta_target(state, batch, cfg, gamma, w_task, cost_dims, lam, thresholds, generator)
-    head, head_t = heads(state)
+                thresholds: torch.Tensor, generator: torch.Generator,
+                use_head: bool = False) -> dict[str, float]:
+    """One critic + actor update of the meta-policy; returns statistics. ``use_head``:
+    the critics include ``MetaConfig.z_head``'s heads (the trainer: in Stage 3)."""
+    y = meta_target(state, batch, cfg, gamma, w_task, cost_dims, lam, thresholds, generator,
+                    use_head)
+    head, head_t = heads(state, use_head)
     q = meta_critic(state.critic, batch.obs, batch.z, cfg, head=head)
     critic_loss = (q - y.unsqueeze(0)).pow(2).sum(-1).mean(-1).sum()
     state.critic_opt.zero_grad(set_to_none=True)

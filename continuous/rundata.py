@@ -7,6 +7,7 @@ docs/formats.md.
 
 from __future__ import annotations
 
+import functools
 import json
 from pathlib import Path
 
@@ -43,12 +44,16 @@ def _field(cfg_dict: dict, dotted: str):
     return v
 
 
-def _default(dotted: str):
-    import json
-
+@functools.cache
+def _default_record() -> dict:
+    """The default ``TrainConfig`` as it reads back from ``config.json`` (built once)."""
     from continuous.config import TrainConfig, to_dict
 
-    v = json.loads(json.dumps(to_dict(TrainConfig())))
+    return json.loads(json.dumps(to_dict(TrainConfig())))
+
+
+def _default(dotted: str):
+    v = _default_record()
     for part in dotted.split("."):
         if not isinstance(v, dict) or part not in v:
             raise InputError("unknown config field", "--group-by", dotted)

@@ -552,13 +552,13 @@ class Trainer:
             thresholds = thresholds * sc
         batch = MetaBatch(*(self._tensor(b[k]) for k in
                             ("obs", "z", "ret", "steps", "terminated", "next_obs")))
-        self.meta.head_on = m.z_head and self.stage == 3
+        use_head = m.z_head and self.stage == 3
         opts = [(self.meta.actor_opt, m.actor_lr), (self.meta.critic_opt, m.critic_lr)]
-        if self.meta.head_on:
+        if use_head:
             opts.append((self.meta.z_head_opt, m.critic_lr))
         self._decay_lr(m.lr_decay, self.global_step, opts)
         info = meta_update(self.meta, batch, m, self.cfg.td3.gamma, w_task, self.cost_dims,
-                           lam, thresholds, self.tgen)
+                           lam, thresholds, self.tgen, use_head=use_head)
         _check_finite(info, "meta-policy", self.global_step)
         self.logger.record("losses/meta_critic", info["critic_loss"])
         self.logger.record("losses/meta_actor", info["actor_loss"])

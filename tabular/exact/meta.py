@@ -491,7 +491,9 @@ def solve_meta(
     models = option_models(cmdp, Z, K) if models is None else models
     m = cmdp.m
     b = cmdp.thresholds
-    state: dict = {"v": None, "omega": None, "cv": None, "n": 0, "lam": None}
+    # exact_cv_of: the solution whose cost values "cv" are exact (reused by _expand)
+    state: dict = {"v": None, "omega": None, "cv": None, "n": 0, "lam": None,
+                   "exact_cv_of": None}
 
     def solve_at(lv: np.ndarray, loose: bool | float = False):
         state["n"] += 1
@@ -518,7 +520,7 @@ def solve_meta(
         if backup == "paper" and not getattr(sol, "converged", True):
             warnings.warn(f"paper backup did not converge at λ={lv.tolist()}: residual "
                           f"{sol.residual:.3g}", RuntimeWarning, stacklevel=3)
-        cv = state["cv"] if state.get("exact_cv_of") is sol else None
+        cv = state["cv"] if state["exact_cv_of"] is sol else None
         return _expand(cmdp, models, backup, alpha, lv, sol, status, message, state["n"], mc,
                        cost_values=cv)
 
