@@ -307,9 +307,9 @@ def test_meta_critic_norm_keeps_the_raw_lagrangian(tmp_path, monkeypatch):
     seen = []
     real = tr.meta_update
 
-    def spy(state, batch, mcfg, gamma, w_task, cost_dims, lam, thresholds, gen):
+    def spy(state, batch, mcfg, gamma, w_task, cost_dims, lam, thresholds, gen, **kw):
         seen.append((batch.ret.clone(), w_task.clone(), lam.clone(), thresholds.clone()))
-        return real(state, batch, mcfg, gamma, w_task, cost_dims, lam, thresholds, gen)
+        return real(state, batch, mcfg, gamma, w_task, cost_dims, lam, thresholds, gen, **kw)
 
     monkeypatch.setattr(tr, "meta_update", spy)
     t = Trainer(cfg, tmp_path / "r")
