@@ -69,14 +69,18 @@ MAX_STEPS = 200
 class _Evaluated:
     """A deterministic policy with its LU, values ``v`` (scalar), ``T``, ``C`` and occupancy."""
 
-    def __init__(self, cmdp: TabularCMDP, acts: np.ndarray, v, solver: _PolicySolver, w, k):
+    def __init__(self, cmdp: TabularCMDP, acts: np.ndarray, v, solver: _PolicySolver, w, k,
+                 per_channel: bool = False):
         self.acts = acts
         self.v = v
         S = cmdp.S
+        Rp = cmdp.R[np.arange(S), acts]  # (S, d)
+        #: per-channel state values ``(I − γP_π)⁻¹ R_π`` (S, d) when ``per_channel``: the
+        #: scalar values at any weights are ``Vstate @ ω`` with no further solve
+        self.Vstate = solver.solve(acts, Rp) if per_channel else None
         d = solver.solve(acts, np.asarray(cmdp.mu, float), trans=True)  # (I − γP_π)ᵀ d = μ
         d = np.maximum(d, 0.0)
         self.state_occ = d
-        Rp = cmdp.R[np.arange(S), acts]  # (S, d)
         self.V = d @ Rp
         self.task = float(w @ self.V)
         self.cost = float(-self.V[k]) if k is not None else 0.0
@@ -104,6 +108,17 @@ GMRES_ITERS = 25
 #: starting policy of each search step's PI. Measured at S = 10^5 in one run: 0 sweeps
 #: 187 LU factorisations, 61 s; 100 sweeps 97 LUs, 39 s; 300 sweeps 49 LUs, 40 s.
 STEP_SWEEPS = 100
+#: Value-iteration sweeps that pick the starting policy of each sparse
+#: :class:`LagrangianOracle` policy iteration, from the values of the known policy best
+#: at the new weights. Measured on the default corridor's budget SMDP (one budget's front,
+#: 233 queries): 0 sweeps 2 398 new policies, 20 sweeps 1 430, 80 sweeps 1 321 (slower).
+ORACLE_SWEEPS = 20
+#: The same for dense models (small option SMDPs), where a factorisation costs less than
+#: the sweeps (see :class:`LagrangianOracle`).
+ORACLE_SWEEPS_DENSE = 0
+#: A sparse :class:`LagrangianOracle` solves for a new policy by a low-rank update of the
+#: nearest cached factorisation when at most this many states switched.
+ORACLE_WOODBURY_MAX = 100
 #: :class:`LagrangianOracle` works with dense ``P`` and LAPACK LU up to this many states
 #: (an option SMDP's ``P^K`` is a fifth dense on the corridor at K = 5; SuperLU took
 #: 1.3 ms per factorisation of its 152 × 152 matrices).
@@ -117,7 +132,35 @@ SPARSE_LU_CACHE = 16
 #: bracket from (most recently used).
 ORACLE_POLICY_CACHE = 256
 #: Work counters of the last :func:`solve_lagrangian` call (reported in its message).
-STATS = {"lu": 0, "lu_time": 0.0, "gmres": 0}
+STATS = {"lu": 0, "lu_time": 0.0, "gmres": 0, "woodbury": 0}
+
+
+def repeated_rows(cmdp: TabularCMDP):
+    """``(Q, G, A)`` when the transition rows repeat over groups of ``G`` consecutive states
+    — row ``(s·G + p)·A + a`` equal to row ``(s·G)·A + a`` for every ``p`` — with ``Q``
+    the rows of ``p = 0``; else ``None``. The switching-budget SMDP
+    (:func:`tabular.exact.interventions.switching_budget_cmdp`: the previous option does
+    not change where an option leads) has ``G = U + 1``, and ``P v`` then costs ``1/G``
+    of the full product. The test is exact (the CSR arrays are compared)."""
+    U = cmdp.extras.get("n_options") if cmdp.extras else None
+    if U is None or "switch_dim" not in cmdp.extras:
+        return None
+    G, A = int(U) + 1, cmdp.A
+    if cmdp.S % G:
+        return None
+    P = sp.csr_matrix(cmdp.P)
+    P.sort_indices()
+    nb = cmdp.S // G
+    rows = np.arange(cmdp.S * A).reshape(nb, G, A)
+    Q = P[rows[:, 0, :].reshape(-1)]
+    counts = np.diff(P.indptr).reshape(nb, G, A)
+    if not np.all(counts == counts[:, :1, :]):
+        return None
+    for p in range(1, G):
+        Qp = P[rows[:, p, :].reshape(-1)]
+        if not (np.array_equal(Qp.indices, Q.indices) and np.array_equal(Qp.data, Q.data)):
+            return None
+    return sp.csr_matrix(Q), G, A
 
 
 class _PolicySolver:
@@ -144,6 +187,47 @@ class _PolicySolver:
         #: factorisations kept: DENSE_LU_CACHE in dense mode, else ``cache`` (0: only the
         #: last one, as :func:`solve_lagrangian` at S = 10^5 needs)
         self.cache = DENSE_LU_CACHE if dense else int(cache)
+        self._rep = repeated_rows(cmdp)
+        #: low-rank (Woodbury) solves from the nearest cached factorisation for policies
+        #: that switch at most this many states (0: off)
+        self.woodbury_max = 0
+
+    def _woodbury(self, acts, f, trans: bool, Mop, tol: float):
+        """Solve for ``acts`` from the cached factorisation of the policy ``π_0`` nearest
+        to it: ``M = M_0 + E D`` with ``E`` the ``r`` switched rows' unit columns and ``D``
+        their row differences, so ``M⁻¹ F = Y_0 − Z (I + D Z)⁻¹ D Y_0`` with ``Y_0 = M_0⁻¹
+        F``, ``Z = M_0⁻¹ E`` (transposed: ``M⁻ᵀ g = y_0 − Z' (I + Z'_E)⁻¹ y_0[E]`` with
+        ``Z' = M_0⁻ᵀ Dᵀ``): ``r`` extra triangular solves instead of a factorisation.
+        The true residual is checked (``None``: not close enough, or not accurate)."""
+        best = None
+        for key, lu in self._lus.items():
+            a0 = np.frombuffer(key, dtype=acts.dtype)
+            r = int(np.count_nonzero(a0 != acts))
+            if best is None or r < best[0]:
+                best = (r, a0, key, lu)
+        r, a0, key, lu = best
+        if r > self.woodbury_max:
+            return None
+        c = self.cmdp
+        rows = np.nonzero(a0 != acts)[0]
+        D = -c.gamma * (c.P[rows * c.A + acts[rows]] - c.P[rows * c.A + a0[rows]])
+        if not trans:
+            Y0 = lu.solve(f)
+            E = np.zeros((c.S, r))
+            E[rows, np.arange(r)] = 1.0
+            Z = lu.solve(E)
+            cap = np.eye(r) + D @ Z
+            y = Y0 - Z @ np.linalg.solve(cap, D @ Y0)
+        else:
+            y0 = lu.solve(f, trans="T")
+            Zt = lu.solve(np.ascontiguousarray(D.T.toarray()), trans="T")
+            cap = np.eye(r) + Zt[rows]
+            y = y0 - Zt @ np.linalg.solve(cap, y0[rows])
+        if float(np.max(np.abs(Mop @ y - f))) > tol:
+            return None
+        self._lus.move_to_end(key)  # a useful base: keep it
+        STATS["woodbury"] += 1
+        return y
 
     def matrix(self, acts: np.ndarray) -> sp.csr_matrix:
         c = self.cmdp
@@ -183,7 +267,12 @@ class _PolicySolver:
 
     def matvec(self, v: np.ndarray) -> np.ndarray:
         """``P v`` (``(S·A,)``; sparse even in dense mode: half the time of a dense
-        product at a fifth's density, and no BLAS threads)."""
+        product at a fifth's density, and no BLAS threads). On a model whose rows repeat
+        over groups of states (:func:`repeated_rows`) only one copy is multiplied."""
+        if self._rep is not None:
+            Q, G, A = self._rep
+            y = (Q @ v).reshape(-1, 1, A)
+            return np.broadcast_to(y, (y.shape[0], G, A)).reshape(-1)
         return self.cmdp.P @ v
 
     def solve(self, acts: np.ndarray, f: np.ndarray, trans: bool = False) -> np.ndarray:
@@ -200,10 +289,14 @@ class _PolicySolver:
         M = self.matrix(acts)
         Mop = M.T if trans else M
         tol = SOLVE_TOL * max(1.0, float(np.max(np.abs(f))))
+        if self.woodbury_max > 0 and self._lus:
+            y = self._woodbury(acts, f, trans, Mop, tol)
+            if y is not None:
+                return y
         if self.lu is not None:
             n_sw = int(np.sum(acts != self.acts_f))
             lu = self.lu
-            if n_sw <= LOWRANK_MAX_SWITCHED:
+            if n_sw <= LOWRANK_MAX_SWITCHED and f.ndim == 1:
                 y0 = lu.solve(f, trans=mode)
                 pre = spla.LinearOperator(M.shape, matvec=lambda z: lu.solve(z, trans=mode))
                 y, _ = spla.gmres(
@@ -252,7 +345,7 @@ def solve_lagrangian(cmdp: TabularCMDP, w=None, unconstrained: bool = False):
     from tabular.exact.lp import CMDPSolution, _weights
 
     t0 = time.perf_counter()
-    STATS.update(lu=0, lu_time=0.0, gmres=0)
+    STATS.update(lu=0, lu_time=0.0, gmres=0, woodbury=0)
     solver = _PolicySolver(cmdp)
     w = _weights(cmdp, w)
     S, A, m = cmdp.S, cmdp.A, cmdp.m
@@ -364,13 +457,15 @@ class LagrangianOracle:
     policy iteration, ``C(x) = b`` or ``λ* = 0``.
     """
 
-    def __init__(self, cmdp: TabularCMDP, unconstrained: bool = False):
+    def __init__(self, cmdp: TabularCMDP, unconstrained: bool = False,
+                 pool: int = ORACLE_POLICY_CACHE):
         if not unconstrained and cmdp.m > 1:
             raise ValueError("the Lagrangian oracle handles one constraint")
         self.cmdp = cmdp
         self.constrained = cmdp.m == 1 and not unconstrained
         self.solver = _PolicySolver(cmdp, dense=cmdp.S <= DENSE_MAX_STATES,
                                     cache=SPARSE_LU_CACHE)
+        self.solver.woodbury_max = ORACLE_WOODBURY_MAX
         self.k = int(cmdp.cost_dims[0]) if self.constrained else None
         self.b = float(cmdp.thresholds[0]) if self.constrained else 0.0
         self.n_calls = 0
@@ -379,21 +474,23 @@ class LagrangianOracle:
         self._acts0 = np.zeros(cmdp.S, dtype=np.int64)
         # the known policies: a ring of ORACLE_POLICY_CACHE slots (oldest overwritten),
         # with their value vectors and costs as arrays for the bracket search
-        n = ORACLE_POLICY_CACHE
+        n = int(pool)
         self._slot: dict[bytes, int] = {}
         self._pols: list[_Evaluated | None] = [None] * n
         self._Vs = np.zeros((n, cmdp.d))
         self._Cs = np.full(n, np.nan)
         self._n_added = 0
 
-    def _evaluate(self, acts: np.ndarray, v, w) -> _Evaluated:
+    def _evaluate(self, acts: np.ndarray, w) -> _Evaluated:
+        """The known policy ``acts`` (``task`` set at ``w``), else a new one: one
+        factorisation and one multi-right-hand-side solve for its per-channel values."""
         key = acts.tobytes()
         i = self._slot.get(key)
         if i is not None:
             p = self._pols[i]
-            p.v, p.task = v, float(w @ p.V)
+            p.task = float(w @ p.V)
             return p
-        p = _Evaluated(self.cmdp, acts, v, self.solver, w, self.k)
+        p = _Evaluated(self.cmdp, acts, None, self.solver, w, self.k, per_channel=True)
         i = self._n_added % len(self._pols)
         old = self._pols[i]
         if old is not None:
@@ -424,11 +521,45 @@ class LagrangianOracle:
         lo.task, hi.task = float(T[i_lo[a]]), float(T[i_hi[j]])
         return lo, hi
 
-    def _solve_at(self, w, lam: float, init: np.ndarray) -> tuple[_Evaluated, float]:
+    def _policy_iteration(self, omega: np.ndarray, acts: np.ndarray, w) -> _Evaluated:
+        """Howard PI for the scalar reward ``R·ω`` from ``acts``, every evaluation from the
+        known policies' per-channel values where it can (``v = Vstate @ ω``: a policy met
+        at other weights costs no solve). Returns the optimum with ``v`` set."""
         c = self.cmdp
-        r = (c.R @ w) + (lam * c.R[:, :, self.k] if lam else 0.0)
-        acts, v = _policy_iteration(c, r, init, self.solver)
-        return self._evaluate(acts, v, w), float(c.mu @ v)
+        S, A = c.S, c.A
+        idx = np.arange(S)
+        r = c.R @ omega
+        acts = acts.copy()
+        sweeps = ORACLE_SWEEPS if self.solver.P_dense is None else ORACLE_SWEEPS_DENSE
+        if sweeps and self._n_added:
+            # start from the known policy best at ω (its values are free), improved by a
+            # few value-iteration sweeps: fewer PI steps, i.e. fewer new policies to solve
+            n = min(self._n_added, len(self._pols))
+            p0 = self._pols[int(np.argmax(self._Vs[:n] @ omega))]
+            v = p0.Vstate @ omega
+            for _ in range(sweeps):
+                v = (r + c.gamma * self.solver.matvec(v).reshape(S, A)).max(axis=1)
+            q = r + c.gamma * self.solver.matvec(v).reshape(S, A)
+            acts = np.argmax(q, axis=1)
+        for _ in range(10_000):
+            p = self._evaluate(acts, w)
+            v = p.Vstate @ omega
+            q = r + c.gamma * self.solver.matvec(v).reshape(S, A)
+            best = np.argmax(q, axis=1)
+            cur = q[idx, acts]
+            switch = q[idx, best] - cur > PI_IMPROVE_TOL * np.maximum(1.0, np.abs(cur))
+            if not np.any(switch):
+                p.v = v
+                return p
+            acts = np.where(switch, best, acts)
+        raise RuntimeError("policy iteration did not converge")
+
+    def _solve_at(self, w, lam: float, init: np.ndarray) -> tuple[_Evaluated, float]:
+        omega = np.array(w, dtype=float)
+        if lam:
+            omega[self.k] += lam
+        p = self._policy_iteration(omega, init, w)
+        return p, float(self.cmdp.mu @ p.v)
 
     def certificate(self):
         """No basis certificates (``lp_front`` then queries every corner)."""
@@ -468,8 +599,9 @@ class LagrangianOracle:
             self._last = p
             return result(occupancy(p), p.V, p.v, 0.0)
         if self._min_cost is None:
-            acts_c, _ = _policy_iteration(c, c.R[:, :, k], self._acts0, self.solver)
-            self._min_cost = self._evaluate(acts_c, None, w)
+            e_k = np.zeros(c.d)
+            e_k[k] = 1.0
+            self._min_cost = self._policy_iteration(e_k, self._acts0, w)
         pc = self._min_cost
         if pc.cost > b + tol_b:
             return result(occupancy(pc), pc.V, np.full(S, np.nan), float("nan"),
@@ -512,6 +644,18 @@ class LagrangianOracle:
 #: (itself a mixture found to ≈ 1e-12), and a tie missed by rounding costs steps, not
 #: exactness (the answer's optimality is argued from the inner optima at one ``μ``).
 OUTER_DUAL_TOL = 1e-9
+#: Inner optima a :class:`NestedLagrangian` keeps to pick each query's first ``μ`` from
+#: (each is a point with ``C_1 ≤ b_1``, so its line bounds ``g(μ)`` from below at every
+#: weight; most recently found).
+NESTED_SOLUTION_CACHE = 64
+#: Deterministic policies a :class:`NestedLagrangian` keeps as columns of its master LP
+#: (each with its per-channel state values: 91 KB at the default corridor's 2 280-state
+#: budget SMDP).
+NESTED_POOL = 1024
+#: Column-generation rounds per query before the nested search takes over.
+CG_MAX_ROUNDS = 50
+#: A master-LP weight counts as basic above this.
+CG_SUPPORT_TOL = 1e-13
 
 
 class NestedLagrangian:
@@ -525,7 +669,14 @@ class NestedLagrangian:
     convex, piecewise-linear dual ``g(μ) = max_{x: C_1 ≤ b_1} w·V(x) − μ (C_2(x) − b_2)``,
     and the outer search is the Eisner–Severance search of :func:`solve_lagrangian` over
     these lines: start from ``x_0`` (``μ = 0``; feasible: done) and the least-``C_2``
-    point ``x_c`` (inner weights ``e_{k_2}``; ``C_2 > b_2``: infeasible). At the end two
+    point ``x_c`` (inner weights ``e_{k_2}``; ``C_2 > b_2``: infeasible). From the second
+    query on, the search starts instead from the best bracket among the last
+    :data:`NESTED_SOLUTION_CACHE` inner optima (as :class:`LagrangianOracle` does with
+    policies): every inner optimum satisfies ``C_1 ≤ b_1`` whatever its weights, so its
+    line ``w·V(x) − μ (C_2(x) − b_2)`` lies below ``g`` at the new ``w`` too, and the pair
+    ``C_2(x_lo) > b_2 ≥ C_2(x_hi)`` whose mixture at ``C_2 = b_2`` is best gives the first
+    ``μ'``. The stopping rule and the answer are unchanged (the tie is checked against a
+    fresh inner solve at ``μ'``), so only the number of inner solves depends on it. At the end two
     inner optima ``x_lo, x_hi`` at the same ``μ*`` bracket ``b_2`` and the answer is their
     mixture with ``C_2 = b_2``: it satisfies both constraints (``C_1`` is linear and ``≤
     b_1`` at both), and for every feasible ``x``, ``w·V(x) ≤ w·V(x) − μ*(C_2(x) − b_2) ≤
@@ -538,14 +689,123 @@ class NestedLagrangian:
             raise ValueError("the nested Lagrangian solver handles exactly two constraints")
         self.cmdp = cmdp
         self.k2 = int(cmdp.cost_dims[1])
-        self.inner = LagrangianOracle(self._inner_cmdp(cmdp))
+        self.inner = LagrangianOracle(self._inner_cmdp(cmdp), pool=NESTED_POOL)
+        self.k1 = int(cmdp.cost_dims[0])
+        self.column_generation = True
+        self.n_rounds = 0  # column-generation pricing solves
+        self.n_by_columns = 0  # queries answered by column generation
         self.n_inner = 0
         self.n_calls = 0  # solves (the front oracle's counter)
         self._min_c2 = None  # the inner least-C_2 solution (does not depend on w)
+        self._known: list = []  # recent inner optima (CMDPSolution), oldest first
+        self.warm = True  # start each search from the best known bracket
+
+    def _forget(self) -> None:
+        self._min_c2 = None
+        self._known = []
+
+    def _remember(self, x) -> None:
+        if x.status != "optimal":
+            return
+        self._known.append(x)
+        if len(self._known) > NESTED_SOLUTION_CACHE:
+            del self._known[0]
+
+    def _bracket(self, w, b2: float, tol_b: float):
+        """The known pair ``C_2(x_lo) > b_2 ≥ C_2(x_hi)`` whose mixture at ``C_2 = b_2`` has
+        the highest ``w·V``, or ``None`` when the known optima do not bracket ``b_2``."""
+        if not self.warm or len(self._known) < 2:
+            return None
+        V = np.array([x.values for x in self._known])
+        T, C = V @ w, -V[:, self.k2]
+        feas = C <= b2 + tol_b
+        if feas.all() or not feas.any():
+            return None
+        i_lo, i_hi = np.nonzero(~feas)[0], np.nonzero(feas)[0]
+        Tl, Cl = T[i_lo][:, None], C[i_lo][:, None]
+        Th, Ch = T[i_hi][None, :], C[i_hi][None, :]
+        phi = Th + (Tl - Th) * (b2 - Ch) / (Cl - Ch)
+        a, j = np.unravel_index(int(np.argmax(phi)), phi.shape)
+        return self._known[int(i_lo[a])], self._known[int(i_hi[j])]
 
     def certificate(self):
         """No basis certificates (as :class:`LagrangianOracle`; the front oracle API)."""
         return None
+
+    def _column_generation(self, w, b1: float, b2: float, done):
+        """The optimum by column generation over the known deterministic policies, or
+        ``None`` when their mixtures cannot meet both thresholds (the nested search then
+        decides, and adds its policies to the pool).
+
+        Master LP: ``max Σ_i α_i w·V_i`` over mixtures ``α`` of the pool's policies with
+        ``Σ α_i C_1(π_i) ≤ b_1``, ``Σ α_i C_2(π_i) ≤ b_2``; its duals ``(λ, μ)`` price a
+        new column: the optimal policy of the Lagrangian MDP ``w + λ e_{k_1} + μ e_{k_2}``
+        by policy iteration, started from the pool's best policy at those weights (every
+        policy it visits joins the pool). ``g(λ, μ) = μ_0·v + λ b_1 + μ b_2`` bounds every
+        feasible point from above (weak duality) and the master's mixture is feasible, so
+        when they meet to :data:`OUTER_DUAL_TOL` the mixture is optimal — whatever the
+        accuracy of the master's duals. The mixture's weights are re-solved exactly on
+        its basis (at most three policies), so the thresholds hold to rounding."""
+        from scipy.optimize import linprog
+
+        inner, c = self.inner, self.cmdp
+        k1, k2 = self.k1, self.k2
+        for _ in range(CG_MAX_ROUNDS):
+            n = min(inner._n_added, len(inner._pols))
+            if n == 0:
+                return None
+            V = inner._Vs[:n].copy()  # the pricing below may overwrite ring slots
+            T = V @ w
+            Cs = -V[:, [k1, k2]].T  # (2, n)
+            bb = np.array([b1, b2])
+            res = linprog(-T, A_ub=Cs, b_ub=bb, A_eq=np.ones((1, n)), b_eq=[1.0],
+                          bounds=(0, None), method="highs")
+            if res.status != 0:
+                return None  # infeasible with these columns (or a solver failure)
+            lam, mu = (float(max(0.0, -m)) for m in res.ineqlin.marginals)
+            alpha, J = self._exact_mixture(res.x, Cs, bb)
+            basis = [inner._pols[int(j)] for j in J]
+            omega = np.array(w, dtype=float)
+            omega[k1] += lam
+            omega[k2] += mu
+            start = inner._pols[int(np.argmax(V @ omega))].acts
+            n_before = inner._n_added
+            p = inner._policy_iteration(omega, start, w)
+            self.n_rounds += 1
+            g = float(c.mu @ p.v) + lam * b1 + mu * b2
+            primal = float(alpha @ T[J])
+            feas = np.all(Cs[:, J] @ alpha <= bb + FEAS_TOL * np.maximum(1.0, bb))
+            if feas and g - primal <= OUTER_DUAL_TOL * max(1.0, abs(g)):
+                Vx = alpha @ V[J]
+                occ = np.zeros((c.S, c.A))
+                for a_i, q in zip(alpha, basis):
+                    occ[np.arange(c.S), q.acts] += a_i * q.state_occ
+                self.n_by_columns += 1
+                return done(Vx, occ, p.v, lam, mu)
+            if inner._n_added == n_before:  # no new column and no tie: the duals are off
+                return None
+        return None
+
+    @staticmethod
+    def _exact_mixture(x: np.ndarray, Cs: np.ndarray, bb: np.ndarray):
+        """The master's basic weights ``(α, J)``, re-solved on the basis: the support ``J``
+        and the binding thresholds ``A`` give ``|A| + 1`` equations ``C_A α = b_A``,
+        ``Σ α = 1``; when that system is square and its solution non-negative it replaces
+        the LP's weights (exact to rounding), else the LP's weights are kept."""
+        J = np.nonzero(x > CG_SUPPORT_TOL)[0]
+        a = x[J] / x[J].sum()
+        slack = bb - Cs[:, J] @ a
+        act = np.nonzero(slack <= 1e-7 * np.maximum(1.0, np.abs(bb)))[0]
+        if len(act) + 1 == len(J):
+            M = np.vstack([Cs[act][:, J], np.ones((1, len(J)))])
+            try:
+                a2 = np.linalg.solve(M, np.concatenate([bb[act], [1.0]]))
+            except np.linalg.LinAlgError:
+                a2 = None
+            if a2 is not None and np.all(a2 >= -1e-12):
+                a = np.clip(a2, 0.0, None)
+                a /= a.sum()
+        return a, J
 
     @staticmethod
     def _inner_cmdp(cmdp: TabularCMDP) -> TabularCMDP:
@@ -555,7 +815,9 @@ class NestedLagrangian:
 
     def _inner(self, w):
         self.n_inner += 1
-        return self.inner.solve(w)
+        x = self.inner.solve(w)
+        self._remember(x)
+        return x
 
     def at(self, thresholds) -> _AtThresholds:
         """This solver as a front oracle at other thresholds ``(b_1, b_2)`` (own call
@@ -575,8 +837,9 @@ class NestedLagrangian:
         self.n_calls += 1
         b = np.asarray(c.thresholds if thresholds is None else thresholds, float)
         if b[0] != self.inner.b:
-            self.inner = LagrangianOracle(self._inner_cmdp(c.with_thresholds(b)))
-            self._min_c2 = None
+            self.inner = LagrangianOracle(self._inner_cmdp(c.with_thresholds(b)),
+                                          pool=NESTED_POOL)
+            self._forget()
         b2, k2 = float(b[1]), self.k2
         tol_b = FEAS_TOL * max(1.0, b2)
         e2 = np.zeros(c.d)
@@ -596,22 +859,36 @@ class NestedLagrangian:
         def line(x):  # (T, C_2) of an inner solution
             return float(w @ x.values), float(-x.values[k2])
 
-        x0 = self._inner(w)
-        if x0.status != "optimal":  # C_1 ≤ b_1 alone is infeasible
-            return done(x0.values, x0.occupancy, x0.state_duals, np.nan, np.nan,
-                        "infeasible", np.array([x0.min_cost[0], np.nan]))
-        t0_, c0 = line(x0)
-        if c0 <= b2 + tol_b:
-            return done(x0.values, x0.occupancy, x0.state_duals, x0.multipliers[0], 0.0)
-        if self._min_c2 is None:
-            self._min_c2 = self._inner(e2)
-        xc = self._min_c2
-        if -xc.values[k2] > b2 + tol_b:
+        def min_c2():
+            if self._min_c2 is None:
+                self._min_c2 = self._inner(e2)
+            return self._min_c2
+
+        def infeasible_c2(xc):
             return done(xc.values, xc.occupancy, xc.state_duals, np.nan, np.nan,
                         "infeasible", np.array([-xc.values[c.cost_dims[0]],
                                                 -xc.values[k2]]))
-        lo, hi = x0, xc
-        (tl, cl), (th, ch) = (t0_, c0), line(xc)
+
+        if self.column_generation:
+            x = self._column_generation(w, float(b[0]), b2, done)
+            if x is not None:
+                return x
+        known = self._bracket(w, b2, tol_b)
+        if known is not None:  # a warm start (the known optima are C_1-feasible)
+            lo, hi = known
+        else:
+            x0 = self._inner(w)
+            if x0.status != "optimal":  # C_1 ≤ b_1 alone is infeasible
+                return done(x0.values, x0.occupancy, x0.state_duals, np.nan, np.nan,
+                            "infeasible", np.array([x0.min_cost[0], np.nan]))
+            if line(x0)[1] <= b2 + tol_b:
+                return done(x0.values, x0.occupancy, x0.state_duals, x0.multipliers[0],
+                            0.0)
+            xc = min_c2()
+            if -xc.values[k2] > b2 + tol_b:
+                return infeasible_c2(xc)
+            lo, hi = x0, xc
+        (tl, cl), (th, ch) = line(lo), line(hi)
         for _ in range(MAX_STEPS):
             mu = max(0.0, (tl - th) / (cl - ch))
             x = self._inner(w + mu * e2)

@@ -258,3 +258,42 @@ def test_nested_lagrangian_matches_lp_with_two_constraints(seed, f1, f2, S):
     solver = NestedLagrangian(cmdp)
     for w in (None, np.append(rng.dirichlet(np.ones(2)), [0.0, 0.0])):
         _assert_same_optimum(cmdp, solver.solve(w), solve_cmdp(cmdp, w, method="highs-ds"))
+
+
+@settings(max_examples=10, deadline=None)
+@given(seed=st.integers(0, 10_000), f1=st.floats(0.1, 0.9), f2=st.floats(0.1, 0.9),
+       pool=st.sampled_from([6, 10, 1024]))
+def test_nested_column_generation_along_a_weight_path(seed, f1, f2, pool):
+    """Column generation over the known policies (the nested solver's fast path) agrees
+    with HiGHS along a path of weights, near and far, also when the policy pool is so
+    small that the pricing evicts the master's basic policies; and it does answer."""
+    import tabular.exact.lagrangian as lag
+
+    rng = np.random.default_rng(seed)
+    cmdp = garnet(25, 4, d=4, n_costs=2, branching=4, rng=rng)
+    b = np.array([set_binding_thresholds(cmdp, f).thresholds[i] for i, f in enumerate((f1, f2))])
+    cmdp = cmdp.with_thresholds(b)
+    monkey = pytest.MonkeyPatch()
+    monkey.setattr(lag, "NESTED_POOL", pool)
+    try:
+        solver = lag.NestedLagrangian(cmdp)
+        if pool < 1024:  # each pricing also visits two random policies: the ring turns over
+            inner_pi = solver.inner._policy_iteration
+
+            def churn(omega, acts, w):
+                p = inner_pi(omega, acts, w)
+                for _ in range(2):
+                    solver.inner._evaluate(rng.integers(0, cmdp.A, cmdp.S), w)
+                return p
+
+            solver.inner._policy_iteration = churn
+        t = np.concatenate([np.linspace(0, 1, 10), rng.uniform(0, 1, 6)])
+        feasible = False
+        for ti in t:
+            w = np.array([ti, 1 - ti, 0.0, 0.0])
+            feasible |= _assert_same_optimum(cmdp, solver.solve(w),
+                                             solve_cmdp(cmdp, w, method="highs-ds"))
+        if feasible and pool == 1024:
+            assert solver.n_by_columns > 0
+    finally:
+        monkey.undo()
