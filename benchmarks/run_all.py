@@ -11,7 +11,7 @@ import importlib
 import sys
 import time
 
-BENCHMARKS = ("lp", "front", "hv", "meta", "env", "td3", "lockstep")
+BENCHMARKS = ("lp", "front", "interventions", "hv", "meta", "env", "td3", "lockstep")
 
 
 def main(argv: list[str] | None = None) -> int:

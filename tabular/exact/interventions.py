@@ -32,9 +32,10 @@ of changing option at each state, from its occupancy).
 Sizes: the augmented SMDP has ``S·(U+1)`` states and ``U`` actions, ``U`` the distinct
 options of the grid (10–20 for a ``2^4`` grid on the corridor, 42 for ``3^4``), so the
 budget sweep is meant for small grids. From :data:`BUDGET_LAGRANGIAN_MIN_COLUMNS`
-columns the task optima of the sweep come from the exact nested Lagrangian
-(:class:`LagrangianBudgetSweep`; the default corridor's 2^4 grid at K = 5 in seconds,
-where HiGHS did not finish in 10 minutes); the budget *fronts* still use the LP.
+columns the task optima and the budget fronts come from the exact nested Lagrangian
+(:class:`LagrangianBudgetSweep`, one solver for the whole sweep; the default corridor's
+2^4 grid at K = 5: six budget fronts in about two minutes, where HiGHS did not finish one
+task LP in 10 minutes).
 """
 
 from __future__ import annotations

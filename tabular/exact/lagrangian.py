@@ -148,8 +148,7 @@ def repeated_rows(cmdp: TabularCMDP):
     G, A = int(U) + 1, cmdp.A
     if cmdp.S % G:
         return None
-    P = sp.csr_matrix(cmdp.P)
-    P.sort_indices()
+    P = sp.csr_matrix(cmdp.P)  # rows compared as stored (a mismatch only costs speed)
     nb = cmdp.S // G
     rows = np.arange(cmdp.S * A).reshape(nb, G, A)
     Q = P[rows[:, 0, :].reshape(-1)]
@@ -450,11 +449,19 @@ class LagrangianOracle:
     factorisations are cached). When the weights of consecutive queries are close (the
     front orders them so), that pair is often still optimal and a solve is one policy
     evaluation and one improvement check. The cost-minimising policy (the feasibility
-    test) is computed once. No value-iteration sweeps: on small dense models (option
-    SMDPs) a factorisation is cheaper than the sweeps (measured on the corridor's
-    3^4-option SMDP at K = 5: 51 vs 285 ms per cold solve). Exactness is
-    :func:`solve_lagrangian`'s: every returned pair is confirmed optimal at ``λ*`` by
-    policy iteration, ``C(x) = b`` or ``λ* = 0``.
+    test) is computed once. No value-iteration sweeps on small dense models (option
+    SMDPs), where a factorisation is cheaper than the sweeps (measured on the corridor's
+    3^4-option SMDP at K = 5: 51 vs 285 ms per cold solve).
+
+    Every policy met is kept with its per-channel state values ``(I − γP_π)⁻¹ R_π``, so
+    its scalar values at any weights ``ω`` are ``Vstate @ ω``: policy iteration pays a
+    solve only for a policy it has not seen. On sparse models (the switching-budget SMDP
+    of :mod:`tabular.exact.interventions`) each policy iteration also starts from
+    :data:`ORACLE_SWEEPS` value-iteration sweeps begun at the values of the known policy
+    best at ``ω``, and a new policy that differs from a cached factorisation in at most
+    :data:`ORACLE_WOODBURY_MAX` states is solved by a low-rank update of it (residual
+    checked). Exactness is :func:`solve_lagrangian`'s: every returned pair is confirmed
+    optimal at ``λ*`` by policy iteration, ``C(x) = b`` or ``λ* = 0``.
     """
 
     def __init__(self, cmdp: TabularCMDP, unconstrained: bool = False,
@@ -682,6 +689,15 @@ class NestedLagrangian:
     b_1`` at both), and for every feasible ``x``, ``w·V(x) ≤ w·V(x) − μ*(C_2(x) − b_2) ≤
     g(μ*) = w·V(mixture)`` — optimal. The solution's ``multipliers`` are ``(λ, μ*)`` with
     ``λ`` the inner multiplier of the last inner solve.
+
+    Before that search, each query tries **column generation** over the deterministic
+    policies met so far (:meth:`_column_generation`, the fast path from the second query
+    on): a three-row master LP over their value vectors gives both multipliers at once,
+    one policy iteration on the Lagrangian reward prices them, and the mixture is
+    returned as soon as the dual bound meets it. On the default corridor's budget SMDP
+    this answers most front queries without a new factorisation (numbers in
+    ``benchmarks/README.md``); when the known policies cannot meet both thresholds the
+    nested search above decides.
     """
 
     def __init__(self, cmdp: TabularCMDP):
@@ -718,7 +734,7 @@ class NestedLagrangian:
             return None
         V = np.array([x.values for x in self._known])
         T, C = V @ w, -V[:, self.k2]
-        feas = C <= b2 + tol_b
+        feas = b2 + tol_b >= C
         if feas.all() or not feas.any():
             return None
         i_lo, i_hi = np.nonzero(~feas)[0], np.nonzero(feas)[0]

@@ -268,11 +268,18 @@ def test_lagrangian_budget_sweep_equals_the_lp_sweep():
         iv.BUDGET_LAGRANGIAN_MIN_COLUMNS = old
 
 
-def test_budget_study_with_the_nested_solver_equals_the_lp_study(monkeypatch):
+@pytest.mark.parametrize("sparse", [False, True])
+def test_budget_study_with_the_nested_solver_equals_the_lp_study(monkeypatch, sparse):
     """The whole budget study (fronts and task optima per budget) through one nested
-    Lagrangian solver, shared by every budget's front, equals the HiGHS study."""
+    Lagrangian solver, shared by every budget's front, equals the HiGHS study — with
+    dense LUs, and on the sparse path of large models (SuperLU, value-iteration starts,
+    low-rank Woodbury solves, which must then be used)."""
     import tabular.exact.interventions as iv
+    import tabular.exact.lagrangian as lag
 
+    if sparse:
+        monkeypatch.setattr(lag, "DENSE_MAX_STATES", 0)
+    lag.STATS.update(woodbury=0)
     cmdp = _small_corridor()
     kw = dict(grids={"2^4": product_grid(2, cmdp.d)}, Ks=(3,), budgets=(0.0, 0.25, np.inf),
               objectives=[0, 3])
@@ -289,6 +296,33 @@ def test_budget_study_with_the_nested_solver_equals_the_lp_study(monkeypatch):
         assert b.task_return == pytest.approx(a.task_return, rel=1e-7, abs=1e-9)
         assert b.hv_hull == pytest.approx(a.hv_hull, rel=1e-6, abs=1e-9)
         assert b.switches == pytest.approx(a.switches, abs=1e-3)
+    assert (lag.STATS["woodbury"] > 0) == sparse
+
+
+def test_repeated_rows_product_is_exact():
+    """The budget SMDP's rows repeat over the previous option: the product from one copy
+    equals the full ``P v`` bit for bit; any other model (or a budget SMDP with one row
+    changed) is multiplied in full."""
+    from tabular.exact.lagrangian import _PolicySolver, repeated_rows
+
+    cmdp = _small_corridor()
+    aug = switching_budget_cmdp(cmdp, option_models(cmdp, product_grid(2, cmdp.d), 3))
+    solver = _PolicySolver(aug)
+    assert solver._rep is not None and solver._rep[1] == int(aug.extras["n_options"]) + 1
+    v = np.random.default_rng(0).normal(size=aug.S)
+    np.testing.assert_array_equal(solver.matvec(v), aug.P @ v)
+    assert repeated_rows(cmdp) is None
+    # swap two different probabilities in one row of a p ≥ 1 copy (rows still sum to 1)
+    P = aug.P.tocsr(copy=True)
+    G = int(aug.extras["n_options"]) + 1
+    row = next(r for r in range(aug.S * aug.A) if (r // aug.A) % G
+               and np.ptp(P.data[P.indptr[r]:P.indptr[r + 1]]) > 0)
+    seg = P.data[P.indptr[row]:P.indptr[row + 1]]
+    i, j = int(np.argmin(seg)), int(np.argmax(seg))
+    seg[i], seg[j] = seg[j], seg[i]
+    changed = type(aug).from_arrays(P, aug.R, aug.mu, aug.gamma, aug.cost_dims,
+                                    aug.thresholds, aug.w_task, aug.reward_names, aug.extras)
+    assert repeated_rows(changed) is None
 
 
 def test_interventions_cli_task_only_budgets_and_switch_map(tmp_path):
