@@ -663,6 +663,12 @@ NESTED_POOL = 1024
 CG_MAX_ROUNDS = 50
 #: A master-LP weight counts as basic above this.
 CG_SUPPORT_TOL = 1e-13
+#: A threshold counts as binding for the exact re-solve of the master's mixture when its
+#: slack is at most this (relative to ``max(1, |b|)``; HiGHS's own feasibility tolerance
+#: is 1e-7).
+CG_ACTIVE_TOL = 1e-7
+#: The re-solved weights replace the LP's when none is below ``−CG_NEGATIVE_TOL``.
+CG_NEGATIVE_TOL = 1e-12
 
 
 class NestedLagrangian:
@@ -811,14 +817,14 @@ class NestedLagrangian:
         J = np.nonzero(x > CG_SUPPORT_TOL)[0]
         a = x[J] / x[J].sum()
         slack = bb - Cs[:, J] @ a
-        act = np.nonzero(slack <= 1e-7 * np.maximum(1.0, np.abs(bb)))[0]
+        act = np.nonzero(slack <= CG_ACTIVE_TOL * np.maximum(1.0, np.abs(bb)))[0]
         if len(act) + 1 == len(J):
             M = np.vstack([Cs[act][:, J], np.ones((1, len(J)))])
             try:
                 a2 = np.linalg.solve(M, np.concatenate([bb[act], [1.0]]))
             except np.linalg.LinAlgError:
                 a2 = None
-            if a2 is not None and np.all(a2 >= -1e-12):
+            if a2 is not None and np.all(a2 >= -CG_NEGATIVE_TOL):
                 a = np.clip(a2, 0.0, None)
                 a /= a.sum()
         return a, J
