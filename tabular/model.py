@@ -339,6 +339,8 @@ def load_cmdp(path: str | os.PathLike) -> TabularCMDP:
         shape = tuple(int(x) for x in shape_arr)
         if len(shape) != 2 or min(shape) < 0:
             raise bad("P_shape", f"must be 2 non-negative integers, got {list(shape)}")
+        if max(shape) >= 2**62:
+            raise bad("P_shape", f"too large: {list(shape)}")
         for k in ("P_indices", "P_indptr"):
             arr = np.asarray(data[k])
             if arr.ndim != 1 or not (arr.dtype.kind in "iu" or (arr.dtype.kind == "f"
@@ -360,7 +362,7 @@ def load_cmdp(path: str | os.PathLike) -> TabularCMDP:
             P = sp.csr_matrix((pdata.astype(float), np.asarray(data["P_indices"]).astype(np.int64),
                                indptr), shape=shape)
             P.check_format(full_check=True)
-        except (ValueError, TypeError, MemoryError) as exc:
+        except (ValueError, TypeError, MemoryError, OverflowError) as exc:
             raise bad("P_data", f"invalid CSR triple: {exc}") from None
     else:
         raise bad("P", "missing key (give P or the CSR triple P_data/P_indices/P_indptr/P_shape)")

@@ -163,6 +163,22 @@ def test_damaged_bytes_are_one_line_exit_2(tmp_path, cut, flips, truncate, cmd):
     _assert_rejected(rc, err, path, out)
 
 
+@pytest.mark.parametrize("shape", [[4.0, 1e308], [1e300, 2.0], [2.0**63, 2.0]])
+def test_absurd_csr_shape_is_one_line_exit_2(tmp_path, shape):
+    """A finite, integral but absurd ``P_shape`` (found by the fuzz test above: 1e308 used
+    to overflow inside scipy with a traceback)."""
+    import scipy.sparse as sp
+
+    a = tiny_arrays()
+    P = sp.csr_matrix(a.pop("P").reshape(4, 2))
+    a.update(P_data=P.data, P_indices=P.indices, P_indptr=P.indptr, P_shape=np.array(shape))
+    path = tmp_path / "bad.npz"
+    path.write_bytes(_npz_bytes(a))
+    out = tmp_path / "out.json"
+    rc, err = _run_cli(["tabular", "solve", str(path), "--json", str(out)])
+    _assert_rejected(rc, err, path, out, "P")
+
+
 def test_huge_declared_shape_is_rejected_without_allocating(tmp_path):
     """An .npy header that claims 10^11 floats in a tiny file."""
     path = tmp_path / "huge.npz"
