@@ -162,6 +162,22 @@ def repeated_rows(cmdp: TabularCMDP):
     return sp.csr_matrix(Q), G, A
 
 
+def _best_bracket(T: np.ndarray, C: np.ndarray, b: float, tol_b: float):
+    """Indices ``(lo, hi)`` of the pair of known points with ``C_lo > b ≥ C_hi`` (up to
+    ``tol_b``) whose mixture at ``C = b`` has the highest ``T``: the tightest lower bound
+    the known Lagrangian lines give, hence the first multiplier closest to the optimum.
+    ``None`` when the points do not bracket ``b``."""
+    feas = np.less_equal(C, b + tol_b)
+    if feas.all() or not feas.any():
+        return None
+    i_lo, i_hi = np.nonzero(~feas)[0], np.nonzero(feas)[0]
+    Tl, Cl = T[i_lo][:, None], C[i_lo][:, None]
+    Th, Ch = T[i_hi][None, :], C[i_hi][None, :]
+    phi = Th + (Tl - Th) * (b - Ch) / (Cl - Ch)
+    a, j = np.unravel_index(int(np.argmax(phi)), phi.shape)
+    return int(i_lo[a]), int(i_hi[j])
+
+
 class _PolicySolver:
     """Solves ``(I − γP_π) y = f`` (or the transpose) for deterministic policies ``π``.
 
@@ -308,13 +324,15 @@ class _PolicySolver:
         return self.lu.solve(f, trans=mode)
 
 
-def _policy_iteration(cmdp: TabularCMDP, r: np.ndarray, acts: np.ndarray, solver: _PolicySolver):
-    """Howard PI for scalar reward ``r`` (S, A) from ``acts``: (acts, v)."""
+def _policy_iteration(cmdp: TabularCMDP, r: np.ndarray, acts: np.ndarray, solver: _PolicySolver,
+                      evaluate=None):
+    """Howard PI for scalar reward ``r`` (S, A) from ``acts``: (acts, v). ``evaluate(acts)``
+    gives a policy's exact values (default: one solve with ``solver``)."""
     S, A = cmdp.S, cmdp.A
     idx = np.arange(S)
     acts = acts.copy()
     for _ in range(10_000):
-        v = solver.solve(acts, r[idx, acts])
+        v = evaluate(acts) if evaluate is not None else solver.solve(acts, r[idx, acts])
         q = r + cmdp.gamma * solver.matvec(v).reshape(S, A)
         best = np.argmax(q, axis=1)
         cur = q[idx, acts]
@@ -325,14 +343,17 @@ def _policy_iteration(cmdp: TabularCMDP, r: np.ndarray, acts: np.ndarray, solver
     raise RuntimeError("policy iteration did not converge")
 
 
-def _vi_warm_start(cmdp: TabularCMDP, r: np.ndarray, sweeps: int, v0=None) -> np.ndarray:
+def _vi_warm_start(cmdp: TabularCMDP, r: np.ndarray, sweeps: int, v0=None,
+                   matvec=None) -> np.ndarray:
     """Greedy actions after ``sweeps`` value-iteration sweeps from ``v0`` (default 0; cheap:
-    one sparse product each); only a starting point — policy iteration makes it exact."""
+    one sparse product each, ``matvec`` if given, e.g. :meth:`_PolicySolver.matvec`); only
+    a starting point — policy iteration makes it exact."""
     S, A = cmdp.S, cmdp.A
+    Pv = matvec if matvec is not None else (lambda x: cmdp.P @ x)
     v = np.zeros(S) if v0 is None else v0.copy()
     for _ in range(sweeps):
-        v = (r + cmdp.gamma * (cmdp.P @ v).reshape(S, A)).max(axis=1)
-    return np.argmax(r + cmdp.gamma * (cmdp.P @ v).reshape(S, A), axis=1)
+        v = (r + cmdp.gamma * Pv(v).reshape(S, A)).max(axis=1)
+    return np.argmax(r + cmdp.gamma * Pv(v).reshape(S, A), axis=1)
 
 
 def solve_lagrangian(cmdp: TabularCMDP, w=None, unconstrained: bool = False):
@@ -513,19 +534,12 @@ class LagrangianOracle:
         give, hence the first ``λ'`` closest to ``λ*``. ``(None, None)`` if no known policy
         is infeasible."""
         n = min(self._n_added, len(self._pols))
-        ps = self._pols
         T = self._Vs[:n] @ w
-        C = self._Cs[:n]
-        feas = np.less_equal(C, b + tol_b)
-        if feas.all() or not feas.any():
+        pair = _best_bracket(T, self._Cs[:n], b, tol_b)
+        if pair is None:
             return None, None
-        i_lo, i_hi = np.nonzero(~feas)[0], np.nonzero(feas)[0]
-        Tl, Cl = T[i_lo][:, None], C[i_lo][:, None]
-        Th, Ch = T[i_hi][None, :], C[i_hi][None, :]
-        phi = Th + (Tl - Th) * (b - Ch) / (Cl - Ch)
-        a, j = np.unravel_index(int(np.argmax(phi)), phi.shape)
-        lo, hi = ps[int(i_lo[a])], ps[int(i_hi[j])]
-        lo.task, hi.task = float(T[i_lo[a]]), float(T[i_hi[j]])
+        lo, hi = self._pols[pair[0]], self._pols[pair[1]]
+        lo.task, hi.task = float(T[pair[0]]), float(T[pair[1]])
         return lo, hi
 
     def _policy_iteration(self, omega: np.ndarray, acts: np.ndarray, w) -> _Evaluated:
@@ -533,33 +547,19 @@ class LagrangianOracle:
         known policies' per-channel values where it can (``v = Vstate @ ω``: a policy met
         at other weights costs no solve). Returns the optimum with ``v`` set."""
         c = self.cmdp
-        S, A = c.S, c.A
-        idx = np.arange(S)
         r = c.R @ omega
-        acts = acts.copy()
         sweeps = ORACLE_SWEEPS if self.solver.P_dense is None else ORACLE_SWEEPS_DENSE
         if sweeps and self._n_added:
             # start from the known policy best at ω (its values are free), improved by a
             # few value-iteration sweeps: fewer PI steps, i.e. fewer new policies to solve
             n = min(self._n_added, len(self._pols))
             p0 = self._pols[int(np.argmax(self._Vs[:n] @ omega))]
-            v = p0.Vstate @ omega
-            for _ in range(sweeps):
-                v = (r + c.gamma * self.solver.matvec(v).reshape(S, A)).max(axis=1)
-            q = r + c.gamma * self.solver.matvec(v).reshape(S, A)
-            acts = np.argmax(q, axis=1)
-        for _ in range(10_000):
-            p = self._evaluate(acts, w)
-            v = p.Vstate @ omega
-            q = r + c.gamma * self.solver.matvec(v).reshape(S, A)
-            best = np.argmax(q, axis=1)
-            cur = q[idx, acts]
-            switch = q[idx, best] - cur > PI_IMPROVE_TOL * np.maximum(1.0, np.abs(cur))
-            if not np.any(switch):
-                p.v = v
-                return p
-            acts = np.where(switch, best, acts)
-        raise RuntimeError("policy iteration did not converge")
+            acts = _vi_warm_start(c, r, sweeps, p0.Vstate @ omega, matvec=self.solver.matvec)
+        acts, v = _policy_iteration(c, r, acts, self.solver,
+                                    evaluate=lambda a: self._evaluate(a, w).Vstate @ omega)
+        p = self._evaluate(acts, w)
+        p.v = v
+        return p
 
     def _solve_at(self, w, lam: float, init: np.ndarray) -> tuple[_Evaluated, float]:
         omega = np.array(w, dtype=float)
@@ -739,16 +739,8 @@ class NestedLagrangian:
         if not self.warm or len(self._known) < 2:
             return None
         V = np.array([x.values for x in self._known])
-        T, C = V @ w, -V[:, self.k2]
-        feas = b2 + tol_b >= C
-        if feas.all() or not feas.any():
-            return None
-        i_lo, i_hi = np.nonzero(~feas)[0], np.nonzero(feas)[0]
-        Tl, Cl = T[i_lo][:, None], C[i_lo][:, None]
-        Th, Ch = T[i_hi][None, :], C[i_hi][None, :]
-        phi = Th + (Tl - Th) * (b2 - Ch) / (Cl - Ch)
-        a, j = np.unravel_index(int(np.argmax(phi)), phi.shape)
-        return self._known[int(i_lo[a])], self._known[int(i_hi[j])]
+        pair = _best_bracket(V @ w, -V[:, self.k2], b2, tol_b)
+        return None if pair is None else (self._known[pair[0]], self._known[pair[1]])
 
     def certificate(self):
         """No basis certificates (as :class:`LagrangianOracle`; the front oracle API)."""
@@ -881,16 +873,6 @@ class NestedLagrangian:
         def line(x):  # (T, C_2) of an inner solution
             return float(w @ x.values), float(-x.values[k2])
 
-        def min_c2():
-            if self._min_c2 is None:
-                self._min_c2 = self._inner(e2)
-            return self._min_c2
-
-        def infeasible_c2(xc):
-            return done(xc.values, xc.occupancy, xc.state_duals, np.nan, np.nan,
-                        "infeasible", np.array([-xc.values[c.cost_dims[0]],
-                                                -xc.values[k2]]))
-
         if self.column_generation:
             x = self._column_generation(w, float(b[0]), b2, done)
             if x is not None:
@@ -906,9 +888,13 @@ class NestedLagrangian:
             if line(x0)[1] <= b2 + tol_b:
                 return done(x0.values, x0.occupancy, x0.state_duals, x0.multipliers[0],
                             0.0)
-            xc = min_c2()
+            if self._min_c2 is None:
+                self._min_c2 = self._inner(e2)
+            xc = self._min_c2
             if -xc.values[k2] > b2 + tol_b:
-                return infeasible_c2(xc)
+                return done(xc.values, xc.occupancy, xc.state_duals, np.nan, np.nan,
+                            "infeasible", np.array([-xc.values[c.cost_dims[0]],
+                                                    -xc.values[k2]]))
             lo, hi = x0, xc
         (tl, cl), (th, ch) = line(lo), line(hi)
         for _ in range(MAX_STEPS):
