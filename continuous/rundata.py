@@ -33,15 +33,23 @@ def expand_dirs(dirs: list[str]) -> list[Path]:
     return out
 
 
+_MISSING = object()
+
+
+def _walk(v, dotted: str):
+    """``v[a][b]…`` for ``dotted = "a.b…"``, or ``_MISSING``."""
+    for part in dotted.split("."):
+        if not isinstance(v, dict) or part not in v:
+            return _MISSING
+        v = v[part]
+    return v
+
+
 def _field(cfg_dict: dict, dotted: str):
     """``dotted`` of a run's recorded config; a field that smorl added after the run was
     written reads as its default (the behaviour the run had)."""
-    v = cfg_dict
-    for part in dotted.split("."):
-        if not isinstance(v, dict) or part not in v:
-            return _default(dotted)
-        v = v[part]
-    return v
+    v = _walk(cfg_dict, dotted)
+    return _default(dotted) if v is _MISSING else v
 
 
 @functools.cache
@@ -53,11 +61,9 @@ def _default_record() -> dict:
 
 
 def _default(dotted: str):
-    v = _default_record()
-    for part in dotted.split("."):
-        if not isinstance(v, dict) or part not in v:
-            raise InputError("unknown config field", "--group-by", dotted)
-        v = v[part]
+    v = _walk(_default_record(), dotted)
+    if v is _MISSING:
+        raise InputError("unknown config field", "--group-by", dotted)
     return v
 
 
