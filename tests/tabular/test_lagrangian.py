@@ -174,7 +174,10 @@ def _oracle_sequence(cmdp, W, dense):
 
 @pytest.mark.parametrize("dense", [True, False])
 @settings(max_examples=8, deadline=None)
-@given(seed=st.integers(0, 10_000), frac=st.floats(-0.3, 1.5), S=st.integers(4, 25))
+@given(seed=st.integers(0, 10_000),
+       # not within 1e-6 of the least cost (frac = 0): there the two solvers' feasibility
+       # tolerances (FEAS_TOL 1e-10 here, HiGHS 1e-9) may rightly disagree
+       frac=st.floats(-0.3, 1.5).filter(lambda f: abs(f) > 1e-6), S=st.integers(4, 25))
 def test_oracle_matches_lp_along_a_weight_path(dense, seed, frac, S):
     """Consecutive close weights (as the front queries them), random far jumps, λ* = 0
     (loose b) and infeasible (b below the least cost) instances: each warm-started answer
@@ -244,7 +247,9 @@ def test_front_with_lagrangian_oracle_equals_lp_front_on_an_option_smdp():
 
 
 @settings(max_examples=15, deadline=None)
-@given(seed=st.integers(0, 10_000), f1=st.floats(-0.2, 1.3), f2=st.floats(-0.2, 1.3),
+@given(seed=st.integers(0, 10_000),  # away from the feasibility boundary, as above
+       f1=st.floats(-0.2, 1.3).filter(lambda f: abs(f) > 1e-6),
+       f2=st.floats(-0.2, 1.3).filter(lambda f: abs(f) > 1e-6),
        S=st.integers(3, 20))
 def test_nested_lagrangian_matches_lp_with_two_constraints(seed, f1, f2, S):
     """Binding, loose and infeasible pairs of thresholds: status, objective, costs and the
