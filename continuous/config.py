@@ -94,6 +94,13 @@ class TD3Config:
     """The actor and critics see ``z_gain · z`` (the first layers' inputs): with 4 weights
     beside a 70-dim observation of metres and m/s, ``z`` otherwise moves the
     pre-activations little, and the learned behaviour hardly depends on it."""
+    z_input: str = "cube"
+    """What the actor and critics see of ``z``: ``cube`` (``z`` itself, the paper's) or
+    ``simplex`` (``z/Σz``, beyond the paper). A linear scalarisation is scale-invariant —
+    ``argmax_a cz·ψ = argmax_a z·ψ`` for ``c > 0``, so ``π(s, cz) = π(s, z)`` and
+    ``ψ(s, cz, a) = ψ(s, z, a)`` at the fixed point, and the twin selection ``argmin_i
+    z·ψ_i`` is unchanged too. ``simplex`` builds that symmetry in: every ``z`` of a ray is
+    one input, so the networks learn a function of ``d − 1`` dimensions."""
     bf16: bool = False
     """Run the update's forward passes under bf16 autocast (fp32 weights; ~4× faster matmuls
     on CPUs with AMX)."""
@@ -146,6 +153,11 @@ class MetaConfig:
     lower, as :attr:`TD3Config.target`) or ``mean`` (their average). Under a constraint
     the min picks the twin that expects more cost, so it biases ω to the safe side of
     ``b`` by an amount that grows with λ."""
+    n_critics: int = 2
+    """Critics of the meta-policy (beyond the paper for ``n > 2``; 2 = the paper's twins).
+    With ``n > 2`` the ``min`` target is REDQ's (Chen et al. 2021): the lower of two critics
+    drawn at random per update, so its pessimism is the twin-min's whatever ``n``; the
+    actor's ``mean`` then averages ``n`` critics, whose errors partly cancel."""
     actor_q: str = "min"
     """How the actor reads the twin critics: ``min`` (SAC's: the lower ``J_λ`` of the two) or
     ``mean`` (their average). The min is lowest where the twins disagree, in ω's tails
@@ -381,6 +393,8 @@ def validate(cfg: TrainConfig) -> TrainConfig:
         raise _bad(f"must be finite numbers >= 0, got {t.reward_scale}", "td3.reward_scale")
     if t.target not in ("min", "mean"):
         raise _bad(f"must be min or mean, got {t.target!r}", "td3.target")
+    if t.z_input not in ("cube", "simplex"):
+        raise _bad(f"must be cube or simplex, got {t.z_input!r}", "td3.z_input")
     if t.activation not in ("relu", "silu", "elu"):
         raise _bad(f"must be relu, silu or elu, got {t.activation!r}", "td3.activation")
 
@@ -392,6 +406,7 @@ def validate(cfg: TrainConfig) -> TrainConfig:
     in_open01("meta.lr_decay", m.lr_decay, right_closed=True)
     if m.target not in ("min", "mean"):
         raise _bad(f"must be min or mean, got {m.target!r}", "meta.target")
+    pos_int("meta.n_critics", m.n_critics, 2)
     if m.actor_q not in ("min", "mean"):
         raise _bad(f"must be min or mean, got {m.actor_q!r}", "meta.actor_q")
     if m.critic not in ("learned", "low_level"):

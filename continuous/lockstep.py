@@ -82,6 +82,7 @@ def _stacked_module(parts: list[EnsembleMLP]) -> EnsembleMLP:
             w.copy_(torch.cat([p._layers[i][0] for p in parts], 0))
             b.copy_(torch.cat([p._layers[i][1] for p in parts], 0))
     net.z_gain = getattr(first, "z_gain", 1.0)
+    net.z_input = getattr(first, "z_input", "cube")
     net.requires_grad_(first.weights[0].requires_grad)
     return net
 

@@ -17,7 +17,9 @@ SMDP target (docs/math.md §5; ``k`` = steps actually executed, ``δ`` = termina
     z' ~ ω(·|s'),   i* = argmin_i J_λ(s', z'; ψ_i^targ)
     y  = r^K + γ^k (1 − δ) ψ_{i*}^targ(s', z')          (smorl.smdp.smdp_target)
 
-(``MetaConfig.target = "mean"`` bootstraps from ``½ Σ_i ψ_i^targ(s', z')`` instead.)
+(``MetaConfig.target = "mean"`` bootstraps from ``½ Σ_i ψ_i^targ(s', z')`` instead.
+``MetaConfig.n_critics = n > 2`` keeps ``n`` critics; the min is then taken over two of
+them drawn afresh per update, as REDQ does.)
 
 ``MetaConfig.backup`` picks the fixed point (docs/math.md §6):
 
@@ -114,8 +116,9 @@ def make_meta(obs_dim: int, d: int, cfg: MetaConfig, generator: torch.Generator,
     f = cfg.activation
     actor = EnsembleMLP(1, obs_dim, cfg.hidden, 2 * d, generator, device, f)
     out = critic_dim(d, cfg)
-    critic = EnsembleMLP(2, obs_dim + d, cfg.hidden, out, generator, device, f)
-    critic_t = EnsembleMLP(2, obs_dim + d, cfg.hidden, out, generator, device, f)
+    n = cfg.n_critics
+    critic = EnsembleMLP(n, obs_dim + d, cfg.hidden, out, generator, device, f)
+    critic_t = EnsembleMLP(n, obs_dim + d, cfg.hidden, out, generator, device, f)
     critic_t.load_state_dict(critic.state_dict())
     for p in critic_t.parameters():
         p.requires_grad_(False)
@@ -124,7 +127,7 @@ def make_meta(obs_dim: int, d: int, cfg: MetaConfig, generator: torch.Generator,
     if cfg.z_head:
         # zero weights need no random numbers: the run's generator is not touched, so
         # everything before Stage 3 is bit-identical to a run without heads
-        pair = [EnsembleMLP(2, d, (), out, torch.Generator().manual_seed(0), device, f)
+        pair = [EnsembleMLP(n, d, (), out, torch.Generator().manual_seed(0), device, f)
                 for _ in range(2)]
         for h in pair:
             with torch.no_grad():
@@ -193,9 +196,15 @@ def critic_value(q: torch.Tensor, d: int, w_task: torch.Tensor, cost_dims: list[
     return j + q[..., d] if q.shape[-1] > d else j
 
 
+def read_critics(j: torch.Tensor, cfg: MetaConfig) -> torch.Tensor:
+    """The actor's reading of the critics' scalar values ``j (n, …)``: their min or their
+    mean (:attr:`MetaConfig.actor_q`)."""
+    return j.mean(0) if cfg.actor_q == "mean" else j.min(0).values
+
+
 def meta_critic(critic: EnsembleMLP, obs: torch.Tensor, z: torch.Tensor, cfg: MetaConfig,
                 head: EnsembleMLP | None = None, **kw) -> torch.Tensor:
-    """``ψ_i(s, z)`` of the twin critics, ``(2, B, d[+1])``; they see ``z_gain · z``.
+    """``ψ_i(s, z)`` of the critics, ``(n, B, d[+1])``; they see ``z_gain · z``.
     ``head`` (``MetaConfig.z_head``) adds ``W_i z + c_i`` to critic ``i``."""
     out = critic(torch.cat([obs, z * cfg.z_gain if cfg.z_gain != 1.0 else z], -1), **kw)
     return out if head is None else out + head(z, **kw)
@@ -219,6 +228,10 @@ def meta_target(state: MetaState, batch: MetaBatch, cfg: MetaConfig, gamma: floa
         if cfg.target == "mean":
             nv = q2.mean(0)
         else:
+            if q2.shape[0] > 2:  # REDQ: two of the n critics, drawn afresh per update
+                pick = torch.randperm(q2.shape[0], generator=generator,
+                                      device=generator.device)[:2]
+                q2 = q2[pick.to(q2.device)]
             j2 = critic_value(q2, d, w_task, cost_dims, lam, thresholds)  # (2, B)
             idx = j2.argmin(0)
             nv = q2.gather(0, idx.view(1, -1, 1).expand(1, *q2.shape[1:])).squeeze(0)
@@ -253,7 +266,7 @@ def meta_update(state: MetaState, batch: MetaBatch, cfg: MetaConfig, gamma: floa
     z, logp = sample(state, batch.obs, cfg, generator)
     qa = meta_critic(state.critic, batch.obs, z, cfg, head=head, detach_params=True)
     j2 = critic_value(qa, state.d, w_task, cost_dims, lam, thresholds)  # (2, B)
-    j = j2.mean(0) if cfg.actor_q == "mean" else j2.min(0).values
+    j = read_critics(j2, cfg)
     actor_loss = (cfg.alpha * logp - j).mean()
     state.actor_opt.zero_grad(set_to_none=True)
     actor_loss.backward()
@@ -275,7 +288,7 @@ def actor_update_on(state: MetaState, obs: torch.Tensor, values, cfg: MetaConfig
     ``cfg.actor_q`` says. No critic is trained."""
     z, logp = sample(state, obs, cfg, generator)
     j2 = critic_value(values(obs, z), state.d, w_task, cost_dims, lam, thresholds)
-    j = j2.mean(0) if cfg.actor_q == "mean" else j2.min(0).values
+    j = read_critics(j2, cfg)
     actor_loss = (cfg.alpha * logp - j).mean()
     state.actor_opt.zero_grad(set_to_none=True)
     actor_loss.backward()

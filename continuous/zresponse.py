@@ -133,7 +133,7 @@ def critic_sweeps(run_dir: str | Path, levels: int = 5, n_states: int = 2000,
     import torch
 
     from continuous.evaluate import load_learners
-    from continuous.meta_policy import critic_value, meta_critic
+    from continuous.meta_policy import critic_value, meta_critic, read_critics
     from continuous.trainer import env_dims
 
     cfg, _, env, _, meta, arrays, info = load_learners(run_dir, device)
@@ -158,7 +158,7 @@ def critic_sweeps(run_dir: str | Path, levels: int = 5, n_states: int = 2000,
         for i, z in enumerate(sweeps):
             zt = torch.as_tensor(np.tile(z, (len(obs), 1)), device=device)
             q = meta_critic(meta.critic, o, zt, cfg.meta, head=meta.z_head)  # 0 before Stage 3
-            j = critic_value(q, d, w, k, lam_t, b_t).min(0).values
+            j = read_critics(critic_value(q, d, w, k, lam_t, b_t), cfg.meta)
             J[i // levels, i % levels] = float(j.mean())
             psi[i // levels, i % levels] = q[..., :d].mean((0, 1)).cpu().numpy() / scale
     return {"lambda": lam.tolist(), "states": len(obs), "J": J, "psi": psi,

@@ -632,7 +632,7 @@ def learned_q(meta_state, meta_cfg, ref: ExactReference, cmdp: TabularCMDP):
     every one-hot state, ``(S, J)`` float64 (what the actor climbs)."""
     import torch
 
-    from continuous.meta_policy import critic_value, meta_critic
+    from continuous.meta_policy import critic_value, meta_critic, read_critics
 
     Z = torch.as_tensor(ref.opts.z_fine, dtype=torch.float32)
     w = torch.tensor(meta_cfg.w_task, dtype=torch.float32)
@@ -644,7 +644,8 @@ def learned_q(meta_state, meta_cfg, ref: ExactReference, cmdp: TabularCMDP):
             obs = torch.zeros(len(Z), cmdp.S)
             obs[:, s] = 1.0
             q = meta_critic(meta_state.critic, obs, Z, meta_cfg)
-            out[s] = critic_value(q, cmdp.d, w, list(cmdp.cost_dims), lam, b).min(0).values
+            out[s] = read_critics(critic_value(q, cmdp.d, w, list(cmdp.cost_dims), lam, b),
+                                  meta_cfg)
     return torch.as_tensor(out, dtype=torch.float64)
 
 

@@ -11,11 +11,13 @@ from scipy import stats
 from continuous.config import MetaConfig
 from continuous.meta_policy import (
     MetaBatch,
+    actor_update_on,
     gaussian_params,
     lagrangian_scalarise,
     log_prob_u,
     log_prob_z,
     make_meta,
+    meta_critic,
     meta_target,
     meta_update,
     sample,
@@ -121,6 +123,36 @@ def test_mean_target_and_mean_actor_read_the_twins_average():
     # the actor: α·log ω − ½(J_0 + J_1) = 0.5·log ω − 2.5 with J = (3, 2)
     info, logp = _frozen_critic_actor_update(actor_q="mean")
     assert abs(info["actor_loss"] - float(0.5 * logp.mean() - 2.5)) < 1e-5
+
+
+def test_redq_target_takes_the_min_of_two_critics_drawn_per_update_and_the_actor_all():
+    """``n_critics = 4``: each update's target is the lower-``J_λ`` vector of two distinct
+    critics drawn from the update's generator (REDQ); over many draws every pair occurs.
+    The actor reads all four (their mean with ``actor_q = mean``)."""
+    state, cfg = _meta(n_critics=4)
+    cs = [[float(i), 0.0, 0.0, 0.0] for i in (4, 1, 3, 2)]  # J = ψ_0 at λ = 0
+    _constant_critic(state.critic_target, cs)
+    gamma, ret, batch, w, b = _three_decisions()
+    g = torch.Generator().manual_seed(0)
+    seen = set()
+    for _ in range(60):
+        g2 = torch.Generator().manual_seed(int(g.initial_seed()))
+        g2.set_state(g.get_state())
+        y = meta_target(state, batch, cfg, gamma, w, [3], torch.tensor([0.0]), b, g)
+        sample(state, batch.next_obs, cfg, g2)  # the target samples z' first
+        pick = torch.randperm(4, generator=g2)[:2].tolist()
+        lo = min(cs[i][0] for i in pick)
+        assert abs(float(y[0, 0]) - float(ret[0, 0] + gamma**5 * lo)) < 1e-5
+        seen.add(frozenset(pick))
+    assert len(seen) == 6
+    st, cfg = _meta(alpha=0.5, critic_lr=0.0, n_critics=4, actor_q="mean")
+    _constant_critic(st.critic, [[v, 0, 0, 0] for v in (3.0, 2.0, 5.0, 6.0)])
+    obs = torch.zeros(4, OBS)
+    gen = torch.Generator().manual_seed(7)
+    info = actor_update_on(st, obs, lambda o, z: meta_critic(st.critic, o, z, cfg), cfg,
+                           torch.tensor([1.0, 0, 0, 0]), [3], torch.tensor([0.0]),
+                           torch.tensor([2.0]), gen)
+    assert abs(info["actor_loss"] - (-0.5 * info["entropy"] - 4.0)) < 1e-5
 
 
 def _frozen_critic_actor_update(**kw):
