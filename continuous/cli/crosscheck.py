@@ -42,6 +42,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="meta: also split the error into critic and actor parts "
                              "(exact soft-greedy policies against the learned and the exact "
                              "critic)")
+    parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                        help="a config field of the check's training runs, as `train` takes "
+                             "it (repeatable), e.g. --set td3.target=mean or --set "
+                             "meta.n_critics=10; the check's other settings stay")
     parser.add_argument("--json", default=None, metavar="OUT", help="write every number here")
     parser.add_argument("--plot", default=None, metavar="PNG",
                         help="lqr: learned vs optimal cost per held-out z; meta: learned vs "
@@ -54,13 +58,19 @@ def run(args: argparse.Namespace) -> int:
 
     if args.steps is not None and args.steps < 1:
         raise InputError("must be >= 1", "--steps", "argument")
+    overrides = {}
+    for item in args.set:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise InputError(f"expected FIELD=VALUE, got {item!r}", "--set", "argument")
+        overrides[key.strip()] = value.strip()
     results = []
     if args.which == "lqr":
         from continuous.crosscheck.lqr import STEPS, format_check, run_lqr_check
 
         steps = args.steps or STEPS
         for seed in args.seeds:
-            r = run_lqr_check(steps, seed, 0 if args.no_relabel else 3)
+            r = run_lqr_check(steps, seed, 0 if args.no_relabel else 3, overrides=overrides)
             print(format_check(r), file=sys.stderr)
             results.append(r)
         if args.plot:
@@ -92,7 +102,8 @@ def run(args: argparse.Namespace) -> int:
             for m in modes:
                 for seed in args.seeds:
                     r, theta = run_meta_check(b, m, seed, steps, reference=ref, cmdp=cmdp,
-                                              return_theta=True, diagnose=args.diagnose)
+                                              return_theta=True, diagnose=args.diagnose,
+                                              overrides=overrides)
                     print(format_check(r), file=sys.stderr)
                     if r.diagnosis is not None:
                         print(format_diagnosis(r.diagnosis), file=sys.stderr)

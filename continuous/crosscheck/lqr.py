@@ -105,7 +105,8 @@ class LQRCheck:
         return_ratio, critic_error: ``(n,)``; channel_error ``(n, 3)``.
         cost_fixed: ``E[−z·G]`` of the best z-blind linear policy (the LQR gain of
             ``z = (½, ½, ½)``), a reference for how much z must move the policy.
-        steps, seed, n_relabel: the training run.
+        steps, seed, n_relabel, target: the training run (``target`` is
+            :attr:`TD3Config.target`, the critics' bootstrap).
     """
 
     z: np.ndarray
@@ -121,6 +122,7 @@ class LQRCheck:
     steps: int
     seed: int
     n_relabel: int
+    target: str = "min"
 
     def passed(self, thresholds: dict[str, float] = THRESHOLDS) -> bool:
         return bool(self.return_ratio.min() >= thresholds["return_ratio"]
@@ -203,14 +205,20 @@ def evaluate_low_level(td3_state, env, z_set: np.ndarray = HELD_OUT_Z, seed: int
 
 
 def run_lqr_check(steps: int = STEPS, seed: int = 0, n_relabel: int = 3,
-                  run_dir: str | Path | None = None, **td3: object) -> LQRCheck:
-    """Train the low level on the LQR env with the corridor's trainer and compare it."""
+                  run_dir: str | Path | None = None, overrides: dict[str, str] | None = None,
+                  **td3: object) -> LQRCheck:
+    """Train the low level on the LQR env with the corridor's trainer and compare it.
+
+    ``overrides``: dotted config fields as on the command line (``{"td3.target": "mean"}``),
+    applied after ``td3`` and validated."""
     import tempfile
 
+    from continuous.config import validate
     from continuous.envs.lqr import VectorLQREnv
     from continuous.trainer import Trainer
+    from smorl.config import override
 
-    cfg = lqr_config(steps, seed, n_relabel, **td3)
+    cfg = validate(override(lqr_config(steps, seed, n_relabel, **td3), overrides or {}))
     with tempfile.TemporaryDirectory() as tmp:
         trainer = Trainer(cfg, run_dir if run_dir is not None else Path(tmp) / "run")
         try:
@@ -220,7 +228,7 @@ def run_lqr_check(steps: int = STEPS, seed: int = 0, n_relabel: int = 3,
             res = evaluate_low_level(trainer.td3, VectorLQREnv(), gamma=cfg.td3.gamma)
         finally:
             trainer.close()
-    return LQRCheck(**res, steps=steps, seed=seed, n_relabel=n_relabel)
+    return LQRCheck(**res, steps=steps, seed=seed, n_relabel=n_relabel, target=cfg.td3.target)
 
 
 def format_check(res: LQRCheck, thresholds: dict[str, float] = THRESHOLDS) -> str:

@@ -547,17 +547,21 @@ def run_meta_check(backup: str = "soft", mode: str = "fixed", seed: int = 0,
                    steps: int = 90_000, K: int = 3, alpha: float = 0.05, horizon: int = 100,
                    reference: ExactReference | None = None, run_dir: str | Path | None = None,
                    cmdp: TabularCMDP | None = None, return_theta: bool = False,
-                   diagnose: bool = False, **meta: object) -> MetaCheck:
+                   diagnose: bool = False, overrides: dict[str, str] | None = None,
+                   **meta: object) -> MetaCheck:
     """Train the meta-policy with the corridor's trainer and compare it with the exact one.
 
     ``mode`` is ``fixed`` (λ = λ*) or ``pid`` (λ learned by the PID from 0);
-    ``diagnose`` adds :func:`critic_diagnosis` of the final networks.
+    ``diagnose`` adds :func:`critic_diagnosis` of the final networks; ``overrides`` are
+    dotted config fields as on the command line (``{"meta.n_critics": "10"}``).
     """
     import tempfile
 
     import torch
 
+    from continuous.config import validate
     from continuous.trainer import Trainer
+    from smorl.config import override
     from tabular.gym_env import TabularCMDPEnv
 
     cmdp = cmdp if cmdp is not None else check_cmdp()
@@ -565,6 +569,7 @@ def run_meta_check(backup: str = "soft", mode: str = "fixed", seed: int = 0,
     opts = ref.opts
     cfg = meta_check_config(cmdp, K, alpha, backup, steps, seed,
                             ref.lam_star if mode == "fixed" else None, horizon, **meta)
+    cfg = validate(override(cfg, overrides or {}))
 
     def low_level(obs, z):
         return opts.policy(np.asarray(z, dtype=float))[int(np.argmax(obs))]

@@ -7,28 +7,36 @@ from pathlib import Path
 import numpy as np
 
 
+def _lqr_label(r) -> str:
+    return (f"seed {r.seed}" + ("" if r.n_relabel else ", no relabel")
+            + (f", {r.target} target" if getattr(r, "target", "min") != "min" else ""))
+
+
 def plot_lqr(results, path: str | Path) -> None:
-    """Discounted cost of the learned greedy low level vs the LQR optimum, per held-out z."""
+    """The LQR check per held-out z: discounted cost of the learned greedy low level vs the
+    LQR optimum, the return ratio, and the critic's error against the exact value."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from continuous.crosscheck.lqr import THRESHOLDS
     from smorl.io import atomic_path
 
     z = results[0].z
     n = len(z)
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
+    fig, axes = plt.subplots(1, 3, figsize=(16, 4.6))
     x = np.arange(n)
+    ticks = [np.array2string(zz, precision=2, separator=",") for zz in z]
+    markers = "os^vDP*X"
     ax = axes[0]
     ax.plot(x, results[0].cost_opt, "k_", ms=22, mew=2.5, label="LQR optimum $x^TP_zx$")
     ax.plot(x, results[0].cost_fixed, "s", mfc="none", color="0.5", ms=8,
             label="best z-blind gain (LQR of z=(½,½,½))")
-    for r in results:
-        ax.plot(x, r.cost_learned, "o" if r.n_relabel else "x", alpha=0.8,
-                label=f"learned, seed {r.seed} ({'relabel' if r.n_relabel else 'no relabel'})")
-    ax.set_xticks(x, [np.array2string(zz, precision=2, separator=",") for zz in z],
-                  rotation=25, fontsize=8)
+    for i, r in enumerate(results):
+        ax.plot(x, r.cost_learned, markers[i % len(markers)], alpha=0.8,
+                label=f"learned, {_lqr_label(r)}")
+    ax.set_xticks(x, ticks, rotation=25, fontsize=8)
     ax.set_xlabel("held-out z = (position, velocity, effort)")
     ax.set_ylabel("discounted cost from the start states (lower is better)")
     ax.set_title("TD3 low level vs closed-form LQR")
@@ -36,17 +44,27 @@ def plot_lqr(results, path: str | Path) -> None:
     ax.set_ylim(0, top * 1.55)
     ax.legend(fontsize=6.5, loc="upper center", ncol=2)
     ax = axes[1]
-    for r in results:
-        ax.plot(x, r.return_ratio, "o-" if r.n_relabel else "x--",
-                label=f"seed {r.seed}{'' if r.n_relabel else ', no relabel'}")
-    ax.axhline(0.97, color="r", ls="--", label="pass: 0.97")
-    ax.set_xticks(x, [np.array2string(zz, precision=2, separator=",") for zz in z],
-                  rotation=25, fontsize=8)
+    for i, r in enumerate(results):
+        ax.plot(x, r.return_ratio, markers[i % len(markers)] + "-", label=_lqr_label(r))
+    ax.axhline(THRESHOLDS["return_ratio"], color="r", ls="--",
+               label=f"pass: {THRESHOLDS['return_ratio']}")
+    ax.set_xticks(x, ticks, rotation=25, fontsize=8)
     ax.set_xlabel("held-out z")
     ax.set_ylabel("optimal cost / learned cost")
-    lo = min(float(min(r.return_ratio.min() for r in results)), 0.97)
+    lo = min(float(min(r.return_ratio.min() for r in results)), THRESHOLDS["return_ratio"])
     ax.set_ylim(lo - 0.02, 1.005)
     ax.set_title(f"return ratio after {results[0].steps} steps")
+    ax.legend(fontsize=7)
+    ax = axes[2]
+    for i, r in enumerate(results):
+        ax.plot(x, 100 * r.critic_error, markers[i % len(markers)] + "-", label=_lqr_label(r))
+    ax.axhline(100 * THRESHOLDS["critic_error"], color="r", ls="--",
+               label=f"pass: {100 * THRESHOLDS['critic_error']:.0f} %")
+    ax.set_xticks(x, ticks, rotation=25, fontsize=8)
+    ax.set_xlabel("held-out z")
+    ax.set_ylabel("critic error |E[z·ψ] − E[−xᵀPx]| (% of the optimal cost)")
+    ax.set_ylim(0, None)
+    ax.set_title("vector critic vs the exact value")
     ax.legend(fontsize=7)
     fig.tight_layout()
     with atomic_path(path) as tmp:

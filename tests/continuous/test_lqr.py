@@ -205,12 +205,19 @@ def test_crosscheck_cli_writes_json_and_fails_an_untrained_low_level(tmp_path, c
     from smorl.cli import main
 
     out = tmp_path / "lqr.json"
-    assert main(["continuous", "crosscheck", "lqr", "--steps", "300", "--json", str(out)]) == 1
+    assert main(["continuous", "crosscheck", "lqr", "--steps", "300", "--json", str(out),
+                 "--set", "td3.target=mean"]) == 1
     data = json.loads(out.read_text())
     assert data["check"] == "lqr" and data["passed"] is False
+    assert data["runs"][0]["target"] == "mean"  # --set reached the training run
     assert len(data["runs"][0]["return_ratio"]) == len(HELD_OUT_Z)
     assert "FAIL" in capsys.readouterr().err
     assert main(["continuous", "crosscheck", "meta", "--backup", "hard"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--backup" in err[0]
     assert main(["continuous", "crosscheck", "lqr", "--steps", "0"]) == 2
+    for bad in ("td3.target", "td3.nope=1", "td3.target=max", "meta.n_critics=1"):
+        capsys.readouterr()
+        assert main(["continuous", "crosscheck", "lqr", "--steps", "300", "--set", bad]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and bad.split("=")[0] in err[0], (bad, err)
