@@ -8,8 +8,9 @@ import numpy as np
 
 
 def _lqr_label(r) -> str:
+    target = getattr(r, "target", "min")
     return (f"seed {r.seed}" + ("" if r.n_relabel else ", no relabel")
-            + (f", {r.target} target" if getattr(r, "target", "min") != "min" else ""))
+            + (", twin-min target (TD3)" if target == "min" else f", {target} target"))
 
 
 def plot_lqr(results, path: str | Path) -> None:
