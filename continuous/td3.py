@@ -102,15 +102,15 @@ def net_z(net: EnsembleMLP, z: torch.Tensor) -> torch.Tensor:
     return z * g if g != 1.0 else z
 
 
-def policy(actor: EnsembleMLP, obs: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+def policy(actor: EnsembleMLP, obs: torch.Tensor, z: torch.Tensor, **kw) -> torch.Tensor:
     """``π(s, z) = tanh(MLP([s, net_z(z)]))``, shape ``(N, A)``.
 
     ``obs`` may have ``N/m`` rows (shared by ``m`` consecutive rows of ``z``). The network
-    sees :func:`net_z` of ``z``."""
+    sees :func:`net_z` of ``z``; ``kw`` go to the network (``detach_params``)."""
     z = net_z(actor, z)
     if obs.shape[0] == z.shape[0]:
-        return torch.tanh(actor(torch.cat([obs, z], -1))[0])
-    return torch.tanh(actor.forward_split(obs, z)[0])
+        return torch.tanh(actor(torch.cat([obs, z], -1), **kw)[0])
+    return torch.tanh(actor.forward_split(obs, z, **kw)[0])
 
 
 def critic_values(critic: EnsembleMLP, obs: torch.Tensor, z: torch.Tensor, act: torch.Tensor,

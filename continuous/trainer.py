@@ -55,7 +55,7 @@ from continuous.meta_policy import (
 )
 from continuous.option_env import OptionEnv, StepRecord, reward_dim
 from continuous.replay import ReplayBuffer
-from continuous.td3 import TD3Batch, critic_values, make_td3, net_z, policy, td3_update
+from continuous.td3 import TD3Batch, critic_values, make_td3, policy, td3_update
 from smorl.errors import InputError
 from smorl.io import write_json
 from smorl.pid import PIDLagrangianVector
@@ -505,8 +505,7 @@ class Trainer:
         """``ψ_lo,i(s, z, π(s, z))`` of the low level's twin critics in raw reward units
         (divided by :meth:`reward_scale`), ``(2, B, d)``; differentiable in ``z`` only
         (``meta.critic = low_level``)."""
-        a = torch.tanh(self.td3.actor(torch.cat([obs, net_z(self.td3.actor, z)], -1),
-                                      detach_params=True)[0])
+        a = policy(self.td3.actor, obs, z, detach_params=True)
         q = critic_values(self.td3.critic, obs, z, a, detach_params=True)
         scale = torch.as_tensor(self.reward_scale(), dtype=q.dtype, device=q.device)
         q = q / scale

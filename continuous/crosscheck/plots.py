@@ -8,9 +8,8 @@ import numpy as np
 
 
 def _lqr_label(r) -> str:
-    target = getattr(r, "target", "min")
     return (f"seed {r.seed}" + ("" if r.n_relabel else ", no relabel")
-            + (", twin-min target (TD3)" if target == "min" else f", {target} target"))
+            + (", twin-min target (TD3)" if r.target == "min" else f", {r.target} target"))
 
 
 def plot_lqr(results, path: str | Path) -> None:

@@ -136,7 +136,7 @@ def test_redq_target_takes_the_min_of_two_critics_drawn_per_update_and_the_actor
     g = torch.Generator().manual_seed(0)
     seen = set()
     for _ in range(60):
-        g2 = torch.Generator().manual_seed(int(g.initial_seed()))
+        g2 = torch.Generator()
         g2.set_state(g.get_state())
         y = meta_target(state, batch, cfg, gamma, w, [3], torch.tensor([0.0]), b, g)
         sample(state, batch.next_obs, cfg, g2)  # the target samples z' first
