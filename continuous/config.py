@@ -101,6 +101,11 @@ class TD3Config:
     ``ψ(s, cz, a) = ψ(s, z, a)`` at the fixed point, and the twin selection ``argmin_i
     z·ψ_i`` is unchanged too. ``simplex`` builds that symmetry in: every ``z`` of a ray is
     one input, so the networks learn a function of ``d − 1`` dimensions."""
+    z_sampling: str = "uniform"
+    """How Stage 1 draws each decision's ``z`` (and so the ``z`` that relabeling reuses):
+    ``uniform`` on ``[0,1]^d`` (the paper's) or ``arcsine``, each weight from Beta(½, ½),
+    whose density grows towards 0 and 1 (beyond the paper): more training ``z`` near the
+    cube's faces and edges, where a weight near 0 makes the optimum change fastest."""
     bf16: bool = False
     """Run the update's forward passes under bf16 autocast (fp32 weights; ~4× faster matmuls
     on CPUs with AMX)."""
@@ -393,6 +398,8 @@ def validate(cfg: TrainConfig) -> TrainConfig:
         raise _bad(f"must be finite numbers >= 0, got {t.reward_scale}", "td3.reward_scale")
     if t.target not in ("min", "mean"):
         raise _bad(f"must be min or mean, got {t.target!r}", "td3.target")
+    if t.z_sampling not in ("uniform", "arcsine"):
+        raise _bad(f"must be uniform or arcsine, got {t.z_sampling!r}", "td3.z_sampling")
     if t.z_input not in ("cube", "simplex"):
         raise _bad(f"must be cube or simplex, got {t.z_input!r}", "td3.z_input")
     if t.activation not in ("relu", "silu", "elu"):

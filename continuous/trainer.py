@@ -596,8 +596,12 @@ class Trainer:
 
     def _choose_z(self, stage: int) -> np.ndarray:
         if stage == 1:
-            self.logger.record("charts/meta_entropy", 0.0)  # H(U[0,1]^d) = 0 nats
-            z = self.rng.random(self.d).astype(np.float32)
+            if self.cfg.td3.z_sampling == "arcsine":  # H(Beta(½, ½)) = log(π/4) per weight
+                self.logger.record("charts/meta_entropy", self.d * float(np.log(np.pi / 4)))
+                z = self.rng.beta(0.5, 0.5, self.d).astype(np.float32)
+            else:
+                self.logger.record("charts/meta_entropy", 0.0)  # H(U[0,1]^d) = 0 nats
+                z = self.rng.random(self.d).astype(np.float32)
         else:
             with torch.no_grad():
                 o = torch.as_tensor(np.asarray(self.obs, dtype=np.float32), device=self.device)

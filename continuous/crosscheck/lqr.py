@@ -62,6 +62,11 @@ THRESHOLDS = {"return_ratio": 0.97, "critic_error": 0.05, "channel_error": 0.10}
 
 #: Env steps of the full check (Stage 1 only).
 STEPS = 40_000
+#: Length of the training episodes (the env's truncation; the learner bootstraps there, so
+#: the value it learns is the infinite-horizon one either way). The evaluation's start
+#: states are the rarest states of a long episode: one in ``horizon`` transitions starts
+#: from the start distribution.
+TRAIN_HORIZON = 50
 #: Hidden widths of the full check: the trainer's default (256×256). At 64×64 three of 18
 #: (z, seed) pairs missed the 0.97 return target and the critic was off by up to 68 %; at
 #: 256×256 every pair reaches ≥ 0.971 and the critic error falls to ≤ 38 % (docs/continuous.md).
@@ -69,7 +74,8 @@ HIDDEN = (256, 256)
 
 
 def lqr_config(steps: int = STEPS, seed: int = 0, n_relabel: int = 3,
-               hidden: tuple[int, ...] = HIDDEN, **td3: object) -> TrainConfig:
+               hidden: tuple[int, ...] = HIDDEN, horizon: int = TRAIN_HORIZON,
+               **td3: object) -> TrainConfig:
     """The Stage-1-only run of the check.
 
     Differences from the trainer's TD3 defaults, each measured on this check (docs/continuous.md,
@@ -85,9 +91,10 @@ def lqr_config(steps: int = STEPS, seed: int = 0, n_relabel: int = 3,
                   actor_lr=1e-3, critic_lr=1e-3)
     t = replace(t, **td3)
     return TrainConfig(
-        env_id="smorl/VectorLQR-v0", seed=seed, stage1_steps=steps, stage2_steps=0,
-        stage3_steps=0, log_every=max(1, steps // 20), checkpoint_every=max(steps, 1),
-        keep_checkpoints=1, torch_threads=1, progress=False, tensorboard=False, td3=t,
+        env_id="smorl/VectorLQR-v0", env_kwargs=f"horizon={int(horizon)}", seed=seed,
+        stage1_steps=steps, stage2_steps=0, stage3_steps=0, log_every=max(1, steps // 20),
+        checkpoint_every=max(steps, 1), keep_checkpoints=1, torch_threads=1, progress=False,
+        tensorboard=False, td3=t,
         meta=MetaConfig(hidden=(16,), w_task=(1.0, 0.0, 0.0)),
         pid=PIDConfig(cost_dims=(), thresholds=()),
     )
@@ -105,8 +112,9 @@ class LQRCheck:
         return_ratio, critic_error: ``(n,)``; channel_error ``(n, 3)``.
         cost_fixed: ``E[−z·G]`` of the best z-blind linear policy (the LQR gain of
             ``z = (½, ½, ½)``), a reference for how much z must move the policy.
-        steps, seed, n_relabel, target: the training run (``target`` is
-            :attr:`TD3Config.target`, the critics' bootstrap).
+        steps, seed, n_relabel, target, horizon: the training run (``target`` is
+            :attr:`TD3Config.target`, the critics' bootstrap; ``horizon`` the training
+            episodes' length, after which the learner bootstraps).
     """
 
     z: np.ndarray
@@ -123,6 +131,7 @@ class LQRCheck:
     seed: int
     n_relabel: int
     target: str = "min"
+    horizon: int = 50
 
     def passed(self, thresholds: dict[str, float] = THRESHOLDS) -> bool:
         return bool(self.return_ratio.min() >= thresholds["return_ratio"]
@@ -213,22 +222,24 @@ def run_lqr_check(steps: int = STEPS, seed: int = 0, n_relabel: int = 3,
     applied after ``td3`` and validated."""
     import tempfile
 
-    from continuous.config import validate
+    from continuous.config import parse_env_kwargs, validate
     from continuous.envs.lqr import VectorLQREnv
     from continuous.trainer import Trainer
     from smorl.config import override
 
     cfg = validate(override(lqr_config(steps, seed, n_relabel, **td3), overrides or {}))
+    env = VectorLQREnv(**parse_env_kwargs(cfg.env_kwargs))  # the trained problem, as set
     with tempfile.TemporaryDirectory() as tmp:
         trainer = Trainer(cfg, run_dir if run_dir is not None else Path(tmp) / "run")
         try:
             result = trainer.run()
             if result.status != "done":
                 raise RuntimeError(f"LQR training did not finish: {result.message}")
-            res = evaluate_low_level(trainer.td3, VectorLQREnv(), gamma=cfg.td3.gamma)
+            res = evaluate_low_level(trainer.td3, env, gamma=cfg.td3.gamma)
         finally:
             trainer.close()
-    return LQRCheck(**res, steps=steps, seed=seed, n_relabel=n_relabel, target=cfg.td3.target)
+    return LQRCheck(**res, steps=steps, seed=seed, n_relabel=n_relabel, target=cfg.td3.target,
+                    horizon=env.horizon)
 
 
 def format_check(res: LQRCheck, thresholds: dict[str, float] = THRESHOLDS) -> str:

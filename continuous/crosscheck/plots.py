@@ -9,7 +9,8 @@ import numpy as np
 
 def _lqr_label(r) -> str:
     return (f"seed {r.seed}" + ("" if r.n_relabel else ", no relabel")
-            + (", twin-min target (TD3)" if r.target == "min" else f", {r.target} target"))
+            + (", twin-min target (TD3)" if r.target == "min" else f", {r.target} target")
+            + f", episodes of {r.horizon}")
 
 
 def plot_lqr(results, path: str | Path) -> None:

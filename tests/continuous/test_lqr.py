@@ -206,10 +206,11 @@ def test_crosscheck_cli_writes_json_and_fails_an_untrained_low_level(tmp_path, c
 
     out = tmp_path / "lqr.json"
     assert main(["continuous", "crosscheck", "lqr", "--steps", "300", "--json", str(out),
-                 "--set", "td3.target=mean"]) == 1
+                 "--set", "td3.target=mean", "--set", "env_kwargs=horizon=7"]) == 1
     data = json.loads(out.read_text())
     assert data["check"] == "lqr" and data["passed"] is False
     assert data["runs"][0]["target"] == "mean"  # --set reached the training run
+    assert data["runs"][0]["horizon"] == 7  # and the env it trains on
     assert len(data["runs"][0]["return_ratio"]) == len(HELD_OUT_Z)
     assert "FAIL" in capsys.readouterr().err
     assert main(["continuous", "crosscheck", "meta", "--backup", "hard"]) == 2

@@ -202,6 +202,7 @@ def test_nan_guard_keeps_last_good_checkpoint(tmp_path):
     ({"pid.a_p": "1.0"}, "pid.a_p"),
     ({"stage1_steps": "-5"}, "stage1_steps"),
     ({"device": "tpu"}, "device"),
+    ({"td3.z_sampling": "beta"}, "td3.z_sampling"),
     ({"td3.bogus": "1"}, "td3.bogus"),
 ])
 def test_bad_config_rejected(updates, field):
@@ -475,3 +476,25 @@ def test_z_head_starts_at_stage3_and_resumes_exactly(tmp_path):
     for part in ("z_head", "z_head_target"):
         for k, v in tb["meta"][part].items():
             assert torch.equal(v, tc["meta"][part][k]), (part, k)
+
+
+def test_arcsine_z_sampling_draws_stage1_z_from_beta_half(tmp_path):
+    """td3.z_sampling = arcsine: Stage 1's z (and so the relabelled z) follow Beta(½, ½)
+    per weight — more mass near the cube's faces — and the uniform default stays U[0,1]."""
+    from scipy import stats
+
+    zs = {}
+    for mode in ("uniform", "arcsine"):
+        cfg = tiny(stage1_steps=2_000, stage2_steps=0, stage3_steps=0, checkpoint_every=2_000,
+                   td3=replace(tiny().td3, z_sampling=mode, learning_starts=10_000,
+                               buffer_size=2_000))
+        assert train(cfg, tmp_path / mode).status == "done"
+        _, arrays, _ = _params(tmp_path / mode)
+        z = arrays["ll/z"][:int(arrays["ll/_size"])]
+        zs[mode] = np.unique(z, axis=0).ravel()  # one row per decision
+        assert len(zs[mode]) >= 1_000
+    assert stats.kstest(zs["uniform"], "uniform").pvalue > 1e-3
+    assert stats.kstest(zs["arcsine"], "beta", args=(0.5, 0.5)).pvalue > 1e-3
+    assert stats.kstest(zs["arcsine"], "uniform").pvalue < 1e-6
+    edge = {m: float(np.mean(np.minimum(v, 1 - v) < 0.05)) for m, v in zs.items()}
+    assert edge["arcsine"] > 2 * edge["uniform"]  # 0.29 vs 0.10 in expectation
