@@ -65,11 +65,14 @@ STEPS = 40_000
 #: Length of the training episodes (the env's truncation; the learner bootstraps there, so
 #: the value it learns is the infinite-horizon one either way). The evaluation's start
 #: states are the rarest states of a long episode: one in ``horizon`` transitions starts
-#: from the start distribution.
-TRAIN_HORIZON = 50
-#: Hidden widths of the full check: the trainer's default (256×256). At 64×64 three of 18
-#: (z, seed) pairs missed the 0.97 return target and the critic was off by up to 68 %; at
-#: 256×256 every pair reaches ≥ 0.971 and the critic error falls to ≤ 38 % (docs/continuous.md).
+#: from the start distribution. 10 instead of the env's 50: with the twins' mean as
+#: target, every (z, seed) pair reaches ≥ 0.991 of the optimum (worst 0.927 with 50) and the
+#: worst critic error falls from 12–22 % to 6–9 % per seed (docs/continuous.md).
+TRAIN_HORIZON = 10
+#: Hidden widths of the full check: the trainer's default (256×256). With the twin-min target
+#: and episodes of 50, at 64×64 three of 18 (z, seed) pairs missed the 0.97 return target and
+#: the critic was off by up to 68 %; at 256×256 every pair reached ≥ 0.971 and the critic
+#: error fell to ≤ 38 % (docs/continuous.md).
 HIDDEN = (256, 256)
 
 
@@ -83,12 +86,16 @@ def lqr_config(steps: int = STEPS, seed: int = 0, n_relabel: int = 3,
     constant: at one fixed z ReLU reached 0.88 of the optimum after 30 k steps and 0.81
     after 80 k, SiLU 0.998 after 30 k); target smoothing ``policy_noise = 0.02``,
     ``noise_clip = 0.05`` (TD3's 0.2 adds ``9·σ²`` per step to the effort channel's
-    target, a bias of ~14 over the horizon); learning rates 1e-3 (3e-4 was slower).
+    target, a bias of ~14 over the horizon); learning rates 1e-3 (3e-4 was slower);
+    ``target = mean``, the twins' average as the bootstrap (TD3's twin-min made the critic
+    pessimistic by up to 25–38 %); and training episodes of :data:`TRAIN_HORIZON` steps
+    (with 50, the start states the check is judged on were 2 % of the data, and the mean
+    target let the actor exploit its critic down to 0.927 of the optimum on one z).
     """
     t = TD3Config(hidden=hidden, gamma=GAMMA, batch_size=256, n_relabel=n_relabel,
                   buffer_size=max(steps, 1), learning_starts=min(2_000, steps),
                   expl_noise=0.1, activation="silu", policy_noise=0.02, noise_clip=0.05,
-                  actor_lr=1e-3, critic_lr=1e-3)
+                  actor_lr=1e-3, critic_lr=1e-3, target="mean")
     t = replace(t, **td3)
     return TrainConfig(
         env_id="smorl/VectorLQR-v0", env_kwargs=f"horizon={int(horizon)}", seed=seed,

@@ -7,7 +7,10 @@ from pathlib import Path
 import numpy as np
 
 
-def _lqr_label(r) -> str:
+def _lqr_label(r, short: bool = False) -> str:
+    if short:
+        return (f"learned, seed {r.seed}, {r.target}" + ("" if r.n_relabel else ", no relabel")
+                + f", ep. {r.horizon}")
     return (f"seed {r.seed}" + ("" if r.n_relabel else ", no relabel")
             + (", twin-min target (TD3)" if r.target == "min" else f", {r.target} target")
             + f", episodes of {r.horizon}")
@@ -28,7 +31,7 @@ def plot_lqr(results, path: str | Path) -> None:
     n = len(z)
     fig, axes = plt.subplots(1, 3, figsize=(16, 4.6))
     x = np.arange(n)
-    ticks = [np.array2string(zz, precision=2, separator=",") for zz in z]
+    ticks = ["(" + ", ".join(f"{v:g}" for v in zz) + ")" for zz in z]
     markers = "os^vDP*X"
     ax = axes[0]
     ax.plot(x, results[0].cost_opt, "k_", ms=22, mew=2.5, label="LQR optimum $x^TP_zx$")
@@ -36,14 +39,14 @@ def plot_lqr(results, path: str | Path) -> None:
             label="best z-blind gain (LQR of z=(½,½,½))")
     for i, r in enumerate(results):
         ax.plot(x, r.cost_learned, markers[i % len(markers)], alpha=0.8,
-                label=f"learned, {_lqr_label(r)}")
+                label=_lqr_label(r, short=True))
     ax.set_xticks(x, ticks, rotation=25, fontsize=8)
     ax.set_xlabel("held-out z = (position, velocity, effort)")
     ax.set_ylabel("discounted cost from the start states (lower is better)")
     ax.set_title("TD3 low level vs closed-form LQR")
     top = max(float(np.max(results[0].cost_fixed)), *(float(r.cost_learned.max()) for r in results))
-    ax.set_ylim(0, top * 1.55)
-    ax.legend(fontsize=6.5, loc="upper center", ncol=2)
+    ax.set_ylim(0, top * 1.9)
+    ax.legend(fontsize=6.5, loc="upper left", ncol=2)
     ax = axes[1]
     for i, r in enumerate(results):
         ax.plot(x, r.return_ratio, markers[i % len(markers)] + "-", label=_lqr_label(r))

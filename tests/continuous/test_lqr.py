@@ -140,10 +140,11 @@ def test_evaluate_low_level_on_the_exact_policy_reports_ratio_one():
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_slow_td3_reaches_the_lqr_optimum(seed):
-    # asserted: the return target on every held-out z (256×256, measured mean ratio 0.994 /
-    # 0.994 / 0.988, worst z 0.983 / 0.981 / 0.971); the critic thresholds (≤ 5 %, channels
-    # ≤ 10 %) are reported as xfail until met (measured: critic error up to 25 / 31 / 38 %,
-    # pessimistic, largest at the corners of the z-cube)
+    # asserted: the return target on every held-out z (256×256, twins' mean target, episodes
+    # of 10; measured mean ratio 0.997 / 0.998 / 0.998, worst z 0.996 / 0.993 / 0.991); the
+    # critic thresholds (≤ 5 %, channels ≤ 10 %) are reported as xfail until met (measured:
+    # critic error up to 6.2 / 8.7 / 9.3 %, channels up to 29 / 24 / 35 %, at the z-cube's
+    # edges)
     from continuous.crosscheck.lqr import THRESHOLDS, format_check, run_lqr_check
 
     res = run_lqr_check(seed=seed)
@@ -168,8 +169,9 @@ def test_slow_relabeling_helps_at_the_same_budget():
 #: The quick run (make test): 10 k Stage-1 steps, no relabeling (half the update cost).
 #: Loose thresholds, measured on seed 0 (see the test); a z-blind low level fails them.
 QUICK_STEPS = 10_000
-QUICK_RATIO = 0.85  # mean over the held-out z (measured 0.907)
-QUICK_HARD = 0.75  # at z = (.05, 1, .05) (measured 0.815; the best z-blind gain: 0.669)
+QUICK_RATIO = 0.90  # mean over the held-out z (measured 0.967; z-blind learner 0.828)
+QUICK_HARD = 0.85  # at z = (.05, 1, .05) (measured 0.942; z-blind learner 0.643, the best
+#                    z-blind gain 0.669)
 
 
 def _quick(monkeypatch=None, blind=False):
