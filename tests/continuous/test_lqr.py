@@ -156,8 +156,10 @@ def test_slow_td3_reaches_the_lqr_optimum(seed):
 
 @pytest.mark.slow
 def test_slow_relabeling_helps_at_the_same_budget():
-    # measured (seed 0, the check's 256×256): mean ratio 0.994 with relabeling vs 0.610
-    # without (two z at 0.04-0.05); at 64×64 over seeds 0-2: 0.987 vs 0.973
+    # measured (seed 0, the check's settings): mean ratio 0.997 with relabeling vs 0.993
+    # without, lower on every z (worst 0.996 vs 0.988); with the twin-min target and
+    # episodes of 50 it was 0.994 vs 0.610 (two z at 0.04-0.05), and at 64×64 over
+    # seeds 0-2 0.987 vs 0.973
     from continuous.crosscheck.lqr import run_lqr_check
 
     on = run_lqr_check(seed=0)
