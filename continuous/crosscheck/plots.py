@@ -8,12 +8,14 @@ import numpy as np
 
 
 def _lqr_label(r, short: bool = False) -> str:
+    """Legend label of one LQR run: seed, critic target, relabeling, training episodes."""
     if short:
-        return (f"learned, seed {r.seed}, {r.target}" + ("" if r.n_relabel else ", no relabel")
-                + f", ep. {r.horizon}")
-    return (f"seed {r.seed}" + ("" if r.n_relabel else ", no relabel")
-            + (", twin-min target (TD3)" if r.target == "min" else f", {r.target} target")
-            + f", episodes of {r.horizon}")
+        target, episodes = r.target, f"ep. {r.horizon}"
+    else:
+        target = "twin-min target (TD3)" if r.target == "min" else f"{r.target} target"
+        episodes = f"episodes of {r.horizon}"
+    parts = [f"seed {r.seed}", target] + ([] if r.n_relabel else ["no relabel"]) + [episodes]
+    return ("learned, " if short else "") + ", ".join(parts)
 
 
 def plot_lqr(results, path: str | Path) -> None:

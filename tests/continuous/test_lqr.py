@@ -209,8 +209,11 @@ def test_crosscheck_cli_writes_json_and_fails_an_untrained_low_level(tmp_path, c
     from smorl.cli import main
 
     out = tmp_path / "lqr.json"
+    png = tmp_path / "lqr.png"
     assert main(["continuous", "crosscheck", "lqr", "--steps", "300", "--json", str(out),
-                 "--set", "td3.target=mean", "--set", "env_kwargs=horizon=7"]) == 1
+                 "--set", "td3.target=mean", "--set", "env_kwargs=horizon=7",
+                 "--plot", str(png)]) == 1
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"  # the figure, even for a failed run
     data = json.loads(out.read_text())
     assert data["check"] == "lqr" and data["passed"] is False
     assert data["runs"][0]["target"] == "mean"  # --set reached the training run
