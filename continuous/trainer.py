@@ -99,6 +99,13 @@ PRE_STAGE3_INVARIANT = {
 } | {"meta.explore", "meta.explore_until", "meta.probes", "meta.z_head"}
 #: Config fields that Stage 1 never reads (the meta-policy's learning, and the above):
 #: a Stage-1 checkpoint may branch into several α.
+#: Stage 1's draw of each decision's z per :attr:`TD3Config.z_sampling`, with the entropy of
+#: one weight's law in nats (U[0, 1]: 0; Beta(½, ½): log(π/4)).
+STAGE1_Z = {
+    "uniform": (lambda rng, d: rng.random(d), 0.0),
+    "arcsine": (lambda rng, d: rng.beta(0.5, 0.5, d), float(np.log(np.pi / 4))),
+}
+
 STAGE1_INVARIANT = PRE_STAGE3_INVARIANT | {
     "meta.alpha", "meta.actor_lr", "meta.critic_lr", "meta.tau", "meta.batch_size",
     "meta.learning_starts", "meta.updates_per_decision", "meta.log_std_min",
@@ -596,12 +603,9 @@ class Trainer:
 
     def _choose_z(self, stage: int) -> np.ndarray:
         if stage == 1:
-            if self.cfg.td3.z_sampling == "arcsine":  # H(Beta(½, ½)) = log(π/4) per weight
-                self.logger.record("charts/meta_entropy", self.d * float(np.log(np.pi / 4)))
-                z = self.rng.beta(0.5, 0.5, self.d).astype(np.float32)
-            else:
-                self.logger.record("charts/meta_entropy", 0.0)  # H(U[0,1]^d) = 0 nats
-                z = self.rng.random(self.d).astype(np.float32)
+            draw, entropy = STAGE1_Z[self.cfg.td3.z_sampling]
+            self.logger.record("charts/meta_entropy", self.d * entropy)
+            z = draw(self.rng, self.d).astype(np.float32)
         else:
             with torch.no_grad():
                 o = torch.as_tensor(np.asarray(self.obs, dtype=np.float32), device=self.device)
