@@ -595,8 +595,8 @@ def run_meta_check(backup: str = "soft", mode: str = "fixed", seed: int = 0,
             if result.status != "done":
                 raise RuntimeError(f"meta training did not finish: {result.message}")
             theta = learned_theta(trainer.meta, trainer.cfg.meta, cmdp.S)
-            diag = (critic_diagnosis(trainer.meta, trainer.cfg.meta, ref, cmdp, alpha)
-                    if diagnose else None)
+            diag = (critic_diagnosis(trainer.meta, trainer.cfg.meta, ref, cmdp, alpha,
+                                     trainer.meta_scale) if diagnose else None)
         finally:
             trainer.close()
     lam_run = ref.lam_star if mode == "fixed" else float(np.mean(
@@ -632,9 +632,12 @@ def exact_q(fam: GaussianFamily, theta, lam: float, alpha: float, soft: bool):
         return (fam.RK @ w + opts.discount * fam.PK @ V).T
 
 
-def learned_q(meta_state, meta_cfg, ref: ExactReference, cmdp: TabularCMDP):
+def learned_q(meta_state, meta_cfg, ref: ExactReference, cmdp: TabularCMDP,
+              scale: np.ndarray | None = None):
     """The learned critics' value at λ* (twin-min of ``J_λ`` [+ h]) on the fine grid at
-    every one-hot state, ``(S, J)`` float64 (what the actor climbs)."""
+    every one-hot state, ``(S, J)`` float64 (what the actor climbs). ``scale``: the
+    trainer's frozen channel scale under ``meta.critic_norm = std`` (the critics learn
+    ``scale ⊙ ψ``; their outputs are divided by it before ``J_λ*`` is formed)."""
     import torch
 
     from continuous.meta_policy import critic_value, meta_critic, read_critics
@@ -644,18 +647,51 @@ def learned_q(meta_state, meta_cfg, ref: ExactReference, cmdp: TabularCMDP):
     lam = torch.tensor([ref.lam_star], dtype=torch.float32)
     b = torch.tensor(np.asarray(cmdp.thresholds), dtype=torch.float32)
     out = np.zeros((cmdp.S, len(Z)))
+    inv = None if scale is None else torch.as_tensor(1.0 / np.asarray(scale), dtype=torch.float32)
     with torch.no_grad():
         for s in range(cmdp.S):
             obs = torch.zeros(len(Z), cmdp.S)
             obs[:, s] = 1.0
             q = meta_critic(meta_state.critic, obs, Z, meta_cfg)
+            if inv is not None:
+                q = torch.cat([q[..., :cmdp.d] * inv, q[..., cmdp.d:]], -1)
             out[s] = read_critics(critic_value(q, cmdp.d, w, list(cmdp.cost_dims), lam, b),
                                   meta_cfg)
     return torch.as_tensor(out, dtype=torch.float64)
 
 
+def exact_vector_q(fam: GaussianFamily, theta, alpha: float) -> np.ndarray:
+    """The exact vector ``ψ^ω(s, z)`` of θ on the fine grid, ``(S, J, d)``: the ``K``-step
+    reward vector plus ``γ^K P^K_z`` times ω's vector value."""
+    import torch
+
+    with torch.no_grad():
+        Vvec, _ = fam.value_parts(theta, alpha)
+        Q = fam.RK + fam.opts.discount * torch.einsum("jst,td->jsd", fam.PK, Vvec)
+    return Q.permute(1, 0, 2).numpy()
+
+
+def learned_vector_q(meta_state, meta_cfg, ref: ExactReference, cmdp: TabularCMDP,
+                     scale: np.ndarray | None = None) -> np.ndarray:
+    """The critics' mean vector ``ψ̂(s, z)`` in raw units on the fine grid, ``(S, J, d)``."""
+    import torch
+
+    from continuous.meta_policy import meta_critic
+
+    Z = torch.as_tensor(ref.opts.z_fine, dtype=torch.float32)
+    inv = np.ones(cmdp.d) if scale is None else 1.0 / np.asarray(scale)
+    out = np.zeros((cmdp.S, len(Z), cmdp.d))
+    with torch.no_grad():
+        for s in range(cmdp.S):
+            obs = torch.zeros(len(Z), cmdp.S)
+            obs[:, s] = 1.0
+            out[s] = meta_critic(meta_state.critic, obs, Z, meta_cfg)[..., :cmdp.d].mean(
+                0).double().numpy() * inv
+    return out
+
+
 def critic_diagnosis(meta_state, meta_cfg, ref: ExactReference, cmdp: TabularCMDP,
-                     alpha: float) -> dict:
+                     alpha: float, scale: np.ndarray | None = None) -> dict:
     """Is the learned ω's error the critic's or the actor's? (docs/continuous.md, "Where the bias
     comes from".) Evaluated exactly in the family at λ*:
 
@@ -667,14 +703,16 @@ def critic_diagnosis(meta_state, meta_cfg, ref: ExactReference, cmdp: TabularCMD
 
     each with its ``cost``, ``entropy`` (averaged over θ*'s decision occupancy) and
     ``objective``; and, over the learned ω and θ*'s occupancy, the RMS of the centred
-    ``Q̂ − Q`` (``shape_rms_error``) against the spreads of ``Q̂`` and ``Q``.
+    ``Q̂ − Q`` (``shape_rms_error``) against the spreads of ``Q̂`` and ``Q``, and the same
+    error per reward channel ``k`` of the term ``w_λ*,k ψ_k`` (critics' mean;
+    ``shape_rms_error_channels``): which channel's error the actor sees.
     """
     import torch
 
     fam, S = ref.fam, cmdp.S
     soft = meta_cfg.backup == "soft"
     th_l = learned_theta(meta_state, meta_cfg, S)
-    q_hat, q_ex = learned_q(meta_state, meta_cfg, ref, cmdp), exact_q(
+    q_hat, q_ex = learned_q(meta_state, meta_cfg, ref, cmdp, scale), exact_q(
         fam, th_l, ref.lam_star, alpha, soft)
 
     def greedy(Q):
@@ -692,23 +730,40 @@ def critic_diagnosis(meta_state, meta_cfg, ref: ExactReference, cmdp: TabularCMD
 
     with torch.no_grad():
         probs = fam.parts(th_l)[0].numpy()
-    centred = [Q.numpy() - (probs * Q.numpy()).sum(1, keepdims=True) for Q in (q_hat, q_ex)]
-    spread = [float(occ @ np.sqrt((probs * c**2).sum(1))) for c in centred]
-    err = float(occ @ np.sqrt((probs * (centred[0] - centred[1]) ** 2).sum(1)))
+
+    def centred(Q):
+        return Q - (probs * Q).sum(1, keepdims=True)
+
+    def rms(D):
+        return float(occ @ np.sqrt((probs * D**2).sum(1)))
+
+    c_hat, c_ex = centred(q_hat.numpy()), centred(q_ex.numpy())
+    # the same split per reward channel, each as its term w_λ*,k ψ_k in J_λ*
+    w_lam = np.asarray(ref.opts.weights(ref.lam_star), dtype=float).ravel()
+    v_hat = learned_vector_q(meta_state, meta_cfg, ref, cmdp, scale)
+    v_ex = exact_vector_q(fam, th_l, alpha)
+    channels = [rms(centred(w_lam[k] * v_hat[..., k]) - centred(w_lam[k] * v_ex[..., k]))
+                for k in range(cmdp.d)]
     return {"learned": summary(th_l), "target": summary(ref.theta_star),
             "greedy_learned_critic": summary(greedy(q_hat)),
             "greedy_exact_critic": summary(greedy(q_ex)),
-            "shape_rms_error": err, "shape_spread_learned": spread[0],
-            "shape_spread_exact": spread[1]}
+            "shape_rms_error": rms(c_hat - c_ex), "shape_spread_learned": rms(c_hat),
+            "shape_spread_exact": rms(c_ex),
+            "shape_rms_error_channels": dict(zip(cmdp.reward_names, channels))}
 
 
 def format_diagnosis(d: dict) -> str:
     rows = [f"  {name:<22} cost {v['cost']:.4f}  entropy {v['entropy']:.3f}  F "
-            f"{v['objective']:.4f}" for name, v in d.items() if isinstance(v, dict)]
+            f"{v['objective']:.4f}" for name, v in d.items()
+            if isinstance(v, dict) and "cost" in v]
+    per_channel = ", ".join(f"{k} {v:.4f}" for k, v in
+                            d.get("shape_rms_error_channels", {}).items())
     return "\n".join(["critic diagnosis (exact, at λ*):", *rows,
                       f"  shape of Q̂(s,·) over ω: RMS error {d['shape_rms_error']:.4f}, "
                       f"spread {d['shape_spread_learned']:.4f} (exact "
-                      f"{d['shape_spread_exact']:.4f})"])
+                      f"{d['shape_spread_exact']:.4f})",
+                      *([f"  per channel (term w_λ,k ψ_k): {per_channel}"] if per_channel
+                        else [])])
 
 
 def format_check(r: MetaCheck, thresholds: dict[str, float] = THRESHOLDS) -> str:

@@ -179,7 +179,27 @@ def test_critic_diagnosis_is_exact_where_it_can_be_checked():
     assert d["learned"]["objective"] == pytest.approx(res.objective, abs=1e-9)
     assert d["greedy_exact_critic"]["objective"] >= d["learned"]["objective"] - 1e-9
     assert 0 < d["shape_rms_error"] < 1 and 0 < d["shape_spread_exact"] < 1
+    ch = d["shape_rms_error_channels"]
+    assert list(ch) == list(check_cmdp().reward_names) and all(0 < v < 1 for v in ch.values())
     assert res.to_dict()["diagnosis"] == d
+
+
+def test_exact_vector_q_scalarises_to_the_exact_q():
+    """The per-channel ``ψ^ω(s, z)`` of the diagnosis, weighted by ``w_λ``, is the scalar
+    ``Q^ω`` of :func:`exact_q` (paper backup: no entropy term) — two computations, one
+    through the vector value and one through the scalarised one."""
+    from continuous.crosscheck.meta import exact_q, exact_vector_q
+
+    ref = _REFS.get(("quick", "soft"))
+    if ref is None:
+        from continuous.crosscheck.meta import exact_reference
+
+        ref = _REFS[("quick", "soft")] = exact_reference(check_cmdp(), K, ALPHA, "soft",
+                                                         n_fine=40)
+    w = np.asarray(ref.opts.weights(ref.lam_star), dtype=float).ravel()
+    q = exact_q(ref.fam, ref.theta_star, ref.lam_star, ALPHA, soft=False).numpy()
+    v = exact_vector_q(ref.fam, ref.theta_star, ALPHA)
+    np.testing.assert_allclose(v @ w, q, rtol=1e-10, atol=1e-12)
 
 
 def _full(backup, mode, seed):
