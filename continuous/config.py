@@ -170,9 +170,10 @@ class MetaConfig:
     the mean has no such pull."""
     critic_norm: str = "none"
     """Units of the critics: ``none`` (raw returns) or ``std`` (channel ``k`` divided by
-    the per-step standard deviation of reward ``k`` over the low level's transitions,
-    frozen when the meta-policy first updates), so that the squared error weighs a rare
-    collision like a goal. ``J_λ``, ``λ`` and the actor's loss stay in raw units."""
+    the per-step standard deviation of reward ``k`` over the low level's transitions —
+    with a given, frozen low level over every env step — frozen when the meta-policy
+    first updates), so that the squared error weighs a rare collision like a goal.
+    ``J_λ``, ``λ`` and the actor's loss stay in raw units."""
     backup: str = "paper"
     """Critic target: ``paper`` (Eq. 1 as printed: no entropy term) or ``soft`` (SAC's: an
     extra critic channel carries the discounted entropy bonus to go, so the actor's

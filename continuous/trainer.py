@@ -441,6 +441,9 @@ class Trainer:
         if train_low:
             self.ll_buf.add(obs=rec.obs, z=rec.z, act=self._norm_action, rew=rec.reward,
                             next_obs=rec.next_obs, terminated=float(rec.terminated))
+        # the per-step reward statistics: the low level's transitions, or with a given
+        # (frozen) low level every step until meta.critic_norm's scale is frozen
+        if train_low or (self.frozen_low_level is not None and self.meta_scale is None):
             self.rew_count += 1
             delta = rec.reward - self.rew_mean
             self.rew_mean += delta / self.rew_count

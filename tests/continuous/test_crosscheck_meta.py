@@ -235,3 +235,35 @@ def test_slow_meta_policy_reaches_the_exact_optimum(backup, mode, seed):
 
 
 _REFS: dict = {}
+
+
+def test_critic_norm_has_a_scale_with_a_frozen_low_level(monkeypatch):
+    """With the low level given (frozen, as in this check) there are no low-level
+    transitions; ``meta.critic_norm = std`` must still measure the per-step reward scale
+    (every env step until it freezes) instead of silently staying at 1. The rarer
+    collision channel gets the larger factor."""
+    from continuous.trainer import Trainer
+
+    seen = []
+    real = Trainer._set_meta_scale
+
+    def spy(self, s):
+        seen.append(np.array(s, dtype=float))
+        return real(self, s)
+
+    monkeypatch.setattr(Trainer, "_set_meta_scale", spy)
+    cmdp = check_cmdp()
+    key = ("quick", "soft")
+    if key not in _REFS:
+        from continuous.crosscheck.meta import exact_reference
+
+        _REFS[key] = exact_reference(cmdp, K, ALPHA, "soft", n_fine=40)
+    from continuous.crosscheck.meta import run_meta_check
+
+    run_meta_check("soft", "fixed", 0, 900, reference=_REFS[key], cmdp=cmdp,
+                   overrides={"meta.critic_norm": "std", "meta.learning_starts": "100"})
+    assert len(seen) == 1
+    s = seen[0]
+    assert np.all(np.isfinite(s)) and not np.allclose(s, 1.0)
+    goal, collision = (list(cmdp.reward_names).index(n) for n in ("goal", "collision"))
+    assert s[collision] > s[goal] > 0
