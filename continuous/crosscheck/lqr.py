@@ -84,18 +84,22 @@ def lqr_config(steps: int = STEPS, seed: int = 0, n_relabel: int = 3,
     Differences from the trainer's TD3 defaults, each measured on this check (docs/continuous.md,
     "Known answers"): ``activation = silu`` (a ReLU critic's action gradient is piecewise
     constant: at one fixed z ReLU reached 0.88 of the optimum after 30 k steps and 0.81
-    after 80 k, SiLU 0.998 after 30 k); target smoothing ``policy_noise = 0.02``,
-    ``noise_clip = 0.05`` (TD3's 0.2 adds ``9·σ²`` per step to the effort channel's
-    target, a bias of ~14 over the horizon); learning rates 1e-3 (3e-4 was slower);
+    after 80 k, SiLU 0.998 after 30 k); no target smoothing, ``policy_noise = 0``
+    (the critic learns the value of the *smoothed* target policy: TD3's σ = 0.2 adds
+    ``u_max²σ² = 0.36`` per step to the effort channel's target, a bias of ~7 over the
+    horizon, and even σ = 0.02 left a bias of 0.07, 2–15 % of the effort channel's
+    value, the largest single-channel error); learning rates 1e-3 (3e-4 was slower);
     ``target = mean``, the twins' average as the bootstrap (TD3's twin-min made the critic
     pessimistic by up to 25–38 %); and training episodes of :data:`TRAIN_HORIZON` steps
     (with 50, the start states the check is judged on were 2 % of the data, and the mean
-    target let the actor exploit its critic down to 0.927 of the optimum on one z).
+    target let the actor exploit its critic down to 0.927 of the optimum on one z); and
+    Stage-1 weights from Beta(½, ½) (``z_sampling = arcsine``: more training ``z`` near
+    the cube's faces, where the critic missed most).
     """
     t = TD3Config(hidden=hidden, gamma=GAMMA, batch_size=256, n_relabel=n_relabel,
                   buffer_size=max(steps, 1), learning_starts=min(2_000, steps),
-                  expl_noise=0.1, activation="silu", policy_noise=0.02, noise_clip=0.05,
-                  actor_lr=1e-3, critic_lr=1e-3, target="mean")
+                  expl_noise=0.1, activation="silu", policy_noise=0.0, noise_clip=0.0,
+                  actor_lr=1e-3, critic_lr=1e-3, target="mean", z_sampling="arcsine")
     t = replace(t, **td3)
     return TrainConfig(
         env_id="smorl/VectorLQR-v0", env_kwargs=f"horizon={int(horizon)}", seed=seed,
@@ -119,9 +123,11 @@ class LQRCheck:
         return_ratio, critic_error: ``(n,)``; channel_error ``(n, 3)``.
         cost_fixed: ``E[−z·G]`` of the best z-blind linear policy (the LQR gain of
             ``z = (½, ½, ½)``), a reference for how much z must move the policy.
-        steps, seed, n_relabel, target, horizon: the training run (``target`` is
-            :attr:`TD3Config.target`, the critics' bootstrap; ``horizon`` the training
-            episodes' length, after which the learner bootstraps).
+        steps, seed, n_relabel, target, horizon, z_sampling, policy_noise: the training
+            run (``target`` is :attr:`TD3Config.target`, the critics' bootstrap;
+            ``horizon`` the training episodes' length, after which the learner
+            bootstraps; ``z_sampling`` and ``policy_noise`` as in :class:`TD3Config`). The
+            last four default to the values of JSON written before they were recorded.
     """
 
     z: np.ndarray
@@ -139,6 +145,8 @@ class LQRCheck:
     n_relabel: int
     target: str = "min"
     horizon: int = 50
+    z_sampling: str = "uniform"
+    policy_noise: float = 0.02
 
     def passed(self, thresholds: dict[str, float] = THRESHOLDS) -> bool:
         return bool(self.return_ratio.min() >= thresholds["return_ratio"]
@@ -246,7 +254,8 @@ def run_lqr_check(steps: int = STEPS, seed: int = 0, n_relabel: int = 3,
         finally:
             trainer.close()
     return LQRCheck(**res, steps=steps, seed=seed, n_relabel=n_relabel, target=cfg.td3.target,
-                    horizon=env.horizon)
+                    horizon=env.horizon, z_sampling=cfg.td3.z_sampling,
+                    policy_noise=cfg.td3.policy_noise)
 
 
 def format_check(res: LQRCheck, thresholds: dict[str, float] = THRESHOLDS) -> str:

@@ -8,13 +8,16 @@ import numpy as np
 
 
 def _lqr_label(r, short: bool = False) -> str:
-    """Legend label of one LQR run: seed, critic target, relabeling, training episodes."""
+    """Legend label of one LQR run: seed, critic target, relabeling, training episodes, and
+    the Stage-1 z draw and target smoothing where they are not the uniform / none."""
     if short:
         target, episodes = r.target, f"ep. {r.horizon}"
     else:
         target = "twin-min target (TD3)" if r.target == "min" else f"{r.target} target"
         episodes = f"episodes of {r.horizon}"
     parts = [f"seed {r.seed}", target] + ([] if r.n_relabel else ["no relabel"]) + [episodes]
+    parts += [] if r.z_sampling == "uniform" else [f"{r.z_sampling} z"]
+    parts += [f"σ {r.policy_noise:g}"] if r.policy_noise else []
     return ("learned, " if short else "") + ", ".join(parts)
 
 

@@ -171,8 +171,8 @@ def test_slow_relabeling_helps_at_the_same_budget():
 #: The quick run (make test): 10 k Stage-1 steps, no relabeling (half the update cost).
 #: Loose thresholds, measured on seed 0 (see the test); a z-blind low level fails them.
 QUICK_STEPS = 10_000
-QUICK_RATIO = 0.90  # mean over the held-out z (measured 0.967; z-blind learner 0.828)
-QUICK_HARD = 0.85  # at z = (.05, 1, .05) (measured 0.942; z-blind learner 0.643, the best
+QUICK_RATIO = 0.90  # mean over the held-out z (measured 0.951; z-blind learner 0.821)
+QUICK_HARD = 0.85  # at z = (.05, 1, .05) (measured 0.909; z-blind learner 0.626, the best
 #                    z-blind gain 0.669)
 
 
@@ -218,6 +218,8 @@ def test_crosscheck_cli_writes_json_and_fails_an_untrained_low_level(tmp_path, c
     assert data["check"] == "lqr" and data["passed"] is False
     assert data["runs"][0]["target"] == "mean"  # --set reached the training run
     assert data["runs"][0]["horizon"] == 7  # and the env it trains on
+    # the check's own settings are recorded with the numbers
+    assert data["runs"][0]["z_sampling"] == "arcsine" and data["runs"][0]["policy_noise"] == 0
     assert len(data["runs"][0]["return_ratio"]) == len(HELD_OUT_Z)
     assert "FAIL" in capsys.readouterr().err
     assert main(["continuous", "crosscheck", "meta", "--backup", "hard"]) == 2
