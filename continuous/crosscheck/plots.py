@@ -50,8 +50,8 @@ def plot_lqr(results, path: str | Path) -> None:
     ax.set_ylabel("discounted cost from the start states (lower is better)")
     ax.set_title("TD3 low level vs closed-form LQR")
     top = max(float(np.max(results[0].cost_fixed)), *(float(r.cost_learned.max()) for r in results))
-    ax.set_ylim(0, top * 1.9)
-    ax.legend(fontsize=6.5, loc="upper left", ncol=2)
+    ax.set_ylim(0, top * 2.3)
+    ax.legend(fontsize=6.5, loc="upper left")
     ax = axes[1]
     for i, r in enumerate(results):
         ax.plot(x, r.return_ratio, markers[i % len(markers)] + "-", label=_lqr_label(r))
@@ -72,9 +72,10 @@ def plot_lqr(results, path: str | Path) -> None:
     ax.set_xticks(x, ticks, rotation=25, fontsize=8)
     ax.set_xlabel("held-out z")
     ax.set_ylabel("critic error |E[z·ψ] − E[−xᵀPx]| (% of the optimal cost)")
-    ax.set_ylim(0, None)
+    top = max(float(max(r.critic_error.max() for r in results)), THRESHOLDS["critic_error"])
+    ax.set_ylim(0, 100 * top * 1.8)  # head room: the legend sits above the curves
     ax.set_title("vector critic vs the exact value")
-    ax.legend(fontsize=7)
+    ax.legend(fontsize=7, loc="upper right")
     fig.tight_layout()
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=120, format="png")

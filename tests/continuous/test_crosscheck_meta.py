@@ -145,8 +145,9 @@ def _quick(backup="soft", **kw):
     return run_meta_check(backup, "fixed", 0, 15_000, reference=_REFS[key], cmdp=cmdp, **kw)
 
 
-#: Loose thresholds of the quick run (15 k steps, seed 0): measured errors 0.052 / 0.23;
-#: with the sign of λ flipped 13 / 22.
+#: Loose thresholds of the quick run (15 k steps, seed 0): measured errors 0.061 / 0.24
+#: (0.052 / 0.23 on an earlier machine: float rounding differs between CPUs and RL
+#: amplifies it); with the sign of λ flipped 13 / 22.
 QUICK = {"objective": 0.08, "cost": 0.35}
 
 
