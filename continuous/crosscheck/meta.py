@@ -632,22 +632,18 @@ def exact_q(fam: GaussianFamily, theta, lam: float, alpha: float, soft: bool):
         return (fam.RK @ w + opts.discount * fam.PK @ V).T
 
 
-def learned_q(meta_state, meta_cfg, ref: ExactReference, cmdp: TabularCMDP,
-              scale: np.ndarray | None = None):
-    """The learned critics' value at λ* (twin-min of ``J_λ`` [+ h]) on the fine grid at
-    every one-hot state, ``(S, J)`` float64 (what the actor climbs). ``scale``: the
-    trainer's frozen channel scale under ``meta.critic_norm = std`` (the critics learn
-    ``scale ⊙ ψ``; their outputs are divided by it before ``J_λ*`` is formed)."""
+def _critic_grid(meta_state, meta_cfg, ref: ExactReference, cmdp: TabularCMDP,
+                 scale: np.ndarray | None = None):
+    """The critics' outputs ``(n, S, J, d[+1])`` on the fine grid at every one-hot state,
+    the reward channels in raw units (``scale``: the trainer's frozen channel scale under
+    ``meta.critic_norm = std``, by which the critics' reward channels are divided)."""
     import torch
 
-    from continuous.meta_policy import critic_value, meta_critic, read_critics
+    from continuous.meta_policy import meta_critic
 
     Z = torch.as_tensor(ref.opts.z_fine, dtype=torch.float32)
-    w = torch.tensor(meta_cfg.w_task, dtype=torch.float32)
-    lam = torch.tensor([ref.lam_star], dtype=torch.float32)
-    b = torch.tensor(np.asarray(cmdp.thresholds), dtype=torch.float32)
-    out = np.zeros((cmdp.S, len(Z)))
     inv = None if scale is None else torch.as_tensor(1.0 / np.asarray(scale), dtype=torch.float32)
+    out = []
     with torch.no_grad():
         for s in range(cmdp.S):
             obs = torch.zeros(len(Z), cmdp.S)
@@ -655,9 +651,25 @@ def learned_q(meta_state, meta_cfg, ref: ExactReference, cmdp: TabularCMDP,
             q = meta_critic(meta_state.critic, obs, Z, meta_cfg)
             if inv is not None:
                 q = torch.cat([q[..., :cmdp.d] * inv, q[..., cmdp.d:]], -1)
-            out[s] = read_critics(critic_value(q, cmdp.d, w, list(cmdp.cost_dims), lam, b),
-                                  meta_cfg)
-    return torch.as_tensor(out, dtype=torch.float64)
+            out.append(q)
+    return torch.stack(out, 1)
+
+
+def learned_q(meta_state, meta_cfg, ref: ExactReference, cmdp: TabularCMDP,
+              scale: np.ndarray | None = None):
+    """The learned critics' value at λ* (twin-min of ``J_λ`` [+ h]) on the fine grid at
+    every one-hot state, ``(S, J)`` float64 (what the actor climbs); ``scale`` as in
+    :func:`_critic_grid`."""
+    import torch
+
+    from continuous.meta_policy import critic_value, read_critics
+
+    w = torch.tensor(meta_cfg.w_task, dtype=torch.float32)
+    lam = torch.tensor([ref.lam_star], dtype=torch.float32)
+    b = torch.tensor(np.asarray(cmdp.thresholds), dtype=torch.float32)
+    q = _critic_grid(meta_state, meta_cfg, ref, cmdp, scale)
+    j = read_critics(critic_value(q, cmdp.d, w, list(cmdp.cost_dims), lam, b), meta_cfg)
+    return j.double()
 
 
 def exact_vector_q(fam: GaussianFamily, theta, alpha: float) -> np.ndarray:
@@ -674,20 +686,8 @@ def exact_vector_q(fam: GaussianFamily, theta, alpha: float) -> np.ndarray:
 def learned_vector_q(meta_state, meta_cfg, ref: ExactReference, cmdp: TabularCMDP,
                      scale: np.ndarray | None = None) -> np.ndarray:
     """The critics' mean vector ``ψ̂(s, z)`` in raw units on the fine grid, ``(S, J, d)``."""
-    import torch
-
-    from continuous.meta_policy import meta_critic
-
-    Z = torch.as_tensor(ref.opts.z_fine, dtype=torch.float32)
-    inv = np.ones(cmdp.d) if scale is None else 1.0 / np.asarray(scale)
-    out = np.zeros((cmdp.S, len(Z), cmdp.d))
-    with torch.no_grad():
-        for s in range(cmdp.S):
-            obs = torch.zeros(len(Z), cmdp.S)
-            obs[:, s] = 1.0
-            out[s] = meta_critic(meta_state.critic, obs, Z, meta_cfg)[..., :cmdp.d].mean(
-                0).double().numpy() * inv
-    return out
+    q = _critic_grid(meta_state, meta_cfg, ref, cmdp, scale)
+    return q[..., :cmdp.d].mean(0).double().numpy()
 
 
 def critic_diagnosis(meta_state, meta_cfg, ref: ExactReference, cmdp: TabularCMDP,
