@@ -97,8 +97,6 @@ PRE_STAGE3_INVARIANT = {
     f"pid.{f}" for f in ("thresholds", "k_p", "k_i", "k_d", "a_p", "a_d", "lambda_max",
                          "update_every", "measure")
 } | {"meta.explore", "meta.explore_until", "meta.probes", "meta.z_head"}
-#: Config fields that Stage 1 never reads (the meta-policy's learning, and the above):
-#: a Stage-1 checkpoint may branch into several α.
 #: Stage 1's draw of each decision's z per :attr:`TD3Config.z_sampling`, with the entropy of
 #: one weight's law in nats (U[0, 1]: 0; Beta(½, ½): log(π/4)).
 STAGE1_Z = {
@@ -106,6 +104,8 @@ STAGE1_Z = {
     "arcsine": (lambda rng, d: rng.beta(0.5, 0.5, d), float(np.log(np.pi / 4))),
 }
 
+#: Config fields that Stage 1 never reads (the meta-policy's learning, and PRE_STAGE3_INVARIANT):
+#: a Stage-1 checkpoint may branch into several α.
 STAGE1_INVARIANT = PRE_STAGE3_INVARIANT | {
     "meta.alpha", "meta.actor_lr", "meta.critic_lr", "meta.tau", "meta.batch_size",
     "meta.learning_starts", "meta.updates_per_decision", "meta.log_std_min",
