@@ -94,8 +94,8 @@ RESUMABLE_CHANGES = {"device", "progress", "tensorboard", "torch_threads", "stag
 #: from a checkpoint taken before Stage 3 began may change them: one Stage-2 run branches
 #: into several thresholds, and each continuation equals a fresh run with the new values.
 PRE_STAGE3_INVARIANT = {
-    f"pid.{f}" for f in ("thresholds", "k_p", "k_i", "k_d", "a_p", "a_d", "lambda_max",
-                         "update_every", "measure")
+    f"pid.{f}" for f in ("thresholds", "k_p", "k_i", "k_i_decay", "k_d", "a_p", "a_d",
+                         "lambda_max", "update_every", "measure")
 } | {"meta.explore", "meta.explore_until", "meta.probes", "meta.z_head"}
 #: Stage 1's draw of each decision's z per :attr:`TD3Config.z_sampling`, with the entropy of
 #: one weight's law in nats (U[0, 1]: 0; Beta(½, ½): log(π/4)).

@@ -3,13 +3,15 @@
 Once per update period, with measured cost ``J`` and threshold ``b``::
 
     Δ      = J − b
-    I      ← max(0, I + K_I·Δ)                      # anti-windup by projection
+    I      ← max(0, I + K_I,n·Δ)                    # anti-windup by projection
     P_ema  ← a_p·P_ema + (1 − a_p)·Δ                # smoothed error
     C_ema  ← a_d·C_ema + (1 − a_d)·J                # smoothed cost
     D      = max(0, C_ema − C_ema from d_delay updates ago)
     λ      = max(0, K_P·P_ema + I + K_D·D)          # optionally capped at λ_max
 
-With ``K_P = K_D = 0`` this is projected gradient ascent on ``λ`` with step ``K_I``.
+``K_I,n = K_I`` (constant, the default) or ``K_I/(1 + n/n₀)`` at the ``n``-th update
+(``k_i_decay = n₀``). With ``K_P = K_D = 0`` this is projected gradient ascent on ``λ``
+with step ``K_I,n``.
 The delay queue starts filled with the initial ``C_ema`` (0), so ``D`` is measured
 against 0 for the first ``d_delay`` updates, as in the authors' code. Several
 constraints get one independent controller each (:class:`PIDLagrangianVector`).
@@ -41,6 +43,11 @@ class PIDConfig:
     """Proportional gain on the smoothed error ``P_ema``."""
     k_i: float = 0.01
     """Integral gain (the step size of plain gradient ascent when ``k_p = k_d = 0``)."""
+    k_i_decay: float | None = None
+    """``none``: ``K_I`` is constant (Stooke et al.). A number ``n₀ > 0``: update ``n``
+    (counted from 0) uses ``K_I / (1 + n/n₀)``, a Robbins–Monro step (its sum diverges, the
+    sum of its squares does not), so the last ``λ`` settles instead of jittering with the
+    cost measurement's noise."""
     k_d: float = 0.0
     """Derivative gain on the rise of the smoothed cost over ``d_delay`` updates."""
     a_p: float = 0.0
@@ -83,6 +90,8 @@ class PIDConfig:
             raise bad(f"must be >= 1, got {self.d_delay}", "d_delay")
         if self.update_every < 1:
             raise bad(f"must be >= 1, got {self.update_every}", "update_every")
+        if self.k_i_decay is not None and not self.k_i_decay > 0:
+            raise bad(f"must be > 0 or none, got {self.k_i_decay}", "k_i_decay")
         if self.lambda_max is not None and not self.lambda_max > 0:
             raise bad(f"must be > 0 or none, got {self.lambda_max}", "lambda_max")
         if self.measure not in MEASURES:
@@ -119,7 +128,8 @@ class PIDLagrangian:
         c = self.config
         cost = float(cost)
         err = cost - self.threshold
-        self.integral = max(0.0, self.integral + c.k_i * err)
+        k_i = c.k_i if c.k_i_decay is None else c.k_i / (1.0 + self.n_updates / c.k_i_decay)
+        self.integral = max(0.0, self.integral + k_i * err)
         self.p_ema = c.a_p * self.p_ema + (1.0 - c.a_p) * err
         self.c_ema = c.a_d * self.c_ema + (1.0 - c.a_d) * cost
         deriv = max(0.0, self.c_ema - self.delay[0])

@@ -450,6 +450,14 @@ class MetaCheck:
     quadrature_rel_diff: float
     diagnosis: dict | None = None
     """:func:`critic_diagnosis` of the run (``run_meta_check(diagnose=True)``)."""
+    lam_last: float | None = None
+    """PID mode: λ at the end of training (what the final actor was last trained at);
+    ``lam_final`` is the mean over the last 20 % of episodes."""
+    lam_std: float | None = None
+    """PID mode: standard deviation of λ over the last 20 % of episodes."""
+    cost_exact_at_lam_last: float | None = None
+    """PID mode with ``diagnose``: the discounted cost of the in-family target solved at
+    ``λ = lam_last`` — how much of the cost error λ's last value alone explains."""
 
     @property
     def objective_error(self) -> float:
@@ -599,9 +607,16 @@ def run_meta_check(backup: str = "soft", mode: str = "fixed", seed: int = 0,
                                      trainer.meta_scale) if diagnose else None)
         finally:
             trainer.close()
-    lam_run = ref.lam_star if mode == "fixed" else float(np.mean(
-        lam_hist[-max(1, len(lam_hist) // 5):]))
+    tail = lam_hist[-max(1, len(lam_hist) // 5):]
+    lam_run = ref.lam_star if mode == "fixed" else float(np.mean(tail))
+    lam_last = lam_std = cost_at_last = None
     fam = ref.fam
+    if mode == "pid":
+        lam_last, lam_std = float(lam_hist[-1]), float(np.std(tail))
+        if diagnose:
+            th = (best_in_family(fam, lam_last, alpha, ref.theta_star) if backup == "soft"
+                  else paper_fixed_point(fam, lam_last, alpha, ref.theta_star)[0])
+            cost_at_last = family_cost(fam, th, lam_last, alpha)
     with torch.no_grad():
         # the objective at λ*: the learned ω and the target compared on the same J_λ*
         F = float(fam.evaluate(theta, ref.lam_star, alpha)[0])
@@ -614,7 +629,8 @@ def run_meta_check(backup: str = "soft", mode: str = "fixed", seed: int = 0,
         objective_scale=ref.scale, cost=family_cost(fam, theta, ref.lam_star, alpha),
         cost_exact=ref.cost_star, entropy=float(occ @ H.numpy() / occ.sum()),
         entropy_exact=ref.entropy_star, quadrature_rel_diff=ref.quadrature_rel_diff,
-        diagnosis=diag)
+        diagnosis=diag, lam_last=lam_last, lam_std=lam_std,
+        cost_exact_at_lam_last=cost_at_last)
     return (res, theta) if return_theta else res
 
 
@@ -769,7 +785,11 @@ def format_diagnosis(d: dict) -> str:
 def format_check(r: MetaCheck, thresholds: dict[str, float] = THRESHOLDS) -> str:
     lam = (f"λ = λ* = {r.lam_star:.4g}" if r.mode == "fixed" else
            f"λ {r.lam_final:.4g} vs λ* {r.lam_star:.4g} (err {r.lambda_error:.3f}, "
-           f"tol {thresholds['lambda']})")
+           f"tol {thresholds['lambda']}" + (
+               f"; last {r.lam_last:.4g}, sd {r.lam_std:.3g} over the last 20 %"
+               if r.lam_last is not None else "") + (
+               f"; target's cost at the last λ {r.cost_exact_at_lam_last:.4g}"
+               if r.cost_exact_at_lam_last is not None else "") + ")")
     ctol = thresholds["cost" if r.mode == "fixed" else "pid_cost"]
     return (f"meta-policy, backup {r.backup}, {r.mode}, seed {r.seed}, {r.steps} steps: "
             f"F {r.objective:.5g} vs in-family {r.objective_exact:.5g} (err "

@@ -46,3 +46,31 @@ def test_pid_vector_and_bad_config():
         PIDConfig(k_i=-1.0)
     with pytest.raises(ValueError):
         v.update([1.0])
+
+
+def test_pid_decaying_integral_gain_is_a_robbins_monro_step():
+    # n₀ = 2: the n-th update (n = 0, 1, 2) steps by K_I/(1 + n/2) = 1, 2/3, 1/2
+    pid = PIDLagrangian(PIDConfig(k_i=1.0, k_i_decay=2.0), threshold=0.0)
+    assert [pid.update(j) for j in (3.0, 3.0, 2.0)] == pytest.approx([3.0, 5.0, 6.0])
+    # resumes with the schedule where it was
+    b = PIDLagrangian.from_state_dict(pid.state_dict())
+    assert b.update(6.0) == pytest.approx(pid.update(6.0)) == pytest.approx(6.0 + 6.0 / 2.5)
+    with pytest.raises(ValueError, match="k_i_decay"):
+        PIDConfig(k_i_decay=0.0)
+
+
+def test_pid_decaying_gain_settles_where_a_constant_one_jitters():
+    """A noisy cost ``J = b + s(λ* − λ) + ε``: the constant gain's last iterates keep the
+    measurement noise's spread, the decaying gain's shrink towards λ* (over seeds)."""
+    lam_star, b, slope = 15.0, 0.05, 0.02
+
+    def last(decay, seed):
+        pid = PIDLagrangian(PIDConfig(k_i=20.0, k_i_decay=decay), threshold=b)
+        rng = np.random.default_rng(seed)
+        for _ in range(400):
+            pid.update(b + slope * (lam_star - pid.lam) + 0.01 * rng.standard_normal())
+        return pid.lam
+
+    const = np.array([last(None, s) for s in range(40)])
+    decay = np.array([last(30.0, s) for s in range(40)])
+    assert np.abs(decay - lam_star).mean() < 0.5 * np.abs(const - lam_star).mean()
