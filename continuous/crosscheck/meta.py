@@ -37,7 +37,9 @@ cells over which each model is taken at the cell's centre — :class:`SmoothOpti
 smooth low level frozen (the Stage-3 setting), ``meta.backup`` soft or paper, either with
 ``λ`` held at ``λ*`` (PID gains 0, ``lambda_init = λ*``) or with the PID in the loop
 measuring the discounted episodic cost from the start state (``pid.measure =
-discounted``: the CMDP constraint, since episodes start from ``μ``). The learned ``ω`` is
+discounted``: the CMDP constraint, since episodes start from ``μ``) with a decaying
+integral gain (:data:`PID_KI_DECAY`); the critics' channels are scaled by their reward
+std (:data:`CRITIC_NORM`). The learned ``ω`` is
 read off the actor at every state's one-hot observation and evaluated exactly.
 """
 
@@ -67,6 +69,15 @@ GH_NODES = 64
 #: ``|F*|`` or of the objective's range, whichever is larger), discounted cost within 5 %
 #: of ``b`` with λ = λ*, and with the PID: final λ within 10 % of λ*, cost within 5 %.
 THRESHOLDS = {"objective": 0.02, "cost": 0.05, "lambda": 0.10, "pid_cost": 0.05}
+#: The learner's critic channels in units of their per-step reward std
+#: (``meta.critic_norm``). With raw channels (``none``) the collision channel, 15× weighted
+#: in ``J_λ*`` but 1× in the critic's loss, misses b by 8–17 % with λ fixed (soft backup,
+#: 3 seeds); with ``std`` by 1–4 % (docs/continuous.md).
+CRITIC_NORM = "std"
+#: PID mode: the integral gain falls as ``K_I/(1 + n/30)`` (``pid.k_i_decay``). Near λ*
+#: 1 % of λ moves the target's cost by 6–9 % of b, so the constant gain's last-iterate
+#: jitter (λ's last value 2 % off its mean) alone misses the 5 % cost target.
+PID_KI_DECAY = 30.0
 
 
 def check_cmdp(threshold: float = 0.05, gamma: float = 0.9) -> TabularCMDP:
@@ -413,11 +424,12 @@ def meta_check_config(cmdp: TabularCMDP, K: int, alpha: float, backup: str, step
            if lam is not None else
            PIDConfig(cost_dims=tuple(int(k) for k in cmdp.cost_dims),
                      thresholds=tuple(float(b) for b in cmdp.thresholds), k_p=20.0,
-                     k_i=20.0, a_p=0.9, lambda_max=None, update_every=10,
-                     measure="discounted"))
+                     k_i=20.0, k_i_decay=PID_KI_DECAY, a_p=0.9, lambda_max=None,
+                     update_every=10, measure="discounted"))
     m = dict(hidden=(64, 64), actor_lr=1e-3, critic_lr=1e-3, alpha=alpha, K=K,
              batch_size=256, buffer_size=100_000, learning_starts=1_000,
-             w_task=tuple(float(w) for w in cmdp.w_task), backup=backup)
+             w_task=tuple(float(w) for w in cmdp.w_task), backup=backup,
+             critic_norm=CRITIC_NORM)
     m.update(meta)
     return TrainConfig(
         env_id="tabular-check", seed=seed, stage1_steps=0, stage2_steps=0, stage3_steps=steps,
