@@ -619,6 +619,8 @@ def run_meta_check(backup: str = "soft", mode: str = "fixed", seed: int = 0,
                                      trainer.meta_scale) if diagnose else None)
         finally:
             trainer.close()
+    if mode == "pid" and not lam_hist:
+        raise RuntimeError(f"no episode ended in {steps} steps: the PID never measured a cost")
     tail = lam_hist[-max(1, len(lam_hist) // 5):]
     lam_run = ref.lam_star if mode == "fixed" else float(np.mean(tail))
     lam_last = lam_std = cost_at_last = None

@@ -271,3 +271,21 @@ def test_critic_norm_has_a_scale_with_a_frozen_low_level(monkeypatch):
     assert np.all(np.isfinite(s)) and not np.allclose(s, 1.0)
     goal, collision = (list(cmdp.reward_names).index(n) for n in ("goal", "collision"))
     assert s[collision] > s[goal] > 0
+
+
+def test_pid_mode_records_the_last_lambda_and_refuses_a_run_without_episodes():
+    """PID mode reports λ's last value and spread beside its tail mean (the last value is
+    what the final actor was trained at); a run too short to end an episode never measured
+    a cost and is refused instead of reporting NaN."""
+    from continuous.crosscheck.meta import exact_reference, run_meta_check
+
+    cmdp = check_cmdp()
+    ref = exact_reference(cmdp, K, ALPHA, "soft", n_fine=20)
+    with pytest.raises(RuntimeError, match="no episode ended"):
+        run_meta_check("soft", "pid", 0, 50, reference=ref, cmdp=cmdp)
+    res = run_meta_check("soft", "pid", 0, 3_000, reference=ref, cmdp=cmdp,
+                         overrides={"meta.learning_starts": "100"})
+    assert res.lam_last > 0 and res.lam_std >= 0 and math.isfinite(res.lam_final)
+    assert res.cost_exact_at_lam_last is None  # only with diagnose
+    fixed = run_meta_check("soft", "fixed", 0, 200, reference=ref, cmdp=cmdp)
+    assert fixed.lam_last is None and fixed.lam_final == ref.lam_star
