@@ -371,6 +371,14 @@ def family_cost(fam: GaussianFamily, theta, lam: float, alpha: float) -> float:
     return float(-values[fam.opts.cmdp.cost_dims[0]])
 
 
+def family_target(fam: GaussianFamily, lam: float, alpha: float, backup: str, theta0=None):
+    """The learner's target in the family at ``λ``: the optimum (soft backup) or the paper
+    backup's fixed point, warm-started from ``theta0``."""
+    if backup == "soft":
+        return best_in_family(fam, lam, alpha, theta0)
+    return paper_fixed_point(fam, lam, alpha, theta0)[0]
+
+
 def family_lambda_star(fam: GaussianFamily, alpha: float, backup: str, lam_hi: float = 1e4,
                        cost_rtol: float = 1e-6):
     """``λ*`` with ``C(ω_λ) = b`` for the family optimum (soft) or fixed point (paper).
@@ -387,9 +395,7 @@ def family_lambda_star(fam: GaussianFamily, alpha: float, backup: str, lam_hi: f
 
     def solve(lam):
         if lam not in cache:
-            th = (best_in_family(fam, lam, alpha, last[0]) if backup == "soft"
-                  else paper_fixed_point(fam, lam, alpha, last[0])[0])
-            cache[lam] = last[0] = th
+            cache[lam] = last[0] = family_target(fam, lam, alpha, backup, last[0])
         return cache[lam]
 
     def f(lam):
@@ -628,8 +634,7 @@ def run_meta_check(backup: str = "soft", mode: str = "fixed", seed: int = 0,
     if mode == "pid":
         lam_last, lam_std = float(lam_hist[-1]), float(np.std(tail))
         if diagnose:
-            th = (best_in_family(fam, lam_last, alpha, ref.theta_star) if backup == "soft"
-                  else paper_fixed_point(fam, lam_last, alpha, ref.theta_star)[0])
+            th = family_target(fam, lam_last, alpha, backup, ref.theta_star)
             cost_at_last = family_cost(fam, th, lam_last, alpha)
     with torch.no_grad():
         # the objective at λ*: the learned ω and the target compared on the same J_λ*
