@@ -31,7 +31,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "(default 0)")
     parser.add_argument("--steps", type=int, default=None,
                         help="env steps of each training run (default: the check's full "
-                             "budget; lqr 40000, meta 90000)")
+                             "budget; lqr 60000, meta 90000)")
     parser.add_argument("--no-relabel", action="store_true",
                         help="lqr: train without preference relabeling (the ablation)")
     parser.add_argument("--backup", default="soft,paper",

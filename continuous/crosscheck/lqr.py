@@ -60,8 +60,13 @@ CHANNEL_FLOOR = 0.1
 THRESHOLDS = {"return_ratio": 0.97, "critic_error": 0.05, "channel_error": 0.10}
 
 
-#: Env steps of the full check (Stage 1 only).
-STEPS = 40_000
+#: Env steps of the full check (Stage 1 only). At 40 000 every (held-out z, seed) pair met
+#: the return target but seeds 1 and 2 missed the channel target at z = (.05, 1, .05)
+#: (10.6 / 10.1 %); at 60 000 all 18 pairs meet all three targets (docs/continuous.md).
+STEPS = 60_000
+#: Budget of the relabeling ablation (``test_slow_relabeling_helps_at_the_same_budget``):
+#: where it was measured.
+ABLATION_STEPS = 40_000
 #: Length of the training episodes (the env's truncation; the learner bootstraps there, so
 #: the value it learns is the infinite-horizon one either way). The evaluation's start
 #: states are the rarest states of a long episode: one in ``horizon`` transitions starts

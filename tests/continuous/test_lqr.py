@@ -140,31 +140,29 @@ def test_evaluate_low_level_on_the_exact_policy_reports_ratio_one():
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_slow_td3_reaches_the_lqr_optimum(seed):
-    # asserted: the return target on every held-out z (256×256, twins' mean target, episodes
-    # of 10, arcsine z, no target smoothing; measured mean ratio 0.999 / 0.999 / 0.999,
-    # worst z 0.996 / 0.999 / 0.998); the critic thresholds (≤ 5 %, channels ≤ 10 %) are
-    # reported as xfail where missed (measured: seed 0 meets them; seeds 1 / 2 miss at
-    # z = (.05, 1, .05): critic 4.9 / 5.2 %, velocity channel 10.6 / 10.1 %)
+    # every target asserted (256×256, twins' mean target, episodes of 10, arcsine z, no
+    # target smoothing, 60 000 steps). Measured: return ratio ≥ 0.999 / 0.994 / 0.997,
+    # critic ≤ 4.3 / 3.2 / 2.0 %, worst channel 8.4 / 5.1 / 5.8 % (seeds 0 / 1 / 2); at
+    # 40 000 steps seeds 1 / 2 missed the channel target (10.6 / 10.1 %)
     from continuous.crosscheck.lqr import THRESHOLDS, format_check, run_lqr_check
 
     res = run_lqr_check(seed=seed)
     print(format_check(res))
     assert res.return_ratio.min() >= THRESHOLDS["return_ratio"], format_check(res)
-    if not res.passed():
-        pytest.xfail("full thresholds not met yet:\n" + format_check(res))
+    assert res.passed(), format_check(res)
 
 
 @pytest.mark.slow
 def test_slow_relabeling_helps_at_the_same_budget():
-    # measured (seed 0, the check's settings): mean ratio 0.9987 with relabeling vs 0.9963
-    # without (worst 0.996 vs 0.985), critic error 1.0 vs 2.7 % on average; before arcsine z
-    # and zero target smoothing 0.997 vs 0.993 (worst 0.996 vs 0.988); with the twin-min target and
-    # episodes of 50 it was 0.994 vs 0.610 (two z at 0.04-0.05), and at 64×64 over
-    # seeds 0-2 0.987 vs 0.973
-    from continuous.crosscheck.lqr import run_lqr_check
+    # measured at 40 000 steps (seed 0, the check's settings): mean ratio 0.9987 with
+    # relabeling vs 0.9963 without (worst 0.996 vs 0.985), critic error 1.0 vs 2.7 % on
+    # average; before arcsine z and zero target smoothing 0.997 vs 0.993 (worst 0.996 vs
+    # 0.988); with the twin-min target and episodes of 50 it was 0.994 vs 0.610 (two z at
+    # 0.04-0.05), and at 64×64 over seeds 0-2 0.987 vs 0.973
+    from continuous.crosscheck.lqr import ABLATION_STEPS, run_lqr_check
 
-    on = run_lqr_check(seed=0)
-    off = run_lqr_check(seed=0, n_relabel=0)
+    on = run_lqr_check(ABLATION_STEPS, seed=0)
+    off = run_lqr_check(ABLATION_STEPS, seed=0, n_relabel=0)
     assert on.return_ratio.mean() > off.return_ratio.mean()
     assert on.return_ratio.min() > off.return_ratio.min()
 
