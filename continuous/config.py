@@ -200,6 +200,14 @@ class MetaConfig:
     meta-policy fitted at λ = 0 in Stage 2 never visits (0 = off, the paper)."""
     explore_until: float = 0.5
     """Fraction of Stage 3 at which :attr:`explore` has fallen to 0 (in ``(0, 1]``)."""
+    actor_avg: float = 0.0
+    """Beyond the paper: average the actor's weights over the Stage-3 updates (rate
+    ``max(τ̄, 1/(n + 1))`` at the ``n``-th update: the uniform mean of the first ``1/τ̄``
+    iterates, then an exponential average over about the last ``1/τ̄``) and report the
+    averaged ω̄ — ``eval``, Figure 4 and the known-answer check read it; training acts with
+    the online ω and never reads ω̄. A constrained cost is a steep function of the policy
+    near ``λ*``, so the final iterate's SGD noise, which this averages out, shows in it
+    magnified (0 = off, the paper: report the last iterate)."""
     z_head: bool = False
     """Beyond the paper: from the start of Stage 3 each critic is ``MLP(s, z) + W z + c``
     with a linear head on ``z`` (zero at that point, so the critic is unchanged there, and
@@ -423,6 +431,8 @@ def validate(cfg: TrainConfig) -> TrainConfig:
         raise _bad(f"must be in [0, 1], got {m.explore}", "meta.explore")
     in_open01("meta.explore_until", m.explore_until, right_closed=True)
     pos_int("meta.probes", m.probes, 0)
+    if not (math.isfinite(m.actor_avg) and 0.0 <= m.actor_avg <= 1.0):
+        raise _bad(f"must be in [0, 1], got {m.actor_avg}", "meta.actor_avg")
     if m.z_head and m.critic != "learned":
         raise _bad("is a head on the meta critics, which --meta.critic low_level does not "
                    "train", "meta.z_head")

@@ -102,7 +102,7 @@ def evaluate(run_dir: str | Path, episodes: int = 10, seed: int = 0, device: str
         while True:
             with torch.no_grad():
                 o = torch.as_tensor(np.asarray(obs, dtype=np.float32), device=device).view(1, -1)
-                mu, log_std = gaussian_params(meta, o, cfg.meta)
+                mu, log_std = gaussian_params(meta, o, cfg.meta, averaged=True)
                 eps = torch.randn(mu.shape, generator=tgen, device=mu.device)
                 u = mu + log_std.exp() * eps
                 logp = float(log_prob_u(u, mu, log_std)[0])

@@ -44,6 +44,7 @@ reads ``½ Σ_i Q_i`` instead of the min. Both rates can fall linearly over each
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -87,6 +88,11 @@ class MetaState(ModuleState):
     """``MetaConfig.z_head``: the twin linear heads ``W_i z + c_i`` (zero at creation)."""
     z_head_target: EnsembleMLP | None = None
     z_head_opt: torch.optim.Optimizer | None = None
+    actor_avg: EnsembleMLP | None = None
+    """``MetaConfig.actor_avg``: the averaged actor ω̄ (what evaluation reads once
+    ``n_avg > 0``)."""
+    n_avg: int = 0
+    """Actor iterates averaged into :attr:`actor_avg` so far."""
 
     PARTS = ("actor", "critic", "critic_target", "actor_opt", "critic_opt")
     HEAD_PARTS = ("z_head", "z_head_target", "z_head_opt")
@@ -95,15 +101,22 @@ class MetaState(ModuleState):
         out = super().state_dict()
         if self.z_head is not None:
             out.update({name: getattr(self, name).state_dict() for name in self.HEAD_PARTS})
+        if self.actor_avg is not None:
+            out["actor_avg"] = self.actor_avg.state_dict()
+            out["n_avg"] = torch.tensor(self.n_avg)
         return out
 
     def load_state_dict(self, state: dict) -> None:
-        """Also loads the heads where the checkpoint has them; a checkpoint from before
-        they were used (before Stage 3) leaves them at zero."""
+        """Also loads the heads and the averaged actor where the checkpoint has them; a
+        checkpoint from before they were used (before Stage 3) leaves the heads at zero
+        and the average empty."""
         super().load_state_dict(state)
         if self.z_head is not None and "z_head" in state:
             for name in self.HEAD_PARTS:
                 getattr(self, name).load_state_dict(state[name])
+        if self.actor_avg is not None and "actor_avg" in state:
+            self.actor_avg.load_state_dict(state["actor_avg"])
+            self.n_avg = int(state["n_avg"])
 
 
 def critic_dim(d: int, cfg: MetaConfig) -> int:
@@ -137,7 +150,22 @@ def make_meta(obs_dim: int, d: int, cfg: MetaConfig, generator: torch.Generator,
             prm.requires_grad_(False)
         state.z_head, state.z_head_target = pair
         state.z_head_opt = make_adam(pair[0].parameters(), cfg.critic_lr)
+    if cfg.actor_avg > 0:
+        # a copy, not a new network: no random numbers drawn, so training is bit-identical
+        # to a run without the average (it is never read while training)
+        state.actor_avg = copy.deepcopy(actor)
+        for prm in state.actor_avg.parameters():
+            prm.requires_grad_(False)
     return state
+
+
+def average_actor(state: MetaState, tau: float) -> None:
+    """Fold the current actor into ω̄ with rate ``max(τ̄, 1/(n + 1))`` at the ``n``-th call:
+    the uniform mean of the iterates for the first ``1/τ̄`` calls (the first call copies),
+    an exponential average over about the last ``1/τ̄`` after (Polyak–Ruppert averaging of
+    the final iterates)."""
+    polyak(state.actor_avg, state.actor, max(tau, 1.0 / (state.n_avg + 1)))
+    state.n_avg += 1
 
 
 def log_dz_du(u: torch.Tensor) -> torch.Tensor:
@@ -145,9 +173,15 @@ def log_dz_du(u: torch.Tensor) -> torch.Tensor:
     return LOG2 - 2.0 * u - 2.0 * F.softplus(-2.0 * u)
 
 
-def gaussian_params(state: MetaState, obs: torch.Tensor, cfg: MetaConfig):
-    """``(μ, log σ)``, each ``(B, d)``; log σ squashed smoothly into [min, max]."""
-    out = state.actor(obs)[0]
+def gaussian_params(state: MetaState, obs: torch.Tensor, cfg: MetaConfig,
+                    averaged: bool = False):
+    """``(μ, log σ)``, each ``(B, d)``; log σ squashed smoothly into [min, max].
+
+    ``averaged``: read the averaged actor ω̄ (``MetaConfig.actor_avg``) where it holds any
+    iterate, else the online actor — what evaluation reports; training acts with ω."""
+    actor = (state.actor_avg if averaged and state.actor_avg is not None and state.n_avg > 0
+             else state.actor)
+    out = actor(obs)[0]
     mu, raw = out[:, : state.d], out[:, state.d :]
     lo, hi = cfg.log_std_min, cfg.log_std_max
     log_std = lo + 0.5 * (hi - lo) * (torch.tanh(raw) + 1.0)

@@ -48,6 +48,7 @@ from continuous.logger import Logger
 from continuous.meta_policy import (
     MetaBatch,
     actor_update_on,
+    average_actor,
     make_meta,
     meta_update,
     sample,
@@ -96,7 +97,7 @@ RESUMABLE_CHANGES = {"device", "progress", "tensorboard", "torch_threads", "stag
 PRE_STAGE3_INVARIANT = {
     f"pid.{f}" for f in ("thresholds", "k_p", "k_i", "k_i_decay", "k_d", "a_p", "a_d",
                          "lambda_max", "update_every", "measure")
-} | {"meta.explore", "meta.explore_until", "meta.probes", "meta.z_head"}
+} | {"meta.explore", "meta.explore_until", "meta.probes", "meta.z_head", "meta.actor_avg"}
 #: Stage 1's draw of each decision's z per :attr:`TD3Config.z_sampling`, with the entropy of
 #: one weight's law in nats (U[0, 1]: 0; Beta(½, ½): log(π/4)).
 STAGE1_Z = {
@@ -543,6 +544,7 @@ class Trainer:
             info = actor_update_on(self.meta, obs, self.low_level_values, m, self.w_task,
                                    self.cost_dims, lam, self.thresholds, self.tgen)
             _check_finite(info, "meta-policy", self.global_step)
+            self._average_actor()
             self.logger.record("losses/meta_actor", info["actor_loss"])
             self.logger.record("losses/meta_J", info["J"])
             return
@@ -569,9 +571,15 @@ class Trainer:
         info = meta_update(self.meta, batch, m, self.cfg.td3.gamma, w_task, self.cost_dims,
                            lam, thresholds, self.tgen, use_head=use_head)
         _check_finite(info, "meta-policy", self.global_step)
+        self._average_actor()
         self.logger.record("losses/meta_critic", info["critic_loss"])
         self.logger.record("losses/meta_actor", info["actor_loss"])
         self.logger.record("losses/meta_J", info["J"])
+
+    def _average_actor(self) -> None:
+        """``meta.actor_avg``: fold this update's actor into ω̄ (Stage 3 only)."""
+        if self.cfg.meta.actor_avg > 0 and self.stage == 3:
+            average_actor(self.meta, self.cfg.meta.actor_avg)
 
     def stage_fraction(self, step: int) -> float:
         """How far env step ``step`` lies into its stage: 0 at the stage's first step, 1 at

@@ -563,7 +563,7 @@ def learned_theta(meta_state, meta_cfg, S: int):
     from continuous.meta_policy import gaussian_params
 
     with torch.no_grad():
-        mu, log_std = gaussian_params(meta_state, torch.eye(S), meta_cfg)
+        mu, log_std = gaussian_params(meta_state, torch.eye(S), meta_cfg, averaged=True)
     lo, hi = meta_cfg.log_std_min, meta_cfg.log_std_max
     x = (2.0 * (log_std.double() - lo) / (hi - lo) - 1.0).clamp(-1 + 1e-15, 1 - 1e-15)
     return torch.cat([mu.double(), torch.atanh(x)], -1)

@@ -12,6 +12,7 @@ from continuous.config import MetaConfig
 from continuous.meta_policy import (
     MetaBatch,
     actor_update_on,
+    average_actor,
     gaussian_params,
     lagrangian_scalarise,
     log_prob_u,
@@ -227,3 +228,26 @@ def test_soft_backup_carries_the_entropy_to_go_in_an_extra_channel():
     # the paper backup has no such channel
     paper, _ = _meta()
     assert paper.critic.weights[-1].shape[-1] == D
+
+
+def test_average_actor_is_the_uniform_mean_then_an_exponential_average():
+    # rates max(τ̄, 1/(n+1)): τ̄ = 1/4 over iterates 1, 2, …, 6 (every weight set to the
+    # iterate's value): the mean 2.5 after four, then 2.5 + (5 − 2.5)/4 = 3.125 and
+    # 3.125 + (6 − 3.125)/4 = 3.84375
+    state, cfg = _meta(actor_avg=0.25)
+    assert state.n_avg == 0
+    obs = torch.randn(2, OBS)
+    with torch.no_grad():
+        online = gaussian_params(state, obs, cfg, averaged=True)[0]
+    torch.testing.assert_close(online, gaussian_params(state, obs, cfg)[0])  # empty: ω
+    want = {4: 2.5, 5: 3.125, 6: 3.84375}
+    for it in range(1, 7):
+        with torch.no_grad():
+            for p in state.actor.parameters():
+                p.fill_(float(it))
+        average_actor(state, cfg.actor_avg)
+        assert state.n_avg == it
+        if it in want:
+            for p in state.actor_avg.parameters():
+                torch.testing.assert_close(p, torch.full_like(p, want[it]))
+    assert not any(p.requires_grad for p in state.actor_avg.parameters())

@@ -203,6 +203,8 @@ def test_nan_guard_keeps_last_good_checkpoint(tmp_path):
     ({"stage1_steps": "-5"}, "stage1_steps"),
     ({"device": "tpu"}, "device"),
     ({"td3.z_sampling": "beta"}, "td3.z_sampling"),
+    ({"meta.actor_avg": "-0.1"}, "meta.actor_avg"),
+    ({"meta.actor_avg": "nan"}, "meta.actor_avg"),
     ({"td3.bogus": "1"}, "td3.bogus"),
 ])
 def test_bad_config_rejected(updates, field):
@@ -476,6 +478,45 @@ def test_z_head_starts_at_stage3_and_resumes_exactly(tmp_path):
     for part in ("z_head", "z_head_target"):
         for k, v in tb["meta"][part].items():
             assert torch.equal(v, tc["meta"][part][k]), (part, k)
+
+
+def test_actor_avg_reports_the_stage3_average_and_leaves_training_unchanged(tmp_path):
+    """meta.actor_avg: training is bit-identical to a run without it (ω̄ is never read
+    while training), ω̄ averages exactly the Stage-3 actor updates and is what evaluation
+    reads, and stop + resume in Stage 3 equals a straight run."""
+    from continuous.meta_policy import gaussian_params, make_meta
+
+    plain = tiny()
+    avg = tiny(meta=replace(plain.meta, actor_avg=0.05))
+    a, b, c = tmp_path / "a", tmp_path / "b", tmp_path / "c"
+    assert train(plain, a).status == "done" and train(avg, b).status == "done"
+    _assert_same_state(a, b)
+    tb, _, _ = _params(b)
+    boundary = avg.stage1_steps + avg.stage2_steps
+    assert train(avg, c, stop_at=boundary).status == "interrupted"
+    tc, _, _ = _params(c)
+    assert "actor_avg" not in tc["meta"] or int(tc["meta"]["n_avg"]) == 0  # Stage 3 only
+    n_avg = int(tb["meta"]["n_avg"])  # = the meta updates of Stage 3
+    assert n_avg == int(tb["meta"]["n_updates"]) - int(tc["meta"]["n_updates"]) > 0
+    assert any(not torch.equal(v, tb["meta"]["actor"][k])
+               for k, v in tb["meta"]["actor_avg"].items())
+    w0 = tb["meta"]["actor"]["weights.0"]
+    obs_dim, d = w0.shape[1], tb["meta"]["critic"]["weights.0"].shape[1] - w0.shape[1]
+    state = make_meta(obs_dim, d, avg.meta, torch.Generator().manual_seed(0))
+    state.load_state_dict(tb["meta"])
+    obs = torch.randn(5, obs_dim)
+    with torch.no_grad():
+        m_avg, _ = gaussian_params(state, obs, avg.meta, averaged=True)
+        m_on, _ = gaussian_params(state, obs, avg.meta)
+        want = state.actor_avg(obs)[0][:, :d]
+    assert torch.equal(m_avg, want) and not torch.equal(m_avg, m_on)
+    assert train(avg, c, resume=True, stop_at=boundary + 3 * avg.meta.K + 1).status \
+        == "interrupted"
+    assert train(avg, c, resume=True).status == "done"
+    tc, _, _ = _params(c)
+    assert int(tc["meta"]["n_avg"]) == n_avg
+    for k, v in tb["meta"]["actor_avg"].items():
+        assert torch.equal(v, tc["meta"]["actor_avg"][k]), k
 
 
 def test_arcsine_z_sampling_draws_stage1_z_from_beta_half(tmp_path):
