@@ -39,8 +39,9 @@ smooth low level frozen (the Stage-3 setting), ``meta.backup`` soft or paper, ei
 measuring the discounted episodic cost from the start state (``pid.measure =
 discounted``: the CMDP constraint, since episodes start from ``μ``) with a decaying
 integral gain (:data:`PID_KI_DECAY`); the critics' channels are scaled by their reward
-std (:data:`CRITIC_NORM`). The learned ``ω`` is
-read off the actor at every state's one-hot observation and evaluated exactly.
+std (:data:`CRITIC_NORM`). The learned ``ω`` — the actor averaged over its last updates
+(:data:`ACTOR_AVG`), as the trainer reports it; the last iterate is reported beside it —
+is read off at every state's one-hot observation and evaluated exactly.
 """
 
 from __future__ import annotations
@@ -78,6 +79,11 @@ CRITIC_NORM = "std"
 #: 1 % of λ moves the target's cost by 6–9 % of b, so the constant gain's last-iterate
 #: jitter (λ's last value 2 % off its mean) alone misses the 5 % cost target.
 PID_KI_DECAY = 30.0
+#: The reported ω̄ averages the actor over about its last 1 000 updates (``meta.actor_avg``;
+#: a run has 30 000). The last iterate's cost swings by 6–13 % of b (sd over the last 10 %
+#: of training, paper backup, λ fixed), enough alone to miss the 5 % target; averaging the
+#: iterates brought seeds 0 / 2 from 10.5 / 10.7 % to 4.2 / 0.0 % (docs/continuous.md).
+ACTOR_AVG = 1e-3
 
 
 def check_cmdp(threshold: float = 0.05, gamma: float = 0.9) -> TabularCMDP:
@@ -435,7 +441,7 @@ def meta_check_config(cmdp: TabularCMDP, K: int, alpha: float, backup: str, step
     m = dict(hidden=(64, 64), actor_lr=1e-3, critic_lr=1e-3, alpha=alpha, K=K,
              batch_size=256, buffer_size=100_000, learning_starts=1_000,
              w_task=tuple(float(w) for w in cmdp.w_task), backup=backup,
-             critic_norm=CRITIC_NORM)
+             critic_norm=CRITIC_NORM, actor_avg=ACTOR_AVG)
     m.update(meta)
     return TrainConfig(
         env_id="tabular-check", seed=seed, stage1_steps=0, stage2_steps=0, stage3_steps=steps,
@@ -476,6 +482,11 @@ class MetaCheck:
     cost_exact_at_lam_last: float | None = None
     """PID mode with ``diagnose``: the discounted cost of the in-family target solved at
     ``λ = lam_last`` — how much of the cost error λ's last value alone explains."""
+    objective_last_iterate: float | None = None
+    """With ``meta.actor_avg``: the objective of the online actor's last iterate (the
+    numbers above are the averaged ω̄'s; training is the same either way)."""
+    cost_last_iterate: float | None = None
+    """With ``meta.actor_avg``: the discounted cost of the last iterate."""
 
     @property
     def objective_error(self) -> float:
@@ -553,8 +564,10 @@ def decision_occupancy(fam: GaussianFamily, theta) -> np.ndarray:
     return np.linalg.solve((np.eye(S) - fam.opts.discount * P).T, fam.opts.cmdp.mu)
 
 
-def learned_theta(meta_state, meta_cfg, S: int):
-    """The actor's ``(μ, raw log σ)`` at each state's one-hot observation, ``(S, 2d)``.
+def learned_theta(meta_state, meta_cfg, S: int, averaged: bool = True):
+    """The actor's ``(μ, raw log σ)`` at each state's one-hot observation, ``(S, 2d)``:
+    the averaged actor ω̄ where ``meta.actor_avg`` keeps one (what the trainer reports),
+    else (or with ``averaged=False``) the online actor's last iterate.
 
     The raw part is mapped back through the actor's log σ squash, so the family evaluates
     exactly the learner's distribution."""
@@ -563,7 +576,7 @@ def learned_theta(meta_state, meta_cfg, S: int):
     from continuous.meta_policy import gaussian_params
 
     with torch.no_grad():
-        mu, log_std = gaussian_params(meta_state, torch.eye(S), meta_cfg, averaged=True)
+        mu, log_std = gaussian_params(meta_state, torch.eye(S), meta_cfg, averaged=averaged)
     lo, hi = meta_cfg.log_std_min, meta_cfg.log_std_max
     x = (2.0 * (log_std.double() - lo) / (hi - lo) - 1.0).clamp(-1 + 1e-15, 1 - 1e-15)
     return torch.cat([mu.double(), torch.atanh(x)], -1)
@@ -621,6 +634,8 @@ def run_meta_check(backup: str = "soft", mode: str = "fixed", seed: int = 0,
             if result.status != "done":
                 raise RuntimeError(f"meta training did not finish: {result.message}")
             theta = learned_theta(trainer.meta, trainer.cfg.meta, cmdp.S)
+            theta_last = (learned_theta(trainer.meta, trainer.cfg.meta, cmdp.S, False)
+                          if trainer.meta.actor_avg is not None else None)
             diag = (critic_diagnosis(trainer.meta, trainer.cfg.meta, ref, cmdp, alpha,
                                      trainer.meta_scale) if diagnose else None)
         finally:
@@ -640,6 +655,10 @@ def run_meta_check(backup: str = "soft", mode: str = "fixed", seed: int = 0,
         # the objective at λ*: the learned ω and the target compared on the same J_λ*
         F = float(fam.evaluate(theta, ref.lam_star, alpha)[0])
         _, H = fam.parts(theta)
+        F_last = (float(fam.evaluate(theta_last, ref.lam_star, alpha)[0])
+                  if theta_last is not None else None)
+    cost_last = (family_cost(fam, theta_last, ref.lam_star, alpha)
+                 if theta_last is not None else None)
     occ = decision_occupancy(fam, theta)
     res = MetaCheck(
         backup=backup, mode=mode, seed=seed, steps=steps, alpha=alpha, K=K,
@@ -649,7 +668,8 @@ def run_meta_check(backup: str = "soft", mode: str = "fixed", seed: int = 0,
         cost_exact=ref.cost_star, entropy=float(occ @ H.numpy() / occ.sum()),
         entropy_exact=ref.entropy_star, quadrature_rel_diff=ref.quadrature_rel_diff,
         diagnosis=diag, lam_last=lam_last, lam_std=lam_std,
-        cost_exact_at_lam_last=cost_at_last)
+        cost_exact_at_lam_last=cost_at_last, objective_last_iterate=F_last,
+        cost_last_iterate=cost_last)
     return (res, theta) if return_theta else res
 
 
@@ -810,10 +830,15 @@ def format_check(r: MetaCheck, thresholds: dict[str, float] = THRESHOLDS) -> str
                f"; target's cost at the last λ {r.cost_exact_at_lam_last:.4g}"
                if r.cost_exact_at_lam_last is not None else "") + ")")
     ctol = thresholds["cost" if r.mode == "fixed" else "pid_cost"]
+    last = ("" if r.cost_last_iterate is None else
+            f"; last iterate (not averaged): F {r.objective_last_iterate:.5g} (err "
+            f"{abs(r.objective_last_iterate - r.objective_exact) / r.objective_scale:.4f}), "
+            f"cost {r.cost_last_iterate:.4g} (err "
+            f"{abs(r.cost_last_iterate - r.threshold) / r.threshold:.3f})")
     return (f"meta-policy, backup {r.backup}, {r.mode}, seed {r.seed}, {r.steps} steps: "
             f"F {r.objective:.5g} vs in-family {r.objective_exact:.5g} (err "
             f"{r.objective_error:.4f}, tol {thresholds['objective']}; soft optimum over all "
             f"densities {r.objective_soft_optimum:.5g}, quadrature rel diff "
             f"{r.quadrature_rel_diff:.1e}); cost {r.cost:.4g} vs b {r.threshold:.4g} (err "
             f"{r.cost_error:.3f}, tol {ctol}); {lam}; entropy {r.entropy:.3f} vs "
-            f"{r.entropy_exact:.3f} nats -> {'PASS' if r.passed(thresholds) else 'FAIL'}")
+            f"{r.entropy_exact:.3f} nats{last} -> {'PASS' if r.passed(thresholds) else 'FAIL'}")
