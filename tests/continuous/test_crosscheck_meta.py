@@ -145,11 +145,11 @@ def _quick(backup="soft", **kw):
     return run_meta_check(backup, "fixed", 0, 15_000, reference=_REFS[key], cmdp=cmdp, **kw)
 
 
-#: Loose thresholds of the quick run (15 k steps, seed 0, the check's scaled critic
-#: channels): measured errors 0.037 / 0.147 (raw channels: 0.061 / 0.24 here, 0.052 / 0.23
-#: on an earlier machine: float rounding differs between CPUs and RL amplifies it); with
-#: the sign of λ flipped 12.6 / 21.7.
-QUICK = {"objective": 0.06, "cost": 0.25}
+#: Loose thresholds of the quick run (15 k steps, seed 0, the check's settings): measured
+#: errors 0.028 / 0.031 with the averaged actor (the last iterate: 0.037 / 0.147; raw critic
+#: channels: 0.061 / 0.24 here, 0.052 / 0.23 on an earlier machine — float rounding differs
+#: between CPUs and RL amplifies it); with the sign of λ flipped 12.4 / 21.5.
+QUICK = {"objective": 0.06, "cost": 0.15}
 
 
 def test_quick_meta_check_reaches_the_exact_optimum_and_a_sign_error_fails(monkeypatch):
@@ -214,8 +214,8 @@ def _full(backup, mode, seed):
 
 
 #: What the full runs reach (docs/continuous.md; 2 backups × 2 modes × 3 seeds, 90 k steps,
-#: the check's settings): objective error 0.9–2.04 %, final PID λ within 1.0–2.5 % of λ*,
-#: discounted cost 0.6–10.8 % off b (8 of 12 runs meet every target). Asserted with margin
+#: the check's settings): objective error 0.78–2.01 %, final PID λ within 1.0–2.5 % of λ*,
+#: discounted cost 0.0–10.8 % off b (9 of 12 runs meet every target). Asserted with margin
 #: for other CPUs (the earlier settings reached 1.1–6.6 %, 0.3–9.2 % and 3–58 %).
 REACHED = {"objective": 0.03, "cost": 0.20, "lambda": 0.05}
 
@@ -226,7 +226,7 @@ REACHED = {"objective": 0.03, "cost": 0.20, "lambda": 0.05}
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_slow_meta_policy_reaches_the_exact_optimum(backup, mode, seed):
     # what holds today is asserted; the full targets (THRESHOLDS) are reported as
-    # xfail until the learner meets them (measured: 8 of the 12 runs do)
+    # xfail until the learner meets them (measured: 9 of the 12 runs do)
     from continuous.crosscheck.meta import format_check
 
     res = _full(backup, mode, seed)
