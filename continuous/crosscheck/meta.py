@@ -488,13 +488,21 @@ class MetaCheck:
     cost_last_iterate: float | None = None
     """With ``meta.actor_avg``: the discounted cost of the last iterate."""
 
+    def error_of_objective(self, F: float) -> float:
+        """``|F − F*|`` relative to the objective's scale (the objective target's error)."""
+        return abs(F - self.objective_exact) / self.objective_scale
+
+    def error_of_cost(self, cost: float) -> float:
+        """``|cost − b| / b`` (the cost target's error)."""
+        return abs(cost - self.threshold) / self.threshold
+
     @property
     def objective_error(self) -> float:
-        return abs(self.objective - self.objective_exact) / self.objective_scale
+        return self.error_of_objective(self.objective)
 
     @property
     def cost_error(self) -> float:
-        return abs(self.cost - self.threshold) / self.threshold
+        return self.error_of_cost(self.cost)
 
     @property
     def lambda_error(self) -> float:
@@ -651,20 +659,22 @@ def run_meta_check(backup: str = "soft", mode: str = "fixed", seed: int = 0,
         if diagnose:
             th = family_target(fam, lam_last, alpha, backup, ref.theta_star)
             cost_at_last = family_cost(fam, th, lam_last, alpha)
-    with torch.no_grad():
+    def judged(th):
         # the objective at λ*: the learned ω and the target compared on the same J_λ*
-        F = float(fam.evaluate(theta, ref.lam_star, alpha)[0])
+        with torch.no_grad():
+            F = float(fam.evaluate(th, ref.lam_star, alpha)[0])
+        return F, family_cost(fam, th, ref.lam_star, alpha)
+
+    F, cost = judged(theta)
+    F_last, cost_last = judged(theta_last) if theta_last is not None else (None, None)
+    with torch.no_grad():
         _, H = fam.parts(theta)
-        F_last = (float(fam.evaluate(theta_last, ref.lam_star, alpha)[0])
-                  if theta_last is not None else None)
-    cost_last = (family_cost(fam, theta_last, ref.lam_star, alpha)
-                 if theta_last is not None else None)
     occ = decision_occupancy(fam, theta)
     res = MetaCheck(
         backup=backup, mode=mode, seed=seed, steps=steps, alpha=alpha, K=K,
         threshold=float(cmdp.thresholds[0]), lam_star=ref.lam_star, lam_final=lam_run,
         objective=F, objective_exact=ref.F_star, objective_soft_optimum=ref.F_soft_optimum,
-        objective_scale=ref.scale, cost=family_cost(fam, theta, ref.lam_star, alpha),
+        objective_scale=ref.scale, cost=cost,
         cost_exact=ref.cost_star, entropy=float(occ @ H.numpy() / occ.sum()),
         entropy_exact=ref.entropy_star, quadrature_rel_diff=ref.quadrature_rel_diff,
         diagnosis=diag, lam_last=lam_last, lam_std=lam_std,
@@ -832,9 +842,8 @@ def format_check(r: MetaCheck, thresholds: dict[str, float] = THRESHOLDS) -> str
     ctol = thresholds["cost" if r.mode == "fixed" else "pid_cost"]
     last = ("" if r.cost_last_iterate is None else
             f"; last iterate (not averaged): F {r.objective_last_iterate:.5g} (err "
-            f"{abs(r.objective_last_iterate - r.objective_exact) / r.objective_scale:.4f}), "
-            f"cost {r.cost_last_iterate:.4g} (err "
-            f"{abs(r.cost_last_iterate - r.threshold) / r.threshold:.3f})")
+            f"{r.error_of_objective(r.objective_last_iterate):.4f}), cost "
+            f"{r.cost_last_iterate:.4g} (err {r.error_of_cost(r.cost_last_iterate):.3f})")
     return (f"meta-policy, backup {r.backup}, {r.mode}, seed {r.seed}, {r.steps} steps: "
             f"F {r.objective:.5g} vs in-family {r.objective_exact:.5g} (err "
             f"{r.objective_error:.4f}, tol {thresholds['objective']}; soft optimum over all "
