@@ -163,6 +163,11 @@ class MetaConfig:
     With ``n > 2`` the ``min`` target is REDQ's (Chen et al. 2021): the lower of two critics
     drawn at random per update, so its pessimism is the twin-min's whatever ``n``; the
     actor's ``mean`` then averages ``n`` critics, whose errors partly cancel."""
+    target_samples: int = 1
+    """Beyond the paper: next-decision ``z' ~ ω(·|s')`` drawn per target and averaged (an
+    expected backup over ω; the twins are selected per draw). One draw is the paper's and
+    SAC's; more draws shrink the variance of the target the critics regress on, which at
+    the same data shows up as error in the critics' shape in ``z``."""
     actor_q: str = "min"
     """How the actor reads the twin critics: ``min`` (SAC's: the lower ``J_λ`` of the two) or
     ``mean`` (their average). The min is lowest where the twins disagree, in ω's tails
@@ -423,6 +428,7 @@ def validate(cfg: TrainConfig) -> TrainConfig:
     if m.target not in ("min", "mean"):
         raise _bad(f"must be min or mean, got {m.target!r}", "meta.target")
     pos_int("meta.n_critics", m.n_critics, 2)
+    pos_int("meta.target_samples", m.target_samples, 1)
     if m.actor_q not in ("min", "mean"):
         raise _bad(f"must be min or mean, got {m.actor_q!r}", "meta.actor_q")
     if m.critic not in ("learned", "low_level"):

@@ -255,10 +255,13 @@ def meta_target(state: MetaState, batch: MetaBatch, cfg: MetaConfig, gamma: floa
                 use_head: bool = False) -> torch.Tensor:
     """SMDP target ``y`` of each decision, ``(B, d)`` or ``(B, d + 1)`` (soft; no gradient)."""
     d = state.d
+    m = cfg.target_samples
     with torch.no_grad():
-        z2, logp2 = sample(state, batch.next_obs, cfg, generator)
-        q2 = meta_critic(state.critic_target, batch.next_obs, z2, cfg,
-                         head=heads(state, use_head)[1])  # (2, B, d[+1])
+        # m > 1: m draws of z' per decision (rows i, i + B, …), averaged below
+        nobs = batch.next_obs if m == 1 else batch.next_obs.repeat(m, 1)
+        z2, logp2 = sample(state, nobs, cfg, generator)
+        q2 = meta_critic(state.critic_target, nobs, z2, cfg,
+                         head=heads(state, use_head)[1])  # (n, m·B, d[+1])
         if cfg.target == "mean":
             nv = q2.mean(0)
         else:
@@ -273,6 +276,8 @@ def meta_target(state: MetaState, batch: MetaBatch, cfg: MetaConfig, gamma: floa
         if q2.shape[-1] > d:  # soft: entropy bonus of the next decision, reward 0 now
             nv = torch.cat([nv[:, :d], (nv[:, d] - cfg.alpha * logp2).unsqueeze(-1)], -1)
             ret = torch.cat([ret, torch.zeros_like(ret[:, :1])], -1)
+        if m > 1:
+            nv = nv.view(m, -1, nv.shape[-1]).mean(0)
     y = smdp_target(ret.cpu().numpy(), batch.steps.cpu().numpy(),
                     batch.terminated.cpu().numpy(), nv.cpu().numpy(), gamma)
     return torch.as_tensor(y, dtype=batch.ret.dtype, device=batch.ret.device)

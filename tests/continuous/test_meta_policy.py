@@ -251,3 +251,42 @@ def test_average_actor_is_the_uniform_mean_then_an_exponential_average():
             for p in state.actor_avg.parameters():
                 torch.testing.assert_close(p, torch.full_like(p, want[it]))
     assert not any(p.requires_grad for p in state.actor_avg.parameters())
+
+
+def test_target_samples_average_the_selected_next_values_of_m_draws():
+    """``target_samples = m``: the bootstrap is the mean over m draws of ``z'`` of the
+    twin-selected next vector (soft: with each draw's entropy bonus), re-derived here from
+    the same generator; and its spread over generators is smaller than one draw's."""
+    from dataclasses import replace
+
+    from continuous.meta_policy import critic_value
+
+    gamma, m = 0.9, 4
+    w, b, lam = torch.tensor([1.0, 0, 0, 0]), torch.tensor([2.0]), torch.tensor([0.7])
+    for backup in ("paper", "soft"):
+        state, cfg = _meta(target_samples=m, backup=backup)
+        gen = torch.Generator().manual_seed(3)
+        obs = torch.randn(5, OBS, generator=gen)
+        ret = torch.randn(5, D, generator=gen)
+        batch = MetaBatch(obs, torch.rand(5, D, generator=gen), ret, torch.full((5,), 3.0),
+                          torch.zeros(5), torch.randn(5, OBS, generator=gen))
+        g, g2 = torch.Generator().manual_seed(11), torch.Generator().manual_seed(11)
+        y = meta_target(state, batch, cfg, gamma, w, [3], lam, b, g)
+        with torch.no_grad():
+            z2, logp2 = sample(state, batch.next_obs.repeat(m, 1), cfg, g2)
+            q2 = meta_critic(state.critic_target, batch.next_obs.repeat(m, 1), z2, cfg)
+            pick = critic_value(q2, D, w, [3], lam, b).argmin(0)  # (m·5,)
+            nv = q2[pick, torch.arange(m * 5)]
+            if backup == "soft":
+                nv[:, D] -= cfg.alpha * logp2
+                ret_ = torch.cat([ret, torch.zeros(5, 1)], -1)
+            else:
+                ret_ = ret
+            expect = ret_ + gamma**3 * nv.view(m, 5, -1).mean(0)
+        torch.testing.assert_close(y, expect, rtol=1e-5, atol=1e-5)
+
+        spread = [float(torch.stack([
+            meta_target(state, batch, replace(cfg, target_samples=k), gamma, w, [3], lam, b,
+                        torch.Generator().manual_seed(s)) for s in range(200)]).std(0).mean())
+            for k in (1, 16)]
+        assert spread[1] < 0.5 * spread[0], spread

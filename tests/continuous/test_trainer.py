@@ -205,6 +205,7 @@ def test_nan_guard_keeps_last_good_checkpoint(tmp_path):
     ({"td3.z_sampling": "beta"}, "td3.z_sampling"),
     ({"meta.actor_avg": "-0.1"}, "meta.actor_avg"),
     ({"meta.actor_avg": "nan"}, "meta.actor_avg"),
+    ({"meta.target_samples": "0"}, "meta.target_samples"),
     ({"td3.bogus": "1"}, "td3.bogus"),
 ])
 def test_bad_config_rejected(updates, field):
