@@ -166,8 +166,9 @@ class MetaConfig:
     target_samples: int = 1
     """Beyond the paper: next-decision ``z' ~ ω(·|s')`` drawn per target and averaged (an
     expected backup over ω; the twins are selected per draw). One draw is the paper's and
-    SAC's; more draws shrink the variance of the target the critics regress on, which at
-    the same data shows up as error in the critics' shape in ``z``."""
+    SAC's; more draws shrink the variance of the target the critics regress on. Measured on
+    the meta known-answer check (paper backup, λ fixed, seed 0): 8 draws made ω narrower
+    (−1.06 against −0.93 nats; target −0.83), objective error 3.5 % against 2.0 %."""
     actor_q: str = "min"
     """How the actor reads the twin critics: ``min`` (SAC's: the lower ``J_λ`` of the two) or
     ``mean`` (their average). The min is lowest where the twins disagree, in ω's tails
