@@ -368,13 +368,17 @@ def paper_fixed_point(fam: GaussianFamily, lam: float, alpha: float, theta0=None
     return theta, res
 
 
+def start_cost(fam: GaussianFamily, V) -> float:
+    """The discounted cost from the start distribution, of vector values ``V (S, d)``."""
+    return float(-(fam.mu0 @ V)[fam.opts.cmdp.cost_dims[0]])
+
+
 def family_cost(fam: GaussianFamily, theta, lam: float, alpha: float) -> float:
     import torch
 
     with torch.no_grad():
         _, V, _ = fam.evaluate(theta, lam, alpha, entropy_in_value=False)
-        values = fam.mu0 @ V
-    return float(-values[fam.opts.cmdp.cost_dims[0]])
+    return start_cost(fam, V)
 
 
 def family_target(fam: GaussianFamily, lam: float, alpha: float, backup: str, theta0=None):
@@ -659,11 +663,13 @@ def run_meta_check(backup: str = "soft", mode: str = "fixed", seed: int = 0,
         if diagnose:
             th = family_target(fam, lam_last, alpha, backup, ref.theta_star)
             cost_at_last = family_cost(fam, th, lam_last, alpha)
+
     def judged(th):
-        # the objective at λ*: the learned ω and the target compared on the same J_λ*
+        # the objective at λ*: the learned ω and the target compared on the same J_λ*;
+        # one policy evaluation gives both it and the cost
         with torch.no_grad():
-            F = float(fam.evaluate(th, ref.lam_star, alpha)[0])
-        return F, family_cost(fam, th, ref.lam_star, alpha)
+            F, V, _ = fam.evaluate(th, ref.lam_star, alpha)
+        return float(F), start_cost(fam, V)
 
     F, cost = judged(theta)
     F_last, cost_last = judged(theta_last) if theta_last is not None else (None, None)
