@@ -90,13 +90,15 @@ RESUMABLE_CHANGES = {"device", "progress", "tensorboard", "torch_threads", "stag
                      "keep_checkpoints"}
 
 
-#: Config fields that Stages 1–2 never read (the PID Lagrangian's settings; its initial λ
-#: and D-delay are excluded: they are part of the controller's saved state). A run resumed
-#: from a checkpoint taken before Stage 3 began may change them: one Stage-2 run branches
-#: into several thresholds, and each continuation equals a fresh run with the new values.
+#: Config fields that Stages 1–2 never read (the PID Lagrangian's settings; λ is 0 before
+#: Stage 3). A run resumed from a checkpoint taken before Stage 3 began may change them:
+#: one Stage-2 run branches into several thresholds, or into runs with λ held fixed
+#: (``k_p = k_i = 0``, ``lambda_init = λ``), and each continuation equals a fresh run with
+#: the new values (the controller saved before Stage 3 has never updated, so it is rebuilt
+#: from the new config; see :meth:`Trainer._load_pid`).
 PRE_STAGE3_INVARIANT = {
     f"pid.{f}" for f in ("thresholds", "k_p", "k_i", "k_i_decay", "k_d", "a_p", "a_d",
-                         "lambda_max", "update_every", "measure")
+                         "lambda_max", "update_every", "measure", "lambda_init", "d_delay")
 } | {"meta.explore", "meta.explore_until", "meta.probes", "meta.z_head", "meta.actor_avg"}
 #: Stage 1's draw of each decision's z per :attr:`TD3Config.z_sampling`, with the entropy of
 #: one weight's law in nats (U[0, 1]: 0; Beta(½, ½): log(π/4)).
@@ -841,6 +843,15 @@ class Trainer:
         self._saved_step = self.global_step
         return path
 
+    def _load_pid(self, state: dict) -> None:
+        """Restore the PID controllers, unless none has updated yet: before Stage 3 the
+        saved controller is the initial state of the config it was built with, and the
+        fresh one built from the current config (a branch may change ``lambda_init`` and
+        ``d_delay`` there) is what a fresh run would have."""
+        if all(int(c["n_updates"]) == 0 for c in state["controllers"]):
+            return
+        self.pid.load_state_dict(state)
+
     def _load(self, loaded: tuple) -> dict:
         """Restore everything from a loaded checkpoint ``(tensors, arrays, meta)``."""
         tensors, arrays, meta = loaded
@@ -868,7 +879,7 @@ class Trainer:
             self.rew_count = int(stats[0, 0])
             self.rew_mean, self.rew_m2 = stats[1].copy(), stats[2].copy()
         self.rng.bit_generator.state = meta["np_rng"]
-        self.pid.load_state_dict(meta["pid"])
+        self._load_pid(meta["pid"])
         self.global_step = int(meta["global_step"])
         self.episode = int(meta["episode"])
         self.stage = int(meta["stage"])

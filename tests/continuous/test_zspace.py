@@ -12,6 +12,7 @@ import pytest
 
 import continuous  # noqa: F401  (registers the corridor)
 from continuous.config import TD3Config, override, parse_env_kwargs, validate
+from continuous.logger import read_csv
 from continuous.trainer import REWARD_STD_FLOOR, Trainer, make_env, train
 from continuous.zresponse import axis_sweeps, summarise
 from smorl.cli import main
@@ -388,6 +389,20 @@ def test_branching_a_stage2_run_into_another_threshold(tmp_path):
     # α has been read in Stage 2: not branchable there
     with pytest.raises(InputError, match=r"meta\.alpha"):
         Trainer(replace(cfg, meta=replace(cfg.meta, alpha=0.3)), base, resume=True)
+    # λ held fixed from the start of Stage 3: the controller is rebuilt from the new
+    # config (its saved state is the old initial one), so λ is 3.5 throughout Stage 3
+    fixed = replace(cfg, pid=replace(cfg.pid, k_p=0.0, k_i=0.0, lambda_init=3.5, d_delay=2))
+    branch2, fresh2 = tmp_path / "branch2", tmp_path / "fresh2"
+    shutil.copytree(base, branch2)
+    assert train(fixed, branch2, resume=True).status == "done"
+    train(fixed, fresh2)
+    _assert_same_state(branch2, fresh2)
+    lams = [r["lagrange/lambda"] for r in read_csv(branch2 / "progress.csv")
+            if r["charts/stage"] == 3 and r["lagrange/lambda"] is not None]
+    assert lams and all(v == 3.5 for v in lams)
+    # once Stage 3 has updated the controller, its initial λ is history
+    with pytest.raises(InputError, match=r"pid\.lambda_init"):
+        Trainer(replace(cfg, pid=replace(cfg.pid, lambda_init=1.0)), branch, resume=True)
 
 
 def test_fixed_frontier_and_switching_figure(tmp_path):
