@@ -234,10 +234,18 @@ def _dump(logger, step: int, episode: int, pid, cfg, t_last: float, s_last: int)
 # ---------------------------------------------------------------- best fixed z
 
 
+#: Episode-seed streams of the fixed-``z`` evaluation: episode ``e`` of the search starts
+#: from ``SeedSequence([seed, SEARCH_STREAM, e])``, the held-out confirmation from
+#: ``CONFIRM_STREAM`` — other episodes than those the ``z`` was selected on.
+SEARCH_STREAM, CONFIRM_STREAM = 55, 56
+
+
 def evaluate_fixed_z(
-    run_dir: str | Path, Z: Any, episodes: int = 2, seed: int = 0, device: str = "cpu", env_fn=None
+    run_dir: str | Path, Z: Any, episodes: int = 2, seed: int = 0, device: str = "cpu",
+    env_fn=None, stream: int = SEARCH_STREAM,
 ) -> dict[str, Any]:
-    """Mean task return and cost of the run's frozen low level under each fixed ``z``."""
+    """Mean task return and cost of the run's frozen low level under each fixed ``z``
+    (every ``z`` on the same ``episodes`` episode seeds of ``stream``)."""
     import numpy as np
     import torch
 
@@ -260,7 +268,8 @@ def evaluate_fixed_z(
     obs = np.stack(
         [
             e.reset(
-                seed=int(np.random.SeedSequence([seed, 55, i % episodes]).generate_state(1)[0])
+                seed=int(np.random.SeedSequence([seed, stream, i % episodes])
+                         .generate_state(1)[0])
             )[0]
             for i, e in enumerate(envs)
         ]
@@ -334,3 +343,50 @@ def best_fixed_z(res: dict[str, Any]) -> dict[str, Any]:
     }
     return out
 
+
+
+def confirm_fixed_z(
+    run_dir: str | Path, res: dict[str, Any], pick: dict[str, Any], top: int = 5,
+    episodes: int = 15, seed: int = 0, device: str = "cpu", env_fn=None,
+) -> dict[str, Any]:
+    """Re-evaluate the search's ``top`` best feasible ``z`` (by search return; the
+    ``top`` least costly ones if none is feasible) on ``episodes`` fresh episodes
+    (:data:`CONFIRM_STREAM`).
+
+    The best of many noisy means is biased upwards: the search's ``best`` overstates what
+    that ``z`` returns, and understates its cost, by about the spread of its few episodes.
+    The held-out means of the same ``z`` are unbiased; ``selected`` is the search's choice
+    measured on them, ``best`` the highest held-out return with held-out cost ``≤ b``
+    among the candidates (a maximum over ``top`` means, so still slightly optimistic; its
+    standard errors are given)."""
+    import numpy as np
+
+    ret, cost, b = np.asarray(res["task_return"]), np.asarray(res["cost"]), res["threshold"]
+    feasible = np.flatnonzero(cost <= b)
+    if feasible.size:
+        order = feasible[np.argsort(-ret[feasible], kind="stable")]
+    else:
+        order = np.argsort(cost, kind="stable")
+    idx = order[:top]
+    held = evaluate_fixed_z(run_dir, res["z"][idx], episodes=episodes, seed=seed,
+                            device=device, env_fn=env_fn, stream=CONFIRM_STREAM)
+    per_r, per_c = held["per_episode"]["task_return"], held["per_episode"]["cost"]
+    scale = 1.0 / np.sqrt(episodes)
+    rows = [
+        {"z": res["z"][i].tolist(), "index": int(i),
+         "search_return": float(ret[i]), "search_cost": float(cost[i]),
+         "task_return": float(per_r[j].mean()), "cost": float(per_c[j].mean()),
+         "task_return_se": float(per_r[j].std(ddof=1) * scale) if episodes > 1 else None,
+         "cost_se": float(per_c[j].std(ddof=1) * scale) if episodes > 1 else None}
+        for j, i in enumerate(idx)
+    ]
+    ok = [r for r in rows if r["cost"] <= b]
+    chosen = pick.get("best")
+    return {
+        "episodes": episodes,
+        "seed": seed,
+        "stream": CONFIRM_STREAM,
+        "candidates": rows,
+        "selected": next((r for r in rows if chosen and r["index"] == chosen["index"]), None),
+        "best": max(ok, key=lambda r: r["task_return"]) if ok else None,
+    }

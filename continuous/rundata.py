@@ -166,7 +166,8 @@ def load_reference(paths: list[Path]):
     rets, costs = [], []
     for p in paths:
         info = json.loads((p / "fixed_z.json").read_text())
-        best = info.get("best")
+        # the held-out numbers when the search was confirmed on fresh episodes
+        best = info["confirmed"]["best"] if "confirmed" in info else info.get("best")
         if best is None:
             continue
         rets.append(best["task_return"])

@@ -11,6 +11,7 @@ from pathlib import Path
 
 from continuous.baselines import (
     best_fixed_z,
+    confirm_fixed_z,
     evaluate_fixed_z,
     train_td3_lagrangian,
 )
@@ -47,6 +48,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--z-file", default=None, metavar="Z.npy", help="(n, d) array of z")
     p.add_argument("--episodes", type=int, default=2, help="episodes per z (default 2)")
     p.add_argument("--seed", type=int, default=0, help="seed of the evaluation episodes")
+    p.add_argument(
+        "--confirm",
+        type=int,
+        default=0,
+        metavar="N",
+        help="re-evaluate the best candidates on N fresh episodes each (default 0: off); "
+        "the best of many few-episode means overstates its return",
+    )
+    p.add_argument(
+        "--confirm-top",
+        type=int,
+        default=5,
+        metavar="K",
+        help="candidates to re-evaluate with --confirm (default 5)",
+    )
     p.add_argument("--device", default="cpu", help="cpu or cuda")
     p.add_argument("--out", required=True, metavar="DIR", help="writes DIR/fixed_z.json")
 
@@ -93,6 +109,10 @@ def _run_fixed(args: argparse.Namespace) -> int:
 
     if args.episodes < 1:
         raise InputError(f"must be >= 1, got {args.episodes}", "--episodes", "argument")
+    if args.confirm < 0:
+        raise InputError(f"must be >= 0, got {args.confirm}", "--confirm", "argument")
+    if args.confirm_top < 1:
+        raise InputError(f"must be >= 1, got {args.confirm_top}", "--confirm-top", "argument")
     from continuous.evaluate import load_run
 
     cfg, _ = load_run(args.run_dir)
@@ -110,6 +130,10 @@ def _run_fixed(args: argparse.Namespace) -> int:
         args.run_dir, Z, episodes=args.episodes, seed=args.seed, device=args.device
     )
     pick = best_fixed_z(res)
+    confirmed = None
+    if args.confirm:
+        confirmed = confirm_fixed_z(args.run_dir, res, pick, top=args.confirm_top,
+                                    episodes=args.confirm, seed=args.seed, device=args.device)
     table = [
         {"z": z.tolist(), "task_return": float(r), "cost": float(c)}
         for z, r, c in zip(res["z"], res["task_return"], res["cost"])
@@ -126,6 +150,7 @@ def _run_fixed(args: argparse.Namespace) -> int:
             "episodes": args.episodes,
             "seed": args.seed,
             "table": table,
+            **({"confirmed": confirmed} if confirmed is not None else {}),
         },
     )
     if pick["best"] is None:
@@ -142,4 +167,13 @@ def _run_fixed(args: argparse.Namespace) -> int:
         f"{out / 'fixed_z.json'}",
         file=sys.stderr,
     )
+    if confirmed is not None:
+        sel, cb = confirmed["selected"], confirmed["best"]
+        print(
+            f"  on {args.confirm} fresh episodes: that z returns {sel['task_return']:.2f} at "
+            f"cost {sel['cost']:.2f}; best feasible of {len(confirmed['candidates'])} "
+            + (f"{np.round(cb['z'], 3).tolist()}: {cb['task_return']:.2f} at cost "
+               f"{cb['cost']:.2f}" if cb else "candidates: none feasible"),
+            file=sys.stderr,
+        )
     return 0

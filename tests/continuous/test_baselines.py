@@ -148,6 +148,47 @@ def test_fixed_z_smoke_and_best_is_feasible(trained_run, tmp_path):
         assert rc == 3 and data["status"] == "infeasible" and costs.min() > 2.0
 
 
+def test_fixed_z_confirmation_reevaluates_the_top_candidates_on_fresh_episodes(
+    trained_run, tmp_path
+):
+    """--confirm N: the top K search candidates (by search return among the feasible, or
+    the least costly) are re-run on N other episodes; their held-out means equal a direct
+    evaluation on the confirmation stream, ``best`` is the best held-out feasible one, and
+    the plotted reference takes the held-out numbers."""
+    from continuous.baselines import CONFIRM_STREAM, evaluate_fixed_z
+    from continuous.rundata import load_reference
+
+    out = tmp_path / "fzc"
+    args = ["continuous", "baseline", "fixed-z", str(trained_run), "--zgrid", "2",
+            "--episodes", "1", "--confirm", "2", "--confirm-top", "3", "--out", str(out)]
+    rc = main(args)
+    data = json.loads((out / "fixed_z.json").read_text())
+    conf = data["confirmed"]
+    rets = np.array([r["task_return"] for r in data["table"]])
+    costs = np.array([r["cost"] for r in data["table"]])
+    feas = np.flatnonzero(costs <= 2.0)
+    expect = (feas[np.argsort(-rets[feas], kind="stable")] if feas.size
+              else np.argsort(costs, kind="stable"))[:3]
+    assert [r["index"] for r in conf["candidates"]] == expect.tolist()
+    assert conf["episodes"] == 2 and conf["stream"] == CONFIRM_STREAM != 55
+    Z = np.array([r["z"] for r in conf["candidates"]], np.float32)
+    direct = evaluate_fixed_z(trained_run, Z, episodes=2, seed=0, stream=CONFIRM_STREAM)
+    for j, r in enumerate(conf["candidates"]):
+        assert r["task_return"] == pytest.approx(direct["task_return"][j])
+        assert r["cost"] == pytest.approx(direct["cost"][j])
+        assert r["search_return"] == pytest.approx(rets[r["index"]])
+    ok = [r for r in conf["candidates"] if r["cost"] <= 2.0]
+    if ok:
+        assert conf["best"]["task_return"] == max(r["task_return"] for r in ok)
+        ref = load_reference([out])
+        assert ref.values["charts/episodic_task_return"] == conf["best"]["task_return"]
+    else:
+        assert conf["best"] is None and load_reference([out]) is None
+    if rc == 0:
+        assert conf["selected"]["index"] == data["best"]["index"]
+    assert main([*args[:-2], "--confirm", "-1", "--out", str(out)]) == 2
+
+
 def test_fixed_z_matches_a_direct_rollout(trained_run):
     """Cross-check the lockstep batched evaluation against one plain episode loop."""
     import torch
