@@ -25,7 +25,10 @@
     task return among those whose mean episodic cost is ``≤ b`` (stationary
     scalarisation, docs/math.md §3 ``F_fixed``). Writes ``OUT/fixed_z.json`` (``status``,
     ``best``, ``min_cost``, one row per ``z``); exit 3 with ``"status": "infeasible"`` if
-    no ``z`` is feasible.
+    no ``z`` is feasible. The best of many few-episode means overstates its return and
+    understates its cost; ``--confirm N`` re-measures the best candidates on ``N`` other
+    episodes (:func:`confirm_fixed_z`), and those held-out numbers are what ``plot``
+    draws.
 """
 
 from __future__ import annotations
@@ -342,7 +345,6 @@ def best_fixed_z(res: dict[str, Any]) -> dict[str, Any]:
         "cost": float(cost[i_un]),
     }
     return out
-
 
 
 def confirm_fixed_z(
