@@ -221,6 +221,17 @@ class MetaConfig:
     ``z`` on a rare cost last: on the corridor its collision channel's slope along
     ``z_collision`` was 3.5× flatter than the decisions' own least-squares slope; the
     head learns the average slope directly. Stage 2 (λ = 0) does not use it."""
+    z_head_fit: str = "sgd"
+    """How :attr:`z_head` is fitted: ``sgd`` (with the critic, by its loss) or ``lstsq``
+    (beyond the paper: every :data:`continuous.meta_policy.Z_HEAD_REFIT_EVERY` updates, set
+    ``W, c`` by least squares of what the MLP leaves of the TD targets, ``y − MLP(s, z)``,
+    on ``[z, 1]`` over the last :attr:`z_head_window` decisions; the MLP then trains on
+    ``y − W z − c``). Gradient steps shrink a weak slope on a noisy rare cost: on the
+    corridor the critic predicted 0.023 fewer collisions per decision from
+    ``z_collision = 0`` to 1 where the decisions themselves showed 0.072 ± 0.005; a least
+    squares fit does not shrink it."""
+    z_head_window: int = 20000
+    """Decisions (the most recent) that :attr:`z_head_fit` ``lstsq`` fits on."""
     probes: int = 0
     """Beyond the paper: at every Stage-3 decision, also run this many counterfactual
     options from a snapshot of the simulator (``z ~ U[0,1]^d`` each; the env is put back
@@ -440,6 +451,11 @@ def validate(cfg: TrainConfig) -> TrainConfig:
     pos_int("meta.probes", m.probes, 0)
     if not (math.isfinite(m.actor_avg) and 0.0 <= m.actor_avg <= 1.0):
         raise _bad(f"must be in [0, 1], got {m.actor_avg}", "meta.actor_avg")
+    if m.z_head_fit not in ("sgd", "lstsq"):
+        raise _bad(f"must be sgd or lstsq, got {m.z_head_fit!r}", "meta.z_head_fit")
+    if m.z_head_fit != "sgd" and not m.z_head:
+        raise _bad("fits the z head, so it needs --meta.z_head true", "meta.z_head_fit")
+    pos_int("meta.z_head_window", m.z_head_window)
     if m.z_head and m.critic != "learned":
         raise _bad("is a head on the meta critics, which --meta.critic low_level does not "
                    "train", "meta.z_head")

@@ -283,6 +283,35 @@ def meta_target(state: MetaState, batch: MetaBatch, cfg: MetaConfig, gamma: floa
     return torch.as_tensor(y, dtype=batch.ret.dtype, device=batch.ret.device)
 
 
+#: ``meta.z_head_fit = lstsq`` refits the heads every this many meta updates.
+Z_HEAD_REFIT_EVERY = 25
+#: Ridge on the heads' ``W`` (not ``c``) in the least-squares refit, per decision: keeps the
+#: solve defined when a window's ``z`` barely vary, and is negligible otherwise.
+Z_HEAD_RIDGE = 1e-6
+
+
+def refit_z_head(state: MetaState, batch: MetaBatch, cfg: MetaConfig, gamma: float,
+                 w_task: torch.Tensor, cost_dims: list[int], lam: torch.Tensor,
+                 thresholds: torch.Tensor, generator: torch.Generator) -> None:
+    """``meta.z_head_fit = lstsq``: set each critic's head ``W_i z + c_i`` to the least-
+    squares fit of ``y − MLP_i(s, z)`` on ``[z, 1]`` over ``batch`` (the targets ``y`` as in
+    :func:`meta_update`, with the current heads). The MLP sees ``z`` too; the head takes
+    what its fit left of the average slope."""
+    y = meta_target(state, batch, cfg, gamma, w_task, cost_dims, lam, thresholds, generator,
+                    use_head=True)
+    with torch.no_grad():
+        mlp = meta_critic(state.critic, batch.obs, batch.z, cfg)  # (n, B, out)
+        resid = (y.unsqueeze(0) - mlp).double()
+        x = torch.cat([batch.z.double(), torch.ones_like(batch.z[:, :1]).double()], -1)
+        gram = x.T @ x
+        ridge = torch.zeros_like(gram)
+        ridge.diagonal()[:-1] = Z_HEAD_RIDGE * len(x)
+        beta = torch.linalg.solve(gram + ridge, x.T @ resid)  # (n, d + 1, out)
+        (w, b), = state.z_head._layers
+        w.copy_(beta[:, :-1].to(w.dtype))
+        b.copy_(beta[:, -1:].to(b.dtype))
+
+
 def meta_update(state: MetaState, batch: MetaBatch, cfg: MetaConfig, gamma: float,
                 w_task: torch.Tensor, cost_dims: list[int], lam: torch.Tensor,
                 thresholds: torch.Tensor, generator: torch.Generator,
@@ -295,12 +324,15 @@ def meta_update(state: MetaState, batch: MetaBatch, cfg: MetaConfig, gamma: floa
     q = meta_critic(state.critic, batch.obs, batch.z, cfg, head=head)
     critic_loss = (q - y.unsqueeze(0)).pow(2).sum(-1).mean(-1).sum()
     state.critic_opt.zero_grad(set_to_none=True)
-    if head is not None:
+    train_head = head is not None and cfg.z_head_fit == "sgd"
+    if train_head:
         state.z_head_opt.zero_grad(set_to_none=True)
     critic_loss.backward()
     state.critic_opt.step()
-    if head is not None:
+    if train_head:
         state.z_head_opt.step()
+    elif head is not None:
+        head.zero_grad(set_to_none=True)  # least-squares heads: set by refit_z_head
 
     z, logp = sample(state, batch.obs, cfg, generator)
     qa = meta_critic(state.critic, batch.obs, z, cfg, head=head, detach_params=True)

@@ -46,11 +46,13 @@ from continuous.config import (
 )
 from continuous.logger import Logger
 from continuous.meta_policy import (
+    Z_HEAD_REFIT_EVERY,
     MetaBatch,
     actor_update_on,
     average_actor,
     make_meta,
     meta_update,
+    refit_z_head,
     sample,
     to_numpy_z,
 )
@@ -99,7 +101,8 @@ RESUMABLE_CHANGES = {"device", "progress", "tensorboard", "torch_threads", "stag
 PRE_STAGE3_INVARIANT = {
     f"pid.{f}" for f in ("thresholds", "k_p", "k_i", "k_i_decay", "k_d", "a_p", "a_d",
                          "lambda_max", "update_every", "measure", "lambda_init", "d_delay")
-} | {"meta.explore", "meta.explore_until", "meta.probes", "meta.z_head", "meta.actor_avg"}
+} | {"meta.explore", "meta.explore_until", "meta.probes", "meta.z_head", "meta.actor_avg",
+     "meta.z_head_fit", "meta.z_head_window"}
 #: Stage 1's draw of each decision's z per :attr:`TD3Config.z_sampling`, with the entropy of
 #: one weight's law in nats (U[0, 1]: 0; Beta(½, ½): log(π/4)).
 STAGE1_Z = {
@@ -567,9 +570,11 @@ class Trainer:
                             ("obs", "z", "ret", "steps", "terminated", "next_obs")))
         use_head = m.z_head and self.stage == 3
         opts = [(self.meta.actor_opt, m.actor_lr), (self.meta.critic_opt, m.critic_lr)]
-        if use_head:
+        if use_head and m.z_head_fit == "sgd":
             opts.append((self.meta.z_head_opt, m.critic_lr))
         self._decay_lr(m.lr_decay, self.global_step, opts)
+        if use_head and m.z_head_fit == "lstsq" and self.meta.n_updates % Z_HEAD_REFIT_EVERY == 0:
+            self._refit_z_head(w_task, lam, thresholds)
         info = meta_update(self.meta, batch, m, self.cfg.td3.gamma, w_task, self.cost_dims,
                            lam, thresholds, self.tgen, use_head=use_head)
         _check_finite(info, "meta-policy", self.global_step)
@@ -842,6 +847,20 @@ class Trainer:
                                     keep=self.cfg.keep_checkpoints, pin=pin)
         self._saved_step = self.global_step
         return path
+
+    def _refit_z_head(self, w_task, lam, thresholds) -> None:
+        """``meta.z_head_fit = lstsq``: refit the heads on the most recent decisions (in
+        the critics' units, as the update's batch)."""
+        buf, m = self.hl_buf, self.cfg.meta
+        n = min(m.z_head_window, buf.size)
+        last = buf.ptr if buf.size == buf.capacity else buf.size
+        b = buf.get(np.arange(last - n, last) % buf.capacity)
+        if m.critic_norm == "std":
+            b["ret"] = (b["ret"] * self._meta_norm[0]).astype(np.float32)
+        batch = MetaBatch(*(self._tensor(b[k]) for k in
+                            ("obs", "z", "ret", "steps", "terminated", "next_obs")))
+        refit_z_head(self.meta, batch, m, self.cfg.td3.gamma, w_task, self.cost_dims, lam,
+                     thresholds, self.tgen)
 
     def _load_pid(self, state: dict) -> None:
         """Restore the PID controllers, unless none has updated yet: before Stage 3 the

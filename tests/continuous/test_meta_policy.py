@@ -290,3 +290,44 @@ def test_target_samples_average_the_selected_next_values_of_m_draws():
                         torch.Generator().manual_seed(s)) for s in range(200)]).std(0).mean())
             for k in (1, 16)]
         assert spread[1] < 0.5 * spread[0], spread
+
+
+def test_least_squares_z_head_solves_the_normal_equations_and_recovers_a_planted_slope():
+    """meta.z_head_fit = lstsq: after refit_z_head each critic's residual y − MLP − W z − c
+    is orthogonal to [z, 1] (the normal equations, up to the named ridge), W equals an
+    independent numpy least-squares fit, and a slope planted in the returns shows up in
+    the heads; an SGD update then leaves the heads as they are."""
+    from continuous.meta_policy import Z_HEAD_RIDGE, refit_z_head
+
+    st, cfg = _meta(z_head=True, z_head_fit="lstsq")
+    gen = torch.Generator().manual_seed(3)
+    n = 4000
+    z = torch.rand(n, D, generator=gen)
+    slope = torch.tensor([0.0, 0.0, 0.0, 0.5])
+    ret = (z @ slope).unsqueeze(-1) * torch.tensor([0.0, 0.0, 0.0, 1.0]) \
+        + 0.1 * torch.randn(n, D, generator=gen)
+    batch = MetaBatch(torch.randn(n, OBS, generator=gen), z, ret, torch.full((n,), 5.0),
+                      torch.ones(n), torch.randn(n, OBS, generator=gen))
+    args = (cfg, 0.9, torch.tensor(cfg.w_task), [3], torch.tensor([1.0]), torch.tensor([0.5]))
+    refit_z_head(st, batch, *args, torch.Generator().manual_seed(1))
+    # terminated decisions: the targets are the returns, so the fit can be re-derived
+    with torch.no_grad():
+        mlp = meta_critic(st.critic, batch.obs, z, cfg).numpy()
+        head = st.z_head(z).numpy()
+    x = np.c_[z.numpy(), np.ones(n)]
+    for i in range(cfg.n_critics):
+        resid = ret.numpy() - mlp[i]
+        ridge = np.diag([Z_HEAD_RIDGE * n] * D + [0.0])
+        beta = np.linalg.solve(x.T @ x + ridge, x.T @ resid)
+        np.testing.assert_allclose(head[i], x @ beta, atol=1e-4)
+        # normal equations: what is left is uncorrelated with [z, 1]
+        left = resid - head[i]
+        assert np.abs(x.T @ left / n).max() < 1e-4 + Z_HEAD_RIDGE * np.abs(beta).max()
+        # the planted slope on the last channel, net of what the MLP already has
+        mlp_slope = np.linalg.lstsq(x, mlp[i][:, 3], rcond=None)[0][3]
+        assert abs(beta[3, 3] + mlp_slope - 0.5) < 0.05
+    before = [p.detach().clone() for p in st.z_head.parameters()]
+    meta_update(st, MetaBatch(*(t[:64] for t in batch)), *args, torch.Generator().manual_seed(2),
+                use_head=True)
+    for p, q in zip(st.z_head.parameters(), before):
+        assert torch.equal(p, q)

@@ -481,6 +481,28 @@ def test_z_head_starts_at_stage3_and_resumes_exactly(tmp_path):
             assert torch.equal(v, tc["meta"][part][k]), (part, k)
 
 
+def test_least_squares_z_head_refits_in_stage3_and_resumes_exactly(tmp_path):
+    """meta.z_head_fit = lstsq: the heads are set by least squares from Stage 3 on (zero
+    before, nonzero after), and stop + resume equals a straight run."""
+    cfg = tiny(meta=replace(tiny().meta, z_head=True, z_head_fit="lstsq", z_head_window=50))
+    a, b = tmp_path / "a", tmp_path / "b"
+    boundary = cfg.stage1_steps + cfg.stage2_steps
+    assert train(cfg, a, stop_at=boundary).status == "interrupted"
+    assert all(not v.any() for v in _params(a)[0]["meta"]["z_head"].values())
+    assert train(cfg, a, resume=True).status == "done"
+    assert any(v.abs().sum() > 0 for v in _params(a)[0]["meta"]["z_head"].values())
+    assert train(cfg, b, stop_at=boundary + 3 * cfg.meta.K + 1).status == "interrupted"
+    assert train(cfg, b, resume=True).status == "done"
+    _assert_same_state(a, b)
+    for part in ("z_head", "z_head_target"):
+        for k, v in _params(a)[0]["meta"][part].items():
+            assert torch.equal(v, _params(b)[0]["meta"][part][k]), (part, k)
+    with pytest.raises(InputError, match=r"meta\.z_head_fit"):
+        validate(replace(cfg, meta=replace(cfg.meta, z_head=False)))
+    with pytest.raises(InputError, match=r"meta\.z_head_fit"):
+        validate(replace(cfg, meta=replace(cfg.meta, z_head_fit="ols")))
+
+
 def test_actor_avg_reports_the_stage3_average_and_leaves_training_unchanged(tmp_path):
     """meta.actor_avg: training is bit-identical to a run without it (ω̄ is never read
     while training), ω̄ averages exactly the Stage-3 actor updates and is what evaluation
