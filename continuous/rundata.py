@@ -163,11 +163,12 @@ def load_reference(paths: list[Path]):
 
     from continuous.figures import Reference
 
-    rets, costs = [], []
+    rets, costs, held = [], [], 0
     for p in paths:
         info = json.loads((p / "fixed_z.json").read_text())
         # the held-out numbers when the search was confirmed on fresh episodes
         best = info["confirmed"]["best"] if "confirmed" in info else info.get("best")
+        held += "confirmed" in info and best is not None
         if best is None:
             continue
         rets.append(best["task_return"])
@@ -175,7 +176,8 @@ def load_reference(paths: list[Path]):
     if not rets:
         return None
     return Reference(
-        f"best fixed z, frozen low level ({len(rets)} run{'s' * (len(rets) > 1)})",
+        f"best fixed z{', held out' * (held == len(rets))}, frozen low level "
+        f"({len(rets)} run{'s' * (len(rets) > 1)})",
         {
             "charts/episodic_task_return": float(np.mean(rets)),
             "charts/episodic_cost": float(np.mean(costs)),
