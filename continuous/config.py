@@ -219,17 +219,20 @@ class MetaConfig:
     with a linear head on ``z`` (zero at that point, so the critic is unchanged there, and
     trained with it). A critic trained by TD on noisy decisions learns the weak effect of
     ``z`` on a rare cost last: on the corridor its collision channel's slope along
-    ``z_collision`` was 3.5× flatter than the decisions' own least-squares slope; the
-    head learns the average slope directly. Stage 2 (λ = 0) does not use it."""
+    ``z_collision`` was 3.5× flatter than the decisions' own least-squares slope. The
+    head gives the average slope a direct path; measured in training it helps only
+    partly (0.012 fewer collisions per decision where probes show 0.072, see
+    docs/experiments.md). Stage 2 (λ = 0) does not use it."""
     z_head_fit: str = "sgd"
     """How :attr:`z_head` is fitted: ``sgd`` (with the critic, by its loss) or ``lstsq``
     (beyond the paper: every :data:`continuous.meta_policy.Z_HEAD_REFIT_EVERY` updates, set
     ``W, c`` by least squares of what the MLP leaves of the TD targets, ``y − MLP(s, z)``,
     on ``[z, 1]`` over the last :attr:`z_head_window` decisions; the MLP then trains on
-    ``y − W z − c``). Gradient steps shrink a weak slope on a noisy rare cost: on the
-    corridor the critic predicted 0.023 fewer collisions per decision from
-    ``z_collision = 0`` to 1 where the decisions themselves showed 0.072 ± 0.005; a least
-    squares fit does not shrink it."""
+    ``y − W z − c``). Gradient steps shrink a weak slope on a noisy rare cost. Measured
+    on the corridor (collisions per decision from ``z_collision = 0`` to 1, where probed
+    decisions show 0.072 ± 0.005): with probes the critic's slope goes from 0.023 (SGD)
+    to 0.034 (least squares). On the run's own decisions, where ``z`` follows the state,
+    the fit is confounded too (0.009)."""
     z_head_window: int = 20000
     """Decisions (the most recent) that :attr:`z_head_fit` ``lstsq`` fits on."""
     probes: int = 0
