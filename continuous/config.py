@@ -221,7 +221,7 @@ class MetaConfig:
     ``z`` on a rare cost last: on the corridor its collision channel's slope along
     ``z_collision`` was 3.5× flatter than the decisions' own least-squares slope. The
     head gives the average slope a direct path; measured in training it helps only
-    partly (0.012 fewer collisions per decision where probes show 0.072, see
+    partly (0.012 fewer collisions per decision where probes show 0.047, see
     docs/experiments.md). Stage 2 (λ = 0) does not use it."""
     z_head_fit: str = "sgd"
     """How :attr:`z_head` is fitted: ``sgd`` (with the critic, by its loss) or ``lstsq``
@@ -230,7 +230,7 @@ class MetaConfig:
     on ``[z, 1]`` over the last :attr:`z_head_window` decisions; the MLP then trains on
     ``y − W z − c``). Gradient steps shrink a weak slope on a noisy rare cost. Measured
     on the corridor (collisions per decision from ``z_collision = 0`` to 1, where probed
-    decisions show 0.072 ± 0.005): with probes the critic's slope goes from 0.023 (SGD)
+    decisions show 0.047 ± 0.004): with probes the critic's slope goes from 0.023 (SGD)
     to 0.034 (least squares). On the run's own decisions, where ``z`` follows the state,
     the fit is confounded too (0.009)."""
     z_head_window: int = 20000
