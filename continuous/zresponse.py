@@ -29,6 +29,17 @@ on the last ``n`` high-level states of its replay buffer, at the checkpoint's λ
 flat in ``z`` gives the reparameterised actor no gradient, and the entropy term then
 keeps ω broad.
 
+``critic_sweeps["same_state"]`` checks the critic against measured effects at the same
+states. ``critic[k][i]``: the critic's mean change of channel ``i`` (raw units, twin mean)
+when ``z_k`` goes from 0 to 1 with the other weights as stored, over the replay's last
+decisions. ``probes[k][i]``: the same change as the options measured it, when the run
+stored ``meta.probes`` counterfactual options. It is least squares of each option's
+return on ``z`` with one intercept per state, over the groups of options run from one
+state, with standard errors ``probes_se``. The probes measure one decision's return; the
+critic's value also holds the decision's effect on later ones through the next state.
+``None`` when the run has no probes. An ω that picks ``z`` by state confounds any slope
+fitted across states; within a state it cannot.
+
 ``grid_marginals[k][j]`` holds the mean return and cost over the grid points whose
 ``z_k`` is the ``j``-th grid level.
 """
@@ -162,7 +173,71 @@ def critic_sweeps(run_dir: str | Path, levels: int = 5, n_states: int = 2000,
             J[i // levels, i % levels] = float(j.mean())
             psi[i // levels, i % levels] = q[..., :d].mean((0, 1)).cpu().numpy() / scale
     return {"lambda": lam.tolist(), "states": len(obs), "J": J, "psi": psi,
-            "J_range_per_axis": (J.max(1) - J.min(1)).tolist()}
+            "J_range_per_axis": (J.max(1) - J.min(1)).tolist(),
+            "same_state": same_state_slopes(meta, cfg.meta, arrays, scale, device=device)}
+
+
+def probe_groups(obs: np.ndarray) -> np.ndarray:
+    """Group id of each replay row: consecutive rows with the same stored state (a
+    decision and its probes) share one; ids count from 0 in row order."""
+    same = np.all(obs[1:] == obs[:-1], axis=1)
+    return np.concatenate([[0], np.cumsum(~same)])
+
+
+def within_state_slopes(z: np.ndarray, ret: np.ndarray, gid: np.ndarray):
+    """Least squares of ``ret (n, c)`` on ``z (n, d)`` with one intercept per group
+    (groups of one row carry no information and are dropped): slopes ``(d, c)``, their
+    standard errors and the number of groups used; ``None`` if no group has two rows."""
+    counts = np.bincount(gid)
+    keep = counts[gid] > 1
+    if not keep.any():
+        return None
+    g = gid[keep]
+    _, g = np.unique(g, return_inverse=True)
+    zk, rk = z[keep].astype(np.float64), ret[keep].astype(np.float64)
+    n_g = np.bincount(g)
+    zd = zk - (np.stack([np.bincount(g, zk[:, j]) for j in range(zk.shape[1])], 1)
+               / n_g[:, None])[g]
+    rd = rk - (np.stack([np.bincount(g, rk[:, j]) for j in range(rk.shape[1])], 1)
+               / n_g[:, None])[g]
+    beta, *_ = np.linalg.lstsq(zd, rd, rcond=None)
+    dof = max(1, len(zd) - len(n_g) - zd.shape[1])
+    sigma2 = ((rd - zd @ beta) ** 2).sum(0) / dof
+    se = np.sqrt(np.outer(np.diag(np.linalg.pinv(zd.T @ zd)), sigma2))
+    return beta, se, len(n_g)
+
+
+def same_state_slopes(meta, mcfg, arrays: dict, scale: np.ndarray, n_rows: int = 12000,
+                      device: str = "cpu") -> dict[str, Any]:
+    """``critic_sweeps["same_state"]`` (module docstring) on the replay's last
+    ``n_rows`` rows."""
+    import torch
+
+    from continuous.meta_policy import meta_critic
+
+    size = int(np.asarray(arrays["hl/_size"]))
+    ptr = int(np.asarray(arrays.get("hl/_ptr", size)))
+    n = min(n_rows, size)
+    idx = np.arange(ptr - n, ptr) % size  # the last n rows in insertion order
+    obs, z = arrays["hl/obs"][idx], arrays["hl/z"][idx].astype(np.float32)
+    d = z.shape[1]
+    o = torch.as_tensor(obs, dtype=torch.float32, device=device)
+    critic = np.zeros((d, d))
+    with torch.no_grad():
+        for k in range(d):
+            ends = []
+            for v in (0.0, 1.0):
+                zk = z.copy()
+                zk[:, k] = v
+                q = meta_critic(meta.critic, o, torch.as_tensor(zk, device=device), mcfg,
+                                head=meta.z_head)
+                ends.append(q[..., :d].mean((0, 1)).cpu().numpy() / scale)
+            critic[k] = ends[1] - ends[0]
+    fit = within_state_slopes(z, arrays["hl/ret"][idx], probe_groups(obs))
+    return {"rows": n, "critic": critic.tolist(),
+            "probes": None if fit is None else fit[0].tolist(),
+            "probes_se": None if fit is None else fit[1].tolist(),
+            "probe_states": 0 if fit is None else fit[2]}
 
 
 def _reward_names(cfg, d: int) -> list[str]:

@@ -52,6 +52,13 @@ def run(args: argparse.Namespace) -> int:
     frac = s["feasible_return_fraction"]
     feas = "none" if frac is None else f"{s['best_feasible_return']:.1f} ({frac:.2f} of it)"
     grid = (f", grid means ×{s['grid_cost_ratio']:.2f}" if "grid_cost_ratio" in s else "")
+    if args.critic:
+        ss, k = res["critic_sweeps"]["same_state"], res["cost_dim"]
+        probe = ("no probes in the replay" if ss["probes"] is None else
+                 f"probed options {-ss['probes'][k][k]:.4f} ± {ss['probes_se'][k][k]:.4f} "
+                 f"({ss['probe_states']} states)")
+        print(f"cost per decision from z_cost = 0 to 1 at the same states: critic "
+              f"{-ss['critic'][k][k]:+.4f}, {probe}", file=sys.stderr)
     print(f"cost {s['cost_at_zcost_0']:.2f} at z_cost = 0 vs {s['cost_at_zcost_1']:.2f} at 1 "
           f"(×{s['cost_ratio']:.2f}{grid}); best return {s['best_return']:.1f}, best with cost ≤ b "
           f"{feas}; wrote {out / 'z_response.json'}, {out / 'z_response.png'}", file=sys.stderr)

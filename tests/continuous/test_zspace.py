@@ -9,6 +9,7 @@ from dataclasses import replace
 import gymnasium as gym
 import numpy as np
 import pytest
+import torch
 
 import continuous  # noqa: F401  (registers the corridor)
 from continuous.config import TD3Config, override, parse_env_kwargs, validate
@@ -459,3 +460,53 @@ def test_branch_cli_from_pinned_stage_boundaries(tmp_path, capsys):
     assert "not empty" in capsys.readouterr().err
     assert main(["continuous", "branch", str(tmp_path), "--stage", "2", "--out",
                  str(tmp_path / "z")]) == 2
+
+
+def test_same_state_slopes_of_the_critic_and_of_the_probed_options(tmp_path):
+    """critic_sweeps["same_state"]: the probed options' slopes equal a least-squares fit
+    with one intercept per state (re-derived here from the replay's groups of 1 + probes
+    rows), the critic's equal a direct evaluation, and a run without probes has none."""
+    from continuous.evaluate import load_learners
+    from continuous.meta_policy import meta_critic
+    from continuous.zresponse import critic_sweeps, within_state_slopes
+
+    cfg = tiny(meta=replace(tiny().meta, probes=2))
+    run = tmp_path / "p"
+    assert train(cfg, run).status == "done"
+    ss = critic_sweeps(run, levels=3)["same_state"]
+    _, _, env, _, meta, arrays, _ = load_learners(run, "cpu")
+    env.close()
+    n = int(arrays["hl/_size"])
+    obs, z, ret = arrays["hl/obs"][:n], arrays["hl/z"][:n], arrays["hl/ret"][:n]
+    # Stage 3 stores each decision after its two probes, all from one state: the rows
+    # from the first such triple on come in threes (episodes may end mid-option, so the
+    # number of decisions is not stage3_steps / K)
+    first = next(i for i in range(n - 2) if (n - i) % 3 == 0
+                 and np.array_equal(obs[i], obs[i + 1]) and np.array_equal(obs[i], obs[i + 2]))
+    n3 = (n - first) // 3
+    assert first > 0 and n3 >= cfg.stage3_steps // cfg.meta.K
+    zd, rd = [], []
+    for i in range(first, n, 3):
+        zd.append(z[i:i + 3] - z[i:i + 3].mean(0))
+        rd.append(ret[i:i + 3] - ret[i:i + 3].mean(0))
+    beta = np.linalg.lstsq(np.concatenate(zd).astype(np.float64),
+                           np.concatenate(rd).astype(np.float64), rcond=None)[0]
+    np.testing.assert_allclose(ss["probes"], beta, rtol=1e-6, atol=1e-9)
+    se, varies = np.asarray(ss["probes_se"]), ret[first:].std(0) > 0
+    assert ss["probe_states"] == n3 and varies.any() and np.all(se[:, varies] > 0)
+    scale = np.asarray(arrays.get("meta_scale", np.ones(4)))
+    o = torch.as_tensor(obs, dtype=torch.float32)
+    for k in (0, 3):
+        ends = []
+        for v in (0.0, 1.0):
+            zk = z.copy()
+            zk[:, k] = v
+            with torch.no_grad():
+                q = meta_critic(meta.critic, o, torch.as_tensor(zk), cfg.meta, head=meta.z_head)
+            ends.append(q.mean((0, 1)).numpy() / scale)
+        np.testing.assert_allclose(ss["critic"][k], ends[1] - ends[0], rtol=1e-4, atol=1e-6)
+    # one row per state carries nothing within a state
+    assert within_state_slopes(z[:5], ret[:5], np.arange(5)) is None
+    plain = tmp_path / "plain"
+    assert train(tiny(), plain).status == "done"
+    assert critic_sweeps(plain, levels=3)["same_state"]["probes"] is None
