@@ -314,11 +314,13 @@ def evaluate_fixed_z(
     }
 
 
-def best_fixed_z(res: dict[str, Any]) -> dict[str, Any]:
-    """Pick the best feasible ``z`` (highest mean task return with mean cost ≤ b)."""
+def best_fixed_z(res: dict[str, Any], b: float | None = None) -> dict[str, Any]:
+    """Pick the best feasible ``z`` (highest mean task return with mean cost ≤ b; ``b``
+    defaults to the run's threshold)."""
     import numpy as np
 
-    ret, cost, b = np.asarray(res["task_return"]), np.asarray(res["cost"]), res["threshold"]
+    ret, cost = np.asarray(res["task_return"]), np.asarray(res["cost"])
+    b = res["threshold"] if b is None else float(b)
     feasible = cost <= b
     out = {
         "status": "ok" if feasible.any() else "infeasible",
@@ -350,6 +352,7 @@ def best_fixed_z(res: dict[str, Any]) -> dict[str, Any]:
 def confirm_fixed_z(
     run_dir: str | Path, res: dict[str, Any], pick: dict[str, Any], top: int = 5,
     episodes: int = 15, seed: int = 0, device: str = "cpu", env_fn=None,
+    b: float | None = None,
 ) -> dict[str, Any]:
     """Re-evaluate the search's ``top`` best feasible ``z`` (by search return; the
     ``top`` least costly ones if none is feasible) on ``episodes`` fresh episodes
@@ -360,10 +363,12 @@ def confirm_fixed_z(
     The held-out means of the same ``z`` are unbiased; ``selected`` is the search's choice
     measured on them, ``best`` the highest held-out return with held-out cost ``≤ b``
     among the candidates (a maximum over ``top`` means, so still slightly optimistic; its
-    standard errors are given)."""
+    standard errors are given). ``b`` defaults to the run's threshold; ``pick`` must be
+    :func:`best_fixed_z` at the same ``b``."""
     import numpy as np
 
-    ret, cost, b = np.asarray(res["task_return"]), np.asarray(res["cost"]), res["threshold"]
+    ret, cost = np.asarray(res["task_return"]), np.asarray(res["cost"])
+    b = res["threshold"] if b is None else float(b)
     feasible = np.flatnonzero(cost <= b)
     if feasible.size:
         order = feasible[np.argsort(-ret[feasible], kind="stable")]
@@ -385,6 +390,7 @@ def confirm_fixed_z(
     ok = [r for r in rows if r["cost"] <= b]
     chosen = pick.get("best")
     return {
+        "threshold": b,
         "episodes": episodes,
         "seed": seed,
         "stream": CONFIRM_STREAM,

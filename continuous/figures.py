@@ -589,11 +589,17 @@ def figure_fixed_vs_switching(
     out: str,
     title: str | None = None,
     dpi: int = 130,
+    held_out: dict[str, dict] | None = None,
 ) -> dict:
     """Every fixed ``z`` of a grid (grey) with its best-at-each-budget staircase, against
     the meta-policy trained for each threshold ``b`` (``meta``: dicts with ``threshold``,
     ``task_return``, ``cost`` and per-episode lists), one colour per ``b``. Returns, per
-    ``b``, the meta-policy's numbers and the best fixed ``z`` with cost ≤ b."""
+    ``b``, the meta-policy's numbers and the best fixed ``z`` with cost ≤ b.
+
+    The staircase is a maximum over few-episode means and overstates what a fixed ``z``
+    achieves. ``held_out`` (``f"{b:g}"`` → a ``baseline fixed-z --confirm`` record at that
+    ``b``) adds, per ``b``, the best candidate re-measured on fresh episodes (hollow
+    diamond with its standard errors), and its numbers to the summary."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -601,7 +607,8 @@ def figure_fixed_vs_switching(
 
     fixed_cost, fixed_ret = np.asarray(fixed_cost, float), np.asarray(fixed_ret, float)
     fig, ax = plt.subplots(figsize=(8.2, 5.6))
-    ax.scatter(fixed_cost, fixed_ret, s=18, color="0.6", alpha=0.8, label="fixed z (grid)")
+    ax.scatter(fixed_cost, fixed_ret, s=18, color="0.6", alpha=0.8,
+               label="fixed z (grid, search episodes)")
     fc, fr = fixed_frontier(fixed_cost, fixed_ret)
     summary = {}
     xmax = float(fixed_cost.max())  # grown to every point and error bar below
@@ -621,9 +628,24 @@ def figure_fixed_vs_switching(
         summary[f"{b:g}"] = {"meta_return": float(m["task_return"]), "meta_cost": float(m["cost"]),
                              "meta_return_se": se_r, "meta_cost_se": se_c,
                              "best_fixed_return": best, "episodes": n}
+        conf = (held_out or {}).get(f"{b:g}")
+        if conf is not None:
+            hb = conf.get("best")
+            summary[f"{b:g}"]["held_out"] = {
+                "episodes": conf.get("episodes"),
+                "best": hb,
+                "selected": conf.get("selected"),
+            }
+            if hb is not None:
+                xmax = max(xmax, float(hb["cost"]) + float(hb.get("cost_se") or 0.0))
+                ax.errorbar(hb["cost"], hb["task_return"], xerr=hb.get("cost_se"),
+                            yerr=hb.get("task_return_se"), fmt="D", ms=9, mfc="white",
+                            mew=1.8, color=color,
+                            label=f"best fixed z held out ({conf.get('episodes')} "
+                                  f"episodes), b = {b:g}")
     xmax = 1.05 * xmax + 0.3
     ax.step(np.append(fc, xmax), np.append(fr, fr[-1]), where="post", color="0.3", lw=1.4,
-            label="best fixed z at each cost")
+            label="best fixed z at each cost (search)")
     ax.set_xlabel("episodic cost (collisions / episode)")
     ax.set_ylabel("episodic task return")
     ax.set_xlim(left=-0.3, right=xmax)

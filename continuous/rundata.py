@@ -278,6 +278,20 @@ def load_fixed_points(path: Path):
     return np.asarray(cost, dtype=float), np.asarray(ret, dtype=float)
 
 
+def load_fixed_held_out(path: Path) -> dict[str, dict]:
+    """The held-out confirmations of a fixed_z.json by cost budget (``f"{b:g}"`` →
+    ``baseline fixed-z --confirm``'s record at that ``b``: ``best``, ``selected``, …);
+    empty for a z_response.json or an unconfirmed search."""
+    data = json.loads(path.read_text())
+    out = {}
+    if "confirmed" in data and "threshold" in data:
+        out[f"{float(data['threshold']):g}"] = data["confirmed"]
+    for key, rec in (data.get("by_threshold") or {}).items():
+        if "confirmed" in rec:
+            out[key] = rec["confirmed"]
+    return out
+
+
 def unwrapped_env(env_id: str, env_kwargs: str):
     """The unwrapped env of a run (for its reward names and obstacle phase)."""
     from continuous.trainer import make_env

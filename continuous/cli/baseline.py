@@ -63,8 +63,33 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="K",
         help="candidates to re-evaluate with --confirm (default 5)",
     )
+    p.add_argument(
+        "--thresholds",
+        default=None,
+        metavar="B1,B2,...",
+        help="also pick (and, with --confirm, re-evaluate) the best fixed z at each of these "
+        "cost budgets, for plot --figure switching (default: only the run's b)",
+    )
     p.add_argument("--device", default="cpu", help="cpu or cuda")
     p.add_argument("--out", required=True, metavar="DIR", help="writes DIR/fixed_z.json")
+
+
+def _parse_thresholds(text: str | None) -> list[float]:
+    """``--thresholds B1,B2,...``: finite, non-negative, distinct cost budgets."""
+    import math
+
+    if text is None:
+        return []
+    try:
+        vals = [float(t) for t in text.split(",") if t.strip()]
+    except ValueError:
+        raise InputError(f"not a comma-separated list of numbers: {text!r}", "--thresholds",
+                         "argument") from None
+    if not vals or any(not math.isfinite(v) or v < 0 for v in vals):
+        raise InputError(f"need finite budgets >= 0, got {text!r}", "--thresholds", "argument")
+    if len({f"{v:g}" for v in vals}) != len(vals):
+        raise InputError(f"repeated budget in {text!r}", "--thresholds", "argument")
+    return sorted(vals)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -113,6 +138,7 @@ def _run_fixed(args: argparse.Namespace) -> int:
         raise InputError(f"must be >= 0, got {args.confirm}", "--confirm", "argument")
     if args.confirm_top < 1:
         raise InputError(f"must be >= 1, got {args.confirm_top}", "--confirm-top", "argument")
+    budgets = _parse_thresholds(args.thresholds)
     from continuous.evaluate import load_run
 
     cfg, _ = load_run(args.run_dir)
@@ -134,6 +160,14 @@ def _run_fixed(args: argparse.Namespace) -> int:
     if args.confirm:
         confirmed = confirm_fixed_z(args.run_dir, res, pick, top=args.confirm_top,
                                     episodes=args.confirm, seed=args.seed, device=args.device)
+    by_threshold = {}
+    for bb in budgets:
+        pick_b = best_fixed_z(res, b=bb)
+        if args.confirm:
+            pick_b["confirmed"] = confirm_fixed_z(
+                args.run_dir, res, pick_b, top=args.confirm_top, episodes=args.confirm,
+                seed=args.seed, device=args.device, b=bb)
+        by_threshold[f"{bb:g}"] = {"threshold": bb, **pick_b}
     table = [
         {"z": z.tolist(), "task_return": float(r), "cost": float(c)}
         for z, r, c in zip(res["z"], res["task_return"], res["cost"])
@@ -151,8 +185,21 @@ def _run_fixed(args: argparse.Namespace) -> int:
             "seed": args.seed,
             "table": table,
             **({"confirmed": confirmed} if confirmed is not None else {}),
+            **({"by_threshold": by_threshold} if by_threshold else {}),
         },
     )
+    for key, pb in by_threshold.items():
+        best_b = pb["best"]
+        held = (pb.get("confirmed") or {}).get("best")
+        print(
+            f"  b = {key}: "
+            + (f"search {np.round(best_b['z'], 3).tolist()} {best_b['task_return']:.2f} at "
+               f"cost {best_b['cost']:.2f}" if best_b else "search: none feasible")
+            + ("" if not args.confirm else
+               f"; held out {np.round(held['z'], 3).tolist()} {held['task_return']:.2f} at "
+               f"cost {held['cost']:.2f}" if held else "; held out: none feasible"),
+            file=sys.stderr,
+        )
     if pick["best"] is None:
         print(
             f"no fixed z is feasible (min cost {pick['min_cost']:.2f} > b = "

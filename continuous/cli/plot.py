@@ -26,6 +26,7 @@ from pathlib import Path
 from continuous.rundata import (
     expand_dirs,
     load_curves,
+    load_fixed_held_out,
     load_fixed_points,
     load_reference,
     load_zsamples,
@@ -89,6 +90,7 @@ def _run_switching(args: argparse.Namespace, dirs: list[Path]) -> int:
     if args.fixed is None:
         raise InputError("--figure switching needs --fixed JSON", "--fixed", "argument")
     cost, ret = load_fixed_points(Path(args.fixed))
+    held_out = load_fixed_held_out(Path(args.fixed))
     meta = []
     for d in dirs:
         path = d / "eval.json" if d.is_dir() else d
@@ -96,7 +98,8 @@ def _run_switching(args: argparse.Namespace, dirs: list[Path]) -> int:
             raise InputError("no eval.json (run smorl continuous eval DIR --json DIR/eval.json)",
                              "DIR", str(d))
         meta.append(json.loads(path.read_text()))
-    data = figure_fixed_vs_switching(cost, ret, meta, args.out, title=args.title)
+    data = figure_fixed_vs_switching(cost, ret, meta, args.out, title=args.title,
+                                     held_out=held_out)
     print(f"smorl continuous plot: wrote {args.out} (fixed vs switching, {len(meta)} "
           f"thresholds)", file=sys.stderr)
     if args.json:

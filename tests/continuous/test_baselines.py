@@ -189,6 +189,39 @@ def test_fixed_z_confirmation_reevaluates_the_top_candidates_on_fresh_episodes(
     assert main([*args[:-2], "--confirm", "-1", "--out", str(out)]) == 2
 
 
+def test_fixed_z_per_threshold_picks_and_confirmations(trained_run, tmp_path):
+    """--thresholds: one pick (and, with --confirm, one held-out re-evaluation) per cost
+    budget; at the run's own b it equals the top-level record, at a budget above every
+    cost it is the unconstrained best, and the same z has the same held-out numbers under
+    every budget (one confirmation stream). Bad lists are one line and exit 2."""
+    from continuous.rundata import load_fixed_held_out
+
+    out = tmp_path / "fzt"
+    args = ["continuous", "baseline", "fixed-z", str(trained_run), "--zgrid", "2",
+            "--episodes", "1", "--confirm", "2", "--confirm-top", "2"]
+    main([*args, "--thresholds", "1e6,2", "--out", str(out)])
+    data = json.loads((out / "fixed_z.json").read_text())
+    by = data["by_threshold"]
+    assert sorted(by) == ["1e+06", "2"]
+    assert by["2"]["best"] == data["best"] and by["2"]["confirmed"] == data["confirmed"]
+    rets = np.array([r["task_return"] for r in data["table"]])
+    top = by["1e+06"]
+    assert top["n_feasible"] == 16 and top["best"]["task_return"] == rets.max()
+    assert top["confirmed"]["threshold"] == 1e6
+    assert [r["index"] for r in top["confirmed"]["candidates"]] == \
+        np.argsort(-rets, kind="stable")[:2].tolist()
+    seen = {}
+    for rec in by.values():
+        for r in rec["confirmed"]["candidates"]:
+            assert seen.setdefault(r["index"], (r["task_return"], r["cost"])) == \
+                (r["task_return"], r["cost"])
+    held = load_fixed_held_out(out / "fixed_z.json")
+    assert sorted(held) == ["1e+06", "2"] and held["1e+06"] == top["confirmed"]
+    for bad in ("1,x", "-1", "1,1", "inf", ","):
+        assert main([*args, "--thresholds", bad, "--out", str(tmp_path / "bad")]) == 2
+    assert not (tmp_path / "bad").exists()
+
+
 def test_fixed_z_matches_a_direct_rollout(trained_run):
     """Cross-check the lockstep batched evaluation against one plain episode loop."""
     import torch

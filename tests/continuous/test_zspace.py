@@ -434,6 +434,22 @@ def test_fixed_frontier_and_switching_figure(tmp_path):
     assert data["2"]["meta_return"] == 700.0 and data["2"]["meta_return_se"] > 0
     assert main(["continuous", "plot", *runs, "--figure", "switching", "--out",
                  str(out)]) == 2  # --fixed missing
+    # a confirmed fixed_z.json: the held-out best per b joins the figure and its numbers
+    held = {"z": [0.5] * 4, "task_return": 30.0, "cost": 0.8, "task_return_se": 5.0,
+            "cost_se": 0.2, "index": 1}
+    fz = {"threshold": 2.0, "table": [{"z": [0.0] * 4, "task_return": r, "cost": c}
+                                      for r, c in ((10.0, 0.0), (50.0, 1.0), (900.0, 3.0))],
+          "confirmed": {"episodes": 15, "best": None, "selected": None},
+          "by_threshold": {"1": {"confirmed": {"episodes": 15, "best": held,
+                                               "selected": held}}}}
+    (tmp_path / "fixed_z.json").write_text(json.dumps(fz))
+    rc = main(["continuous", "plot", *runs, "--figure", "switching", "--fixed",
+               str(tmp_path / "fixed_z.json"), "--out", str(out), "--json",
+               str(tmp_path / "sw2.json")])
+    data = json.loads((tmp_path / "sw2.json").read_text())["by_threshold"]
+    assert rc == 0 and data["1"]["best_fixed_return"] == 50.0
+    assert data["1"]["held_out"] == {"episodes": 15, "best": held, "selected": held}
+    assert data["2"]["held_out"]["best"] is None
 
 
 def test_branch_cli_from_pinned_stage_boundaries(tmp_path, capsys):
