@@ -64,8 +64,15 @@ def z_lambda(lam: Any) -> Any:
     return np.concatenate([[1.0], lam]) / (1.0 + lam.sum())
 
 
-def train_td3_lagrangian(cfg, run_dir: str | Path, env_fn=None) -> dict[str, Any]:
-    """Train the flat baseline for ``cfg.total_steps`` env steps; returns a summary."""
+def train_td3_lagrangian(cfg, run_dir: str | Path, env_fn=None,
+                         train_weights: Any = None) -> dict[str, Any]:
+    """Train the flat baseline for ``cfg.total_steps`` env steps; returns a summary.
+
+    ``train_weights`` (default ``w_task``): the weights of the reward channels in the
+    task value the learner maximises, ``r̃_0 = train_weights·r`` (e.g. the goal plus the
+    dense progress channel the hierarchical low level also learns from). The reported
+    task return is ``w_task·r`` either way, so runs with and without shaping compare on
+    the same number; cost channels must have weight 0 (λ prices them)."""
     import numpy as np
     import torch
 
@@ -92,6 +99,13 @@ def train_td3_lagrangian(cfg, run_dir: str | Path, env_fn=None) -> dict[str, Any
     cost_dims = [int(k) for k in p.cost_dims]
     m = len(cost_dims)
     w_task = np.asarray(cfg.meta.w_task, dtype=np.float64)
+    w_train = w_task if train_weights is None else np.asarray(train_weights, dtype=np.float64)
+    if w_train.shape != (d,) or not np.all(np.isfinite(w_train)):
+        raise InputError(f"need {d} finite weights, one per reward channel, got "
+                         f"{w_train.tolist()}", "--train-weights", "argument")
+    if np.any(w_train[cost_dims] != 0):
+        raise InputError(f"the cost channel(s) {cost_dims} must have weight 0 (λ prices "
+                         f"them), got {w_train.tolist()}", "--train-weights", "argument")
     low = env.action_space.low.astype(np.float64)
     high = env.action_space.high.astype(np.float64)
 
@@ -124,6 +138,7 @@ def train_td3_lagrangian(cfg, run_dir: str | Path, env_fn=None) -> dict[str, Any
             "label": label,
             "total_steps": cfg.total_steps,
             "threshold": float(p.thresholds[0]),
+            "train_weights": w_train.tolist(),
             "config": to_dict(cfg),
         },
     )
@@ -157,9 +172,9 @@ def train_td3_lagrangian(cfg, run_dir: str | Path, env_fn=None) -> dict[str, Any
                 r = np.asarray(r, dtype=np.float64)
                 if not (np.all(np.isfinite(r)) and np.all(np.isfinite(next_obs))):
                     raise FloatingPointError(f"non-finite reward or observation at step {step}")
-                rt = np.concatenate([[w_task @ r], r[cost_dims]])
+                rt = np.concatenate([[w_train @ r], r[cost_dims]])
                 buf.add(obs=obs, act=a, rew=rt, next_obs=next_obs, terminated=float(term))
-                ep_task += rt[0]
+                ep_task += float(w_task @ r)
                 ep_cost -= r[cost_dims]
                 ep_len += 1
                 step += 1

@@ -31,6 +31,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     from continuous.cli import train as train_cli
 
     train_cli.add_arguments(p)
+    p.add_argument(
+        "--train-weights",
+        default=None,
+        metavar="W1,...,Wd",
+        help="weights of the reward channels in the task value the flat learner maximises "
+        "(default meta.w_task; e.g. add the dense progress channel); the reported task "
+        "return stays w_task·r",
+    )
     p = sub.add_parser(
         "fixed-z",
         help="best fixed z for a run's frozen low level",
@@ -116,7 +124,14 @@ def _run_flat(args: argparse.Namespace) -> int:
         f"{cfg.seed})",
         file=sys.stderr,
     )
-    res = train_td3_lagrangian(cfg, out)
+    weights = None
+    if args.train_weights is not None:
+        try:
+            weights = [float(w) for w in args.train_weights.split(",")]
+        except ValueError:
+            raise InputError(f"not a comma-separated list of numbers: {args.train_weights!r}",
+                             "--train-weights", "argument") from None
+    res = train_td3_lagrangian(cfg, out, train_weights=weights)
     tail = res["returns"][-5:], res["costs"][-5:]
     print(
         f"done: {res['steps']} steps, {res['episodes']} episodes, final λ "

@@ -111,6 +111,56 @@ def test_td3_lagrangian_smoke(tmp_path):
     assert res2["returns"] == res["returns"] and res2["costs"] == res["costs"]
 
 
+def test_td3_lagrangian_train_weights_shape_the_learner_not_the_reported_return(tmp_path):
+    """--train-weights: the default is w_task (an explicit w_task gives the same run to
+    the bit); other weights change what is learned, while the reported episodic task
+    return is still w_task·r of the episodes actually played; cost weights and a wrong
+    length are one line and exit 2, with nothing written."""
+    import argparse
+
+    import gymnasium as gym
+
+    from continuous.baselines import train_td3_lagrangian
+    from continuous.cli.train import add_arguments, build_config
+
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    cfg, _ = build_config(parser.parse_args(["--preset", "smoke", "--out", "x", *TINY]))
+    sums: list[np.ndarray] = []
+
+    class Recorder(gym.Wrapper):
+        def reset(self, **kw):
+            sums.append(np.zeros(4))
+            return self.env.reset(**kw)
+
+        def step(self, a):
+            out = self.env.step(a)
+            sums[-1] += out[1]
+            return out
+
+    def env_fn():
+        return Recorder(gym.make("continuous.testing:VectorPoint-v0", disable_env_checker=True))
+
+    base = train_td3_lagrangian(cfg, tmp_path / "a", env_fn=env_fn)
+    sums.clear()
+    same = train_td3_lagrangian(cfg, tmp_path / "b", env_fn=env_fn,
+                                train_weights=list(cfg.meta.w_task))
+    assert same["returns"] == base["returns"] and same["costs"] == base["costs"]
+    sums.clear()
+    shaped = train_td3_lagrangian(cfg, tmp_path / "c", env_fn=env_fn,
+                                  train_weights=[1.0, 10.0, 0.0, 0.0])
+    assert shaped["costs"] != base["costs"]  # another learner
+    w = np.asarray(cfg.meta.w_task)
+    played = [float(w @ t) for t in sums[: shaped["episodes"]]]
+    assert shaped["returns"] == pytest.approx(played)
+    info = json.loads((tmp_path / "c" / "baseline.json").read_text())
+    assert info["train_weights"] == [1.0, 10.0, 0.0, 0.0]
+    args = ["continuous", "baseline", "td3-lagrangian", "--preset", "smoke", *TINY]
+    for bad in ("1,0,0,1", "1,0", "1,x,0,0"):
+        assert main([*args, "--train-weights", bad, "--out", str(tmp_path / "bad")]) == 2
+    assert not (tmp_path / "bad").exists()
+
+
 @pytest.fixture(scope="module")
 def trained_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("hier") / "run"
