@@ -643,6 +643,8 @@ def figure_fixed_vs_switching(
                             mew=1.8, color=color,
                             label=f"best fixed z held out ({conf.get('episodes')} "
                                   f"episodes), b = {b:g}")
+            else:
+                ax.plot([], [], " ", label=f"b = {b:g}: no candidate fixed z feasible held out")
     xmax = 1.05 * xmax + 0.3
     ax.step(np.append(fc, xmax), np.append(fr, fr[-1]), where="post", color="0.3", lw=1.4,
             label="best fixed z at each cost (search)")
