@@ -65,14 +65,19 @@ def z_lambda(lam: Any) -> Any:
 
 
 def train_td3_lagrangian(cfg, run_dir: str | Path, env_fn=None,
-                         train_weights: Any = None) -> dict[str, Any]:
+                         train_weights: Any = None, pid_start: int = 0) -> dict[str, Any]:
     """Train the flat baseline for ``cfg.total_steps`` env steps; returns a summary.
 
     ``train_weights`` (default ``w_task``): the weights of the reward channels in the
     task value the learner maximises, ``r̃_0 = train_weights·r`` (e.g. the goal plus the
     dense progress channel the hierarchical low level also learns from). The reported
     task return is ``w_task·r`` either way, so runs with and without shaping compare on
-    the same number; cost channels must have weight 0 (λ prices them)."""
+    the same number; cost channels must have weight 0 (λ prices them).
+
+    ``pid_start`` (default 0, active from the first episode): the PID measures and
+    updates only on episodes that end after this many env steps; before, λ stays at
+    ``pid.lambda_init``. ``stage1_steps + stage2_steps`` switches the constraint on when
+    the hierarchical run's Stage 3 does."""
     import numpy as np
     import torch
 
@@ -103,6 +108,9 @@ def train_td3_lagrangian(cfg, run_dir: str | Path, env_fn=None,
     if w_train.shape != (d,) or not np.all(np.isfinite(w_train)):
         raise InputError(f"need {d} finite weights, one per reward channel, got "
                          f"{w_train.tolist()}", "--train-weights", "argument")
+    if not 0 <= int(pid_start) == pid_start:
+        raise InputError(f"must be a step count >= 0, got {pid_start}", "--pid-start",
+                         "argument")
     if np.any(w_train[cost_dims] != 0):
         raise InputError(f"the cost channel(s) {cost_dims} must have weight 0 (λ prices "
                          f"them), got {w_train.tolist()}", "--train-weights", "argument")
@@ -139,6 +147,7 @@ def train_td3_lagrangian(cfg, run_dir: str | Path, env_fn=None,
             "total_steps": cfg.total_steps,
             "threshold": float(p.thresholds[0]),
             "train_weights": w_train.tolist(),
+            "pid_start": int(pid_start),
             "config": to_dict(cfg),
         },
     )
@@ -208,7 +217,8 @@ def train_td3_lagrangian(cfg, run_dir: str | Path, env_fn=None,
                 returns.append(float(ep_task))
                 costs.append(float(ep_cost[0]))
                 episode += 1
-                window.append(list(ep_cost))
+                if step > pid_start:  # episodes that end after the PID's start step
+                    window.append(list(ep_cost))
                 if len(window) >= p.update_every:
                     measured = np.mean(np.array(window), axis=0)
                     pid.update(measured)

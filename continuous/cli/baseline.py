@@ -39,6 +39,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "(default meta.w_task; e.g. add the dense progress channel); the reported task "
         "return stays w_task·r",
     )
+    p.add_argument(
+        "--pid-start",
+        type=int,
+        default=0,
+        metavar="STEPS",
+        help="the PID measures and updates λ only on episodes ending after this many env "
+        "steps (default 0: from the first episode; stage1_steps + stage2_steps: when the "
+        "hierarchical run's Stage 3 starts)",
+    )
     p = sub.add_parser(
         "fixed-z",
         help="best fixed z for a run's frozen low level",
@@ -131,7 +140,7 @@ def _run_flat(args: argparse.Namespace) -> int:
         except ValueError:
             raise InputError(f"not a comma-separated list of numbers: {args.train_weights!r}",
                              "--train-weights", "argument") from None
-    res = train_td3_lagrangian(cfg, out, train_weights=weights)
+    res = train_td3_lagrangian(cfg, out, train_weights=weights, pid_start=args.pid_start)
     tail = res["returns"][-5:], res["costs"][-5:]
     print(
         f"done: {res['steps']} steps, {res['episodes']} episodes, final λ "

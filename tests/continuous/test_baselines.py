@@ -161,6 +161,34 @@ def test_td3_lagrangian_train_weights_shape_the_learner_not_the_reported_return(
     assert not (tmp_path / "bad").exists()
 
 
+def test_td3_lagrangian_pid_start_holds_lambda_until_then(tmp_path):
+    """--pid-start S: no PID measurement or update from episodes ending by step S (λ stays
+    at its initial value); after S the PID runs as from the start on the later episodes,
+    so a late start gives a different λ path. Negative is one line and exit 2."""
+    from continuous.logger import read_csv
+
+    # λ starts at 5 and every episode's cost is below b, so a running PID lowers λ
+    args = ["continuous", "baseline", "td3-lagrangian", "--preset", "smoke", "--seed", "0",
+            *TINY, "--pid.lambda_init", "5"]
+    assert main([*args, "--out", str(tmp_path / "now")]) == 0
+    now = read_csv(tmp_path / "now" / "progress.csv")
+    assert now[-1]["lagrange/lambda"] < 5.0
+    assert main([*args, "--pid-start", "300", "--out", str(tmp_path / "late")]) == 0
+    late = json.loads((tmp_path / "late" / "result.json").read_text())
+    assert late["final_lambda"] == 5.0
+    rows = read_csv(tmp_path / "late" / "progress.csv")
+    assert all(r["lagrange/lambda"] == 5.0 for r in rows)
+    assert all(r["lagrange/measured_cost"] is None for r in rows)
+    info = json.loads((tmp_path / "late" / "baseline.json").read_text())
+    assert info["pid_start"] == 300
+    assert main([*args, "--pid-start", "150", "--out", str(tmp_path / "mid")]) == 0
+    mid = read_csv(tmp_path / "mid" / "progress.csv")
+    assert all(r["lagrange/lambda"] == 5.0 for r in mid if r["step"] <= 150)
+    assert mid[-1]["lagrange/lambda"] < 5.0
+    assert main([*args, "--pid-start", "-1", "--out", str(tmp_path / "bad")]) == 2
+    assert not (tmp_path / "bad").exists()
+
+
 @pytest.fixture(scope="module")
 def trained_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("hier") / "run"
