@@ -108,7 +108,7 @@ def train_td3_lagrangian(cfg, run_dir: str | Path, env_fn=None,
     if w_train.shape != (d,) or not np.all(np.isfinite(w_train)):
         raise InputError(f"need {d} finite weights, one per reward channel, got "
                          f"{w_train.tolist()}", "--train-weights", "argument")
-    if not 0 <= int(pid_start) == pid_start:
+    if int(pid_start) != pid_start or pid_start < 0:
         raise InputError(f"must be a step count >= 0, got {pid_start}", "--pid-start",
                          "argument")
     if np.any(w_train[cost_dims] != 0):

@@ -186,11 +186,14 @@ def _run_fixed(args: argparse.Namespace) -> int:
                                     episodes=args.confirm, seed=args.seed, device=args.device)
     by_threshold = {}
     for bb in budgets:
-        pick_b = best_fixed_z(res, b=bb)
-        if args.confirm:
-            pick_b["confirmed"] = confirm_fixed_z(
-                args.run_dir, res, pick_b, top=args.confirm_top, episodes=args.confirm,
-                seed=args.seed, device=args.device, b=bb)
+        if bb == res["threshold"]:  # the run's own b: the records above
+            pick_b = {**pick, **({"confirmed": confirmed} if confirmed is not None else {})}
+        else:
+            pick_b = best_fixed_z(res, b=bb)
+            if args.confirm:
+                pick_b["confirmed"] = confirm_fixed_z(
+                    args.run_dir, res, pick_b, top=args.confirm_top, episodes=args.confirm,
+                    seed=args.seed, device=args.device, b=bb)
         by_threshold[f"{bb:g}"] = {"threshold": bb, **pick_b}
     table = [
         {"z": z.tolist(), "task_return": float(r), "cost": float(c)}
@@ -212,18 +215,17 @@ def _run_fixed(args: argparse.Namespace) -> int:
             **({"by_threshold": by_threshold} if by_threshold else {}),
         },
     )
+    def describe(row: dict | None) -> str:
+        if row is None:
+            return "none feasible"
+        return (f"{np.round(row['z'], 3).tolist()} {row['task_return']:.2f} at cost "
+                f"{row['cost']:.2f}")
+
     for key, pb in by_threshold.items():
-        best_b = pb["best"]
-        held = (pb.get("confirmed") or {}).get("best")
-        print(
-            f"  b = {key}: "
-            + (f"search {np.round(best_b['z'], 3).tolist()} {best_b['task_return']:.2f} at "
-               f"cost {best_b['cost']:.2f}" if best_b else "search: none feasible")
-            + ("" if not args.confirm else
-               f"; held out {np.round(held['z'], 3).tolist()} {held['task_return']:.2f} at "
-               f"cost {held['cost']:.2f}" if held else "; held out: none feasible"),
-            file=sys.stderr,
-        )
+        line = f"  b = {key}: search {describe(pb['best'])}"
+        if args.confirm:
+            line += f"; held out {describe(pb['confirmed']['best'])}"
+        print(line, file=sys.stderr)
     if pick["best"] is None:
         print(
             f"no fixed z is feasible (min cost {pick['min_cost']:.2f} > b = "
