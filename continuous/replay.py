@@ -39,6 +39,10 @@ class ReplayBuffer:
             raise ValueError("cannot sample from an empty buffer")
         return rng.integers(0, self.size, size=n)
 
+    def last_indices(self, n: int) -> np.ndarray:
+        """Row indices of the ``min(n, size)`` most recent rows, oldest first."""
+        return last_rows(self.ptr, self.size, n)
+
     def get(self, idx: np.ndarray) -> dict[str, np.ndarray]:
         return {k: v[idx] for k, v in self.data.items()}
 
@@ -54,3 +58,11 @@ class ReplayBuffer:
         self.ptr = int(state["_ptr"])
         for k in self.data:
             self.data[k][: self.size] = state[k]
+
+
+def last_rows(ptr: int, size: int, n: int) -> np.ndarray:
+    """Indices of the ``min(n, size)`` most recent rows of a ring buffer (or of its
+    :meth:`ReplayBuffer.state_dict`, which keeps storage order) with write pointer ``ptr``,
+    oldest first: until the buffer is full ``ptr == size``, after it ``size == capacity``."""
+    n = min(int(n), int(size))
+    return np.arange(ptr - n, ptr) % max(int(size), 1)

@@ -554,7 +554,6 @@ class Trainer:
             self.logger.record("losses/meta_J", info["J"])
             return
         idx = self.hl_buf.sample_indices(self.rng, m.batch_size)
-        b = self.hl_buf.get(idx)
         lam = torch.as_tensor(self.lam, dtype=torch.float32, device=self.device)
         w_task, thresholds = self.w_task, self.thresholds
         if m.critic_norm == "std":
@@ -562,12 +561,10 @@ class Trainer:
             # J_λ = w_task·ψ − λ·(ψ_c − b) in raw units
             if self.meta_scale is None:
                 self._set_meta_scale(self._reward_std_scale())
-            s, w_task, sc = self._meta_norm
-            b["ret"] = (b["ret"] * s).astype(np.float32)
+            _, w_task, sc = self._meta_norm
             lam = lam / sc
             thresholds = thresholds * sc
-        batch = MetaBatch(*(self._tensor(b[k]) for k in
-                            ("obs", "z", "ret", "steps", "terminated", "next_obs")))
+        batch = self._meta_batch(idx)
         use_head = m.z_head and self.stage == 3
         opts = [(self.meta.actor_opt, m.actor_lr), (self.meta.critic_opt, m.critic_lr)]
         if use_head and m.z_head_fit == "sgd":
@@ -851,16 +848,18 @@ class Trainer:
     def _refit_z_head(self, w_task, lam, thresholds) -> None:
         """``meta.z_head_fit = lstsq``: refit the heads on the most recent decisions (in
         the critics' units, as the update's batch)."""
-        buf, m = self.hl_buf, self.cfg.meta
-        n = min(m.z_head_window, buf.size)
-        last = buf.ptr if buf.size == buf.capacity else buf.size
-        b = buf.get(np.arange(last - n, last) % buf.capacity)
-        if m.critic_norm == "std":
-            b["ret"] = (b["ret"] * self._meta_norm[0]).astype(np.float32)
-        batch = MetaBatch(*(self._tensor(b[k]) for k in
-                            ("obs", "z", "ret", "steps", "terminated", "next_obs")))
+        m = self.cfg.meta
+        batch = self._meta_batch(self.hl_buf.last_indices(m.z_head_window))
         refit_z_head(self.meta, batch, m, self.cfg.td3.gamma, w_task, self.cost_dims, lam,
                      thresholds, self.tgen)
+
+    def _meta_batch(self, idx: np.ndarray) -> MetaBatch:
+        """Rows ``idx`` of the high-level replay as tensors, the option returns in the
+        critics' units (``s ⊙ r^K`` under ``meta.critic_norm = std``)."""
+        b = self.hl_buf.get(idx)
+        if self.cfg.meta.critic_norm == "std":
+            b["ret"] = (b["ret"] * self._meta_norm[0]).astype(np.float32)
+        return MetaBatch(*(self._tensor(b[k]) for k in MetaBatch._fields))
 
     def _load_pid(self, state: dict) -> None:
         """Restore the PID controllers, unless none has updated yet: before Stage 3 the

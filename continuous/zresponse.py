@@ -51,6 +51,7 @@ from typing import Any
 
 import numpy as np
 
+from continuous.replay import last_rows
 from smorl.errors import InputError
 
 
@@ -217,8 +218,8 @@ def same_state_slopes(meta, mcfg, arrays: dict, scale: np.ndarray, n_rows: int =
 
     size = int(np.asarray(arrays["hl/_size"]))
     ptr = int(np.asarray(arrays.get("hl/_ptr", size)))
-    n = min(n_rows, size)
-    idx = np.arange(ptr - n, ptr) % size  # the last n rows in insertion order
+    idx = last_rows(ptr, size, n_rows)  # the last rows in insertion order
+    n = len(idx)
     obs, z = arrays["hl/obs"][idx], arrays["hl/z"][idx].astype(np.float32)
     d = z.shape[1]
     o = torch.as_tensor(obs, dtype=torch.float32, device=device)

@@ -91,17 +91,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--out", required=True, metavar="DIR", help="writes DIR/fixed_z.json")
 
 
+def _floats(text: str, flag: str) -> list[float]:
+    """A comma-separated list of numbers given to ``flag`` (empty items skipped)."""
+    try:
+        return [float(t) for t in text.split(",") if t.strip()]
+    except ValueError:
+        raise InputError(f"not a comma-separated list of numbers: {text!r}", flag,
+                         "argument") from None
+
+
 def _parse_thresholds(text: str | None) -> list[float]:
     """``--thresholds B1,B2,...``: finite, non-negative, distinct cost budgets."""
     import math
 
     if text is None:
         return []
-    try:
-        vals = [float(t) for t in text.split(",") if t.strip()]
-    except ValueError:
-        raise InputError(f"not a comma-separated list of numbers: {text!r}", "--thresholds",
-                         "argument") from None
+    vals = _floats(text, "--thresholds")
     if not vals or any(not math.isfinite(v) or v < 0 for v in vals):
         raise InputError(f"need finite budgets >= 0, got {text!r}", "--thresholds", "argument")
     if len({f"{v:g}" for v in vals}) != len(vals):
@@ -133,13 +138,8 @@ def _run_flat(args: argparse.Namespace) -> int:
         f"{cfg.seed})",
         file=sys.stderr,
     )
-    weights = None
-    if args.train_weights is not None:
-        try:
-            weights = [float(w) for w in args.train_weights.split(",")]
-        except ValueError:
-            raise InputError(f"not a comma-separated list of numbers: {args.train_weights!r}",
-                             "--train-weights", "argument") from None
+    weights = None if args.train_weights is None else _floats(args.train_weights,
+                                                                "--train-weights")
     res = train_td3_lagrangian(cfg, out, train_weights=weights, pid_start=args.pid_start)
     tail = res["returns"][-5:], res["costs"][-5:]
     print(

@@ -526,3 +526,20 @@ def test_same_state_slopes_of_the_critic_and_of_the_probed_options(tmp_path):
     plain = tmp_path / "plain"
     assert train(tiny(), plain).status == "done"
     assert critic_sweeps(plain, levels=3)["same_state"]["probes"] is None
+
+
+def test_replay_last_indices_before_and_after_wrapping():
+    """The most recent rows oldest first, from the buffer and from its state_dict."""
+    from continuous.replay import ReplayBuffer, last_rows
+
+    buf = ReplayBuffer(5, {"x": ((), np.int64)})
+    for i in range(3):
+        buf.add(x=i)
+    assert buf.get(buf.last_indices(2))["x"].tolist() == [1, 2]
+    assert buf.get(buf.last_indices(10))["x"].tolist() == [0, 1, 2]
+    for i in range(3, 8):
+        buf.add(x=i)
+    assert buf.get(buf.last_indices(4))["x"].tolist() == [4, 5, 6, 7]
+    st = buf.state_dict()
+    idx = last_rows(int(st["_ptr"]), int(st["_size"]), 5)
+    assert st["x"][idx].tolist() == [3, 4, 5, 6, 7]
