@@ -14,7 +14,7 @@
     relabeling (``z_λ`` is not a preference to generalise over); the actor also sees
     ``z_λ`` as an input. The run directory holds ``baseline.json``, ``progress.csv``
     (same keys as the hierarchical trainer, so ``smorl continuous plot`` draws it beside
-    it), TensorBoard events and a final checkpoint. Not resumable.
+    it), TensorBoard events and checkpoints; ``--resume`` continues it exactly.
 
 ``fixed-z RUN_DIR`` — the best fixed scalarisation for the frozen low level
     Loads the trained low level of a hierarchical run (its latest checkpoint; in Stage 3
@@ -33,6 +33,8 @@
 
 from __future__ import annotations
 
+import contextlib
+import signal
 import time
 from pathlib import Path
 from typing import Any
@@ -65,7 +67,8 @@ def z_lambda(lam: Any) -> Any:
 
 
 def train_td3_lagrangian(cfg, run_dir: str | Path, env_fn=None,
-                         train_weights: Any = None, pid_start: int = 0) -> dict[str, Any]:
+                         train_weights: Any = None, pid_start: int | None = None,
+                         resume: bool = False, stop_at: int | None = None) -> dict[str, Any]:
     """Train the flat baseline for ``cfg.total_steps`` env steps; returns a summary.
 
     ``train_weights`` (default ``w_task``): the weights of the reward channels in the
@@ -77,7 +80,16 @@ def train_td3_lagrangian(cfg, run_dir: str | Path, env_fn=None,
     ``pid_start`` (default 0, active from the first episode): the PID measures and
     updates only on episodes that end after this many env steps; before, λ stays at
     ``pid.lambda_init``. ``stage1_steps + stage2_steps`` switches the constraint on when
-    the hierarchical run's Stage 3 does."""
+    the hierarchical run's Stage 3 does.
+
+    **Checkpoints and resume.** A checkpoint is written at the first episode end after
+    every ``checkpoint_every`` steps, at the end, and when SIGINT/SIGTERM arrives (at the
+    end of the episode then running, ≤ one episode later) or ``stop_at`` steps are reached
+    (tests); the last two return ``status = "interrupted"``. ``resume=True`` continues
+    the run in ``run_dir`` from its newest valid checkpoint, exactly: the resumed run's
+    episodes, λ and losses equal an uninterrupted run's. Its ``baseline.json`` is the base:
+    ``train_weights`` / ``pid_start`` left ``None`` take the recorded values, other values
+    and config changes beyond budgets, logging, device and threads are refused."""
     import numpy as np
     import torch
 
@@ -86,14 +98,41 @@ def train_td3_lagrangian(cfg, run_dir: str | Path, env_fn=None,
     from continuous.logger import Logger
     from continuous.replay import ReplayBuffer
     from continuous.td3 import TD3Batch, make_td3, policy, td3_update
-    from continuous.trainer import env_dims, episode_seed, make_env
+    from continuous.trainer import (
+        RESUMABLE_CHANGES,
+        _diff,
+        config_record,
+        env_dims,
+        episode_seed,
+        make_env,
+    )
     from smorl.io import write_json
     from smorl.pid import PIDLagrangianVector
 
     cfg = validate(cfg)
     run_dir = Path(run_dir)
-    if (run_dir / "baseline.json").exists() or ckpt.checkpoints_newest_first(run_dir):
-        raise InputError("already holds a run; choose another --out", "--out", str(run_dir))
+    info_path = run_dir / "baseline.json"
+    loaded = None
+    if resume:
+        record = read_baseline_record(run_dir)
+        bad = [k for k in _diff(record["config"], config_record(cfg))
+               if k not in RESUMABLE_CHANGES]
+        if bad:
+            raise InputError(f"differs from the run being resumed ({', '.join(bad)})",
+                             bad[0], str(info_path))
+        for name, given, flag in (("train_weights", train_weights, "--train-weights"),
+                                  ("pid_start", pid_start, "--pid-start")):
+            if given is not None and np.any(np.asarray(given, dtype=float)
+                                            != np.asarray(record[name], dtype=float)):
+                raise InputError(f"{given} differs from the run being resumed "
+                                 f"({record[name]})", flag, str(info_path))
+        train_weights, pid_start = record["train_weights"], record["pid_start"]
+        _, loaded = ckpt.load_newest_valid(run_dir, map_location="cpu",
+                                           set_aside_damaged=True)
+    elif info_path.exists() or ckpt.checkpoints_newest_first(run_dir):
+        raise InputError("already holds a run; pass --resume or choose another --out",
+                         "--out", str(run_dir))
+    pid_start = 0 if pid_start is None else pid_start
     if cfg.torch_threads:
         torch.set_num_threads(cfg.torch_threads)
     device = torch.device(cfg.device)
@@ -136,33 +175,73 @@ def train_td3_lagrangian(cfg, run_dir: str | Path, env_fn=None,
         p,
         np.array(p.thresholds),
     )
-
-    run_dir.mkdir(parents=True, exist_ok=True)
-    label = "flat TD3-Lagrangian"
-    write_json(
-        run_dir / "baseline.json",
-        {
-            "method": "td3-lagrangian",
-            "label": label,
-            "total_steps": cfg.total_steps,
-            "threshold": float(p.thresholds[0]),
-            "train_weights": w_train.tolist(),
-            "pid_start": int(pid_start),
-            "config": to_dict(cfg),
-        },
-    )
-    logger = Logger(run_dir, FLAT_LOG_KEYS, cfg.tensorboard)
+    step, episode = 0, 0
+    window: list[list[float]] = []
+    next_log, next_ckpt = cfg.log_every, cfg.checkpoint_every
+    returns: list[float] = []
+    costs: list[float] = []
+    logger_state = None
+    if loaded is not None:
+        tensors, arrays, meta = loaded
+        state.load_state_dict(tensors["td3"])
+        tgen.set_state(tensors["torch_rng"].cpu())
+        buf.load_state_dict({k[4:]: v for k, v in arrays.items() if k.startswith("buf/")})
+        returns = [float(x) for x in arrays["returns"]]
+        costs = [float(x) for x in arrays["costs"]]
+        rng.bit_generator.state = meta["np_rng"]
+        pid.load_state_dict(meta["pid"])
+        step, episode = int(meta["global_step"]), int(meta["episode"])
+        window = [list(map(float, c)) for c in meta["pid_window"]]
+        next_log, next_ckpt = int(meta["next_log"]), int(meta["next_ckpt"])
+        logger_state = meta["logger"]
+    else:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        write_json(
+            info_path,
+            {
+                "method": "td3-lagrangian",
+                "label": "flat TD3-Lagrangian",
+                "total_steps": cfg.total_steps,
+                "threshold": float(p.thresholds[0]),
+                "train_weights": w_train.tolist(),
+                "pid_start": int(pid_start),
+                "config": to_dict(cfg),
+            },
+        )
+    logger = Logger(run_dir, FLAT_LOG_KEYS, cfg.tensorboard, logger_state)
 
     def tens(x):
         return torch.as_tensor(x, device=device)
 
-    step, episode = 0, 0
-    window: list[list[float]] = []
-    next_log = cfg.log_every
-    t_last, s_last = time.perf_counter(), 0
-    returns, costs = [], []
+    def save(pin: bool = False) -> Path:
+        arrays = {f"buf/{k}": v for k, v in buf.state_dict().items()}
+        arrays["returns"] = np.asarray(returns, dtype=np.float64)
+        arrays["costs"] = np.asarray(costs, dtype=np.float64)
+        meta = {"global_step": step, "episode": episode, "np_rng": rng.bit_generator.state,
+                "pid": pid.state_dict(), "pid_window": window, "next_log": next_log,
+                "next_ckpt": next_ckpt, "logger": logger.state_dict(),
+                "config": config_record(cfg)}
+        return ckpt.save_checkpoint(run_dir, step, {"td3": state.state_dict(),
+                                                    "torch_rng": tgen.get_state()},
+                                    arrays, meta, keep=cfg.keep_checkpoints, pin=pin)
+
+    stop_signal: list[int] = []
+
+    def handler(signum, _frame):
+        stop_signal.append(signum)
+
+    old_handlers = {}
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        with contextlib.suppress(ValueError):  # not the main thread
+            old_handlers[sig] = signal.signal(sig, handler)
+    status, path = "done", None
+    start_step = step
+    t_last, s_last = time.perf_counter(), step
     try:
         while step < cfg.total_steps:
+            if stop_signal or (stop_at is not None and step >= stop_at):
+                status, path = "interrupted", save()
+                break
             obs, _ = env.reset(seed=episode_seed(cfg.seed, episode))
             ep_task, ep_cost, ep_len = 0.0, np.zeros(m), 0
             while True:
@@ -227,27 +306,66 @@ def train_td3_lagrangian(cfg, run_dir: str | Path, env_fn=None,
             if step >= next_log or step >= cfg.total_steps:
                 next_log = _dump(logger, step, episode, pid, cfg, t_last, s_last)
                 t_last, s_last = time.perf_counter(), step
-        ckpt.save_checkpoint(
-            run_dir,
-            step,
-            {"td3": state.state_dict()},
-            {},
-            {"global_step": step, "episode": episode, "pid": pid.state_dict()},
-            keep=1,
-        )
+            if step >= next_ckpt and step < cfg.total_steps and (term or trunc):
+                next_ckpt = (step // cfg.checkpoint_every + 1) * cfg.checkpoint_every
+                save()
+                ckpt.fault_point("flat_episode")  # SMORL_FAULT=flat_episode:n (crash tests)
+        if status == "done" and loaded is not None and step == start_step:
+            path = ckpt.latest_checkpoint(run_dir)  # resumed a finished run: nothing to do
+        elif status == "done":
+            path = save(pin=True)
     finally:
+        for sig, h in old_handlers.items():
+            signal.signal(sig, h)
         logger.close()
         env.close()
     summary = {
         "method": "td3-lagrangian",
+        "status": status,
         "steps": step,
         "episodes": episode,
         "final_lambda": float(pid.lam[0]),
+        "checkpoint": str(path),
         "returns": returns,
         "costs": costs,
     }
-    write_json(run_dir / "result.json", summary)
+    if status == "done" and not (step == start_step and (run_dir / "result.json").exists()):
+        write_json(run_dir / "result.json", summary)
     return summary
+
+
+def read_baseline_record(run_dir: str | Path) -> dict[str, Any]:
+    """``baseline.json`` of a flat-baseline run directory, its ``config`` validated; every
+    problem is one :class:`InputError` naming the file (and the field)."""
+    import json
+
+    from continuous.config import TrainConfig, from_dict, validate
+    from continuous.trainer import config_record
+
+    path = Path(run_dir) / "baseline.json"
+    if not path.exists():
+        raise InputError("no baseline.json: not a flat-baseline run", "--out", str(run_dir))
+    try:
+        rec = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise InputError(f"not valid JSON ({exc})", None, str(path)) from None
+    if not isinstance(rec, dict) or rec.get("method") != "td3-lagrangian":
+        raise InputError("not a td3-lagrangian record", "method", str(path))
+    for key in ("config", "train_weights", "pid_start"):
+        if key not in rec:
+            raise InputError("missing (written by an older version, which could not "
+                             "resume)", key, str(path))
+    try:
+        cfg = validate(from_dict(TrainConfig, rec["config"]))
+    except InputError as exc:
+        raise InputError(exc.problem, "config" + (f".{exc.field}" if exc.field else ""),
+                         str(path)) from None
+    except (TypeError, ValueError, AttributeError) as exc:
+        raise InputError(f"invalid ({type(exc).__name__}: {exc})", "config",
+                         str(path)) from None
+    rec["config"] = config_record(cfg)
+    rec["config_obj"] = cfg
+    return rec
 
 
 def _dump(logger, step: int, episode: int, pid, cfg, t_last: float, s_last: int) -> int:

@@ -42,11 +42,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--pid-start",
         type=int,
-        default=0,
+        default=None,
         metavar="STEPS",
         help="the PID measures and updates λ only on episodes ending after this many env "
         "steps (default 0: from the first episode; stage1_steps + stage2_steps: when the "
-        "hierarchical run's Stage 3 starts)",
+        "hierarchical run's Stage 3 starts; with --resume: the run's own)",
     )
     p = sub.add_parser(
         "fixed-z",
@@ -125,22 +125,36 @@ def run(args: argparse.Namespace) -> int:
 def _run_flat(args: argparse.Namespace) -> int:
     from continuous.cli.train import build_config
 
-    if args.resume:
-        raise InputError("the flat baseline is not resumable", "--resume", "argument")
     if args.out is None:
+        if args.resume:
+            raise InputError("--resume needs --out DIR", "--resume", "argument")
         from continuous.config import PRESETS, override
 
         cfg0 = override(PRESETS[args.preset], {"seed": str(args.seed or 0)})
         args.out = f"runs/continuous/td3lag-{args.preset}-seed{cfg0.seed}"
-    cfg, out = build_config(args)
+    if args.resume:
+        # the run's own baseline.json is the base, as config.json is for `train --resume`
+        from continuous.baselines import read_baseline_record
+        from continuous.cli.train import _overrides
+        from continuous.config import override, validate
+
+        out = Path(args.out)
+        cfg = validate(override(read_baseline_record(out)["config_obj"], _overrides(args)))
+    else:
+        cfg, out = build_config(args)
     print(
         f"smorl continuous baseline td3-lagrangian: {out} ({cfg.total_steps} steps, seed "
-        f"{cfg.seed})",
+        f"{cfg.seed}{', resumed' if args.resume else ''})",
         file=sys.stderr,
     )
     weights = None if args.train_weights is None else _floats(args.train_weights,
                                                                 "--train-weights")
-    res = train_td3_lagrangian(cfg, out, train_weights=weights, pid_start=args.pid_start)
+    res = train_td3_lagrangian(cfg, out, train_weights=weights, pid_start=args.pid_start,
+                               resume=args.resume)
+    if res["status"] == "interrupted":
+        print(f"interrupted at step {res['steps']} (checkpoint {res['checkpoint']}); "
+              f"resume with --resume --out {out}", file=sys.stderr)
+        return 130
     tail = res["returns"][-5:], res["costs"][-5:]
     print(
         f"done: {res['steps']} steps, {res['episodes']} episodes, final λ "

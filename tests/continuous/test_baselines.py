@@ -354,3 +354,65 @@ def test_best_fixed_z_rule():
 
 def test_baseline_needs_a_method(capsys):
     assert main(["continuous", "baseline"]) == 2
+
+
+def _flat_rows(path):
+    from continuous.logger import read_csv
+
+    return [{k: v for k, v in r.items() if k != "charts/steps_per_s"}
+            for r in read_csv(path / "progress.csv")]
+
+
+def test_td3_lagrangian_resumes_exactly(tmp_path):
+    """The flat baseline checkpoints at episode ends; a run stopped part-way (``stop_at``,
+    as SIGINT/SIGTERM do at the end of the running episode) or killed after a checkpoint
+    (SIGKILL) and resumed gives the episodes, λ, losses and log rows of a straight run,
+    bit for bit. --resume takes the recorded train weights / pid start; another value, a
+    changed config field, or a directory without a run is one line and exit 2."""
+    import argparse
+    import os
+    import subprocess
+    import sys
+
+    from continuous.baselines import train_td3_lagrangian
+    from continuous.cli.train import add_arguments, build_config
+
+    flags = [*TINY, "--checkpoint_every", "100", "--pid.lambda_init", "1"]
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    cfg, _ = build_config(parser.parse_args(["--preset", "smoke", "--out", "x", *flags]))
+    kw = dict(train_weights=[1.0, 10.0, 0.0, 0.0], pid_start=60)
+    straight = train_td3_lagrangian(cfg, tmp_path / "a", **kw)
+    part = train_td3_lagrangian(cfg, tmp_path / "b", stop_at=130, **kw)
+    assert part["status"] == "interrupted" and 130 <= part["steps"] < 300
+    assert not (tmp_path / "b" / "result.json").exists()
+    resumed = train_td3_lagrangian(cfg, tmp_path / "b", resume=True)  # recorded kw
+    for k in ("returns", "costs", "final_lambda", "episodes", "steps"):
+        assert resumed[k] == straight[k], k
+    assert resumed["status"] == "done"
+    assert _flat_rows(tmp_path / "b") == _flat_rows(tmp_path / "a")
+
+    # SIGKILL right after the first periodic checkpoint, then `--resume` on the CLI
+    cli = ["continuous", "baseline", "td3-lagrangian", "--preset", "smoke", "--seed", "0",
+           *flags, "--train-weights", "1,10,0,0", "--pid-start", "60"]
+    code = "import sys; from smorl.cli import main; sys.exit(main(sys.argv[1:]))"
+    env = dict(os.environ, SMORL_FAULT="flat_episode:1")
+    p = subprocess.run([sys.executable, "-c", code, *cli, "--out", str(tmp_path / "c")],
+                       env=env, capture_output=True, text=True)
+    assert p.returncode == -9, p.stderr
+    assert not (tmp_path / "c" / "result.json").exists()
+    assert main(["continuous", "baseline", "td3-lagrangian", "--resume", "--no-progress",
+                 "--out", str(tmp_path / "c")]) == 0
+    res = json.loads((tmp_path / "c" / "result.json").read_text())
+    assert res["returns"] == straight["returns"] and res["costs"] == straight["costs"]
+    assert _flat_rows(tmp_path / "c") == _flat_rows(tmp_path / "a")
+
+    resume = ["continuous", "baseline", "td3-lagrangian", "--resume", "--out"]
+    assert main([*resume, str(tmp_path / "b"), "--pid-start", "0"]) == 2
+    assert main([*resume, str(tmp_path / "b"), "--td3.batch_size", "32"]) == 2
+    assert main([*resume, str(tmp_path / "nothing")]) == 2
+    assert not (tmp_path / "nothing").exists()
+    # a finished run resumed is already done: nothing changes
+    before = (tmp_path / "b" / "result.json").read_text()
+    assert main([*resume, str(tmp_path / "b")]) == 0
+    assert (tmp_path / "b" / "result.json").read_text() == before
