@@ -31,7 +31,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "(default 0)")
     parser.add_argument("--steps", type=int, default=None,
                         help="env steps of each training run (default: the check's full "
-                             "budget; lqr 60000, meta 90000)")
+                             "budget; lqr 60000, meta 90000 with λ fixed and 180000 with "
+                             "the PID)")
     parser.add_argument("--no-relabel", action="store_true",
                         help="lqr: train without preference relabeling (the ablation)")
     parser.add_argument("--backup", default="soft,paper",
@@ -46,6 +47,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="a config field of the check's training runs, as `train` takes "
                              "it (repeatable), e.g. --set td3.target=mean or --set "
                              "meta.n_critics=10; the check's other settings stay")
+    parser.add_argument("--no-cache", action="store_true",
+                        help="meta: recompute the exact reference instead of reading it from "
+                             "$SMORL_CACHE (default ~/.cache/smorl), keyed by every input and "
+                             "the solver's source")
     parser.add_argument("--json", default=None, metavar="OUT", help="write every number here")
     parser.add_argument("--plot", default=None, metavar="PNG",
                         help="lqr: learned vs optimal cost per held-out z; meta: learned vs "
@@ -80,6 +85,7 @@ def run(args: argparse.Namespace) -> int:
     else:
         from continuous.crosscheck.meta import (
             check_cmdp,
+            default_cache_dir,
             exact_reference,
             format_check,
             format_diagnosis,
@@ -94,14 +100,14 @@ def run(args: argparse.Namespace) -> int:
         for m in modes:
             if m not in ("fixed", "pid"):
                 raise InputError(f"must be fixed or pid, got {m!r}", "--mode", "argument")
-        steps = args.steps or 90_000
         cmdp = check_cmdp()
         runs = []
         for b in backups:
-            ref = exact_reference(cmdp, 3, 0.05, b)
+            ref = exact_reference(cmdp, 3, 0.05, b,
+                                  cache=None if args.no_cache else default_cache_dir())
             for m in modes:
                 for seed in args.seeds:
-                    r, theta = run_meta_check(b, m, seed, steps, reference=ref, cmdp=cmdp,
+                    r, theta = run_meta_check(b, m, seed, args.steps, reference=ref, cmdp=cmdp,
                                               return_theta=True, diagnose=args.diagnose,
                                               overrides=overrides)
                     print(format_check(r), file=sys.stderr)

@@ -84,6 +84,15 @@ PID_KI_DECAY = 30.0
 #: of training, paper backup, λ fixed), enough alone to miss the 5 % target; averaging the
 #: iterates brought seeds 0 / 2 from 10.5 / 10.7 % to 4.2 / 0.0 % (docs/continuous.md).
 ACTOR_AVG = 1e-3
+#: Env steps per training run, by mode. With the PID in the loop the cost's error is set by
+#: λ's: 1 % of λ moves the cost by 6–9 % of b, and each PID update measures the mean of 10
+#: episodes' discounted costs with a standard deviation of ≈ 25 % of b (Monte Carlo at the
+#: target), so λ is only as good as the number of measurements. At 90 000 steps (90
+#: updates) 2 of the 6 PID runs missed the cost target by 1.6–5.8 points; at 180 000 all
+#: six pass (docs/continuous.md). A smaller late gain instead (``k_i_decay`` 5, no P term)
+#: left λ 4–9 % short: the cost at a given λ drifts while the meta-policy learns, and a
+#: small gain cannot track it.
+STEPS = {"fixed": 90_000, "pid": 180_000}
 
 
 def check_cmdp(threshold: float = 0.05, gamma: float = 0.9) -> TabularCMDP:
@@ -544,25 +553,114 @@ class ExactReference:
 
 def exact_reference(cmdp: TabularCMDP, K: int, alpha: float, backup: str,
                     log_std_min: float = -5.0, log_std_max: float = 2.0,
-                    n_fine: int = N_FINE) -> ExactReference:
-    """λ*, the in-family target and the soft optimum (with its quadrature check)."""
+                    n_fine: int = N_FINE, cache: str | Path | None = None) -> ExactReference:
+    """λ*, the in-family target and the soft optimum (with its quadrature check).
+
+    ``cache``: a directory where the expensive part (λ* and θ* by Brent's method over
+    in-family solves, and the soft optimum at twice the resolution; 1–2 min here) is kept
+    under a key of every input and of the solver's source (:func:`reference_key`), so
+    a second call with the same inputs takes seconds; the rest is recomputed from the
+    stored λ*, θ*. An unreadable entry is recomputed and replaced (written atomically)."""
     import torch
 
     opts = SmoothOptions(cmdp, K, n_fine=n_fine)
     fam = GaussianFamily(opts, log_std_min, log_std_max)
-    lam, theta = family_lambda_star(fam, alpha, backup)
+    path = None
+    stored = None
+    if cache is not None:
+        key = reference_key(cmdp, K, alpha, backup, log_std_min, log_std_max, n_fine)
+        path = Path(cache) / f"meta-reference-{key}.npz"
+        stored = _read_reference(path)
+    if stored is not None:
+        lam, theta = stored["lam"], torch.as_tensor(stored["theta"], dtype=torch.float64)
+        fine_F = stored["fine_F"]
+    else:
+        lam, theta = family_lambda_star(fam, alpha, backup)
+        # quadrature check: the soft optimum at twice the resolution
+        fine_F = soft_optimum(SmoothOptions(cmdp, K, n_fine=2 * opts.n_fine), lam, alpha)["F"]
+        if path is not None:
+            _write_reference(path, lam, theta, fine_F)
     with torch.no_grad():
         F = float(fam.evaluate(theta, lam, alpha)[0])
         _, H = fam.parts(theta)
     occ = decision_occupancy(fam, theta)
     soft = soft_optimum(opts, lam, alpha)
-    # quadrature check: the soft optimum at twice the resolution
-    fine = soft_optimum(SmoothOptions(cmdp, K, n_fine=2 * opts.n_fine), lam, alpha)
-    qdiff = abs(soft["F"] - fine["F"]) / max(abs(fine["F"]), 1e-12)
+    qdiff = abs(soft["F"] - fine_F) / max(abs(fine_F), 1e-12)
     # the objective's range: the soft optimum's values over states vs the worst state's
     scale = max(abs(F), float(np.ptp(soft["V"])))
     return ExactReference(opts, fam, lam, theta, F, family_cost(fam, theta, lam, alpha),
-                          float(occ @ H.numpy() / occ.sum()), fine["F"], qdiff, scale)
+                          float(occ @ H.numpy() / occ.sum()), fine_F, qdiff, scale)
+
+
+#: Source files whose code the exact reference depends on (part of its cache key).
+_REFERENCE_SOURCES = ("continuous/crosscheck/meta.py", "tabular/exact/options.py",
+                      "tabular/exact/meta.py", "tabular/model.py", "smorl/conventions.py",
+                      "smorl/zgrid.py")
+
+
+def default_cache_dir() -> Path:
+    """``$SMORL_CACHE`` if set, else ``~/.cache/smorl`` (the CLI's reference cache)."""
+    import os
+
+    env = os.environ.get("SMORL_CACHE")
+    return Path(env) if env else Path.home() / ".cache" / "smorl"
+
+
+def reference_key(cmdp: TabularCMDP, K: int, alpha: float, backup: str,
+                  log_std_min: float, log_std_max: float, n_fine: int) -> str:
+    """SHA-256 (hex, 24 digits) of the CMDP's arrays, the check's parameters and the
+    source of the code that solves it: any change to either gives another key."""
+    import hashlib
+    import json
+
+    root = Path(__file__).resolve().parents[2]
+    h = hashlib.sha256()
+    for a in (cmdp.P_dense(), cmdp.R, cmdp.mu):
+        a = np.ascontiguousarray(a, dtype=np.float64)
+        h.update(repr(a.shape).encode())
+        h.update(a.tobytes())
+    h.update(json.dumps({"gamma": float(cmdp.gamma), "cost_dims": [int(k) for k in cmdp.cost_dims],
+                         "thresholds": [float(b) for b in cmdp.thresholds],
+                         "w_task": [float(w) for w in cmdp.w_task], "K": int(K),
+                         "alpha": float(alpha), "backup": backup, "lo": float(log_std_min),
+                         "hi": float(log_std_max), "n_fine": int(n_fine),
+                         "n_vertex": N_VERTEX, "u_end": U_END, "gh": GH_NODES},
+                        sort_keys=True).encode())
+    for rel in _REFERENCE_SOURCES:
+        h.update((root / rel).read_bytes())
+    return h.hexdigest()[:24]
+
+
+def _read_reference(path: Path) -> dict | None:
+    if not path.exists():
+        return None
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            out = {"lam": float(z["lam"]), "theta": np.array(z["theta"], dtype=np.float64),
+                   "fine_F": float(z["fine_F"])}
+    except Exception:  # damaged or foreign file: recompute and replace
+        return None
+    if not (math.isfinite(out["lam"]) and math.isfinite(out["fine_F"])
+            and np.all(np.isfinite(out["theta"]))):
+        return None
+    return out
+
+
+def _write_reference(path: Path, lam: float, theta, fine_F: float) -> None:
+    import os
+    import tempfile
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".npz")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            th = theta.detach().cpu().numpy() if hasattr(theta, "detach") else theta
+            np.savez(fh, lam=np.float64(lam), theta=np.asarray(th, dtype=np.float64),
+                     fine_F=np.float64(fine_F))
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
 
 
 def decision_occupancy(fam: GaussianFamily, theta) -> np.ndarray:
@@ -595,14 +693,15 @@ def learned_theta(meta_state, meta_cfg, S: int, averaged: bool = True):
 
 
 def run_meta_check(backup: str = "soft", mode: str = "fixed", seed: int = 0,
-                   steps: int = 90_000, K: int = 3, alpha: float = 0.05, horizon: int = 100,
+                   steps: int | None = None, K: int = 3, alpha: float = 0.05, horizon: int = 100,
                    reference: ExactReference | None = None, run_dir: str | Path | None = None,
                    cmdp: TabularCMDP | None = None, return_theta: bool = False,
                    diagnose: bool = False, overrides: dict[str, str] | None = None,
                    **meta: object) -> MetaCheck:
     """Train the meta-policy with the corridor's trainer and compare it with the exact one.
 
-    ``mode`` is ``fixed`` (λ = λ*) or ``pid`` (λ learned by the PID from 0);
+    ``mode`` is ``fixed`` (λ = λ*) or ``pid`` (λ learned by the PID from 0); ``steps``
+    defaults to the mode's budget (:data:`STEPS`);
     ``diagnose`` adds :func:`critic_diagnosis` of the final networks; ``overrides`` are
     dotted config fields as on the command line (``{"meta.n_critics": "10"}``).
     """
@@ -615,6 +714,7 @@ def run_meta_check(backup: str = "soft", mode: str = "fixed", seed: int = 0,
     from smorl.config import override
     from tabular.gym_env import TabularCMDPEnv
 
+    steps = STEPS[mode] if steps is None else steps
     cmdp = cmdp if cmdp is not None else check_cmdp()
     ref = reference if reference is not None else exact_reference(cmdp, K, alpha, backup)
     opts = ref.opts

@@ -289,3 +289,34 @@ def test_pid_mode_records_the_last_lambda_and_refuses_a_run_without_episodes():
     assert res.cost_exact_at_lam_last is None  # only with diagnose
     fixed = run_meta_check("soft", "fixed", 0, 200, reference=ref, cmdp=cmdp)
     assert fixed.lam_last is None and fixed.lam_final == ref.lam_star
+
+
+def test_exact_reference_cache_returns_the_same_reference(tmp_path, monkeypatch):
+    """A cached reference equals the computed one in every number, without re-solving
+    (λ* and the fine soft optimum are read); other inputs get another key; a damaged
+    entry is recomputed and replaced."""
+    import continuous.crosscheck.meta as M
+
+    cmdp = check_cmdp()
+    first = M.exact_reference(cmdp, K, ALPHA, "soft", n_fine=20, cache=tmp_path)
+    files = list(tmp_path.glob("meta-reference-*.npz"))
+    assert len(files) == 1
+
+    def boom(*a, **k):
+        raise AssertionError("re-solved despite the cache")
+
+    with monkeypatch.context() as m:
+        m.setattr(M, "family_lambda_star", boom)
+        again = M.exact_reference(cmdp, K, ALPHA, "soft", n_fine=20, cache=tmp_path)
+    for f in ("lam_star", "F_star", "cost_star", "entropy_star", "F_soft_optimum",
+              "quadrature_rel_diff", "scale"):
+        assert getattr(again, f) == getattr(first, f), f
+    assert torch.equal(again.theta_star.detach(), first.theta_star.detach().double())
+    # another α, backup or resolution is another entry
+    keys = {M.reference_key(cmdp, K, a, b, -5.0, 2.0, n) for a, b, n in
+            [(ALPHA, "soft", 20), (0.1, "soft", 20), (ALPHA, "paper", 20), (ALPHA, "soft", 40)]}
+    assert len(keys) == 4
+    files[0].write_bytes(b"not an npz")
+    fixed = M.exact_reference(cmdp, K, ALPHA, "soft", n_fine=20, cache=tmp_path)
+    assert fixed.lam_star == first.lam_star
+    assert M._read_reference(files[0]) is not None
