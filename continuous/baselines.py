@@ -122,8 +122,8 @@ def train_td3_lagrangian(cfg, run_dir: str | Path, env_fn=None,
                              bad[0], str(info_path))
         for name, given, flag in (("train_weights", train_weights, "--train-weights"),
                                   ("pid_start", pid_start, "--pid-start")):
-            if given is not None and np.any(np.asarray(given, dtype=float)
-                                            != np.asarray(record[name], dtype=float)):
+            if given is not None and not np.array_equal(np.asarray(given, dtype=float),
+                                                        np.asarray(record[name], dtype=float)):
                 raise InputError(f"{given} differs from the run being resumed "
                                  f"({record[name]})", flag, str(info_path))
         train_weights, pid_start = record["train_weights"], record["pid_start"]

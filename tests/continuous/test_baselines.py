@@ -409,6 +409,7 @@ def test_td3_lagrangian_resumes_exactly(tmp_path):
 
     resume = ["continuous", "baseline", "td3-lagrangian", "--resume", "--out"]
     assert main([*resume, str(tmp_path / "b"), "--pid-start", "0"]) == 2
+    assert main([*resume, str(tmp_path / "b"), "--train-weights", "1,0"]) == 2
     assert main([*resume, str(tmp_path / "b"), "--td3.batch_size", "32"]) == 2
     assert main([*resume, str(tmp_path / "nothing")]) == 2
     assert not (tmp_path / "nothing").exists()
