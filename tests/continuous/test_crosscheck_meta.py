@@ -213,11 +213,12 @@ def _full(backup, mode, seed):
     return run_meta_check(backup, mode, seed, reference=_REFS[backup], cmdp=cmdp)
 
 
-#: What the full runs reach (docs/continuous.md; 2 backups × 2 modes × 3 seeds, 90 k steps,
-#: the check's settings): objective error 0.78–2.01 %, final PID λ within 1.0–2.5 % of λ*,
-#: discounted cost 0.0–10.8 % off b (9 of 12 runs meet every target). Asserted with margin
-#: for other CPUs (the earlier settings reached 1.1–6.6 %, 0.3–9.2 % and 3–58 %).
-REACHED = {"objective": 0.03, "cost": 0.20, "lambda": 0.05}
+#: What the full runs reach (docs/continuous.md; 2 backups × 2 modes × 3 seeds, 90 k steps
+#: with λ fixed and 180 k with the PID, the check's settings): objective error 0.43–2.01 %,
+#: final PID λ within 0.6–2.1 % of λ*, discounted cost 0.0–4.5 % off b (11 of 12 runs meet
+#: every target). Asserted with margin for other CPUs (the earlier settings reached
+#: 1.1–6.6 %, 0.3–9.2 % and 3–58 %).
+REACHED = {"objective": 0.03, "cost": 0.15, "lambda": 0.05}
 
 
 @pytest.mark.slow
@@ -226,7 +227,7 @@ REACHED = {"objective": 0.03, "cost": 0.20, "lambda": 0.05}
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_slow_meta_policy_reaches_the_exact_optimum(backup, mode, seed):
     # what holds today is asserted; the full targets (THRESHOLDS) are reported as
-    # xfail until the learner meets them (measured: 9 of the 12 runs do)
+    # xfail until the learner meets them (measured: 11 of the 12 runs do)
     from continuous.crosscheck.meta import format_check
 
     res = _full(backup, mode, seed)
