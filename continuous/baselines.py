@@ -89,7 +89,10 @@ def train_td3_lagrangian(cfg, run_dir: str | Path, env_fn=None,
     the run in ``run_dir`` from its newest valid checkpoint, exactly: the resumed run's
     episodes, λ and losses equal an uninterrupted run's. Its ``baseline.json`` is the base:
     ``train_weights`` / ``pid_start`` left ``None`` take the recorded values, other values
-    and config changes beyond budgets, logging, device and threads are refused."""
+    and config changes beyond budgets, logging, device and threads are refused. A finished
+    run resumed with a longer budget continues from its final checkpoint, which the budget
+    may have cut mid-episode: that episode is dropped and replayed from its start (its
+    seed), so the continuation is not the straight longer run's from that episode on."""
     import numpy as np
     import torch
 
@@ -129,6 +132,10 @@ def train_td3_lagrangian(cfg, run_dir: str | Path, env_fn=None,
         train_weights, pid_start = record["train_weights"], record["pid_start"]
         _, loaded = ckpt.load_newest_valid(run_dir, map_location="cpu",
                                            set_aside_damaged=True)
+        if record["config"] != config_record(cfg):  # e.g. a longer budget: record it
+            rec = {k: v for k, v in record.items() if k != "config_obj"}
+            rec.update(config=to_dict(cfg), total_steps=cfg.total_steps)
+            write_json(info_path, rec)
     elif info_path.exists() or ckpt.checkpoints_newest_first(run_dir):
         raise InputError("already holds a run; pass --resume or choose another --out",
                          "--out", str(run_dir))

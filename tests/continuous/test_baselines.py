@@ -413,6 +413,11 @@ def test_td3_lagrangian_resumes_exactly(tmp_path):
     assert main([*resume, str(tmp_path / "b"), "--td3.batch_size", "32"]) == 2
     assert main([*resume, str(tmp_path / "nothing")]) == 2
     assert not (tmp_path / "nothing").exists()
+    # a longer budget on resume continues the run and is recorded in baseline.json
+    assert main([*resume, str(tmp_path / "c"), "--stage3_steps", "220", "--no-progress"]) == 0
+    longer = json.loads((tmp_path / "c" / "result.json").read_text())
+    assert longer["steps"] == 400 and longer["returns"][:len(res["returns"])] == res["returns"]
+    assert json.loads((tmp_path / "c" / "baseline.json").read_text())["total_steps"] == 400
     # a finished run resumed is already done: nothing changes
     before = (tmp_path / "b" / "result.json").read_text()
     assert main([*resume, str(tmp_path / "b")]) == 0
