@@ -579,7 +579,13 @@ def exact_reference(cmdp: TabularCMDP, K: int, alpha: float, backup: str,
         # quadrature check: the soft optimum at twice the resolution
         fine_F = soft_optimum(SmoothOptions(cmdp, K, n_fine=2 * opts.n_fine), lam, alpha)["F"]
         if path is not None:
-            _write_reference(path, lam, theta, fine_F)
+            try:
+                _write_reference(path, lam, theta, fine_F)
+            except OSError as exc:  # a read-only or full cache costs only the next call's time
+                import sys
+
+                print(f"smorl: warning: {path}: reference not cached "
+                      f"({exc.strerror or exc})", file=sys.stderr)
     with torch.no_grad():
         F = float(fam.evaluate(theta, lam, alpha)[0])
         _, H = fam.parts(theta)

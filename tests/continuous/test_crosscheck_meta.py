@@ -321,3 +321,8 @@ def test_exact_reference_cache_returns_the_same_reference(tmp_path, monkeypatch)
     fixed = M.exact_reference(cmdp, K, ALPHA, "soft", n_fine=20, cache=tmp_path)
     assert fixed.lam_star == first.lam_star
     assert M._read_reference(files[0]) is not None
+    # a cache that cannot be written is one warning line, not a failure
+    blocked = tmp_path / "file"
+    blocked.write_text("x")
+    ro = M.exact_reference(cmdp, K, ALPHA, "soft", n_fine=20, cache=blocked / "sub")
+    assert ro.lam_star == first.lam_star
