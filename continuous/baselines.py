@@ -33,8 +33,6 @@
 
 from __future__ import annotations
 
-import contextlib
-import signal
 import time
 from pathlib import Path
 from typing import Any
@@ -117,8 +115,8 @@ def train_td3_lagrangian(cfg, run_dir: str | Path, env_fn=None,
     info_path = run_dir / "baseline.json"
     loaded = None
     if resume:
-        record = read_baseline_record(run_dir)
-        bad = [k for k in _diff(record["config"], config_record(cfg))
+        record, saved = read_baseline_record(run_dir)
+        bad = [k for k in _diff(config_record(saved), config_record(cfg))
                if k not in RESUMABLE_CHANGES]
         if bad:
             raise InputError(f"differs from the run being resumed ({', '.join(bad)})",
@@ -132,10 +130,9 @@ def train_td3_lagrangian(cfg, run_dir: str | Path, env_fn=None,
         train_weights, pid_start = record["train_weights"], record["pid_start"]
         _, loaded = ckpt.load_newest_valid(run_dir, map_location="cpu",
                                            set_aside_damaged=True)
-        if record["config"] != config_record(cfg):  # e.g. a longer budget: record it
-            rec = {k: v for k, v in record.items() if k != "config_obj"}
-            rec.update(config=to_dict(cfg), total_steps=cfg.total_steps)
-            write_json(info_path, rec)
+        if config_record(saved) != config_record(cfg):  # e.g. a longer budget: record it
+            write_json(info_path, {**record, "config": to_dict(cfg),
+                                   "total_steps": cfg.total_steps})
     elif info_path.exists() or ckpt.checkpoints_newest_first(run_dir):
         raise InputError("already holds a run; pass --resume or choose another --out",
                          "--out", str(run_dir))
@@ -233,14 +230,7 @@ def train_td3_lagrangian(cfg, run_dir: str | Path, env_fn=None,
                                     arrays, meta, keep=cfg.keep_checkpoints, pin=pin)
 
     stop_signal: list[int] = []
-
-    def handler(signum, _frame):
-        stop_signal.append(signum)
-
-    old_handlers = {}
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        with contextlib.suppress(ValueError):  # not the main thread
-            old_handlers[sig] = signal.signal(sig, handler)
+    old_handlers = ckpt.install_stop_handler(stop_signal.append)
     status, path = "done", None
     start_step = step
     t_last, s_last = time.perf_counter(), step
@@ -322,8 +312,7 @@ def train_td3_lagrangian(cfg, run_dir: str | Path, env_fn=None,
         elif status == "done":
             path = save(pin=True)
     finally:
-        for sig, h in old_handlers.items():
-            signal.signal(sig, h)
+        ckpt.restore_handlers(old_handlers)
         logger.close()
         env.close()
     summary = {
@@ -341,13 +330,13 @@ def train_td3_lagrangian(cfg, run_dir: str | Path, env_fn=None,
     return summary
 
 
-def read_baseline_record(run_dir: str | Path) -> dict[str, Any]:
-    """``baseline.json`` of a flat-baseline run directory, its ``config`` validated; every
-    problem is one :class:`InputError` naming the file (and the field)."""
+def read_baseline_record(run_dir: str | Path) -> tuple[dict[str, Any], Any]:
+    """``(record, config)``: ``baseline.json`` of a flat-baseline run directory and its
+    validated :class:`~continuous.config.TrainConfig`; every problem is one
+    :class:`InputError` naming the file (and the field)."""
     import json
 
-    from continuous.config import TrainConfig, from_dict, validate
-    from continuous.trainer import config_record
+    from continuous.config import config_from_data
 
     path = Path(run_dir) / "baseline.json"
     if not path.exists():
@@ -362,17 +351,7 @@ def read_baseline_record(run_dir: str | Path) -> dict[str, Any]:
         if key not in rec:
             raise InputError("missing (written by an older version, which could not "
                              "resume)", key, str(path))
-    try:
-        cfg = validate(from_dict(TrainConfig, rec["config"]))
-    except InputError as exc:
-        raise InputError(exc.problem, "config" + (f".{exc.field}" if exc.field else ""),
-                         str(path)) from None
-    except (TypeError, ValueError, AttributeError) as exc:
-        raise InputError(f"invalid ({type(exc).__name__}: {exc})", "config",
-                         str(path)) from None
-    rec["config"] = config_record(cfg)
-    rec["config_obj"] = cfg
-    return rec
+    return rec, config_from_data(rec["config"], str(path), "config")
 
 
 def _dump(logger, step: int, episode: int, pid, cfg, t_last: float, s_last: int) -> int:

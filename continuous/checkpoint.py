@@ -71,6 +71,31 @@ def fault_point(name: str) -> None:
         os.kill(os.getpid(), signal.SIGKILL)
 
 
+def install_stop_handler(on_signal) -> dict:
+    """Route SIGINT/SIGTERM to ``on_signal(signum)`` (training stops at its next safe point
+    and checkpoints); returns the previous handlers for :func:`restore_handlers`. Outside
+    the main thread nothing is installed."""
+    import contextlib
+    import signal
+
+    def handler(signum, _frame):
+        on_signal(signum)
+
+    old = {}
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        with contextlib.suppress(ValueError):  # not the main thread
+            old[sig] = signal.signal(sig, handler)
+    return old
+
+
+def restore_handlers(old: dict) -> None:
+    """Put back the handlers :func:`install_stop_handler` replaced."""
+    import signal
+
+    for sig, h in old.items():
+        signal.signal(sig, h)
+
+
 _FAULT_COUNTS: dict[str, int] = {}
 #: Read once at import: the crash tests set it in the environment of a fresh process.
 _FAULT_SPEC = os.environ.get("SMORL_FAULT")

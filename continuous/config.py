@@ -359,12 +359,24 @@ def load_run_config(run_dir: str | os.PathLike) -> TrainConfig:
         data = json.loads(path.read_text())
     except (OSError, UnicodeDecodeError, ValueError) as exc:
         raise InputError(f"not valid JSON ({exc})", None, str(path)) from None
+    return config_from_data(data, str(path))
+
+
+def config_from_data(data: object, source: str, prefix: str | None = None) -> TrainConfig:
+    """The validated :class:`TrainConfig` of parsed JSON ``data``; a problem is one
+    :class:`InputError` naming ``source`` and the field (under ``prefix``, where the
+    config is one key of a larger record)."""
+
+    def field(name: str | None) -> str | None:
+        return ".".join(f for f in (prefix, name) if f) or None
+
     try:
         return validate(from_dict(TrainConfig, data))
     except InputError as exc:
-        raise InputError(exc.problem, exc.field, str(path)) from None
+        raise InputError(exc.problem, field(exc.field), source) from None
     except (TypeError, ValueError, AttributeError) as exc:
-        raise InputError(f"invalid ({type(exc).__name__}: {exc})", None, str(path)) from None
+        raise InputError(f"invalid ({type(exc).__name__}: {exc})", field(None),
+                         source) from None
 
 
 def validate(cfg: TrainConfig) -> TrainConfig:

@@ -38,8 +38,6 @@ different steps are trained as separate batches.
 
 from __future__ import annotations
 
-import contextlib
-import signal
 import threading
 import time
 from pathlib import Path
@@ -379,22 +377,20 @@ def _run_group(group: list, stop_at: int | None) -> list:
 def _install_signals(stop: list, running: list):
     """SIGINT/SIGTERM (main thread): every running run checkpoints and stops at its next
     decision; groups not started yet are not started."""
+    from continuous.checkpoint import install_stop_handler
 
-    def handler(signum, _frame):
+    def on_signal(signum):
         stop[0] = signum
         for t in running:
             t._stop_signal = signum
 
-    old = {}
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        with contextlib.suppress(ValueError):  # not the main thread
-            old[sig] = signal.signal(sig, handler)
-    return old
+    return install_stop_handler(on_signal)
 
 
 def _restore_signals(old) -> None:
-    for sig, h in old.items():
-        signal.signal(sig, h)
+    from continuous.checkpoint import restore_handlers
+
+    restore_handlers(old)
 
 
 __all__ = ["SHARED_FIELDS", "LockstepServer", "batch_key", "train_batch"]

@@ -20,7 +20,6 @@ needs only that the env is deterministic given its reset seed and the actions.
 
 from __future__ import annotations
 
-import contextlib
 import math
 import os
 import signal
@@ -797,19 +796,14 @@ class Trainer:
     # ------------------------------------------------------------ signals
 
     def _install_signals(self):
-        def handler(signum, _frame):
+        def on_signal(signum):
             self._stop_signal = signum
 
-        old = {}
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            with contextlib.suppress(ValueError):  # not the main thread
-                old[sig] = signal.signal(sig, handler)
-        return old
+        return ckpt.install_stop_handler(on_signal)
 
     @staticmethod
     def _restore_signals(old) -> None:
-        for sig, h in old.items():
-            signal.signal(sig, h)
+        ckpt.restore_handlers(old)
 
     # ------------------------------------------------------------ checkpoints
 

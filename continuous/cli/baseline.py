@@ -139,7 +139,7 @@ def _run_flat(args: argparse.Namespace) -> int:
         from continuous.config import override, validate
 
         out = Path(args.out)
-        cfg = validate(override(read_baseline_record(out)["config_obj"], _overrides(args)))
+        cfg = validate(override(read_baseline_record(out)[1], _overrides(args)))
     else:
         cfg, out = build_config(args)
     print(
