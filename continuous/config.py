@@ -21,6 +21,14 @@ Presets
     500 k environment steps per stage (500 episodes of 1000 steps each): enough for TD3
     to master a point-mass navigation task in Stage 1, and for hundreds of PID updates
     (one per episode) in Stage 3.
+``cpu``
+    Figure 3 on two CPU cores in about an hour: 64×64 networks, 150 k + 100 k + 300 k
+    steps, the low level whose ``z`` expresses safety (SiLU, per-channel reward std,
+    collisions ×2), ``K = 25`` and the meta-policy settings measured best on the corridor.
+``cpu-zhead``
+    ``cpu`` with, from Stage 3 on, the meta critic's linear ``z`` head, PID ``K_I = 2``, the
+    averaged actor for evaluation and a 1.8 M-step Stage 3 (beyond the paper; the closest
+    the corridor has come to Q1, see docs/experiments.md).
 """
 
 from __future__ import annotations
@@ -336,6 +344,15 @@ PRESETS: dict[str, TrainConfig] = {
         pid=corridor_pid(k_p=0.5, k_i=0.5, lambda_max=1000.0),
     ),
 }
+# The cpu preset with the Stage-3 settings that came closest to Q1 (docs/experiments.md,
+# "Where Q1 stands"), beyond the paper: a linear z head on the meta critic, a faster PID
+# integrator, the actor averaged for evaluation, and three times the Stage-3 budget. Stages
+# 1-2 read none of these fields, so a cpu run branches into it (tested).
+PRESETS["cpu-zhead"] = dataclasses.replace(
+    PRESETS["cpu"], stage3_steps=1_800_000,
+    meta=dataclasses.replace(PRESETS["cpu"].meta, z_head=True, actor_avg=0.001),
+    pid=dataclasses.replace(PRESETS["cpu"].pid, k_i=2.0),
+)
 
 
 # ---------------------------------------------------------------- validation

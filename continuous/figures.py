@@ -44,6 +44,8 @@ FIG3_PANELS: tuple[tuple[str, str], ...] = (
 )
 
 PHASE_NAMES = ("before", "among", "after")
+#: A stage narrower than this fraction of the x axis is labelled "S1" instead of "Stage 1".
+STAGE_LABEL_MIN_SPAN = 0.1
 _COLORS = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#17becf")
 
 
@@ -228,6 +230,8 @@ def figure3(
         ax0 = axes[0]
         for x0, x1, name in ((0, s2, "Stage 1"), (s2, s3, "Stage 2"), (s3, end, "Stage 3")):
             if x1 > x0:
+                if x1 - x0 < STAGE_LABEL_MIN_SPAN * end:  # too narrow for its full name
+                    name = "S" + name[-1]
                 ax0.text(
                     (x0 + x1) / 2,
                     1.02,

@@ -115,7 +115,7 @@ def render_config() -> str:
     from continuous.config import PRESETS, TrainConfig
     from tabular.learn.algorithm import LearnConfig
 
-    presets = {f"`{name}`": PRESETS[name] for name in ("paper", "cpu", "smoke")}
+    presets = {f"`{name}`": PRESETS[name] for name in ("paper", "cpu", "cpu-zhead", "smoke")}
     return "".join([
         _CONFIG_HEADER,
         "\n## `smorl continuous train`: `continuous.config.TrainConfig`\n\n",

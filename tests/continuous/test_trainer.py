@@ -269,6 +269,18 @@ def test_smoke_preset_is_within_budget():
     assert PRESETS["paper"].meta.alpha == 2.0 and PRESETS["paper"].pid.thresholds == (2.0,)
 
 
+def test_cpu_zhead_preset_branches_from_a_cpu_run():
+    # cpu-zhead differs from cpu only in fields that Stages 1-2 never read (or that a resume
+    # may change), so one cpu Stage-1/2 run branches into both; and it is a valid config
+    from continuous.trainer import PRE_STAGE3_INVARIANT, RESUMABLE_CHANGES, _diff, config_record
+
+    cpu, zh = PRESETS["cpu"], PRESETS["cpu-zhead"]
+    changed = set(_diff(config_record(cpu), config_record(zh)))
+    assert changed == {"stage3_steps", "meta.z_head", "meta.actor_avg", "pid.k_i"}
+    assert changed <= PRE_STAGE3_INVARIANT | RESUMABLE_CHANGES
+    assert validate(zh) is zh and zh.stage3_steps == 6 * cpu.stage3_steps
+
+
 def test_frozen_low_level_and_discounted_pid_measure(tmp_path):
     # a CMDP whose cost is 1 on every step: the discounted episodic cost of an episode of H
     # steps from the start is exactly (1 − γ^H)/(1 − γ); with K_I = 1, K_P = 0 the first PID
