@@ -22,7 +22,7 @@ Presets
     to master a point-mass navigation task in Stage 1, and for hundreds of PID updates
     (one per episode) in Stage 3.
 ``cpu``
-    Figure 3 on two CPU cores in about an hour: 64×64 networks, 150 k + 100 k + 300 k
+    Figure 3 on two CPU cores in about 70 minutes: 64×64 networks, 150 k + 100 k + 300 k
     steps, the low level whose ``z`` expresses safety (SiLU, per-channel reward std,
     collisions ×2), ``K = 25`` and the meta-policy settings measured best on the corridor.
 ``cpu-zhead``
