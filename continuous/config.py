@@ -324,35 +324,38 @@ _SMOKE = TrainConfig(
     meta=MetaConfig(hidden=(64, 64), batch_size=64, buffer_size=5_000, learning_starts=100),
 )
 
+# Figure 3 on two CPU cores in under two hours (docs/experiments.md, "cpu preset"): the smoke
+# networks, budgets at which the low level is competent (Stage 1 = 150 k steps) and
+# Stage 3 has 300 PID updates, the low level whose z expresses safety (SiLU, per-channel
+# reward std, collision x2) and the meta-policy settings measured best on the corridor
+# (K = 25, critics in std units, z gain 4, rates 1e-3, PID 0.5/0.5 up to 1000).
+_CPU = dataclasses.replace(
+    _SMOKE, stage1_steps=150_000, stage2_steps=100_000, stage3_steps=300_000,
+    log_every=5_000, checkpoint_every=50_000,
+    td3=dataclasses.replace(_SMOKE.td3, buffer_size=300_000, learning_starts=5_000,
+                            activation="silu", reward_norm="std",
+                            reward_scale=(1.0, 1.0, 1.0, 2.0)),
+    meta=dataclasses.replace(_SMOKE.meta, buffer_size=100_000, learning_starts=500, K=25,
+                             critic_norm="std", z_gain=4.0, actor_lr=1e-3,
+                             critic_lr=1e-3),
+    pid=corridor_pid(k_p=0.5, k_i=0.5, lambda_max=1000.0),
+)
+# cpu with the Stage-3 settings that came closest to Q1 (docs/experiments.md, "Where Q1
+# stands"), beyond the paper: a linear z head on the meta critic, a faster PID integrator,
+# the actor averaged for evaluation, and a 1.8 M-step Stage 3 (six times cpu's). Stages 1-2
+# read none of these fields, so a cpu run branches into it (tested).
+_CPU_ZHEAD = dataclasses.replace(
+    _CPU, stage3_steps=1_800_000,
+    meta=dataclasses.replace(_CPU.meta, z_head=True, actor_avg=0.001),
+    pid=dataclasses.replace(_CPU.pid, k_i=2.0),
+)
+
 PRESETS: dict[str, TrainConfig] = {
     "paper": TrainConfig(),
     "smoke": _SMOKE,
-    # Figure 3 on two CPU cores in under two hours (docs/experiments.md, "cpu preset"): the smoke
-    # networks, budgets at which the low level is competent (Stage 1 = 150 k steps) and
-    # Stage 3 has 300 PID updates, the low level whose z expresses safety (SiLU, per-channel
-    # reward std, collision x2) and the meta-policy settings measured best on the corridor
-    # (K = 25, critics in std units, z gain 4, rates 1e-3, PID 0.5/0.5 up to 1000).
-    "cpu": dataclasses.replace(
-        _SMOKE, stage1_steps=150_000, stage2_steps=100_000, stage3_steps=300_000,
-        log_every=5_000, checkpoint_every=50_000,
-        td3=dataclasses.replace(_SMOKE.td3, buffer_size=300_000, learning_starts=5_000,
-                                activation="silu", reward_norm="std",
-                                reward_scale=(1.0, 1.0, 1.0, 2.0)),
-        meta=dataclasses.replace(_SMOKE.meta, buffer_size=100_000, learning_starts=500, K=25,
-                                 critic_norm="std", z_gain=4.0, actor_lr=1e-3,
-                                 critic_lr=1e-3),
-        pid=corridor_pid(k_p=0.5, k_i=0.5, lambda_max=1000.0),
-    ),
+    "cpu": _CPU,
+    "cpu-zhead": _CPU_ZHEAD,
 }
-# The cpu preset with the Stage-3 settings that came closest to Q1 (docs/experiments.md,
-# "Where Q1 stands"), beyond the paper: a linear z head on the meta critic, a faster PID
-# integrator, the actor averaged for evaluation, and three times the Stage-3 budget. Stages
-# 1-2 read none of these fields, so a cpu run branches into it (tested).
-PRESETS["cpu-zhead"] = dataclasses.replace(
-    PRESETS["cpu"], stage3_steps=1_800_000,
-    meta=dataclasses.replace(PRESETS["cpu"].meta, z_head=True, actor_avg=0.001),
-    pid=dataclasses.replace(PRESETS["cpu"].pid, k_i=2.0),
-)
 
 
 # ---------------------------------------------------------------- validation

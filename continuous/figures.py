@@ -228,10 +228,10 @@ def figure3(
         s2, s3 = data.stage_bounds
         end = max((r.total_steps or s3) for r in hier)
         ax0 = axes[0]
-        for x0, x1, name in ((0, s2, "Stage 1"), (s2, s3, "Stage 2"), (s3, end, "Stage 3")):
+        for k, (x0, x1) in enumerate(((0, s2), (s2, s3), (s3, end)), start=1):
             if x1 > x0:
-                if x1 - x0 < STAGE_LABEL_MIN_SPAN * end:  # too narrow for its full name
-                    name = "S" + name[-1]
+                # a stage too narrow for its full name gets the short one
+                name = f"S{k}" if x1 - x0 < STAGE_LABEL_MIN_SPAN * end else f"Stage {k}"
                 ax0.text(
                     (x0 + x1) / 2,
                     1.02,

@@ -115,7 +115,9 @@ def render_config() -> str:
     from continuous.config import PRESETS, TrainConfig
     from tabular.learn.algorithm import LearnConfig
 
-    presets = {f"`{name}`": PRESETS[name] for name in ("paper", "cpu", "cpu-zhead", "smoke")}
+    # every preset, the default (paper) first
+    names = ("paper", *sorted(n for n in PRESETS if n != "paper"))
+    presets = {f"`{name}`": PRESETS[name] for name in names}
     return "".join([
         _CONFIG_HEADER,
         "\n## `smorl continuous train`: `continuous.config.TrainConfig`\n\n",
