@@ -27,8 +27,12 @@ Presets
     collisions ×2), ``K = 25`` and the meta-policy settings measured best on the corridor.
 ``cpu-zhead``
     ``cpu`` with, from Stage 3 on, the meta critic's linear ``z`` head, PID ``K_I = 2``, the
-    averaged actor for evaluation and a 1.8 M-step Stage 3 (beyond the paper; the closest
-    the corridor has come to Q1, see docs/experiments.md).
+    averaged actor for evaluation and a 1.8 M-step Stage 3 (beyond the paper).
+``cpu-long``
+    ``cpu-zhead`` with a Stage 1 three times as long (450 k steps): a low level whose safe
+    ``z`` keep their speed, the closest the corridor has come to Q1 (docs/experiments.md,
+    "Where Q1 stands"). A finished 150 k ``cpu`` or ``cpu-zhead`` Stage 1 extends into it
+    on resume, exactly (tested).
 """
 
 from __future__ import annotations
@@ -350,11 +354,17 @@ _CPU_ZHEAD = dataclasses.replace(
     pid=dataclasses.replace(_CPU.pid, k_i=2.0),
 )
 
+# cpu-zhead with a 450 k-step Stage 1 (three times cpu's): the low level's safe z keep its
+# speed (docs/experiments.md, "Where Q1 stands"). Only the Stage-1 budget differs, so a
+# finished 150 k Stage 1 of either preset extends into it on resume (tested).
+_CPU_LONG = dataclasses.replace(_CPU_ZHEAD, stage1_steps=450_000)
+
 PRESETS: dict[str, TrainConfig] = {
     "paper": TrainConfig(),
     "smoke": _SMOKE,
     "cpu": _CPU,
     "cpu-zhead": _CPU_ZHEAD,
+    "cpu-long": _CPU_LONG,
 }
 
 

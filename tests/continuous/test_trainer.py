@@ -45,7 +45,7 @@ def _params(run_dir):
     return tensors, arrays, meta
 
 
-def _assert_same_state(dir_a, dir_b):
+def _assert_same_state(dir_a, dir_b, rows: bool = True):
     ta, aa, ma = _params(dir_a)
     tb, ab, mb = _params(dir_b)
     for part in ("td3", "meta"):
@@ -62,6 +62,8 @@ def _assert_same_state(dir_a, dir_b):
         np.testing.assert_array_equal(aa[k], ab[k], err_msg=k)
     for k in ("global_step", "episode", "stage", "np_rng", "pid", "pid_window"):
         assert ma[k] == mb[k], k
+    if not rows:
+        return
     rows_a = [{k: v for k, v in r.items() if k != "charts/steps_per_s"}
               for r in read_csv(dir_a / "progress.csv")]
     rows_b = [{k: v for k, v in r.items() if k != "charts/steps_per_s"}
@@ -83,6 +85,31 @@ def test_resume_is_exact_mid_episode(tmp_path):
     steps = [row["step"] for row in read_csv(b / "progress.csv")]
     assert steps == sorted(set(steps)) and steps[-1] == cfg.total_steps
 
+
+
+def test_longer_stage1_on_resume_equals_a_fresh_longer_stage1(tmp_path):
+    # a finished Stage-1-only run resumed with a larger stage1_steps continues as if it had
+    # been given that budget from the start (nothing in Stage 1 reads stage1_steps without
+    # a learning-rate decay), when the old end falls at an episode's and a decision's end —
+    # else the end cut that episode's last option short. So a 150 k cpu low level (episodes
+    # of 1 000 steps that never terminate, z held for 5) extends to 450 k exactly. Here:
+    # 5-step episodes (too short to leave the box: no termination), one 5-step z each
+    short = tiny(stage1_steps=100, stage2_steps=0, stage3_steps=0,
+                 env_kwargs="max_episode_steps=5")
+    long = replace(short, stage1_steps=200)
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert train(long, a).status == "done"
+    assert train(short, b).status == "done"
+    assert train(long, b, resume=True).status == "done"
+    # networks, optimisers, buffers, random streams: bit-identical; the log differs only in
+    # the row the short run wrote when it ended (its window is split in two)
+    _assert_same_state(a, b, rows=False)
+    rows_a = {r["step"]: r for r in read_csv(a / "progress.csv")}
+    rows_b = {r["step"]: r for r in read_csv(b / "progress.csv")}
+    assert set(rows_b) - set(rows_a) == {100.0}
+    for step in (40.0, 80.0, 160.0, 200.0):
+        assert {k: v for k, v in rows_a[step].items() if k != "charts/steps_per_s"} == \
+            {k: v for k, v in rows_b[step].items() if k != "charts/steps_per_s"}, step
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_signal_checkpoints_and_resume_is_exact(tmp_path, sig):
@@ -279,6 +306,11 @@ def test_cpu_zhead_preset_branches_from_a_cpu_run():
     assert changed == {"stage3_steps", "meta.z_head", "meta.actor_avg", "pid.k_i"}
     assert changed <= PRE_STAGE3_INVARIANT | RESUMABLE_CHANGES
     assert validate(zh) is zh and zh.stage3_steps == 6 * cpu.stage3_steps
+    # cpu-long: cpu-zhead with a longer Stage 1 only, a change a resume may make
+    long = PRESETS["cpu-long"]
+    assert set(_diff(config_record(zh), config_record(long))) == {"stage1_steps"}
+    assert "stage1_steps" in RESUMABLE_CHANGES
+    assert validate(long) is long and long.stage1_steps == 3 * cpu.stage1_steps
 
 
 def test_frozen_low_level_and_discounted_pid_measure(tmp_path):
