@@ -99,7 +99,8 @@ RESUMABLE_CHANGES = {"device", "progress", "tensorboard", "torch_threads", "stag
 #: from the new config; see :meth:`Trainer._load_pid`).
 PRE_STAGE3_INVARIANT = {
     f"pid.{f}" for f in ("thresholds", "k_p", "k_i", "k_i_decay", "k_d", "a_p", "a_d",
-                         "lambda_max", "update_every", "measure", "lambda_init", "d_delay")
+                         "lambda_max", "integral_cap", "update_every", "measure",
+                         "lambda_init", "d_delay")
 } | {"meta.explore", "meta.explore_until", "meta.probes", "meta.z_head", "meta.actor_avg",
      "meta.z_head_fit", "meta.z_head_window"}
 #: Stage 1's draw of each decision's z per :attr:`TD3Config.z_sampling`, with the entropy of

@@ -4,6 +4,7 @@ Once per update period, with measured cost ``J`` and threshold ``b``::
 
     Δ      = J − b
     I      ← max(0, I + K_I,n·Δ)                    # anti-windup by projection
+    I      ← min(I, λ_max)                          # only with integral_cap and a cap
     P_ema  ← a_p·P_ema + (1 − a_p)·Δ                # smoothed error
     C_ema  ← a_d·C_ema + (1 − a_d)·J                # smoothed cost
     D      = max(0, C_ema − C_ema from d_delay updates ago)
@@ -60,6 +61,12 @@ class PIDConfig:
     """Initial multiplier (used as the initial integral ``I``)."""
     lambda_max: float | None = None
     """Cap on ``λ`` (``none``: no cap)."""
+    integral_cap: bool = False
+    """Beyond Stooke et al.: also clamp the integral ``I`` to ``lambda_max``. Without it the
+    integral keeps growing while ``λ`` sits at its cap and the cost stays over ``b``
+    (wind-up), so once the cost falls under ``b``, ``λ`` stays at the cap until the excess
+    has been integrated away; with it ``λ`` falls on the first update under ``b``. Off by
+    default (the authors' form); nothing to do without a cap."""
     update_every: int = 1
     """Update period: finished episodes (continuous) or rounds of episodes (tabular) per
     PID update; the measured cost averages them."""
@@ -130,6 +137,8 @@ class PIDLagrangian:
         err = cost - self.threshold
         k_i = c.k_i if c.k_i_decay is None else c.k_i / (1.0 + self.n_updates / c.k_i_decay)
         self.integral = max(0.0, self.integral + k_i * err)
+        if c.integral_cap and c.lambda_max is not None:
+            self.integral = min(self.integral, c.lambda_max)
         self.p_ema = c.a_p * self.p_ema + (1.0 - c.a_p) * err
         self.c_ema = c.a_d * self.c_ema + (1.0 - c.a_d) * cost
         deriv = max(0.0, self.c_ema - self.delay[0])

@@ -74,3 +74,21 @@ def test_pid_decaying_gain_settles_where_a_constant_one_jitters():
     const = np.array([last(None, s) for s in range(40)])
     decay = np.array([last(30.0, s) for s in range(40)])
     assert np.abs(decay - lam_star).mean() < 0.5 * np.abs(const - lam_star).mean()
+
+
+def test_integral_cap_stops_wind_up_at_the_cap():
+    # b = 1, K_I = 1, cap 5: ten updates at cost 3 integrate to 20 (λ at the cap 5); then
+    # cost 0 (Δ = −1). Without integral_cap I falls 20 → 19 and λ stays 5 for 15 updates;
+    # with it I was held at 5, so λ = 4 on the first update under b
+    def run(cap_integral):
+        pid = PIDLagrangian(PIDConfig(k_i=1.0, lambda_max=5.0, integral_cap=cap_integral), 1.0)
+        for _ in range(10):
+            pid.update(3.0)
+        return pid.lam, [pid.update(0.0) for _ in range(3)]
+
+    assert run(False) == (5.0, [5.0, 5.0, 5.0])
+    assert run(True) == (5.0, [4.0, 3.0, 2.0])
+    # without a cap the option changes nothing
+    a = PIDLagrangian(PIDConfig(k_i=1.0, integral_cap=True), 1.0)
+    b = PIDLagrangian(PIDConfig(k_i=1.0), 1.0)
+    assert [a.update(j) for j in (3.0, 9.0, 0.0)] == [b.update(j) for j in (3.0, 9.0, 0.0)]
