@@ -93,6 +93,16 @@ ACTOR_AVG = 1e-3
 #: left λ 4–9 % short: the cost at a given λ drifts while the meta-policy learns, and a
 #: small gain cannot track it.
 STEPS = {"fixed": 90_000, "pid": 180_000}
+#: Beside ω̄, the check reports the per-episode **mixture** of the online actor's iterates
+#: over the last :data:`MIX_FRACTION` of training (:data:`MIX_SNAPSHOTS` of them, evenly
+#: spaced; one drawn at the start of each episode): the policy whose occupancy is the mean of
+#: the iterates', what primal-dual guarantees for CMDPs are stated for, and what the PID's
+#: measurements average over. Its objective and cost are the iterates' means (both are
+#: linear in the occupancy). The parameter average ω̄ is not that policy: the cost is not
+#: linear in the parameters. A diagnostic, not the verdict: on the PID runs of seeds 3–5
+#: it meets the targets in 3 of 6, ω̄ in 4 of 6 (docs/continuous.md).
+MIX_FRACTION = 0.2
+MIX_SNAPSHOTS = 20
 
 
 def check_cmdp(threshold: float = 0.05, gamma: float = 0.9) -> TabularCMDP:
@@ -500,6 +510,14 @@ class MetaCheck:
     numbers above are the averaged ω̄'s; training is the same either way)."""
     cost_last_iterate: float | None = None
     """With ``meta.actor_avg``: the discounted cost of the last iterate."""
+    objective_mixture: float | None = None
+    """The objective of the mixture of the last iterates (:data:`MIX_FRACTION`)."""
+    cost_mixture: float | None = None
+    """The discounted cost of that mixture (the mean of the iterates' costs)."""
+    cost_mixture_sd: float | None = None
+    """The standard deviation of the iterates' costs over that window."""
+    mixture_iterates: int = 0
+    """How many iterates the mixture holds (:data:`MIX_SNAPSHOTS` in a full run)."""
 
     def error_of_objective(self, F: float) -> float:
         """``|F − F*|`` relative to the objective's scale (the objective target's error)."""
@@ -735,18 +753,24 @@ def run_meta_check(backup: str = "soft", mode: str = "fixed", seed: int = 0,
         return TabularCMDPEnv(cmdp, horizon, action_mode="distribution")
 
     lam_hist: list[float] = []
+    snaps: list = []
 
     with tempfile.TemporaryDirectory() as tmp:
         trainer = Trainer(cfg, run_dir if run_dir is not None else Path(tmp) / "run",
                           env_fn=env_fn, low_level=low_level)
         try:
             n_pid = [0]
+            every = max(1, round(MIX_FRACTION * steps / MIX_SNAPSHOTS))
+            next_snap = [steps - (MIX_SNAPSHOTS - 1) * every]
 
             def cb(tr):
                 c = tr.pid.controllers[0]
                 if tr.episode != n_pid[0]:
                     n_pid[0] = tr.episode
                     lam_hist.append(c.lam)
+                if tr.global_step >= next_snap[0]:  # the mixture's iterates
+                    next_snap[0] += every
+                    snaps.append(learned_theta(tr.meta, tr.cfg.meta, cmdp.S, False))
 
             result = trainer.run(callback=cb)
             if result.status != "done":
@@ -779,6 +803,7 @@ def run_meta_check(backup: str = "soft", mode: str = "fixed", seed: int = 0,
 
     F, cost = judged(theta)
     F_last, cost_last = judged(theta_last) if theta_last is not None else (None, None)
+    mix = np.array([judged(th) for th in snaps]) if snaps else None
     with torch.no_grad():
         _, H = fam.parts(theta)
     occ = decision_occupancy(fam, theta)
@@ -791,7 +816,11 @@ def run_meta_check(backup: str = "soft", mode: str = "fixed", seed: int = 0,
         entropy_exact=ref.entropy_star, quadrature_rel_diff=ref.quadrature_rel_diff,
         diagnosis=diag, lam_last=lam_last, lam_std=lam_std,
         cost_exact_at_lam_last=cost_at_last, objective_last_iterate=F_last,
-        cost_last_iterate=cost_last)
+        cost_last_iterate=cost_last,
+        objective_mixture=None if mix is None else float(mix[:, 0].mean()),
+        cost_mixture=None if mix is None else float(mix[:, 1].mean()),
+        cost_mixture_sd=None if mix is None else float(mix[:, 1].std()),
+        mixture_iterates=len(snaps))
     return (res, theta) if return_theta else res
 
 
@@ -956,6 +985,12 @@ def format_check(r: MetaCheck, thresholds: dict[str, float] = THRESHOLDS) -> str
             f"; last iterate (not averaged): F {r.objective_last_iterate:.5g} (err "
             f"{r.error_of_objective(r.objective_last_iterate):.4f}), cost "
             f"{r.cost_last_iterate:.4g} (err {r.error_of_cost(r.cost_last_iterate):.3f})")
+    if r.cost_mixture is not None:
+        last += (f"; mixture of {r.mixture_iterates} iterates over the last "
+                 f"{MIX_FRACTION:.0%}: F "
+                 f"{r.objective_mixture:.5g} (err {r.error_of_objective(r.objective_mixture):.4f}"
+                 f"), cost {r.cost_mixture:.4g} (err {r.error_of_cost(r.cost_mixture):.3f}; "
+                 f"iterates' sd {r.cost_mixture_sd:.2g})")
     return (f"meta-policy, backup {r.backup}, {r.mode}, seed {r.seed}, {r.steps} steps: "
             f"F {r.objective:.5g} vs in-family {r.objective_exact:.5g} (err "
             f"{r.objective_error:.4f}, tol {thresholds['objective']}; soft optimum over all "

@@ -292,6 +292,26 @@ def test_pid_mode_records_the_last_lambda_and_refuses_a_run_without_episodes():
     assert fixed.lam_last is None and fixed.lam_final == ref.lam_star
 
 
+def test_mixture_of_the_last_iterates_is_their_mean_and_is_the_actor_when_it_is_frozen():
+    """The reported mixture holds MIX_SNAPSHOTS iterates of the last MIX_FRACTION of training;
+    its cost is their mean (between the extremes; positive spread while the actor learns);
+    with no meta update at all every iterate is the one actor, so the mixture equals it."""
+    from continuous.crosscheck.meta import MIX_SNAPSHOTS, exact_reference, run_meta_check
+
+    cmdp = check_cmdp()
+    ref = exact_reference(cmdp, K, ALPHA, "soft", n_fine=20)
+    res = run_meta_check("soft", "pid", 0, 3_000, reference=ref, cmdp=cmdp,
+                         overrides={"meta.learning_starts": "100"})
+    assert res.mixture_iterates == MIX_SNAPSHOTS and res.cost_mixture_sd > 0
+    assert min(res.cost, res.cost_last_iterate) - 3 * res.cost_mixture_sd <= res.cost_mixture
+    frozen = run_meta_check("soft", "fixed", 0, 600, reference=ref, cmdp=cmdp,
+                            overrides={"meta.learning_starts": "100000",
+                                       "meta.actor_avg": "0"})
+    assert frozen.mixture_iterates == MIX_SNAPSHOTS and frozen.cost_mixture_sd == 0.0
+    assert frozen.cost_mixture == pytest.approx(frozen.cost, rel=1e-12)
+    assert frozen.objective_mixture == pytest.approx(frozen.objective, rel=1e-12)
+
+
 def test_exact_reference_cache_returns_the_same_reference(tmp_path, monkeypatch):
     """A cached reference equals the computed one in every number, without re-solving
     (λ* and the fine soft optimum are read); other inputs get another key; a damaged
