@@ -354,7 +354,7 @@ _CPU_ZHEAD = dataclasses.replace(
     pid=dataclasses.replace(_CPU.pid, k_i=2.0),
 )
 
-# cpu-zhead with a 450 k-step Stage 1 (three times cpu's): the low level's safe z keep its
+# cpu-zhead with a 450 k-step Stage 1 (three times cpu's): the low level's safe z keep their
 # speed (docs/experiments.md, "Where Q1 stands"). Only the Stage-1 budget differs, so a
 # finished 150 k Stage 1 of either preset extends into it on resume (tested).
 _CPU_LONG = dataclasses.replace(_CPU_ZHEAD, stage1_steps=450_000)
