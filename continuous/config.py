@@ -344,8 +344,8 @@ _CPU = dataclasses.replace(
                              critic_lr=1e-3),
     pid=corridor_pid(k_p=0.5, k_i=0.5, lambda_max=1000.0),
 )
-# cpu with the Stage-3 settings that came closest to Q1 (docs/experiments.md, "Where Q1
-# stands"), beyond the paper: a linear z head on the meta critic, a faster PID integrator,
+# cpu with Stage-3 settings beyond the paper (docs/experiments.md, "Where Q1
+# stands"): a linear z head on the meta critic, a faster PID integrator,
 # the actor averaged for evaluation, and a 1.8 M-step Stage 3 (six times cpu's). Stages 1-2
 # read none of these fields, so a cpu run branches into it (tested).
 _CPU_ZHEAD = dataclasses.replace(

@@ -62,13 +62,14 @@ def _assert_same_state(dir_a, dir_b, rows: bool = True):
         np.testing.assert_array_equal(aa[k], ab[k], err_msg=k)
     for k in ("global_step", "episode", "stage", "np_rng", "pid", "pid_window"):
         assert ma[k] == mb[k], k
-    if not rows:
-        return
-    rows_a = [{k: v for k, v in r.items() if k != "charts/steps_per_s"}
-              for r in read_csv(dir_a / "progress.csv")]
-    rows_b = [{k: v for k, v in r.items() if k != "charts/steps_per_s"}
-              for r in read_csv(dir_b / "progress.csv")]
-    assert rows_a == rows_b
+    if rows:
+        assert _log_rows(dir_a) == _log_rows(dir_b)
+
+
+def _log_rows(run_dir) -> dict:
+    """``progress.csv`` by step, without the wall-clock column."""
+    return {r["step"]: {k: v for k, v in r.items() if k != "charts/steps_per_s"}
+            for r in read_csv(run_dir / "progress.csv")}
 
 
 def test_resume_is_exact_mid_episode(tmp_path):
@@ -104,12 +105,10 @@ def test_longer_stage1_on_resume_equals_a_fresh_longer_stage1(tmp_path):
     # networks, optimisers, buffers, random streams: bit-identical; the log differs only in
     # the row the short run wrote when it ended (its window is split in two)
     _assert_same_state(a, b, rows=False)
-    rows_a = {r["step"]: r for r in read_csv(a / "progress.csv")}
-    rows_b = {r["step"]: r for r in read_csv(b / "progress.csv")}
+    rows_a, rows_b = _log_rows(a), _log_rows(b)
     assert set(rows_b) - set(rows_a) == {100.0}
     for step in (40.0, 80.0, 160.0, 200.0):
-        assert {k: v for k, v in rows_a[step].items() if k != "charts/steps_per_s"} == \
-            {k: v for k, v in rows_b[step].items() if k != "charts/steps_per_s"}, step
+        assert rows_a[step] == rows_b[step], step
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_signal_checkpoints_and_resume_is_exact(tmp_path, sig):
