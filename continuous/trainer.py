@@ -99,7 +99,7 @@ RESUMABLE_CHANGES = {"device", "progress", "tensorboard", "torch_threads", "stag
 #: from the new config; see :meth:`Trainer._load_pid`).
 PRE_STAGE3_INVARIANT = {
     f"pid.{f}" for f in ("thresholds", "k_p", "k_i", "k_i_decay", "k_d", "a_p", "a_d",
-                         "lambda_max", "integral_cap", "update_every", "measure",
+                         "lambda_max", "integral_cap", "target_margin", "update_every", "measure",
                          "lambda_init", "d_delay")
 } | {"meta.explore", "meta.explore_until", "meta.probes", "meta.z_head", "meta.actor_avg",
      "meta.z_head_fit", "meta.z_head_window"}

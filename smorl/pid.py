@@ -2,7 +2,7 @@
 
 Once per update period, with measured cost ``J`` and threshold ``b``::
 
-    Δ      = J − b
+    Δ      = J − (b − margin)                       # margin = target_margin, 0 by default
     I      ← max(0, I + K_I,n·Δ)                    # anti-windup by projection
     I      ← min(I, λ_max)                          # only with integral_cap and a cap
     P_ema  ← a_p·P_ema + (1 − a_p)·Δ                # smoothed error
@@ -67,6 +67,12 @@ class PIDConfig:
     (wind-up), so once the cost falls under ``b``, ``λ`` stays at the cap until the excess
     has been integrated away; with it ``λ`` falls on the first update under ``b``. Off by
     default (the authors' form); nothing to do without a cap."""
+    target_margin: float = 0.0
+    """Beyond Stooke et al.: the controller drives the measured cost to ``b − target_margin``
+    instead of ``b``; the constraint itself (what evaluation, figures and the reported
+    "cost ≤ b" judge) stays ``b``. A controller aimed at ``b`` leaves a run's late cost on
+    either side of ``b`` by chance when the measurement is noisy; a margin of about the
+    spread of the late cost buys "cost ≤ b" for a little return. Must not exceed ``b``."""
     update_every: int = 1
     """Update period: finished episodes (continuous) or rounds of episodes (tabular) per
     PID update; the measured cost averages them."""
@@ -87,7 +93,7 @@ class PIDConfig:
         def bad(problem: str, name: str) -> InputError:
             return InputError(problem, name, "config")
 
-        for name in ("k_p", "k_i", "k_d", "lambda_init"):
+        for name in ("k_p", "k_i", "k_d", "lambda_init", "target_margin"):
             if not getattr(self, name) >= 0:
                 raise bad(f"must be >= 0, got {getattr(self, name)}", name)
         for name in ("a_p", "a_d"):
@@ -107,6 +113,9 @@ class PIDConfig:
             raise bad(f"must be non-negative indices, got {self.cost_dims}", "cost_dims")
         if any(not b >= 0 for b in self.thresholds):
             raise bad(f"must be >= 0, got {self.thresholds}", "thresholds")
+        if any(b < self.target_margin for b in self.thresholds):
+            raise bad(f"{self.target_margin} exceeds the threshold {min(self.thresholds)}: the "
+                      "controller would aim at a negative cost", "target_margin")
         if self.thresholds and self.cost_dims and len(self.thresholds) != len(self.cost_dims):
             raise bad(f"{len(self.thresholds)} thresholds for {len(self.cost_dims)} cost dims",
                       "thresholds")
@@ -126,15 +135,24 @@ class PIDLagrangian:
     n_updates: int = field(init=False, default=0)
 
     def __post_init__(self) -> None:
+        if self.threshold < self.config.target_margin:
+            raise InputError(f"{self.config.target_margin} exceeds the threshold "
+                             f"{self.threshold}: the controller would aim at a negative cost",
+                             "target_margin", "config")
         self.integral = float(self.config.lambda_init)
         self.delay = deque([0.0] * self.config.d_delay, maxlen=self.config.d_delay)
         self.lam = float(self.config.lambda_init)
+
+    @property
+    def target(self) -> float:
+        """The cost the controller aims at: ``b − target_margin``."""
+        return self.threshold - self.config.target_margin
 
     def update(self, cost: float) -> float:
         """One PID step with measured cost ``J``; returns ``λ``."""
         c = self.config
         cost = float(cost)
-        err = cost - self.threshold
+        err = cost - self.target
         k_i = c.k_i if c.k_i_decay is None else c.k_i / (1.0 + self.n_updates / c.k_i_decay)
         self.integral = max(0.0, self.integral + k_i * err)
         if c.integral_cap and c.lambda_max is not None:

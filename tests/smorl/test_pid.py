@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from smorl.errors import InputError
 from smorl.pid import PIDConfig, PIDLagrangian, PIDLagrangianVector
 
 
@@ -92,3 +93,24 @@ def test_integral_cap_stops_wind_up_at_the_cap():
     a = PIDLagrangian(PIDConfig(k_i=1.0, integral_cap=True), 1.0)
     b = PIDLagrangian(PIDConfig(k_i=1.0), 1.0)
     assert [a.update(j) for j in (3.0, 9.0, 0.0)] == [b.update(j) for j in (3.0, 9.0, 0.0)]
+
+
+def test_target_margin_moves_the_target_not_the_threshold():
+    # b = 2, margin 0.5, K_I = 1: the controller aims at 1.5, so a measured cost of 1.5 is
+    # its fixed point (λ unchanged) and 2.0 (on b) still raises λ by 0.5
+    pid = PIDLagrangian(PIDConfig(k_i=1.0, target_margin=0.5), 2.0)
+    assert pid.threshold == 2.0 and pid.target == 1.5
+    assert [pid.update(j) for j in (2.0, 1.5, 2.5, 0.0)] == [0.5, 0.5, 1.5, 0.0]
+    # margin 0 is the authors' form
+    a = PIDLagrangian(PIDConfig(k_i=1.0, target_margin=0.0), 2.0)
+    b = PIDLagrangian(PIDConfig(k_i=1.0), 2.0)
+    assert [a.update(j) for j in (3.0, 1.0, 2.5)] == [b.update(j) for j in (3.0, 1.0, 2.5)]
+
+
+def test_target_margin_above_the_threshold_is_bad_input():
+    with pytest.raises(InputError, match="target_margin"):
+        PIDConfig(target_margin=3.0, thresholds=(2.0,))
+    with pytest.raises(InputError, match="target_margin"):
+        PIDLagrangian(PIDConfig(target_margin=3.0), 2.0)
+    with pytest.raises(InputError, match="target_margin"):
+        PIDConfig(target_margin=-0.1)
