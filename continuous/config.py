@@ -30,9 +30,13 @@ Presets
     averaged actor for evaluation and a 1.8 M-step Stage 3 (beyond the paper).
 ``cpu-long``
     ``cpu-zhead`` with a Stage 1 three times as long (450 k steps): a low level whose safe
-    ``z`` keep their speed, the closest the corridor has come to Q1 (docs/experiments.md,
-    "Where Q1 stands"). A finished 150 k ``cpu`` or ``cpu-zhead`` Stage 1 extends into it
-    on resume, exactly (tested).
+    ``z`` keep their speed (docs/experiments.md, "Where Q1 stands"). A finished 150 k
+    ``cpu`` or ``cpu-zhead`` Stage 1 extends into it on resume, exactly (tested).
+``cpu-margin``
+    ``cpu-long`` with the PID aimed at ``b − 0.15`` (``pid.target_margin``), its integral
+    clamped at λ's cap (``pid.integral_cap``) and the cap raised from 1 000 to 5 000, all
+    beyond the paper and read only in Stage 3: the closest the corridor has come to Q1
+    (Stage-3 cost ≤ b in 6 of 6 runs, half of Stage 2's return kept in 4 of 6).
 """
 
 from __future__ import annotations
@@ -359,12 +363,22 @@ _CPU_ZHEAD = dataclasses.replace(
 # finished 150 k Stage 1 of either preset extends into it on resume (tested).
 _CPU_LONG = dataclasses.replace(_CPU_ZHEAD, stage1_steps=450_000)
 
+# cpu-long with the PID aimed 0.15 under b, its integral clamped at λ's cap, and the cap at
+# 5 000 (beyond the paper): Stage-3 cost ≤ b in 6 of 6 runs (docs/experiments.md, "Where Q1
+# stands"). Only Stage-3 fields differ, so a cpu-long Stage-2 checkpoint branches into it.
+_CPU_MARGIN = dataclasses.replace(
+    _CPU_LONG,
+    pid=dataclasses.replace(_CPU_LONG.pid, target_margin=0.15, integral_cap=True,
+                            lambda_max=5000.0),
+)
+
 PRESETS: dict[str, TrainConfig] = {
     "paper": TrainConfig(),
     "smoke": _SMOKE,
     "cpu": _CPU,
     "cpu-zhead": _CPU_ZHEAD,
     "cpu-long": _CPU_LONG,
+    "cpu-margin": _CPU_MARGIN,
 }
 
 

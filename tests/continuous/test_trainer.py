@@ -310,6 +310,13 @@ def test_cpu_zhead_preset_branches_from_a_cpu_run():
     assert set(_diff(config_record(zh), config_record(long))) == {"stage1_steps"}
     assert "stage1_steps" in RESUMABLE_CHANGES
     assert validate(long) is long and long.stage1_steps == 3 * cpu.stage1_steps
+    # cpu-margin: cpu-long with three PID fields that only Stage 3 reads, so a cpu-long
+    # Stage-2 checkpoint branches into it
+    margin = PRESETS["cpu-margin"]
+    changed = set(_diff(config_record(long), config_record(margin)))
+    assert changed == {"pid.target_margin", "pid.integral_cap", "pid.lambda_max"}
+    assert changed <= PRE_STAGE3_INVARIANT
+    assert validate(margin) is margin and margin.pid.target_margin < margin.pid.thresholds[0]
 
 
 def test_frozen_low_level_and_discounted_pid_measure(tmp_path):
