@@ -31,6 +31,13 @@ from smorl.errors import InputError
 MEASURES = ("undiscounted", "discounted")
 
 
+def _check_margin(margin: float, threshold: float) -> None:
+    """``target_margin`` may not exceed a threshold: the controller would aim below 0."""
+    if threshold < margin:
+        raise InputError(f"{margin} exceeds the threshold {threshold}: the controller would "
+                         "aim at a negative cost", "target_margin", "config")
+
+
 @dataclass(frozen=True)
 class PIDConfig:
     """The PID Lagrangian of a run (docs/math.md §7): gains, filters, cap, update period,
@@ -113,9 +120,8 @@ class PIDConfig:
             raise bad(f"must be non-negative indices, got {self.cost_dims}", "cost_dims")
         if any(not b >= 0 for b in self.thresholds):
             raise bad(f"must be >= 0, got {self.thresholds}", "thresholds")
-        if any(b < self.target_margin for b in self.thresholds):
-            raise bad(f"{self.target_margin} exceeds the threshold {min(self.thresholds)}: the "
-                      "controller would aim at a negative cost", "target_margin")
+        for b in self.thresholds:
+            _check_margin(self.target_margin, b)
         if self.thresholds and self.cost_dims and len(self.thresholds) != len(self.cost_dims):
             raise bad(f"{len(self.thresholds)} thresholds for {len(self.cost_dims)} cost dims",
                       "thresholds")
@@ -135,10 +141,7 @@ class PIDLagrangian:
     n_updates: int = field(init=False, default=0)
 
     def __post_init__(self) -> None:
-        if self.threshold < self.config.target_margin:
-            raise InputError(f"{self.config.target_margin} exceeds the threshold "
-                             f"{self.threshold}: the controller would aim at a negative cost",
-                             "target_margin", "config")
+        _check_margin(self.config.target_margin, self.threshold)  # also the problem's own b
         self.integral = float(self.config.lambda_init)
         self.delay = deque([0.0] * self.config.d_delay, maxlen=self.config.d_delay)
         self.lam = float(self.config.lambda_init)

@@ -87,7 +87,6 @@ def test_resume_is_exact_mid_episode(tmp_path):
     assert steps == sorted(set(steps)) and steps[-1] == cfg.total_steps
 
 
-
 def test_longer_stage1_on_resume_equals_a_fresh_longer_stage1(tmp_path):
     # a finished Stage-1-only run resumed with a larger stage1_steps continues as if it had
     # been given that budget from the start (nothing in Stage 1 reads stage1_steps without
@@ -109,6 +108,7 @@ def test_longer_stage1_on_resume_equals_a_fresh_longer_stage1(tmp_path):
     assert set(rows_b) - set(rows_a) == {100.0}
     for step in (40.0, 80.0, 160.0, 200.0):
         assert rows_a[step] == rows_b[step], step
+
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_signal_checkpoints_and_resume_is_exact(tmp_path, sig):
