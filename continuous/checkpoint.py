@@ -112,8 +112,11 @@ def save_checkpoint(run_dir: str | os.PathLike, step: int, tensors: dict, arrays
     root = Path(run_dir) / CKPT_DIR
     root.mkdir(parents=True, exist_ok=True)
     prefix = f"ckpt-{int(step):012d}-"
-    seq = sum(1 for p in root.iterdir() if p.name.startswith(prefix))
-    name = f"{prefix}{seq:03d}"
+    # one past the highest sequence number at this step (a branched run may hold only
+    # ``-001``: counting them would reuse its name)
+    seqs = [int(p.name[len(prefix):]) for p in root.iterdir()
+            if p.name.startswith(prefix) and p.name[len(prefix):].isdigit()]
+    name = f"{prefix}{max(seqs, default=-1) + 1:03d}"
     final = root / name
     tmp = Path(tempfile.mkdtemp(dir=root, prefix=f".{name}."))
     try:

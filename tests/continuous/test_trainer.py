@@ -110,6 +110,26 @@ def test_longer_stage1_on_resume_equals_a_fresh_longer_stage1(tmp_path):
         assert rows_a[step] == rows_b[step], step
 
 
+def test_stage1_of_a_branched_run_extends_on_resume(tmp_path):
+    # `branch --stage 2` copies only the checkpoint written where Stage 2 began (`-001` at
+    # that step); a resume that extends Stage 1 writes a stage-boundary checkpoint at the
+    # same step again, which once reused the name `-001` and stopped with "Directory not
+    # empty". It must take the next free name and continue as a fresh longer Stage 1.
+    from continuous.checkpoint import pinned_checkpoints
+
+    two = tiny(stage1_steps=100, stage2_steps=40, stage3_steps=0,
+               env_kwargs="max_episode_steps=5")
+    long = replace(two, stage1_steps=200, stage2_steps=0)
+    base, new, fresh = tmp_path / "base", tmp_path / "new", tmp_path / "fresh"
+    assert train(two, base).status == "done"
+    assert main(["continuous", "branch", str(base), "--stage", "2", "--out", str(new)]) == 0
+    assert sorted(pinned_checkpoints(new)) == ["ckpt-000000000100-001"]
+    assert train(long, new, resume=True).status == "done"
+    assert "ckpt-000000000100-002" in pinned_checkpoints(new)
+    assert train(long, fresh).status == "done"
+    _assert_same_state(new, fresh, rows=False)
+
+
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_signal_checkpoints_and_resume_is_exact(tmp_path, sig):
     cfg = tiny(stage1_steps=100, stage2_steps=60, stage3_steps=140)
