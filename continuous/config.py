@@ -37,6 +37,11 @@ Presets
     clamped at λ's cap (``pid.integral_cap``) and the cap raised from 1 000 to 5 000, all
     beyond the paper and read only in Stage 3: the closest the corridor has come to Q1
     (Stage-3 cost ≤ b in 6 of 6 runs, half of Stage 2's return kept in 4 of 6).
+``cpu-margin-900k``
+    ``cpu-margin`` with a 900 k-step Stage 1 (twice ``cpu-long``'s): the low level is fast
+    and safe under more ``z``, every run keeps half of Stage 2's return and 5 of 6 end
+    under b, but the meta-policy beats the best fixed ``z`` of its low level in only 2 of 6
+    (docs/experiments.md). A finished 450 k Stage 1 extends into it on resume.
 """
 
 from __future__ import annotations
@@ -372,6 +377,11 @@ _CPU_MARGIN = dataclasses.replace(
                             lambda_max=5000.0),
 )
 
+# cpu-margin with a 900 k-step Stage 1 (twice cpu-long's): the low level is safe and fast
+# under more z (docs/experiments.md, "Where Q1 stands"). Only the Stage-1 budget differs,
+# so a finished 450 k Stage 1 extends into it on resume (a branch at --stage 2; tested).
+_CPU_MARGIN_900K = dataclasses.replace(_CPU_MARGIN, stage1_steps=900_000)
+
 PRESETS: dict[str, TrainConfig] = {
     "paper": TrainConfig(),
     "smoke": _SMOKE,
@@ -379,6 +389,7 @@ PRESETS: dict[str, TrainConfig] = {
     "cpu-zhead": _CPU_ZHEAD,
     "cpu-long": _CPU_LONG,
     "cpu-margin": _CPU_MARGIN,
+    "cpu-margin-900k": _CPU_MARGIN_900K,
 }
 
 

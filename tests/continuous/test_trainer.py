@@ -337,6 +337,10 @@ def test_cpu_zhead_preset_branches_from_a_cpu_run():
     assert changed == {"pid.target_margin", "pid.integral_cap", "pid.lambda_max"}
     assert changed <= PRE_STAGE3_INVARIANT
     assert validate(margin) is margin and margin.pid.target_margin < margin.pid.thresholds[0]
+    # cpu-margin-900k: cpu-margin with Stage 1 twice as long, a change a resume may make
+    m900 = PRESETS["cpu-margin-900k"]
+    assert set(_diff(config_record(margin), config_record(m900))) == {"stage1_steps"}
+    assert validate(m900) is m900 and m900.stage1_steps == 2 * long.stage1_steps
 
 
 def test_frozen_low_level_and_discounted_pid_measure(tmp_path):
