@@ -254,7 +254,8 @@ def _reward_names(cfg, d: int) -> list[str]:
 
 
 def plot_z_response(res: dict[str, Any], out: str | Path, title: str = "") -> None:
-    """Three panels: cost vs ``z_k``, task return vs ``z_k`` (others ½), grid scatter."""
+    """Three panels: cost vs ``z_k``, task return vs ``z_k`` (others ½), grid scatter (the
+    last only when there is a grid: ``--zgrid 0`` draws the sweeps alone)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -265,7 +266,8 @@ def plot_z_response(res: dict[str, Any], out: str | Path, title: str = "") -> No
     sw, gr = res["sweeps"], res["grid"]
     names, k, b = res["reward_names"], res["cost_dim"], res["threshold"]
     t = np.linspace(0.0, 1.0, res["levels"])
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.4))
+    has_grid = len(gr["z"]) > 0
+    fig, axes = plt.subplots(1, 3 if has_grid else 2, figsize=(15 if has_grid else 10, 4.4))
     for i, name in enumerate(names):
         c = _COLORS[i % len(_COLORS)]
         lw = 2.6 if i == k else 1.6
@@ -279,21 +281,21 @@ def plot_z_response(res: dict[str, Any], out: str | Path, title: str = "") -> No
         ax.set_title(f"{what} along each z axis")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
-    ax = axes[2]
-    if len(gr["z"]):
+    s = res["summary"]
+    if has_grid:
+        ax = axes[2]
         sc = ax.scatter(gr["cost"], gr["task_return"], c=np.asarray(gr["z"])[:, k],
                         cmap="viridis", vmin=0, vmax=1, s=28, edgecolor="k", linewidth=0.3)
         fig.colorbar(sc, ax=ax, label=f"z_{names[k]}")
-    ax.axvline(b, color="k", ls="--", lw=1, label=f"b = {b:g}")
-    s = res["summary"]
-    if s["best_feasible_return"] is not None:
-        ax.axhline(s["best_feasible_return"], color="#d62728", ls=":", lw=1.2,
-                   label=f"best feasible return {s['best_feasible_return']:.0f}")
-    ax.set_xlabel("episodic cost (collisions / episode)")
-    ax.set_ylabel("episodic task return")
-    ax.set_title(f"every z of the {res['zgrid']}^{len(names)} grid")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, loc="lower right")
+        ax.axvline(b, color="k", ls="--", lw=1, label=f"b = {b:g}")
+        if s["best_feasible_return"] is not None:
+            ax.axhline(s["best_feasible_return"], color="#d62728", ls=":", lw=1.2,
+                       label=f"best feasible return {s['best_feasible_return']:.0f}")
+        ax.set_xlabel("episodic cost (collisions / episode)")
+        ax.set_ylabel("episodic task return")
+        ax.set_title(f"every z of the {res['zgrid']}^{len(names)} grid")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8, loc="lower right")
     head = title or f"z-response of the low level of {Path(res['run_dir']).name}"
     frac = s["feasible_return_fraction"]
     ratios = f"sweep {s['cost_at_zcost_0']:.1f} → {s['cost_at_zcost_1']:.1f}"

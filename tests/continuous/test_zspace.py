@@ -186,6 +186,28 @@ def test_axis_sweeps_and_summary():
     assert s["feasible_return_fraction"] == pytest.approx(0.4) and s["n_feasible"] == 2
 
 
+@pytest.mark.parametrize("zgrid", [0, 2])
+def test_zresponse_figure_has_a_grid_panel_only_with_a_grid(tmp_path, zgrid):
+    # --zgrid 0 (sweeps only) once drew an empty third panel; now two panels, 10 × 4.4 in
+    import matplotlib.image as mpimg
+
+    from continuous.zresponse import plot_z_response
+    from smorl.zgrid import product_grid
+
+    d, levels = 4, 3
+    grid = product_grid(zgrid, d) if zgrid else np.zeros((0, d))
+    sweep_ret, sweep_cost = np.full((d, levels), 100.0), np.full((d, levels), 1.0)
+    grid_ret, grid_cost = np.full(len(grid), 50.0), np.full(len(grid), 3.0)
+    res = {"run_dir": "r", "step": 1, "threshold": 2.0, "episodes": 1, "levels": levels,
+           "zgrid": zgrid, "reward_names": ["goal", "progress", "energy", "collision"],
+           "cost_dim": 3, "sweeps": {"task_return": sweep_ret, "cost": sweep_cost},
+           "grid": {"z": grid, "task_return": grid_ret, "cost": grid_cost},
+           "summary": summarise(sweep_ret, sweep_cost, grid_ret, grid_cost, 3, 2.0)}
+    plot_z_response(res, tmp_path / "zr.png")
+    h, w = mpimg.imread(tmp_path / "zr.png").shape[:2]
+    assert w / h == pytest.approx((15 if zgrid else 10) / 4.4, rel=0.1)
+
+
 def test_zresponse_cli_on_a_trained_run(tmp_path, capsys):
     from tests.continuous.test_baselines import TINY
 
