@@ -35,8 +35,8 @@ Presets
 ``cpu-margin``
     ``cpu-long`` with the PID aimed at ``b − 0.15`` (``pid.target_margin``), its integral
     clamped at λ's cap (``pid.integral_cap``) and the cap raised from 1 000 to 5 000, all
-    beyond the paper and read only in Stage 3: the closest the corridor has come to Q1
-    (Stage-3 cost ≤ b in 6 of 6 runs, half of Stage 2's return kept in 4 of 6).
+    beyond the paper and read only in Stage 3: Stage-3 cost ≤ b in 6 of 6 runs, half of
+    Stage 2's return kept in 4 of 6, above the best fixed ``z`` in 5 of 6.
 ``cpu-margin-900k``
     ``cpu-margin`` with a 900 k-step Stage 1 (twice ``cpu-long``'s): the low level is fast
     and safe under more ``z``, every run keeps half of Stage 2's return and 5 of 6 end

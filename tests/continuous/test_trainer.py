@@ -315,9 +315,10 @@ def test_smoke_preset_is_within_budget():
     assert PRESETS["paper"].meta.alpha == 2.0 and PRESETS["paper"].pid.thresholds == (2.0,)
 
 
-def test_cpu_zhead_preset_branches_from_a_cpu_run():
-    # cpu-zhead differs from cpu only in fields that Stages 1-2 never read (or that a resume
-    # may change), so one cpu Stage-1/2 run branches into both; and it is a valid config
+def test_cpu_presets_differ_from_their_parent_only_where_a_run_may_branch():
+    # each cpu-* preset differs from the one it is built on only in fields that the
+    # earlier stages never read (or that a resume may change), so a run of the parent
+    # branches or extends into it; cpu-zhead from cpu first. Each is a valid config
     from continuous.trainer import PRE_STAGE3_INVARIANT, RESUMABLE_CHANGES, _diff, config_record
 
     cpu, zh = PRESETS["cpu"], PRESETS["cpu-zhead"]
