@@ -27,8 +27,9 @@
     ``best``, ``min_cost``, one row per ``z``); exit 3 with ``"status": "infeasible"`` if
     no ``z`` is feasible. The best of many few-episode means overstates its return and
     understates its cost; ``--confirm N`` re-measures the best candidates on ``N`` other
-    episodes (:func:`confirm_fixed_z`), and those held-out numbers are what ``plot``
-    draws.
+    episodes (:func:`confirm_fixed_z`), and ``--test M`` measures the best of those once
+    more on ``M`` episodes that chose nothing (:func:`retest_fixed_z`). ``plot`` draws the
+    tested numbers where there are any, else the held-out ones.
 """
 
 from __future__ import annotations
@@ -368,8 +369,9 @@ def _dump(logger, step: int, episode: int, pid, cfg, t_last: float, s_last: int)
 
 #: Episode-seed streams of the fixed-``z`` evaluation: episode ``e`` of the search starts
 #: from ``SeedSequence([seed, SEARCH_STREAM, e])``, the held-out confirmation from
-#: ``CONFIRM_STREAM`` — other episodes than those the ``z`` was selected on.
-SEARCH_STREAM, CONFIRM_STREAM = 55, 56
+#: ``CONFIRM_STREAM`` — other episodes than those the ``z`` was selected on — and the test
+#: of the confirmation's choice from ``TEST_STREAM``, episodes that chose nothing.
+SEARCH_STREAM, CONFIRM_STREAM, TEST_STREAM = 55, 56, 57
 
 
 def evaluate_fixed_z(
@@ -478,10 +480,23 @@ def best_fixed_z(res: dict[str, Any], b: float | None = None) -> dict[str, Any]:
     return out
 
 
+def _episode_stats(per_r: Any, per_c: Any) -> dict[str, Any]:
+    """Means and standard errors of one ``z``'s per-episode task returns and costs."""
+    import numpy as np
+
+    n = len(per_r)
+    scale = 1.0 / np.sqrt(n)
+    return {
+        "task_return": float(np.mean(per_r)), "cost": float(np.mean(per_c)),
+        "task_return_se": float(np.std(per_r, ddof=1) * scale) if n > 1 else None,
+        "cost_se": float(np.std(per_c, ddof=1) * scale) if n > 1 else None,
+    }
+
+
 def confirm_fixed_z(
     run_dir: str | Path, res: dict[str, Any], pick: dict[str, Any], top: int = 5,
     episodes: int = 15, seed: int = 0, device: str = "cpu", env_fn=None,
-    b: float | None = None,
+    b: float | None = None, test: int = 0,
 ) -> dict[str, Any]:
     """Re-evaluate the search's ``top`` best feasible ``z`` (by search return; the
     ``top`` least costly ones if none is feasible) on ``episodes`` fresh episodes
@@ -491,9 +506,13 @@ def confirm_fixed_z(
     that ``z`` returns, and understates its cost, by about the spread of its few episodes.
     The held-out means of the same ``z`` are unbiased; ``selected`` is the search's choice
     measured on them, ``best`` the highest held-out return with held-out cost ``≤ b``
-    among the candidates (a maximum over ``top`` means, so still slightly optimistic; its
-    standard errors are given). ``b`` defaults to the run's threshold; ``pick`` must be
-    :func:`best_fixed_z` at the same ``b``."""
+    among the candidates (a maximum over ``top`` means, so still optimistic: chosen on the
+    same episodes that measure it, its return is overstated and its cost understated by
+    about a standard error, which are given). ``test > 0`` measures that choice once more,
+    on ``test`` episodes of :data:`TEST_STREAM` that chose nothing: ``test`` holds its
+    unbiased return and cost, and ``feasible`` whether that cost is ``≤ b`` (``test`` is
+    ``None`` when no candidate was feasible). ``b`` defaults to the run's threshold;
+    ``pick`` must be :func:`best_fixed_z` at the same ``b``."""
     import numpy as np
 
     ret, cost = np.asarray(res["task_return"]), np.asarray(res["cost"])
@@ -507,23 +526,41 @@ def confirm_fixed_z(
     held = evaluate_fixed_z(run_dir, res["z"][idx], episodes=episodes, seed=seed,
                             device=device, env_fn=env_fn, stream=CONFIRM_STREAM)
     per_r, per_c = held["per_episode"]["task_return"], held["per_episode"]["cost"]
-    scale = 1.0 / np.sqrt(episodes)
     rows = [
         {"z": res["z"][i].tolist(), "index": int(i),
          "search_return": float(ret[i]), "search_cost": float(cost[i]),
-         "task_return": float(per_r[j].mean()), "cost": float(per_c[j].mean()),
-         "task_return_se": float(per_r[j].std(ddof=1) * scale) if episodes > 1 else None,
-         "cost_se": float(per_c[j].std(ddof=1) * scale) if episodes > 1 else None}
+         **_episode_stats(per_r[j], per_c[j])}
         for j, i in enumerate(idx)
     ]
     ok = [r for r in rows if r["cost"] <= b]
     chosen = pick.get("best")
-    return {
+    best = max(ok, key=lambda r: r["task_return"]) if ok else None
+    out = {
         "threshold": b,
         "episodes": episodes,
         "seed": seed,
         "stream": CONFIRM_STREAM,
         "candidates": rows,
         "selected": next((r for r in rows if chosen and r["index"] == chosen["index"]), None),
-        "best": max(ok, key=lambda r: r["task_return"]) if ok else None,
+        "best": best,
     }
+    if test:
+        out["test"] = None if best is None else retest_fixed_z(
+            run_dir, best, b, episodes=test, seed=seed, device=device, env_fn=env_fn)
+    return out
+
+
+def retest_fixed_z(
+    run_dir: str | Path, row: dict[str, Any], b: float, episodes: int, seed: int = 0,
+    device: str = "cpu", env_fn=None,
+) -> dict[str, Any]:
+    """The confirmation's choice ``row`` (its ``z`` and grid ``index``) measured on
+    ``episodes`` episodes of :data:`TEST_STREAM`: unbiased, since these episodes chose
+    nothing; ``feasible`` is whether the tested cost is ``≤ b``."""
+    import numpy as np
+
+    got = evaluate_fixed_z(run_dir, np.asarray([row["z"]], np.float32), episodes=episodes,
+                           seed=seed, device=device, env_fn=env_fn, stream=TEST_STREAM)
+    stats = _episode_stats(got["per_episode"]["task_return"][0], got["per_episode"]["cost"][0])
+    return {"z": row["z"], "index": row["index"], "episodes": episodes, "seed": seed,
+            "stream": TEST_STREAM, **stats, "feasible": bool(stats["cost"] <= b)}

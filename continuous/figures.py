@@ -603,7 +603,8 @@ def figure_fixed_vs_switching(
     The staircase is a maximum over few-episode means and overstates what a fixed ``z``
     achieves. ``held_out`` (``f"{b:g}"`` → a ``baseline fixed-z --confirm`` record at that
     ``b``) adds, per ``b``, the best candidate re-measured on fresh episodes (hollow
-    diamond with its standard errors), and its numbers to the summary."""
+    diamond with its standard errors; its ``--test`` numbers where it was tested), and
+    its numbers to the summary."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -634,19 +635,21 @@ def figure_fixed_vs_switching(
                              "best_fixed_return": best, "episodes": n}
         conf = (held_out or {}).get(f"{b:g}")
         if conf is not None:
-            hb = conf.get("best")
+            hb, tb = conf.get("best"), conf.get("test")
             summary[f"{b:g}"]["held_out"] = {
                 "episodes": conf.get("episodes"),
                 "best": hb,
                 "selected": conf.get("selected"),
+                **({"test": tb} if "test" in conf else {}),
             }
-            if hb is not None:
-                xmax = max(xmax, float(hb["cost"]) + float(hb.get("cost_se") or 0.0))
-                ax.errorbar(hb["cost"], hb["task_return"], xerr=hb.get("cost_se"),
-                            yerr=hb.get("task_return_se"), fmt="D", ms=9, mfc="white",
-                            mew=1.8, color=color,
-                            label=f"best fixed z held out ({conf.get('episodes')} "
-                                  f"episodes), b = {b:g}")
+            # the tested numbers where the choice was tested (unbiased), else held out
+            shown, how = ((tb, f"tested on {tb['episodes']} more episodes") if tb is not None
+                          else (hb, f"held out ({conf.get('episodes')} episodes)"))
+            if shown is not None:
+                xmax = max(xmax, float(shown["cost"]) + float(shown.get("cost_se") or 0.0))
+                ax.errorbar(shown["cost"], shown["task_return"], xerr=shown.get("cost_se"),
+                            yerr=shown.get("task_return_se"), fmt="D", ms=9, mfc="white",
+                            mew=1.8, color=color, label=f"best fixed z {how}, b = {b:g}")
             else:
                 ax.plot([], [], " ", label=f"b = {b:g}: no candidate fixed z feasible held out")
     xmax = 1.05 * xmax + 0.3

@@ -163,20 +163,27 @@ def load_reference(paths: list[Path]):
 
     from continuous.figures import Reference
 
-    rets, costs, held = [], [], 0
+    rets, costs, held, tested = [], [], 0, 0
     for p in paths:
         info = json.loads((p / "fixed_z.json").read_text())
-        # the held-out numbers when the search was confirmed on fresh episodes
-        best = info["confirmed"]["best"] if "confirmed" in info else info.get("best")
-        held += "confirmed" in info and best is not None
+        # the tested numbers when the held-out choice was tested on further episodes
+        # (unbiased), else the held-out ones when the search was confirmed, else the search's
+        conf = info.get("confirmed")
+        if conf is not None and conf.get("test") is not None:
+            best = conf["test"]
+            tested += 1
+        else:
+            best = conf["best"] if conf is not None else info.get("best")
+        held += conf is not None and best is not None
         if best is None:
             continue
         rets.append(best["task_return"])
         costs.append(best["cost"])
     if not rets:
         return None
+    how = ", tested" if tested == len(rets) else ", held out" if held == len(rets) else ""
     return Reference(
-        f"best fixed z{', held out' * (held == len(rets))}, frozen low level "
+        f"best fixed z{how}, frozen low level "
         f"({len(rets)} run{'s' * (len(rets) > 1)})",
         {
             "charts/episodic_task_return": float(np.mean(rets)),

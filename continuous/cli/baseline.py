@@ -81,6 +81,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="candidates to re-evaluate with --confirm (default 5)",
     )
     p.add_argument(
+        "--test",
+        type=int,
+        default=0,
+        metavar="M",
+        help="with --confirm: measure the held-out best once more on M episodes that chose "
+        "nothing (default 0: off); the held-out best is a maximum over --confirm-top means "
+        "of the episodes that measure it, so it still overstates its return",
+    )
+    p.add_argument(
         "--thresholds",
         default=None,
         metavar="B1,B2,...",
@@ -176,6 +185,11 @@ def _run_fixed(args: argparse.Namespace) -> int:
         raise InputError(f"must be >= 0, got {args.confirm}", "--confirm", "argument")
     if args.confirm_top < 1:
         raise InputError(f"must be >= 1, got {args.confirm_top}", "--confirm-top", "argument")
+    if args.test < 0:
+        raise InputError(f"must be >= 0, got {args.test}", "--test", "argument")
+    if args.test and not args.confirm:
+        raise InputError("needs --confirm N (it tests the confirmation's choice)", "--test",
+                         "argument")
     budgets = _parse_thresholds(args.thresholds)
     from continuous.evaluate import load_run
 
@@ -197,7 +211,8 @@ def _run_fixed(args: argparse.Namespace) -> int:
     confirmed = None
     if args.confirm:
         confirmed = confirm_fixed_z(args.run_dir, res, pick, top=args.confirm_top,
-                                    episodes=args.confirm, seed=args.seed, device=args.device)
+                                    episodes=args.confirm, seed=args.seed, device=args.device,
+                                    test=args.test)
     by_threshold = {}
     for bb in budgets:
         if bb == res["threshold"]:  # the run's own b: the records above
@@ -207,7 +222,7 @@ def _run_fixed(args: argparse.Namespace) -> int:
             if args.confirm:
                 pick_b["confirmed"] = confirm_fixed_z(
                     args.run_dir, res, pick_b, top=args.confirm_top, episodes=args.confirm,
-                    seed=args.seed, device=args.device, b=bb)
+                    seed=args.seed, device=args.device, b=bb, test=args.test)
         by_threshold[f"{bb:g}"] = {"threshold": bb, **pick_b}
     table = [
         {"z": z.tolist(), "task_return": float(r), "cost": float(c)}
@@ -239,6 +254,8 @@ def _run_fixed(args: argparse.Namespace) -> int:
         line = f"  b = {key}: search {describe(pb['best'])}"
         if args.confirm:
             line += f"; held out {describe(pb['confirmed']['best'])}"
+        if args.test:
+            line += f"; tested {describe(pb['confirmed']['test'])}"
         print(line, file=sys.stderr)
     if pick["best"] is None:
         print(
@@ -263,4 +280,12 @@ def _run_fixed(args: argparse.Namespace) -> int:
                f"{cb['cost']:.2f}" if cb else "candidates: none feasible"),
             file=sys.stderr,
         )
+        tb = confirmed.get("test")
+        if tb is not None:
+            print(
+                f"  tested on {args.test} more episodes: {tb['task_return']:.2f} ± "
+                f"{tb['task_return_se'] or 0:.2f} at cost {tb['cost']:.2f} ± "
+                f"{tb['cost_se'] or 0:.2f} ({'feasible' if tb['feasible'] else 'over b'})",
+                file=sys.stderr,
+            )
     return 0

@@ -267,6 +267,66 @@ def test_fixed_z_confirmation_reevaluates_the_top_candidates_on_fresh_episodes(
     assert main([*args[:-2], "--confirm", "-1", "--out", str(out)]) == 2
 
 
+def test_fixed_z_test_measures_the_held_out_choice_on_episodes_that_chose_nothing(
+    trained_run, tmp_path, monkeypatch
+):
+    """--test M: the confirmation's best (a maximum over the candidates' held-out means,
+    so biased by the choice) is re-run on M episodes of a third stream; its numbers equal
+    a direct evaluation there, differ from the held-out ones, and are what the plotted
+    reference takes. --test without --confirm, or below 0, is one line and exit 2."""
+    from continuous.baselines import CONFIRM_STREAM, SEARCH_STREAM, TEST_STREAM, evaluate_fixed_z
+    from continuous.rundata import load_reference
+
+    assert len({SEARCH_STREAM, CONFIRM_STREAM, TEST_STREAM}) == 3
+    out = tmp_path / "fzT"
+    # a budget above every cost, so that some candidate is feasible on any tiny low level
+    base = ["continuous", "baseline", "fixed-z", str(trained_run), "--zgrid", "2",
+            "--episodes", "1", "--confirm", "2", "--confirm-top", "3"]
+    assert main([*base, "--test", "3", "--thresholds", "1e6", "--out", str(out)]) in (0, 3)
+    data = json.loads((out / "fixed_z.json").read_text())
+    conf = data["by_threshold"]["1e+06"]["confirmed"]
+    best, tested = conf["best"], conf["test"]
+    assert tested["index"] == best["index"] and tested["z"] == best["z"]
+    assert tested["episodes"] == 3 and tested["stream"] == TEST_STREAM
+    direct = evaluate_fixed_z(trained_run, np.array([best["z"]], np.float32), episodes=3,
+                              seed=0, stream=TEST_STREAM)
+    assert tested["task_return"] == pytest.approx(direct["task_return"][0])
+    assert tested["cost"] == pytest.approx(direct["cost"][0])
+    assert tested["feasible"] == (tested["cost"] <= 1e6)
+    per = direct["per_episode"]["task_return"][0]
+    assert tested["task_return_se"] == pytest.approx(per.std(ddof=1) / np.sqrt(3))
+    # the tiny env's task return is often 0 on every stream: check the streams it ran on
+    import continuous.baselines as bl
+
+    calls = []
+
+    def spy(*a, **kw):
+        calls.append((kw.get("stream", SEARCH_STREAM), kw["episodes"], np.asarray(a[1]).tolist()))
+        return evaluate_fixed_z(*a, **kw)
+
+    import continuous.cli.baseline as cli_bl
+
+    monkeypatch.setattr(bl, "evaluate_fixed_z", spy)
+    monkeypatch.setattr(cli_bl, "evaluate_fixed_z", spy)
+    assert main([*base, "--test", "3", "--out", str(tmp_path / "spy")]) in (0, 3)
+    spied = json.loads((tmp_path / "spy" / "fixed_z.json").read_text())["confirmed"]
+    assert [c[:2] for c in calls] == [(SEARCH_STREAM, 1), (CONFIRM_STREAM, 2)] + \
+        [(TEST_STREAM, 3)] * (spied["best"] is not None)
+    if spied["best"] is not None:
+        assert calls[-1][2] == [spied["best"]["z"]]
+    # the top-level record is the run's own b; with a test, the reference takes it
+    top = data["confirmed"]
+    ref = load_reference([out])
+    if top["test"] is not None:
+        assert ref.values["charts/episodic_task_return"] == top["test"]["task_return"]
+        assert "tested" in ref.label
+    else:
+        assert top["best"] is None and ref is None
+    for args in ([*base[:8], "--test", "2"], [*base, "--test", "-1"]):
+        assert main([*args, "--out", str(tmp_path / "bad")]) == 2
+    assert not (tmp_path / "bad").exists()
+
+
 def test_fixed_z_per_threshold_picks_and_confirmations(trained_run, tmp_path):
     """--thresholds: one pick (and, with --confirm, one held-out re-evaluation) per cost
     budget; at the run's own b it equals the top-level record, at a budget above every
