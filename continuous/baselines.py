@@ -380,6 +380,30 @@ def evaluate_fixed_z(
 ) -> dict[str, Any]:
     """Mean task return and cost of the run's frozen low level under each fixed ``z``
     (every ``z`` on the same ``episodes`` episode seeds of ``stream``)."""
+    return _rollouts(run_dir, Z, None, episodes, seed, device, env_fn, stream)
+
+
+def evaluate_near_far(
+    run_dir: str | Path, Z_near: Any, Z_far: Any, episodes: int = 2, seed: int = 0,
+    device: str = "cpu", env_fn=None, stream: int = SEARCH_STREAM, margin: float = 0.0,
+) -> dict[str, Any]:
+    """The frozen low level under a two-``z`` switching rule, one rule per row of
+    ``Z_near`` / ``Z_far``: at each of the meta-policy's decision times (every
+    ``meta.K`` steps from the episode's start) it takes ``z_near`` where the env's
+    ``near_obstacles(xy, margin)`` holds, else ``z_far``. A deterministic, state-dependent
+    meta-policy, so it lies in the meta-policy's class; the best such rule is a lower
+    bound on what switching can gain over the best fixed ``z`` of the same low level
+    (a rule with ``z_near = z_far`` is that fixed ``z``, step for step). Also returns
+    ``near_fraction``, the share of decisions taken near the obstacles."""
+    return _rollouts(run_dir, Z_near, Z_far, episodes, seed, device, env_fn, stream, margin)
+
+
+def _rollouts(
+    run_dir: str | Path, Z: Any, Z_far: Any | None, episodes: int, seed: int, device: str,
+    env_fn, stream: int, margin: float = 0.0,
+) -> dict[str, Any]:
+    """Rows of ``Z`` (and, for a near/far rule, ``Z_far``) × ``episodes`` episodes in
+    lockstep, one batched actor call per step, the same episode seeds for every row."""
     import numpy as np
     import torch
 
@@ -389,16 +413,26 @@ def evaluate_fixed_z(
 
     cfg, path, first, td3, _, _, meta = load_learners(run_dir, device, env_fn)
     d = env_dims(first)[2]
-    Z = np.asarray(Z, dtype=np.float32)
-    if Z.ndim != 2 or Z.shape[1] != d or np.any(Z < 0) or np.any(Z > 1):
+    Zs = [np.asarray(Z, dtype=np.float32)]
+    if Z_far is not None:
+        Zs.append(np.asarray(Z_far, dtype=np.float32))
+    for A in Zs:
+        if A.ndim != 2 or A.shape != Zs[0].shape or A.shape[1] != d or np.any(A < 0) \
+                or np.any(A > 1):
+            first.close()
+            raise InputError(f"z must have shape (n, {d}) with entries in [0, 1]", "Z",
+                             "argument")
+    if Z_far is not None and not hasattr(first.unwrapped, "near_obstacles"):
         first.close()
-        raise InputError(f"z must have shape (n, {d}) with entries in [0, 1]", "Z", "argument")
-    n = len(Z) * episodes
+        raise InputError("a near/far rule needs an env with near_obstacles(xy) (the "
+                         "corridor)", "env_id", str(run_dir))
+    n = len(Zs[0]) * episodes
     envs = [first] + [
         env_fn() if env_fn is not None else make_env(cfg.env_id, cfg.env_kwargs)
         for _ in range(n - 1)
     ]
-    zz = np.repeat(Z, episodes, axis=0)  # row i: z index i // episodes, episode i % episodes
+    # row i: z index i // episodes, episode i % episodes
+    rows = [np.repeat(A, episodes, axis=0) for A in Zs]
     obs = np.stack(
         [
             e.reset(
@@ -414,12 +448,21 @@ def evaluate_fixed_z(
     k0 = int(cfg.pid.cost_dims[0])
     total = np.zeros((n, d))
     alive = np.ones(n, dtype=bool)
-    zt = torch.as_tensor(zz, device=device)
+    zz = rows[0].copy()
+    t = 0
+    decisions = near_decisions = 0
     while alive.any():
         idx = np.flatnonzero(alive)
+        if Z_far is not None and t % cfg.meta.K == 0:  # every episode starts at t = 0
+            near = np.asarray([bool(envs[i].unwrapped.near_obstacles(obs[i, :2], margin))
+                               for i in idx])
+            zz[idx] = np.where(near[:, None], rows[0][idx], rows[1][idx])
+            decisions += len(idx)
+            near_decisions += int(near.sum())
         with torch.no_grad():
             o = torch.as_tensor(obs[idx].astype(np.float32), device=device)
-            a = policy(td3.actor, o, zt[idx]).cpu().numpy().astype(np.float64)
+            a = policy(td3.actor, o, torch.as_tensor(zz[idx], device=device))
+            a = a.cpu().numpy().astype(np.float64)
         act = (low + 0.5 * (a + 1.0) * (high - low)).astype(first.action_space.dtype)
         for j, i in enumerate(idx):
             o2, r, term, trunc, _ = envs[i].step(act[j])
@@ -427,22 +470,28 @@ def evaluate_fixed_z(
             obs[i] = o2
             if term or trunc:
                 alive[i] = False
+        t += 1
     for e in envs:
         e.close()
-    ret = (total @ w).reshape(len(Z), episodes)
-    cost = (-total[:, k0]).reshape(len(Z), episodes)
-    return {
+    m = len(Zs[0])
+    ret = (total @ w).reshape(m, episodes)
+    cost = (-total[:, k0]).reshape(m, episodes)
+    out = {
         "run_dir": str(run_dir),
         "checkpoint": str(path),
         "step": meta["global_step"],
         "threshold": float(cfg.pid.thresholds[0]),
         "episodes": episodes,
         "seed": seed,
-        "z": Z,
+        "z": Zs[0],
         "task_return": ret.mean(1),
         "cost": cost.mean(1),
         "per_episode": {"task_return": ret, "cost": cost},
     }
+    if Z_far is not None:
+        out.update(z_near=Zs[0], z_far=Zs[1], margin=float(margin), K=int(cfg.meta.K),
+                   near_fraction=near_decisions / max(decisions, 1))
+    return out
 
 
 def best_fixed_z(res: dict[str, Any], b: float | None = None) -> dict[str, Any]:
@@ -496,7 +545,7 @@ def _episode_stats(per_r: Any, per_c: Any) -> dict[str, Any]:
 def confirm_fixed_z(
     run_dir: str | Path, res: dict[str, Any], pick: dict[str, Any], top: int = 5,
     episodes: int = 15, seed: int = 0, device: str = "cpu", env_fn=None,
-    b: float | None = None, test: int = 0,
+    b: float | None = None, test: int = 0, evaluate=None,
 ) -> dict[str, Any]:
     """Re-evaluate the search's ``top`` best feasible ``z`` (by search return; the
     ``top`` least costly ones if none is feasible) on ``episodes`` fresh episodes
@@ -512,7 +561,9 @@ def confirm_fixed_z(
     on ``test`` episodes of :data:`TEST_STREAM` that chose nothing: ``test`` holds its
     unbiased return and cost, and ``feasible`` whether that cost is ``≤ b`` (``test`` is
     ``None`` when no candidate was feasible). ``b`` defaults to the run's threshold;
-    ``pick`` must be :func:`best_fixed_z` at the same ``b``."""
+    ``pick`` must be :func:`best_fixed_z` at the same ``b``. ``evaluate(indices,
+    episodes, stream)`` measures rows of ``res`` (default: the fixed ``z`` ``res["z"]``;
+    :func:`near_far_search` passes its rules)."""
     import numpy as np
 
     ret, cost = np.asarray(res["task_return"]), np.asarray(res["cost"])
@@ -523,8 +574,11 @@ def confirm_fixed_z(
     else:
         order = np.argsort(cost, kind="stable")
     idx = order[:top]
-    held = evaluate_fixed_z(run_dir, res["z"][idx], episodes=episodes, seed=seed,
-                            device=device, env_fn=env_fn, stream=CONFIRM_STREAM)
+    if evaluate is None:
+        def evaluate(ix, n, stream):
+            return evaluate_fixed_z(run_dir, res["z"][ix], episodes=n, seed=seed,
+                                    device=device, env_fn=env_fn, stream=stream)
+    held = evaluate(idx, episodes, CONFIRM_STREAM)
     per_r, per_c = held["per_episode"]["task_return"], held["per_episode"]["cost"]
     rows = [
         {"z": res["z"][i].tolist(), "index": int(i),
@@ -546,21 +600,77 @@ def confirm_fixed_z(
     }
     if test:
         out["test"] = None if best is None else retest_fixed_z(
-            run_dir, best, b, episodes=test, seed=seed, device=device, env_fn=env_fn)
+            run_dir, best, b, episodes=test, seed=seed, device=device, env_fn=env_fn,
+            evaluate=evaluate)
     return out
 
 
 def retest_fixed_z(
     run_dir: str | Path, row: dict[str, Any], b: float, episodes: int, seed: int = 0,
-    device: str = "cpu", env_fn=None,
+    device: str = "cpu", env_fn=None, evaluate=None,
 ) -> dict[str, Any]:
     """The confirmation's choice ``row`` (its ``z`` and grid ``index``) measured on
     ``episodes`` episodes of :data:`TEST_STREAM`: unbiased, since these episodes chose
-    nothing; ``feasible`` is whether the tested cost is ``≤ b``."""
+    nothing; ``feasible`` is whether the tested cost is ``≤ b``. ``evaluate`` as in
+    :func:`confirm_fixed_z` (it is given ``[row["index"]]``)."""
     import numpy as np
 
-    got = evaluate_fixed_z(run_dir, np.asarray([row["z"]], np.float32), episodes=episodes,
-                           seed=seed, device=device, env_fn=env_fn, stream=TEST_STREAM)
+    if evaluate is None:
+        got = evaluate_fixed_z(run_dir, np.asarray([row["z"]], np.float32),
+                               episodes=episodes, seed=seed, device=device, env_fn=env_fn,
+                               stream=TEST_STREAM)
+    else:
+        got = evaluate(np.asarray([row["index"]]), episodes, TEST_STREAM)
     stats = _episode_stats(got["per_episode"]["task_return"][0], got["per_episode"]["cost"][0])
     return {"z": row["z"], "index": row["index"], "episodes": episodes, "seed": seed,
             "stream": TEST_STREAM, **stats, "feasible": bool(stats["cost"] <= b)}
+
+
+# ---------------------------------------------------------------- near/far switching rule
+
+
+def near_far_candidates(
+    table: list[dict[str, Any]], b: float, near_top: int, far_top: int,
+) -> tuple[Any, Any]:
+    """The rules a near/far search tries, from a fixed-``z`` search's ``table``: every
+    pair of a ``z_near`` among the ``near_top`` best search returns with search cost
+    ``≤ b`` (the least costly ones if none is) and a ``z_far`` among the ``far_top`` best
+    search returns at any cost. A ``z`` in both lists gives the pair ``(z, z)``, which is
+    that fixed ``z``. Returns ``(Z_near, Z_far)``, one row per rule."""
+    import numpy as np
+
+    Z = np.asarray([r["z"] for r in table], dtype=np.float32)
+    ret = np.asarray([r["task_return"] for r in table], dtype=float)
+    cost = np.asarray([r["cost"] for r in table], dtype=float)
+    feas = np.flatnonzero(cost <= b)
+    near = (feas[np.argsort(-ret[feas], kind="stable")] if feas.size
+            else np.argsort(cost, kind="stable"))[:near_top]
+    far = np.argsort(-ret, kind="stable")[:far_top]
+    pairs = [(i, j) for i in near for j in far]
+    return Z[[i for i, _ in pairs]], Z[[j for _, j in pairs]]
+
+
+def near_far_search(
+    run_dir: str | Path, Z_near: Any, Z_far: Any, episodes: int, confirm: int, top: int,
+    test: int, seed: int = 0, margin: float = 0.0, device: str = "cpu", env_fn=None,
+) -> dict[str, Any]:
+    """The best near/far rule (:func:`evaluate_near_far`) by the fixed-``z`` protocol:
+    search every rule on ``episodes`` episodes, re-measure the ``top`` best feasible on
+    ``confirm`` fresh ones, and test the best of those on ``test`` more
+    (:func:`confirm_fixed_z`, :func:`retest_fixed_z`). ``res["z"]`` rows are
+    ``[z_near, z_far]``."""
+    import numpy as np
+
+    Zn, Zf = np.asarray(Z_near, np.float32), np.asarray(Z_far, np.float32)
+
+    def evaluate(ix, n, stream):
+        return evaluate_near_far(run_dir, Zn[ix], Zf[ix], episodes=n, seed=seed,
+                                 device=device, env_fn=env_fn, stream=stream, margin=margin)
+
+    res = evaluate(np.arange(len(Zn)), episodes, SEARCH_STREAM)
+    res["z"] = np.stack([Zn, Zf], axis=1)
+    pick = best_fixed_z(res)
+    confirmed = (confirm_fixed_z(run_dir, res, pick, top=top, episodes=confirm, seed=seed,
+                                 device=device, env_fn=env_fn, test=test, evaluate=evaluate)
+                 if confirm else None)
+    return {"res": res, "pick": pick, "confirmed": confirmed}

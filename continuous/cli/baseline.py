@@ -1,4 +1,5 @@
-"""``smorl continuous baseline``: the flat TD3-PID-Lagrangian and best-fixed-z baselines.
+"""``smorl continuous baseline``: the flat TD3-PID-Lagrangian, best-fixed-z and near/far
+switching-rule baselines.
 
 The library part lives in :mod:`continuous.baselines`.
 """
@@ -20,7 +21,7 @@ from smorl.errors import EXIT_INFEASIBLE, InputError
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     sub = parser.add_subparsers(
-        dest="method", metavar="{td3-lagrangian,fixed-z}", parser_class=type(parser)
+        dest="method", metavar="{td3-lagrangian,fixed-z,near-far}", parser_class=type(parser)
     )
     p = sub.add_parser(
         "td3-lagrangian",
@@ -98,6 +99,36 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--device", default="cpu", help="cpu or cuda")
     p.add_argument("--out", required=True, metavar="DIR", help="writes DIR/fixed_z.json")
+    p = sub.add_parser(
+        "near-far",
+        help="best two-z switching rule (near the obstacles / elsewhere) for a frozen low "
+        "level",
+        description="search rules that take z_near at decisions near the obstacles and "
+        "z_far elsewhere, with candidates from a fixed-z search of the same low level; "
+        "confirm and test the best feasible one like fixed-z",
+    )
+    p.add_argument("run_dir", metavar="RUN_DIR", help="a hierarchical training run")
+    p.add_argument("--fixed", required=True, metavar="FIXED_Z.json",
+                   help="a fixed_z.json of this run's low level (its table gives the "
+                   "candidates; its tested best, if any, is printed beside the rule's)")
+    p.add_argument("--near-top", type=int, default=15, metavar="N",
+                   help="z_near candidates: the N best search returns with search cost <= b "
+                   "(default 15)")
+    p.add_argument("--far-top", type=int, default=5, metavar="F",
+                   help="z_far candidates: the F best search returns at any cost (default 5)")
+    p.add_argument("--margin", type=float, default=0.0, metavar="M",
+                   help="'near' = within M metres of the obstacles' region (default 0)")
+    p.add_argument("--episodes", type=int, default=10, help="search episodes per rule "
+                   "(default 10)")
+    p.add_argument("--confirm", type=int, default=50, metavar="N",
+                   help="re-measure the best rules on N fresh episodes each (default 50)")
+    p.add_argument("--confirm-top", type=int, default=5, metavar="K",
+                   help="rules to re-measure (default 5)")
+    p.add_argument("--test", type=int, default=200, metavar="M",
+                   help="test the held-out best rule on M more episodes (default 200)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the evaluation episodes")
+    p.add_argument("--device", default="cpu", help="cpu or cuda")
+    p.add_argument("--out", required=True, metavar="DIR", help="writes DIR/near_far.json")
 
 
 def _floats(text: str, flag: str) -> list[float]:
@@ -128,6 +159,8 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("choose td3-lagrangian or fixed-z", "method", "argument")
     if args.method == "td3-lagrangian":
         return _run_flat(args)
+    if args.method == "near-far":
+        return _run_near_far(args)
     return _run_fixed(args)
 
 
@@ -288,4 +321,79 @@ def _run_fixed(args: argparse.Namespace) -> int:
                 f"{tb['cost_se'] or 0:.2f} ({'feasible' if tb['feasible'] else 'over b'})",
                 file=sys.stderr,
             )
+    return 0
+
+
+def _run_near_far(args: argparse.Namespace) -> int:
+    import json
+
+    import numpy as np
+
+    from continuous.baselines import near_far_candidates, near_far_search
+    from continuous.evaluate import load_run
+    from smorl.io import write_json
+
+    for flag, v, lo in (("--near-top", args.near_top, 1), ("--far-top", args.far_top, 1),
+                        ("--episodes", args.episodes, 1), ("--confirm", args.confirm, 1),
+                        ("--confirm-top", args.confirm_top, 1), ("--test", args.test, 0)):
+        if v < lo:
+            raise InputError(f"must be >= {lo}, got {v}", flag, "argument")
+    if not np.isfinite(args.margin) or args.margin < 0:
+        raise InputError(f"must be a finite number >= 0, got {args.margin}", "--margin",
+                         "argument")
+    cfg, ckpt = load_run(args.run_dir)
+    try:
+        fixed = json.loads(Path(args.fixed).read_text())
+        table, made_on = fixed["table"], fixed["checkpoint"]
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise InputError(f"not a readable fixed_z.json ({exc})", "--fixed",
+                         args.fixed) from None
+    if Path(made_on).resolve() != Path(ckpt).resolve():
+        raise InputError(f"measured on {made_on}, not on this run's low level ({ckpt})",
+                         "checkpoint", args.fixed)
+    b = float(cfg.pid.thresholds[0])
+    Zn, Zf = near_far_candidates(table, b, args.near_top, args.far_top)
+    got = near_far_search(args.run_dir, Zn, Zf, episodes=args.episodes,
+                          confirm=args.confirm, top=args.confirm_top, test=args.test,
+                          seed=args.seed, margin=args.margin, device=args.device)
+    res, pick, conf = got["res"], got["pick"], got["confirmed"]
+    rows = [
+        {"z_near": z[0].tolist(), "z_far": z[1].tolist(), "task_return": float(r),
+         "cost": float(c)}
+        for z, r, c in zip(res["z"], res["task_return"], res["cost"])
+    ]
+    fixed_test = (fixed.get("confirmed") or {}).get("test")
+    out = Path(args.out)
+    write_json(out / "near_far.json", {
+        **pick, "run_dir": res["run_dir"], "checkpoint": res["checkpoint"],
+        "step": res["step"], "threshold": b, "margin": args.margin, "K": res["K"],
+        "near_fraction": res["near_fraction"], "fixed": str(args.fixed),
+        "near_top": args.near_top, "far_top": args.far_top, "episodes": args.episodes,
+        "seed": args.seed, "table": rows, "confirmed": conf,
+        "fixed_test": fixed_test,
+    })
+
+    def describe(row: dict | None) -> str:
+        if row is None:
+            return "none feasible"
+        near, far = (np.round(v, 3).tolist() for v in row["z"])
+        se = row.get("task_return_se")
+        return (f"near {near} / far {far}: {row['task_return']:.0f}"
+                f"{f' ± {se:.0f}' if se else ''} at cost {row['cost']:.2f}")
+
+    print(f"smorl continuous baseline near-far: {len(rows)} rules, {args.episodes} episodes "
+          f"each ({100 * res['near_fraction']:.0f} % of decisions near the obstacles); "
+          f"search best {describe(pick['best'])}", file=sys.stderr)
+    print(f"  held out ({args.confirm} episodes): {describe(conf['best'])}", file=sys.stderr)
+    tb = conf.get("test")
+    if tb is not None:
+        print(f"  tested ({args.test} episodes): {describe(tb)} "
+              f"({'feasible' if tb['feasible'] else 'over b'})", file=sys.stderr)
+    if fixed_test is not None:
+        print(f"  best fixed z, tested ({fixed_test['episodes']} episodes): "
+              f"{np.round(fixed_test['z'], 3).tolist()} {fixed_test['task_return']:.0f} at "
+              f"cost {fixed_test['cost']:.2f}", file=sys.stderr)
+    print(f"wrote {out / 'near_far.json'}", file=sys.stderr)
+    if pick["best"] is None:
+        return EXIT_INFEASIBLE
     return 0
