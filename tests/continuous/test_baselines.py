@@ -482,3 +482,107 @@ def test_td3_lagrangian_resumes_exactly(tmp_path):
     before = (tmp_path / "b" / "result.json").read_text()
     assert main([*resume, str(tmp_path / "b")]) == 0
     assert (tmp_path / "b" / "result.json").read_text() == before
+
+
+# ---------------------------------------------------------------- near/far switching rule
+
+
+def _near_point_env():
+    """The tiny env with a ``near_obstacles`` that flips every 2 cm of x (shifted by the
+    margin), so a rule that switched at every step, or ignored the margin, would differ."""
+    import gymnasium as gym
+
+    from continuous.testing import VectorPointEnv
+
+    class NearPoint(VectorPointEnv):
+        def near_obstacles(self, xy, margin=0.0):
+            return np.floor((np.asarray(xy, float)[..., 0] + margin) * 50) % 2 == 0
+
+    return gym.wrappers.TimeLimit(NearPoint(), max_episode_steps=50)
+
+
+def test_near_far_rule_matches_a_direct_rollout_that_switches_at_decisions(trained_run):
+    """Each rule takes z_near at the meta-policy's decision times (every meta.K steps) where
+    the env's near_obstacles(xy, margin) holds, else z_far, and holds it until the next
+    decision; one plain episode loop gives the same episodes and share of near decisions.
+    A rule (z, z) is the fixed z, episode for episode."""
+    import torch
+
+    from continuous.baselines import evaluate_fixed_z, evaluate_near_far
+    from continuous.evaluate import load_learners
+    from continuous.td3 import policy
+
+    zn = np.array([[1.0, 0.5, 0.0, 1.0], [0.0, 1.0, 1.0, 0.0]], np.float32)
+    zf = np.array([[0.0, 1.0, 1.0, 0.0], [0.0, 1.0, 1.0, 0.0]], np.float32)
+    got = evaluate_near_far(trained_run, zn, zf, episodes=2, seed=4, margin=0.01,
+                            env_fn=_near_point_env, stream=56)
+    lr = load_learners(trained_run, env_fn=_near_point_env)
+    cfg, actor = lr.cfg, lr.td3.actor
+    w, k0 = np.asarray(cfg.meta.w_task), int(cfg.pid.cost_dims[0])
+    near_count = decisions = 0
+    for i in range(2):
+        for ep in range(2):
+            env = _near_point_env()
+            obs, _ = env.reset(seed=int(np.random.SeedSequence([4, 56, ep]).generate_state(1)[0]))
+            total, t = np.zeros(4), 0
+            while True:
+                if t % cfg.meta.K == 0:
+                    near = bool(env.unwrapped.near_obstacles(obs[:2], 0.01))
+                    z = zn[i] if near else zf[i]
+                    near_count += near
+                    decisions += 1
+                with torch.no_grad():
+                    a = policy(actor, torch.as_tensor(obs, dtype=torch.float32).view(1, -1),
+                               torch.as_tensor(z).view(1, -1))[0].numpy()
+                obs, r, term, trunc, _ = env.step(a.astype(np.float32))
+                total += r
+                t += 1
+                if term or trunc:
+                    break
+            assert got["per_episode"]["task_return"][i, ep] == pytest.approx(total @ w)
+            assert got["per_episode"]["cost"][i, ep] == pytest.approx(-total[k0])
+    assert 0 < near_count < decisions
+    assert got["near_fraction"] == pytest.approx(near_count / decisions)
+    assert got["K"] == cfg.meta.K and got["margin"] == 0.01
+    fixed = evaluate_fixed_z(trained_run, zf[1:], episodes=2, seed=4, stream=56,
+                             env_fn=_near_point_env)
+    np.testing.assert_array_equal(got["per_episode"]["task_return"][1],
+                                  fixed["per_episode"]["task_return"][0])
+    np.testing.assert_array_equal(got["per_episode"]["cost"][1], fixed["per_episode"]["cost"][0])
+
+
+def test_near_far_candidates_pair_the_safe_best_with_the_fast_best():
+    from continuous.baselines import near_far_candidates
+
+    table = [{"z": [float(i), 0.0], "task_return": r, "cost": c}
+             for i, (r, c) in enumerate([(10, 1), (30, 5), (20, 2), (5, 0), (40, 9)])]
+    Zn, Zf = near_far_candidates(table, b=2.0, near_top=2, far_top=2)
+    # near: the 2 best returns with cost <= 2 (z2, z0); far: the 2 best at any cost (z4, z1)
+    assert Zn[:, 0].tolist() == [2, 2, 0, 0] and Zf[:, 0].tolist() == [4, 1, 4, 1]
+    Zn, Zf = near_far_candidates(table, b=-1.0, near_top=1, far_top=1)
+    assert Zn[:, 0].tolist() == [3] and Zf[:, 0].tolist() == [4]  # none feasible: least costly
+
+
+def test_near_far_cli_checks_its_inputs(trained_run, tmp_path, capsys):
+    """near-far refuses, in one line with exit 2 and nothing written: an env without
+    near_obstacles (the tiny env), a fixed_z.json of another low level or unreadable, and
+    bad numbers."""
+    fz = tmp_path / "fz"
+    main(["continuous", "baseline", "fixed-z", str(trained_run), "--zgrid", "2",
+          "--episodes", "1", "--out", str(fz)])
+    base = ["continuous", "baseline", "near-far", str(trained_run), "--fixed",
+            str(fz / "fixed_z.json"), "--near-top", "1", "--far-top", "1", "--episodes", "1",
+            "--confirm", "1", "--test", "1", "--out", str(tmp_path / "nf")]
+    capsys.readouterr()
+    assert main(base) == 2
+    assert "near_obstacles" in capsys.readouterr().err
+    other = json.loads((fz / "fixed_z.json").read_text())
+    other["checkpoint"] = str(tmp_path / "elsewhere")
+    (tmp_path / "other.json").write_text(json.dumps(other))
+    (tmp_path / "junk.json").write_text("{")
+    for bad in (["--fixed", str(tmp_path / "other.json")], ["--fixed", str(tmp_path / "junk.json")],
+                ["--near-top", "0"], ["--margin", "-1"], ["--margin", "nan"], ["--test", "-1"]):
+        assert main([*base, *bad]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "Traceback" not in err[0]
+    assert not (tmp_path / "nf").exists()
