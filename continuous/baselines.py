@@ -373,6 +373,12 @@ def _dump(logger, step: int, episode: int, pid, cfg, t_last: float, s_last: int)
 #: of the confirmation's choice from ``TEST_STREAM``, episodes that chose nothing.
 SEARCH_STREAM, CONFIRM_STREAM, TEST_STREAM = 55, 56, 57
 
+#: At most this many envs step in lockstep at once; more run in blocks of this size (one
+#: corridor env holds ≈ 12 MB: 1 500 of them in each of two processes did not fit in
+#: 24 GiB). The actor's output for a row does not depend on the block it is batched in
+#: (tested), so the numbers do not depend on this size.
+MAX_LOCKSTEP_ENVS = 600
+
 
 def evaluate_fixed_z(
     run_dir: str | Path, Z: Any, episodes: int = 2, seed: int = 0, device: str = "cpu",
@@ -427,52 +433,55 @@ def _rollouts(
         raise InputError("a near/far rule needs an env with near_obstacles(xy) (the "
                          "corridor)", "env_id", str(run_dir))
     n = len(Zs[0]) * episodes
-    envs = [first] + [
-        env_fn() if env_fn is not None else make_env(cfg.env_id, cfg.env_kwargs)
-        for _ in range(n - 1)
-    ]
-    # row i: z index i // episodes, episode i % episodes
+    # flat row i: z index i // episodes, episode i % episodes
     rows = [np.repeat(A, episodes, axis=0) for A in Zs]
-    obs = np.stack(
-        [
-            e.reset(
-                seed=int(np.random.SeedSequence([seed, stream, i % episodes])
-                         .generate_state(1)[0])
-            )[0]
-            for i, e in enumerate(envs)
-        ]
-    )
     low = first.action_space.low.astype(np.float64)
     high = first.action_space.high.astype(np.float64)
+    act_dtype = first.action_space.dtype
     w = np.asarray(cfg.meta.w_task)
     k0 = int(cfg.pid.cost_dims[0])
     total = np.zeros((n, d))
-    alive = np.ones(n, dtype=bool)
-    zz = rows[0].copy()
-    t = 0
     decisions = near_decisions = 0
-    while alive.any():
-        idx = np.flatnonzero(alive)
-        if Z_far is not None and t % cfg.meta.K == 0:  # every episode starts at t = 0
-            near = np.asarray([bool(envs[i].unwrapped.near_obstacles(obs[i, :2], margin))
-                               for i in idx])
-            zz[idx] = np.where(near[:, None], rows[0][idx], rows[1][idx])
-            decisions += len(idx)
-            near_decisions += int(near.sum())
-        with torch.no_grad():
-            o = torch.as_tensor(obs[idx].astype(np.float32), device=device)
-            a = policy(td3.actor, o, torch.as_tensor(zz[idx], device=device))
-            a = a.cpu().numpy().astype(np.float64)
-        act = (low + 0.5 * (a + 1.0) * (high - low)).astype(first.action_space.dtype)
-        for j, i in enumerate(idx):
-            o2, r, term, trunc, _ = envs[i].step(act[j])
-            total[i] += np.asarray(r, dtype=np.float64)
-            obs[i] = o2
-            if term or trunc:
-                alive[i] = False
-        t += 1
-    for e in envs:
-        e.close()
+    for lo in range(0, n, MAX_LOCKSTEP_ENVS):  # blocks of envs in lockstep (memory)
+        hi = min(n, lo + MAX_LOCKSTEP_ENVS)
+        envs = ([first] if lo == 0 else []) + [
+            env_fn() if env_fn is not None else make_env(cfg.env_id, cfg.env_kwargs)
+            for _ in range(hi - lo - (lo == 0))
+        ]
+        obs = np.stack(
+            [
+                e.reset(
+                    seed=int(np.random.SeedSequence([seed, stream, (lo + j) % episodes])
+                             .generate_state(1)[0])
+                )[0]
+                for j, e in enumerate(envs)
+            ]
+        )
+        alive = np.ones(hi - lo, dtype=bool)
+        zz = rows[0][lo:hi].copy()
+        t = 0
+        while alive.any():
+            idx = np.flatnonzero(alive)
+            if Z_far is not None and t % cfg.meta.K == 0:  # every episode starts at t = 0
+                near = np.asarray([bool(envs[i].unwrapped.near_obstacles(obs[i, :2], margin))
+                                   for i in idx])
+                zz[idx] = np.where(near[:, None], rows[0][lo + idx], rows[1][lo + idx])
+                decisions += len(idx)
+                near_decisions += int(near.sum())
+            with torch.no_grad():
+                o = torch.as_tensor(obs[idx].astype(np.float32), device=device)
+                a = policy(td3.actor, o, torch.as_tensor(zz[idx], device=device))
+                a = a.cpu().numpy().astype(np.float64)
+            act = (low + 0.5 * (a + 1.0) * (high - low)).astype(act_dtype)
+            for j, i in enumerate(idx):
+                o2, r, term, trunc, _ = envs[i].step(act[j])
+                total[lo + i] += np.asarray(r, dtype=np.float64)
+                obs[i] = o2
+                if term or trunc:
+                    alive[i] = False
+            t += 1
+        for e in envs:
+            e.close()
     m = len(Zs[0])
     ret = (total @ w).reshape(m, episodes)
     cost = (-total[:, k0]).reshape(m, episodes)

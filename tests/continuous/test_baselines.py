@@ -396,6 +396,23 @@ def test_fixed_z_matches_a_direct_rollout(trained_run):
             assert res["per_episode"]["cost"][i, ep] == pytest.approx(-total[3])
 
 
+def test_fixed_z_in_blocks_equals_one_lockstep_batch(trained_run, monkeypatch):
+    """More rows than MAX_LOCKSTEP_ENVS run in blocks (memory), each block's episodes from
+    their own seeds and decision clock: the same numbers as one batch."""
+    import continuous.baselines as bl
+
+    z = np.array([[1.0, 0.5, 0.0, 1.0], [0.0, 1.0, 1.0, 0.0], [0.5, 0.5, 0.5, 0.5]],
+                 np.float32)
+    one = bl.evaluate_near_far(trained_run, z, z[::-1].copy(), episodes=2, seed=1,
+                               env_fn=_near_point_env)
+    monkeypatch.setattr(bl, "MAX_LOCKSTEP_ENVS", 3)  # blocks split a z's episodes
+    blocks = bl.evaluate_near_far(trained_run, z, z[::-1].copy(), episodes=2, seed=1,
+                                  env_fn=_near_point_env)
+    for k in ("task_return", "cost"):
+        np.testing.assert_allclose(blocks["per_episode"][k], one["per_episode"][k], rtol=1e-9)
+    assert blocks["near_fraction"] == one["near_fraction"]
+
+
 def test_best_fixed_z_rule():
     res = {
         "z": np.eye(3),
