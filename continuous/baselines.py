@@ -373,10 +373,11 @@ def _dump(logger, step: int, episode: int, pid, cfg, t_last: float, s_last: int)
 #: of the confirmation's choice from ``TEST_STREAM``, episodes that chose nothing.
 SEARCH_STREAM, CONFIRM_STREAM, TEST_STREAM = 55, 56, 57
 
-#: At most this many envs step in lockstep at once; more run in blocks of this size (one
-#: corridor env holds ≈ 12 MB: 1 500 of them in each of two processes did not fit in
-#: 24 GiB). The actor's output for a row does not depend on the block it is batched in
-#: (tested), so the numbers do not depend on this size.
+#: At most this many envs step in lockstep at once; more rows run in blocks of this size
+#: on the same envs, each reset with its episode's seed (one corridor env holds ≈ 12 MB:
+#: 1 500 of them in each of two processes did not fit in 24 GiB, and memory of closed envs
+#: is not returned to the OS). The actor's output for a row does not depend on the block
+#: it is batched in (tested), so the numbers do not depend on this size.
 MAX_LOCKSTEP_ENVS = 600
 
 
@@ -442,19 +443,21 @@ def _rollouts(
     k0 = int(cfg.pid.cost_dims[0])
     total = np.zeros((n, d))
     decisions = near_decisions = 0
-    for lo in range(0, n, MAX_LOCKSTEP_ENVS):  # blocks of envs in lockstep (memory)
+    # one block of envs, reused (reset with each episode's seed) by every block of rows:
+    # memory freed by closing envs is not returned to the OS
+    envs = [first] + [
+        env_fn() if env_fn is not None else make_env(cfg.env_id, cfg.env_kwargs)
+        for _ in range(min(n, MAX_LOCKSTEP_ENVS) - 1)
+    ]
+    for lo in range(0, n, MAX_LOCKSTEP_ENVS):  # blocks of rows in lockstep (memory)
         hi = min(n, lo + MAX_LOCKSTEP_ENVS)
-        envs = ([first] if lo == 0 else []) + [
-            env_fn() if env_fn is not None else make_env(cfg.env_id, cfg.env_kwargs)
-            for _ in range(hi - lo - (lo == 0))
-        ]
         obs = np.stack(
             [
                 e.reset(
                     seed=int(np.random.SeedSequence([seed, stream, (lo + j) % episodes])
                              .generate_state(1)[0])
                 )[0]
-                for j, e in enumerate(envs)
+                for j, e in enumerate(envs[: hi - lo])
             ]
         )
         alive = np.ones(hi - lo, dtype=bool)
@@ -480,8 +483,8 @@ def _rollouts(
                 if term or trunc:
                     alive[i] = False
             t += 1
-        for e in envs:
-            e.close()
+    for e in envs:
+        e.close()
     m = len(Zs[0])
     ret = (total @ w).reshape(m, episodes)
     cost = (-total[:, k0]).reshape(m, episodes)
