@@ -393,6 +393,7 @@ def evaluate_fixed_z(
 def evaluate_near_far(
     run_dir: str | Path, Z_near: Any, Z_far: Any, episodes: int = 2, seed: int = 0,
     device: str = "cpu", env_fn=None, stream: int = SEARCH_STREAM, margin: float = 0.0,
+    every: int | None = None,
 ) -> dict[str, Any]:
     """The frozen low level under a two-``z`` switching rule, one rule per row of
     ``Z_near`` / ``Z_far``: at each of the meta-policy's decision times (every
@@ -400,14 +401,17 @@ def evaluate_near_far(
     ``near_obstacles(xy, margin)`` holds, else ``z_far``. A deterministic, state-dependent
     meta-policy, so it lies in the meta-policy's class; the best such rule is a lower
     bound on what switching can gain over the best fixed ``z`` of the same low level
-    (a rule with ``z_near = z_far`` is that fixed ``z``, step for step). Also returns
-    ``near_fraction``, the share of decisions taken near the obstacles."""
-    return _rollouts(run_dir, Z_near, Z_far, episodes, seed, device, env_fn, stream, margin)
+    (a rule with ``z_near = z_far`` is that fixed ``z``, step for step). ``every``
+    decides every that many steps instead of ``meta.K`` (how much finer decisions could
+    gain). Also returns ``near_fraction``, the share of decisions taken near the
+    obstacles, and ``K``, the steps between decisions."""
+    return _rollouts(run_dir, Z_near, Z_far, episodes, seed, device, env_fn, stream, margin,
+                     every)
 
 
 def _rollouts(
     run_dir: str | Path, Z: Any, Z_far: Any | None, episodes: int, seed: int, device: str,
-    env_fn, stream: int, margin: float = 0.0,
+    env_fn, stream: int, margin: float = 0.0, every: int | None = None,
 ) -> dict[str, Any]:
     """Rows of ``Z`` (and, for a near/far rule, ``Z_far``) × ``episodes`` episodes in
     lockstep, one batched actor call per step, the same episode seeds for every row."""
@@ -433,6 +437,10 @@ def _rollouts(
         first.close()
         raise InputError("a near/far rule needs an env with near_obstacles(xy) (the "
                          "corridor)", "env_id", str(run_dir))
+    K = int(cfg.meta.K if every is None else every)
+    if K < 1:
+        first.close()
+        raise InputError(f"must be >= 1, got {K}", "every", "argument")
     n = len(Zs[0]) * episodes
     # flat row i: z index i // episodes, episode i % episodes
     rows = [np.repeat(A, episodes, axis=0) for A in Zs]
@@ -465,7 +473,7 @@ def _rollouts(
         t = 0
         while alive.any():
             idx = np.flatnonzero(alive)
-            if Z_far is not None and t % cfg.meta.K == 0:  # every episode starts at t = 0
+            if Z_far is not None and t % K == 0:  # every episode starts at t = 0
                 near = np.asarray([bool(envs[i].unwrapped.near_obstacles(obs[i, :2], margin))
                                    for i in idx])
                 zz[idx] = np.where(near[:, None], rows[0][lo + idx], rows[1][lo + idx])
@@ -501,7 +509,7 @@ def _rollouts(
         "per_episode": {"task_return": ret, "cost": cost},
     }
     if Z_far is not None:
-        out.update(z_near=Zs[0], z_far=Zs[1], margin=float(margin), K=int(cfg.meta.K),
+        out.update(z_near=Zs[0], z_far=Zs[1], margin=float(margin), K=K,
                    near_fraction=near_decisions / max(decisions, 1))
     return out
 
@@ -665,6 +673,7 @@ def near_far_candidates(
 def near_far_search(
     run_dir: str | Path, Z_near: Any, Z_far: Any, episodes: int, confirm: int, top: int,
     test: int, seed: int = 0, margin: float = 0.0, device: str = "cpu", env_fn=None,
+    every: int | None = None,
 ) -> dict[str, Any]:
     """The best near/far rule (:func:`evaluate_near_far`) by the fixed-``z`` protocol:
     search every rule on ``episodes`` episodes, re-measure the ``top`` best feasible on
@@ -677,7 +686,8 @@ def near_far_search(
 
     def evaluate(ix, n, stream):
         return evaluate_near_far(run_dir, Zn[ix], Zf[ix], episodes=n, seed=seed,
-                                 device=device, env_fn=env_fn, stream=stream, margin=margin)
+                                 device=device, env_fn=env_fn, stream=stream, margin=margin,
+                                 every=every)
 
     res = evaluate(np.arange(len(Zn)), episodes, SEARCH_STREAM)
     res["z"] = np.stack([Zn, Zf], axis=1)

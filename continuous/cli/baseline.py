@@ -118,6 +118,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    help="z_far candidates: the F best search returns at any cost (default 5)")
     p.add_argument("--margin", type=float, default=0.0, metavar="M",
                    help="'near' = within M metres of the obstacles' region (default 0)")
+    p.add_argument("--every", type=int, default=None, metavar="N",
+                   help="decide every N steps (default: the run's meta.K); a finer N "
+                   "measures what faster switching could gain")
     p.add_argument("--episodes", type=int, default=10, help="search episodes per rule "
                    "(default 10)")
     p.add_argument("--confirm", type=int, default=50, metavar="N",
@@ -335,7 +338,8 @@ def _run_near_far(args: argparse.Namespace) -> int:
 
     for flag, v, lo in (("--near-top", args.near_top, 1), ("--far-top", args.far_top, 1),
                         ("--episodes", args.episodes, 1), ("--confirm", args.confirm, 1),
-                        ("--confirm-top", args.confirm_top, 1), ("--test", args.test, 0)):
+                        ("--confirm-top", args.confirm_top, 1), ("--test", args.test, 0),
+                        ("--every", 1 if args.every is None else args.every, 1)):
         if v < lo:
             raise InputError(f"must be >= {lo}, got {v}", flag, "argument")
     if not np.isfinite(args.margin) or args.margin < 0:
@@ -355,7 +359,8 @@ def _run_near_far(args: argparse.Namespace) -> int:
     Zn, Zf = near_far_candidates(table, b, args.near_top, args.far_top)
     got = near_far_search(args.run_dir, Zn, Zf, episodes=args.episodes,
                           confirm=args.confirm, top=args.confirm_top, test=args.test,
-                          seed=args.seed, margin=args.margin, device=args.device)
+                          seed=args.seed, margin=args.margin, device=args.device,
+                          every=args.every)
     res, pick, conf = got["res"], got["pick"], got["confirmed"]
     rows = [
         {"z_near": z[0].tolist(), "z_far": z[1].tolist(), "task_return": float(r),
@@ -382,7 +387,8 @@ def _run_near_far(args: argparse.Namespace) -> int:
                 f"{f' ± {se:.0f}' if se else ''} at cost {row['cost']:.2f}")
 
     print(f"smorl continuous baseline near-far: {len(rows)} rules, {args.episodes} episodes "
-          f"each ({100 * res['near_fraction']:.0f} % of decisions near the obstacles); "
+          f"each, a decision every {res['K']} steps ({100 * res['near_fraction']:.0f} % of "
+          f"them near the obstacles); "
           f"search best {describe(pick['best'])}", file=sys.stderr)
     print(f"  held out ({args.confirm} episodes): {describe(conf['best'])}", file=sys.stderr)
     tb = conf.get("test")

@@ -561,6 +561,10 @@ def test_near_far_rule_matches_a_direct_rollout_that_switches_at_decisions(train
     assert 0 < near_count < decisions
     assert got["near_fraction"] == pytest.approx(near_count / decisions)
     assert got["K"] == cfg.meta.K and got["margin"] == 0.01
+    # deciding every step differs (the 2 cm stripes change within an option)
+    fine = evaluate_near_far(trained_run, zn, zf, episodes=2, seed=4, margin=0.01,
+                             env_fn=_near_point_env, stream=56, every=1)
+    assert fine["K"] == 1 and fine["near_fraction"] != got["near_fraction"]
     fixed = evaluate_fixed_z(trained_run, zf[1:], episodes=2, seed=4, stream=56,
                              env_fn=_near_point_env)
     np.testing.assert_array_equal(got["per_episode"]["task_return"][1],
@@ -598,7 +602,8 @@ def test_near_far_cli_checks_its_inputs(trained_run, tmp_path, capsys):
     (tmp_path / "other.json").write_text(json.dumps(other))
     (tmp_path / "junk.json").write_text("{")
     for bad in (["--fixed", str(tmp_path / "other.json")], ["--fixed", str(tmp_path / "junk.json")],
-                ["--near-top", "0"], ["--margin", "-1"], ["--margin", "nan"], ["--test", "-1"]):
+                ["--near-top", "0"], ["--margin", "-1"], ["--margin", "nan"], ["--test", "-1"],
+                ["--every", "0"]):
         assert main([*base, *bad]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and "Traceback" not in err[0]
