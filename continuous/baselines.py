@@ -649,23 +649,35 @@ def retest_fixed_z(
 # ---------------------------------------------------------------- near/far switching rule
 
 
+#: Where a near/far search draws its ``z_far`` candidates from (:func:`near_far_candidates`).
+FAR_POOLS = ("all", "feasible")
+
+
 def near_far_candidates(
     table: list[dict[str, Any]], b: float, near_top: int, far_top: int,
+    far_pool: str = "all",
 ) -> tuple[Any, Any]:
     """The rules a near/far search tries, from a fixed-``z`` search's ``table``: every
     pair of a ``z_near`` among the ``near_top`` best search returns with search cost
     ``≤ b`` (the least costly ones if none is) and a ``z_far`` among the ``far_top`` best
-    search returns at any cost. A ``z`` in both lists gives the pair ``(z, z)``, which is
-    that fixed ``z``. Returns ``(Z_near, Z_far)``, one row per rule."""
+    search returns at any cost (``far_pool = "all"``: fast ``z`` away from the obstacles)
+    or among those with search cost ``≤ b`` (``"feasible"``: then the ``z_near`` and
+    ``z_far`` lists overlap, and every fixed ``z`` of the shorter list is one of the
+    rules). A ``z`` in both lists gives the pair ``(z, z)``, which is that fixed ``z``.
+    Returns ``(Z_near, Z_far)``, one row per rule."""
     import numpy as np
 
+    if far_pool not in FAR_POOLS:
+        raise InputError(f"must be one of {', '.join(FAR_POOLS)}, got {far_pool!r}",
+                         "far_pool", "argument")
     Z = np.asarray([r["z"] for r in table], dtype=np.float32)
     ret = np.asarray([r["task_return"] for r in table], dtype=float)
     cost = np.asarray([r["cost"] for r in table], dtype=float)
     feas = np.flatnonzero(cost <= b)
-    near = (feas[np.argsort(-ret[feas], kind="stable")] if feas.size
-            else np.argsort(cost, kind="stable"))[:near_top]
-    far = np.argsort(-ret, kind="stable")[:far_top]
+    safe_first = (feas[np.argsort(-ret[feas], kind="stable")] if feas.size
+                  else np.argsort(cost, kind="stable"))
+    near = safe_first[:near_top]
+    far = (np.argsort(-ret, kind="stable") if far_pool == "all" else safe_first)[:far_top]
     pairs = [(i, j) for i in near for j in far]
     return Z[[i for i, _ in pairs]], Z[[j for _, j in pairs]]
 

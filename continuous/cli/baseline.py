@@ -116,6 +116,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    "(default 15)")
     p.add_argument("--far-top", type=int, default=5, metavar="F",
                    help="z_far candidates: the F best search returns at any cost (default 5)")
+    p.add_argument("--far-pool", choices=("all", "feasible"), default="all",
+                   help="draw z_far from all z (default) or from those with search cost <= b "
+                   "(then the rules include the fixed z)")
     p.add_argument("--margin", type=float, default=0.0, metavar="M",
                    help="'near' = within M metres of the obstacles' region (default 0)")
     p.add_argument("--every", type=int, default=None, metavar="N",
@@ -356,7 +359,7 @@ def _run_near_far(args: argparse.Namespace) -> int:
         raise InputError(f"measured on {made_on}, not on this run's low level ({ckpt})",
                          "checkpoint", args.fixed)
     b = float(cfg.pid.thresholds[0])
-    Zn, Zf = near_far_candidates(table, b, args.near_top, args.far_top)
+    Zn, Zf = near_far_candidates(table, b, args.near_top, args.far_top, args.far_pool)
     got = near_far_search(args.run_dir, Zn, Zf, episodes=args.episodes,
                           confirm=args.confirm, top=args.confirm_top, test=args.test,
                           seed=args.seed, margin=args.margin, device=args.device,
@@ -373,7 +376,8 @@ def _run_near_far(args: argparse.Namespace) -> int:
         **pick, "run_dir": res["run_dir"], "checkpoint": res["checkpoint"],
         "step": res["step"], "threshold": b, "margin": args.margin, "K": res["K"],
         "near_fraction": res["near_fraction"], "fixed": str(args.fixed),
-        "near_top": args.near_top, "far_top": args.far_top, "episodes": args.episodes,
+        "near_top": args.near_top, "far_top": args.far_top, "far_pool": args.far_pool,
+        "episodes": args.episodes,
         "seed": args.seed, "table": rows, "confirmed": conf,
         "fixed_test": fixed_test,
     })

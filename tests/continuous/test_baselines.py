@@ -582,6 +582,9 @@ def test_near_far_candidates_pair_the_safe_best_with_the_fast_best():
     assert Zn[:, 0].tolist() == [2, 2, 0, 0] and Zf[:, 0].tolist() == [4, 1, 4, 1]
     Zn, Zf = near_far_candidates(table, b=-1.0, near_top=1, far_top=1)
     assert Zn[:, 0].tolist() == [3] and Zf[:, 0].tolist() == [4]  # none feasible: least costly
+    # far from the feasible pool: the same list, so the fixed z (z2, z2), (z0, z0) are rules
+    Zn, Zf = near_far_candidates(table, b=2.0, near_top=2, far_top=2, far_pool="feasible")
+    assert Zn[:, 0].tolist() == [2, 2, 0, 0] and Zf[:, 0].tolist() == [2, 0, 2, 0]
 
 
 def test_near_far_cli_checks_its_inputs(trained_run, tmp_path, capsys):
