@@ -30,6 +30,14 @@
     episodes (:func:`confirm_fixed_z`), and ``--test M`` measures the best of those once
     more on ``M`` episodes that chose nothing (:func:`retest_fixed_z`). ``plot`` draws the
     tested numbers where there are any, else the held-out ones.
+
+``near-far RUN_DIR --fixed FIXED_Z.json`` — what switching can gain on the same low level
+    Two-``z`` rules (``z_near`` at decisions in the obstacles' region, ``z_far``
+    elsewhere; :func:`evaluate_near_far`), candidates from a fixed-``z`` search's table
+    (:func:`near_far_candidates`), searched, confirmed and tested by the same protocol
+    and episode streams (:func:`near_far_search`). A rule is a deterministic meta-policy,
+    so its best tested return at cost ``≤ b`` bounds from below what switching can gain
+    over the best fixed ``z``.
 """
 
 from __future__ import annotations
