@@ -150,7 +150,14 @@ class MetaConfig:
     alpha: float = 2.0
     """Entropy coefficient α (fixed; the paper's settings are 2 and 0.2)."""
     K: int = 5
-    """Environment steps per high-level decision (option length)."""
+    """Environment steps per high-level decision (option length) in Stages 2–3, and in
+    Stage 1 unless ``stage1_K`` is set."""
+    stage1_K: int = 0
+    """Environment steps per decision in Stage 1, where each decision draws ``z`` at random
+    for the low level to learn under (0: ``K``). A low level trained with one interval can
+    serve a meta-policy deciding at another: a finished Stage 1 branches into a new ``K``
+    when ``stage1_K`` keeps its interval (``--meta.K 5 --meta.stage1_K 25`` on a Stage 1
+    run at K = 25)."""
     tau: float = 0.005
     """Polyak factor of the target critics."""
     batch_size: int = 256
@@ -316,6 +323,13 @@ class TrainConfig:
     def total_steps(self) -> int:
         return self.stage1_steps + self.stage2_steps + self.stage3_steps
 
+    def decision_interval(self, stage: int) -> int:
+        """Environment steps per decision in ``stage`` (``meta.stage1_K`` in Stage 1 when
+        set, else ``meta.K``)."""
+        if stage == 1 and self.meta.stage1_K:
+            return self.meta.stage1_K
+        return self.meta.K
+
     def stage_of(self, step: int) -> int:
         """The stage (1, 2 or 3) that the env step with index ``step`` belongs to."""
         if step < self.stage1_steps:
@@ -382,6 +396,14 @@ _CPU_MARGIN = dataclasses.replace(
 # so a finished 450 k Stage 1 extends into it on resume (a branch at --stage 2; tested).
 _CPU_MARGIN_900K = dataclasses.replace(_CPU_MARGIN, stage1_steps=900_000)
 
+# cpu-margin-900k with the meta-policy deciding every 5 steps instead of 25 (the paper's K)
+# while Stage 1 keeps drawing z every 25: hand-made rules switching between two safe z by
+# position gain over the best fixed z at K = 5, not at 25 (docs/experiments.md, "How much
+# can switching gain"). Stage 1 is the same, so a finished cpu-margin-900k Stage 1
+# branches into it (tested).
+_CPU_MARGIN_K5 = dataclasses.replace(
+    _CPU_MARGIN_900K, meta=dataclasses.replace(_CPU_MARGIN_900K.meta, K=5, stage1_K=25))
+
 PRESETS: dict[str, TrainConfig] = {
     "paper": TrainConfig(),
     "smoke": _SMOKE,
@@ -390,6 +412,7 @@ PRESETS: dict[str, TrainConfig] = {
     "cpu-long": _CPU_LONG,
     "cpu-margin": _CPU_MARGIN,
     "cpu-margin-900k": _CPU_MARGIN_900K,
+    "cpu-margin-k5": _CPU_MARGIN_K5,
 }
 
 
@@ -534,6 +557,7 @@ def validate(cfg: TrainConfig) -> TrainConfig:
                    "meta.value_clip")
     positive("meta.alpha", m.alpha)
     pos_int("meta.K", m.K)
+    pos_int("meta.stage1_K", m.stage1_K, 0)
     in_open01("meta.tau", m.tau, right_closed=True)
     pos_int("meta.batch_size", m.batch_size)
     pos_int("meta.buffer_size", m.buffer_size)

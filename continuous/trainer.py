@@ -207,7 +207,7 @@ def check_config_record(cfg: TrainConfig, recorded: dict | None, step: int,
     checkpoint from before records, nothing to check)."""
     if recorded is None:
         return
-    allowed = resumable_changes(cfg, step)
+    allowed = resumable_changes(cfg, step, recorded)
     bad = [k for k in _diff(recorded, config_record(cfg)) if k not in allowed
            and not _added_since(recorded, cfg, k)]
     if bad:
@@ -241,14 +241,28 @@ def load_networks(td3, meta, tensors: dict, path: str) -> None:
                          f"({str(exc).splitlines()[0][:160]})", None, path) from None
 
 
-def resumable_changes(saved: TrainConfig, step: int) -> set[str]:
-    """Config fields that may differ from ``saved`` when a run resumes at ``step``."""
+def resumable_changes(saved: TrainConfig, step: int,
+                      given: TrainConfig | dict | None = None) -> set[str]:
+    """Config fields that may differ from ``saved`` when a run resumes at ``step`` (as
+    ``given``). Before Stage 2, ``meta.K`` and ``meta.stage1_K`` may change together when
+    Stage 1's interval stays (Stage 1 reads only that; ``given`` holds the new values)."""
     allowed = set(RESUMABLE_CHANGES)
     if step <= saved.stage1_steps:
         allowed |= STAGE1_INVARIANT  # nothing has read them yet: branch the run here
+        if given is not None and _stage1_interval(given) == _stage1_interval(saved):
+            allowed |= {"meta.K", "meta.stage1_K"}
     elif step <= saved.stage1_steps + saved.stage2_steps:
         allowed |= PRE_STAGE3_INVARIANT
     return allowed
+
+
+def _stage1_interval(cfg: TrainConfig | dict) -> int:
+    """Stage 1's steps per decision of a config or of its JSON record (a record from before
+    ``meta.stage1_K`` existed: ``meta.K``)."""
+    if isinstance(cfg, TrainConfig):
+        return cfg.decision_interval(1)
+    meta = cfg.get("meta", {}) if isinstance(cfg, dict) else {}
+    return int(meta.get("stage1_K") or meta.get("K", 0))
 
 
 class Trainer:
@@ -396,7 +410,7 @@ class Trainer:
         saved = load_run_config(self.run_dir)
         path = str(self.run_dir / "config.json")
         check_config_record(saved, recorded, step, path)
-        allowed = resumable_changes(saved, step)
+        allowed = resumable_changes(saved, step, given)
         bad = [k for k in _diff(to_dict(saved), to_dict(given)) if k not in allowed]
         if bad:
             raise InputError(f"differs from the run being resumed ({', '.join(bad)})",
@@ -758,6 +772,7 @@ class Trainer:
                                 terminated=float(p_term), next_obs=p_obs)
         ends = (c.stage1_steps, c.stage1_steps + c.stage2_steps, c.total_steps)
         boundary = min(e for e in ends if e > self.global_step)
+        self.option_env.K = c.decision_interval(stage)
         next_obs, ret, term, trunc, info = self.option_env.step(
             z, max_steps=boundary - self.global_step)
         self.obs = next_obs

@@ -130,6 +130,47 @@ def test_stage1_of_a_branched_run_extends_on_resume(tmp_path):
     _assert_same_state(new, fresh, rows=False)
 
 
+def test_stage1_decides_every_stage1_K_steps_and_branches_into_a_new_K(tmp_path, monkeypatch):
+    # meta.stage1_K: Stage 1 draws z every stage1_K steps, Stages 2-3 every K; a Stage-1
+    # run at K = 4 branches into K = 3 once stage1_K keeps its 4 (and equals a fresh run
+    # with both values), but not into K = 3 alone, and not after Stage 1
+    import shutil
+
+    from continuous.option_env import OptionEnv
+
+    calls = []
+    real = OptionEnv.step
+
+    def spy(self, z, max_steps=None):
+        out = real(self, z, max_steps)
+        calls.append((self.K, out[4]["steps"]))
+        return out
+
+    base = tiny(env_kwargs="max_episode_steps=14", meta=replace(tiny().meta, K=4))
+    both = replace(base, meta=replace(base.meta, K=3, stage1_K=4))
+    monkeypatch.setattr(OptionEnv, "step", spy)
+    assert train(both, tmp_path / "fresh").status == "done"
+    monkeypatch.setattr(OptionEnv, "step", real)
+    ks = [k for k, _ in calls]
+    n1 = ks.index(3)
+    assert set(ks[:n1]) == {4} and set(ks[n1:]) == {3}
+    assert sum(n for _, n in calls[:n1]) == both.stage1_steps
+    assert sum(n for _, n in calls[n1:]) == both.stage2_steps + both.stage3_steps
+    assert all(n <= k for k, n in calls) and {4, 3} <= {n for _, n in calls}
+    s1 = tmp_path / "s1"
+    assert train(base, s1, stop_at=base.stage1_steps).status == "interrupted"
+    shutil.copytree(s1, tmp_path / "alone")
+    shutil.copytree(s1, tmp_path / "branch")
+    assert train(both, tmp_path / "branch", resume=True).status == "done"
+    _assert_same_state(tmp_path / "branch", tmp_path / "fresh")
+    with pytest.raises(InputError, match=r"meta\.K"):
+        Trainer(replace(base, meta=replace(base.meta, K=3)), tmp_path / "alone", resume=True)
+    late = tmp_path / "late"
+    train(base, late, stop_at=base.stage1_steps + 40)
+    with pytest.raises(InputError, match=r"meta\.K"):
+        Trainer(both, late, resume=True)
+
+
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_signal_checkpoints_and_resume_is_exact(tmp_path, sig):
     cfg = tiny(stage1_steps=100, stage2_steps=60, stage3_steps=140)
@@ -319,7 +360,13 @@ def test_cpu_presets_differ_from_their_parent_only_where_a_run_may_branch():
     # each cpu-* preset differs from the one it is built on only in fields that the
     # earlier stages never read (or that a resume may change), so a run of the parent
     # branches or extends into it; cpu-zhead from cpu first. Each is a valid config
-    from continuous.trainer import PRE_STAGE3_INVARIANT, RESUMABLE_CHANGES, _diff, config_record
+    from continuous.trainer import (
+        PRE_STAGE3_INVARIANT,
+        RESUMABLE_CHANGES,
+        _diff,
+        config_record,
+        resumable_changes,
+    )
 
     cpu, zh = PRESETS["cpu"], PRESETS["cpu-zhead"]
     changed = set(_diff(config_record(cpu), config_record(zh)))
@@ -342,6 +389,17 @@ def test_cpu_presets_differ_from_their_parent_only_where_a_run_may_branch():
     m900 = PRESETS["cpu-margin-900k"]
     assert set(_diff(config_record(margin), config_record(m900))) == {"stage1_steps"}
     assert validate(m900) is m900 and m900.stage1_steps == 2 * long.stage1_steps
+    # cpu-margin-k5: the meta-policy decides every 5 steps, Stage 1 still every 25, so a
+    # finished cpu-margin-900k Stage 1 branches into it (and not into K = 5 alone)
+    k5 = PRESETS["cpu-margin-k5"]
+    assert set(_diff(config_record(m900), config_record(k5))) == {"meta.K", "meta.stage1_K"}
+    assert k5.decision_interval(1) == m900.decision_interval(1) == 25
+    assert k5.decision_interval(2) == k5.decision_interval(3) == 5
+    assert {"meta.K", "meta.stage1_K"} <= resumable_changes(m900, m900.stage1_steps, k5)
+    only_k = replace(m900, meta=replace(m900.meta, K=5))
+    assert "meta.K" not in resumable_changes(m900, m900.stage1_steps, only_k)
+    assert "meta.K" not in resumable_changes(m900, m900.stage1_steps + 1, k5)
+    assert validate(k5) is k5
 
 
 def test_frozen_low_level_and_discounted_pid_measure(tmp_path):
