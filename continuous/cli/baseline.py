@@ -178,9 +178,13 @@ def _run_flat(args: argparse.Namespace) -> int:
             raise InputError("--resume needs --out DIR", "--resume", "argument")
         from continuous.config import PRESETS, override
 
-        cfg0 = override(PRESETS[args.preset], {"seed": str(args.seed or 0)})
-        args.out = f"runs/continuous/td3lag-{args.preset}-seed{cfg0.seed}"
+        preset = args.preset or "paper"
+        cfg0 = override(PRESETS[preset], {"seed": str(args.seed or 0)})
+        args.out = f"runs/continuous/td3lag-{preset}-seed{cfg0.seed}"
     if args.resume:
+        if args.preset is not None:
+            raise InputError("continues under the baseline's recorded config; give the "
+                             "fields to change instead", "--preset", "argument")
         # the run's own baseline.json is the base, as config.json is for `train --resume`
         from continuous.baselines import read_baseline_record
         from continuous.cli.train import _overrides

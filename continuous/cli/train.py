@@ -4,8 +4,12 @@ Every field of :class:`continuous.config.TrainConfig` is an option ``--section.f
 (e.g. ``--td3.batch_size 128``, ``--stage1_steps 10000``, ``--pid.thresholds 2``),
 applied on top of the preset. ``--resume`` continues the run in ``--out`` exactly from
 its latest checkpoint (its saved config is the base; only budgets, logging, device and
-threads may change). Exit codes: 0 done, 2 bad input, 130 interrupted (a checkpoint was
-written; resume with ``--resume``), 1 stopped on a NaN/Inf (the last good checkpoint kept).
+threads may change, and before the stage that reads them the fields a branch may change);
+``--resume --preset P`` continues it under preset ``P`` instead, keeping the run's seed, α
+and device unless given (e.g. a finished ``cpu-margin-900k`` Stage 1 into
+``cpu-margin-k5``); a preset that differs where the run may not change stops with exit 2.
+Exit codes: 0 done, 2 bad input, 130 interrupted (a checkpoint was written; resume with
+``--resume``), 1 stopped on a NaN/Inf (the last good checkpoint kept).
 """
 
 from __future__ import annotations
@@ -22,8 +26,10 @@ _EXPLICIT = {"seed", "device"}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--preset", choices=sorted(PRESETS), default="paper",
-                        help="starting configuration (default: paper; see continuous/config.py)")
+    parser.add_argument("--preset", choices=sorted(PRESETS), default=None,
+                        help="starting configuration (default: paper; see continuous/config.py); "
+                             "with --resume: continue the run under this preset, keeping its "
+                             "seed, α and device unless given")
     parser.add_argument("--seed", type=int, default=None, help="random seed (default 0)")
     parser.add_argument("--alpha", type=float, default=None,
                         help="entropy coefficient α of the meta-policy (default 2)")
@@ -61,11 +67,17 @@ def build_config(args: argparse.Namespace) -> tuple[TrainConfig, Path]:
         if not (out / "config.json").exists():
             raise InputError("no config.json: not a run directory", "--out", str(out))
         base = load_run_config(out)
+        if args.preset is not None:  # the preset, with the run's identity
+            run_cfg = base
+            base = override(PRESETS[args.preset], {
+                "seed": run_cfg.seed, "meta.alpha": run_cfg.meta.alpha,
+                "device": run_cfg.device})
     else:
-        base = PRESETS[args.preset]
+        base = PRESETS[args.preset or "paper"]
     cfg = validate(override(base, updates))
     if args.out is None:
-        out = Path("runs/continuous") / f"{args.preset}-alpha{cfg.meta.alpha:g}-seed{cfg.seed}"
+        out = (Path("runs/continuous")
+               / f"{args.preset or 'paper'}-alpha{cfg.meta.alpha:g}-seed{cfg.seed}")
     else:
         out = Path(args.out)
     return cfg, out

@@ -171,6 +171,29 @@ def test_stage1_decides_every_stage1_K_steps_and_branches_into_a_new_K(tmp_path,
         Trainer(both, late, resume=True)
 
 
+def test_resume_under_a_preset_keeps_the_runs_identity(tmp_path, capsys):
+    # `train --resume --preset P`: the run continues under P (here: deciding every 3 steps
+    # after a Stage 1 at smoke's K = 5), keeping its seed and α; a preset that differs
+    # where the run may not change is refused in one line (it was once silently ignored)
+    out = tmp_path / "r"
+    small = ["--td3.learning_starts", "20", "--meta.learning_starts", "4",
+             "--tensorboard", "false", "--no-progress", "--out", str(out)]
+    assert main(["continuous", "train", "--preset", "smoke", "--stage1_steps", "60",
+                 "--stage2_steps", "0", "--stage3_steps", "0", "--seed", "1",
+                 "--alpha", "0.2", *small]) == 0
+    assert main(["continuous", "train", "--resume", "--preset", "cpu", "--stage1_steps",
+                 "60", *small]) == 2
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert "differs from the run being resumed" in err and "td3." in err
+    assert main(["continuous", "train", "--resume", "--preset", "smoke", "--stage1_steps",
+                 "60", "--stage2_steps", "20", "--stage3_steps", "20", "--meta.K", "3",
+                 "--meta.stage1_K", "5", *small]) == 0
+    cfg = json.loads((out / "config.json").read_text())
+    assert (cfg["meta"]["K"], cfg["meta"]["stage1_K"], cfg["seed"], cfg["meta"]["alpha"]) \
+        == (3, 5, 1, 0.2)
+    assert read_csv(out / "progress.csv")[-1]["step"] == 100
+
+
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_signal_checkpoints_and_resume_is_exact(tmp_path, sig):
     cfg = tiny(stage1_steps=100, stage2_steps=60, stage3_steps=140)
