@@ -391,17 +391,19 @@ MAX_LOCKSTEP_ENVS = 600
 
 def evaluate_fixed_z(
     run_dir: str | Path, Z: Any, episodes: int = 2, seed: int = 0, device: str = "cpu",
-    env_fn=None, stream: int = SEARCH_STREAM,
+    env_fn=None, stream: int = SEARCH_STREAM, checkpoint: str | Path | None = None,
 ) -> dict[str, Any]:
     """Mean task return and cost of the run's frozen low level under each fixed ``z``
-    (every ``z`` on the same ``episodes`` episode seeds of ``stream``)."""
-    return _rollouts(run_dir, Z, None, episodes, seed, device, env_fn, stream)
+    (every ``z`` on the same ``episodes`` episode seeds of ``stream``), from its newest
+    checkpoint or the given one."""
+    return _rollouts(run_dir, Z, None, episodes, seed, device, env_fn, stream,
+                     checkpoint=checkpoint)
 
 
 def evaluate_near_far(
     run_dir: str | Path, Z_near: Any, Z_far: Any, episodes: int = 2, seed: int = 0,
     device: str = "cpu", env_fn=None, stream: int = SEARCH_STREAM, margin: float = 0.0,
-    every: int | None = None,
+    every: int | None = None, checkpoint: str | Path | None = None,
 ) -> dict[str, Any]:
     """The frozen low level under a two-``z`` switching rule, one rule per row of
     ``Z_near`` / ``Z_far``: at each of the meta-policy's decision times (every
@@ -414,12 +416,13 @@ def evaluate_near_far(
     gain). Also returns ``near_fraction``, the share of decisions taken near the
     obstacles, and ``K``, the steps between decisions."""
     return _rollouts(run_dir, Z_near, Z_far, episodes, seed, device, env_fn, stream, margin,
-                     every)
+                     every, checkpoint)
 
 
 def _rollouts(
     run_dir: str | Path, Z: Any, Z_far: Any | None, episodes: int, seed: int, device: str,
     env_fn, stream: int, margin: float = 0.0, every: int | None = None,
+    checkpoint: str | Path | None = None,
 ) -> dict[str, Any]:
     """Rows of ``Z`` (and, for a near/far rule, ``Z_far``) × ``episodes`` episodes in
     lockstep, one batched actor call per step, the same episode seeds for every row."""
@@ -430,7 +433,7 @@ def _rollouts(
     from continuous.td3 import policy
     from continuous.trainer import env_dims, make_env
 
-    cfg, path, first, td3, _, _, meta = load_learners(run_dir, device, env_fn)
+    cfg, path, first, td3, _, _, meta = load_learners(run_dir, device, env_fn, checkpoint)
     d = env_dims(first)[2]
     Zs = [np.asarray(Z, dtype=np.float32)]
     if Z_far is not None:
@@ -590,8 +593,8 @@ def confirm_fixed_z(
     unbiased return and cost, and ``feasible`` whether that cost is ``≤ b`` (``test`` is
     ``None`` when no candidate was feasible). ``b`` defaults to the run's threshold;
     ``pick`` must be :func:`best_fixed_z` at the same ``b``. ``evaluate(indices,
-    episodes, stream)`` measures rows of ``res`` (default: the fixed ``z`` ``res["z"]``;
-    :func:`near_far_search` passes its rules)."""
+    episodes, stream)`` measures rows of ``res`` (default: the fixed ``z`` ``res["z"]`` on
+    the checkpoint that measured ``res``; :func:`near_far_search` passes its rules)."""
     import numpy as np
 
     ret, cost = np.asarray(res["task_return"]), np.asarray(res["cost"])
@@ -603,9 +606,7 @@ def confirm_fixed_z(
         order = np.argsort(cost, kind="stable")
     idx = order[:top]
     if evaluate is None:
-        def evaluate(ix, n, stream):
-            return evaluate_fixed_z(run_dir, res["z"][ix], episodes=n, seed=seed,
-                                    device=device, env_fn=env_fn, stream=stream)
+        evaluate = _fixed_z_rows(run_dir, res["z"], res["checkpoint"], seed, device, env_fn)
     held = evaluate(idx, episodes, CONFIRM_STREAM)
     per_r, per_c = held["per_episode"]["task_return"], held["per_episode"]["cost"]
     rows = [
@@ -628,25 +629,34 @@ def confirm_fixed_z(
     }
     if test:
         out["test"] = None if best is None else retest_fixed_z(
-            run_dir, best, b, episodes=test, seed=seed, device=device, env_fn=env_fn,
-            evaluate=evaluate)
+            run_dir, best, b, episodes=test, seed=seed, evaluate=evaluate)
     return out
+
+
+def _fixed_z_rows(run_dir, Z, checkpoint, seed: int, device: str, env_fn):
+    """``evaluate(indices, episodes, stream)`` of :func:`confirm_fixed_z`: rows of ``Z``
+    as fixed ``z`` on the low level of ``checkpoint``."""
+    def evaluate(ix, n, stream):
+        return evaluate_fixed_z(run_dir, Z[ix], episodes=n, seed=seed, device=device,
+                                env_fn=env_fn, stream=stream, checkpoint=checkpoint)
+    return evaluate
 
 
 def retest_fixed_z(
     run_dir: str | Path, row: dict[str, Any], b: float, episodes: int, seed: int = 0,
-    device: str = "cpu", env_fn=None, evaluate=None,
+    device: str = "cpu", env_fn=None, evaluate=None, checkpoint: str | Path | None = None,
 ) -> dict[str, Any]:
     """The confirmation's choice ``row`` (its ``z`` and grid ``index``) measured on
     ``episodes`` episodes of :data:`TEST_STREAM`: unbiased, since these episodes chose
     nothing; ``feasible`` is whether the tested cost is ``≤ b``. ``evaluate`` as in
-    :func:`confirm_fixed_z` (it is given ``[row["index"]]``)."""
+    :func:`confirm_fixed_z` (it is given ``[row["index"]]``); default: ``row["z"]`` as a
+    fixed ``z`` on ``checkpoint`` (default: the newest)."""
     import numpy as np
 
     if evaluate is None:
         got = evaluate_fixed_z(run_dir, np.asarray([row["z"]], np.float32),
                                episodes=episodes, seed=seed, device=device, env_fn=env_fn,
-                               stream=TEST_STREAM)
+                               stream=TEST_STREAM, checkpoint=checkpoint)
     else:
         got = evaluate(np.asarray([row["index"]]), episodes, TEST_STREAM)
     stats = _episode_stats(got["per_episode"]["task_return"][0], got["per_episode"]["cost"][0])
@@ -693,21 +703,25 @@ def near_far_candidates(
 def near_far_search(
     run_dir: str | Path, Z_near: Any, Z_far: Any, episodes: int, confirm: int, top: int,
     test: int, seed: int = 0, margin: float = 0.0, device: str = "cpu", env_fn=None,
-    every: int | None = None,
+    every: int | None = None, checkpoint: str | Path | None = None,
 ) -> dict[str, Any]:
     """The best near/far rule (:func:`evaluate_near_far`) by the fixed-``z`` protocol:
     search every rule on ``episodes`` episodes, re-measure the ``top`` best feasible on
     ``confirm`` fresh ones, and test the best of those on ``test`` more
-    (:func:`confirm_fixed_z`, :func:`retest_fixed_z`). ``res["z"]`` rows are
+    (:func:`confirm_fixed_z`, :func:`retest_fixed_z`), all on one checkpoint (the given
+    one, else the newest when the search starts). ``res["z"]`` rows are
     ``[z_near, z_far]``."""
     import numpy as np
 
     Zn, Zf = np.asarray(Z_near, np.float32), np.asarray(Z_far, np.float32)
+    pinned = [checkpoint]
 
     def evaluate(ix, n, stream):
-        return evaluate_near_far(run_dir, Zn[ix], Zf[ix], episodes=n, seed=seed,
-                                 device=device, env_fn=env_fn, stream=stream, margin=margin,
-                                 every=every)
+        got = evaluate_near_far(run_dir, Zn[ix], Zf[ix], episodes=n, seed=seed,
+                                device=device, env_fn=env_fn, stream=stream, margin=margin,
+                                every=every, checkpoint=pinned[0])
+        pinned[0] = got["checkpoint"]
+        return got
 
     res = evaluate(np.arange(len(Zn)), episodes, SEARCH_STREAM)
     res["z"] = np.stack([Zn, Zf], axis=1)

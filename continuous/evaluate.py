@@ -49,9 +49,21 @@ class Learners(NamedTuple):
     info: dict
 
 
-def load_learners(run_dir: str | Path, device: str = "cpu", env_fn=None) -> Learners:
+def verify_checkpoint_of(run_dir: str | Path, path: str | Path) -> str | None:
+    """``None`` when ``path`` is a checkpoint of ``run_dir`` that verifies, else why not."""
+    path = Path(path)
+    if path.resolve().parent != (Path(run_dir) / ckpt.CKPT_DIR).resolve():
+        return f"not a checkpoint of {run_dir}"
+    problem = ckpt.verify_checkpoint(path)
+    return None if problem in (None, "legacy") else problem
+
+
+def load_learners(run_dir: str | Path, device: str = "cpu", env_fn=None,
+                  checkpoint: str | Path | None = None) -> Learners:
     """Build the run's networks from its config and load its newest checkpoint that
-    verifies into them (damaged newer ones are reported on stderr, not touched)."""
+    verifies into them (damaged newer ones are reported on stderr, not touched), or the
+    given ``checkpoint`` of the run (so that several measurements of one search see the
+    same low level while training goes on)."""
     cfg, _ = load_run(run_dir, device)
     cfg_path = str(Path(run_dir) / "config.json")
     try:
@@ -62,7 +74,15 @@ def load_learners(run_dir: str | Path, device: str = "cpu", env_fn=None) -> Lear
     gen = torch.Generator().manual_seed(0)  # overwritten by the checkpoint
     td3 = make_td3(obs_dim, d, act_dim, cfg.td3, gen, device)
     meta = make_meta(obs_dim, d, cfg.meta, gen, device)
-    path, (tensors, arrays, info) = ckpt.load_newest_valid(run_dir, map_location=device)
+    if checkpoint is None:
+        path, (tensors, arrays, info) = ckpt.load_newest_valid(run_dir, map_location=device)
+    else:
+        path = Path(checkpoint)
+        problem = verify_checkpoint_of(run_dir, path)
+        if problem:
+            env.close()
+            raise InputError(problem, "checkpoint", str(path))
+        tensors, arrays, info = ckpt.load_checkpoint(path, map_location=device)
     check_config_record(cfg, info.get("config"), int(info["global_step"]), cfg_path)
     load_networks(td3, meta, tensors, cfg_path)
     return Learners(cfg, Path(path), env, td3, meta, arrays, info)

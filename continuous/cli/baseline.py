@@ -367,7 +367,7 @@ def _run_near_far(args: argparse.Namespace) -> int:
     got = near_far_search(args.run_dir, Zn, Zf, episodes=args.episodes,
                           confirm=args.confirm, top=args.confirm_top, test=args.test,
                           seed=args.seed, margin=args.margin, device=args.device,
-                          every=args.every)
+                          every=args.every, checkpoint=ckpt)
     res, pick, conf = got["res"], got["pick"], got["confirmed"]
     rows = [
         {"z_near": z[0].tolist(), "z_far": z[1].tolist(), "task_return": float(r),

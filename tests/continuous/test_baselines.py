@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from continuous.baselines import best_fixed_z, z_lambda
 from smorl.cli import main
+from smorl.errors import InputError
 
 TINY = [
     "--env_id",
@@ -611,3 +613,54 @@ def test_near_far_cli_checks_its_inputs(trained_run, tmp_path, capsys):
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and "Traceback" not in err[0]
     assert not (tmp_path / "nf").exists()
+
+
+def test_a_search_measures_one_checkpoint_while_newer_ones_arrive(trained_run, tmp_path,
+                                                                  monkeypatch):
+    """Search, confirmation and test of a fixed-z (or near/far) search all load the
+    checkpoint that measured the search, even when the run writes a newer one in between
+    (training still going on); a checkpoint of another run, or a damaged one, is one line."""
+    import shutil
+
+    import continuous.evaluate as ev
+    from continuous import checkpoint as ckpt
+    from continuous.baselines import (
+        best_fixed_z,
+        confirm_fixed_z,
+        evaluate_fixed_z,
+        near_far_search,
+    )
+
+    run = tmp_path / "run"
+    shutil.copytree(trained_run, run)
+    Z = np.array([[1, 0, 1, 1], [1, 1, 1, 1], [0.5, 1, 0, 1]], np.float32)
+    res = evaluate_fixed_z(run, Z, episodes=1)
+    first = Path(res["checkpoint"])
+    tensors, arrays, meta = ckpt.load_checkpoint(first)
+    newer = ckpt.save_checkpoint(run, int(meta["global_step"]) + 1, tensors, arrays, meta,
+                                 keep=10)
+    assert ckpt.latest_checkpoint(run) == newer != first
+    loaded = []
+    real = ev.load_learners
+
+    def spy(*args, **kw):
+        got = real(*args, **kw)
+        loaded.append(Path(got.path))
+        return got
+
+    monkeypatch.setattr(ev, "load_learners", spy)
+    confirm_fixed_z(run, res, best_fixed_z(res), top=2, episodes=2, test=2, b=1e9)
+    assert len(loaded) == 2 and set(loaded) == {first}
+    loaded.clear()
+    near_far_search(run, Z[:2], Z[1:], episodes=1, confirm=1, top=1, test=1,
+                    env_fn=_near_point_env, checkpoint=first)
+    assert len(loaded) >= 2 and set(loaded) == {first}  # + the test when one is feasible
+    loaded.clear()
+    near_far_search(run, Z[:2], Z[1:], episodes=1, confirm=1, top=1, test=1,
+                    env_fn=_near_point_env)
+    assert set(loaded) == {newer}  # unpinned: the newest when the search starts
+    with pytest.raises(InputError, match="not a checkpoint of"):
+        evaluate_fixed_z(trained_run, Z, episodes=1, checkpoint=newer)
+    (newer / "arrays.npz").write_bytes(b"damaged")
+    with pytest.raises(InputError, match=r"arrays\.npz"):
+        evaluate_fixed_z(run, Z, episodes=1, checkpoint=newer)
