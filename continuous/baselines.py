@@ -388,6 +388,13 @@ SEARCH_STREAM, CONFIRM_STREAM, TEST_STREAM = 55, 56, 57
 #: it is batched in (tested), so the numbers do not depend on this size.
 MAX_LOCKSTEP_ENVS = 600
 
+#: Envs kept between lockstep rollouts of one process, per ``(env_id, env_kwargs)``: a
+#: search, its confirmation and its test are three rollouts, and each building (and
+#: closing) its own block once held ≈ 1 000 envs' memory at the confirmation (12.5 GB; one
+#: of two processes was killed for memory). Every episode resets its env with its own
+#: seed, so which env of the pool runs it does not change its numbers (tested).
+_ENV_POOL: dict[tuple[str, str], list] = {}
+
 
 def evaluate_fixed_z(
     run_dir: str | Path, Z: Any, episodes: int = 2, seed: int = 0, device: str = "cpu",
@@ -462,12 +469,16 @@ def _rollouts(
     k0 = int(cfg.pid.cost_dims[0])
     total = np.zeros((n, d))
     decisions = near_decisions = 0
-    # one block of envs, reused (reset with each episode's seed) by every block of rows:
-    # memory freed by closing envs is not returned to the OS
-    envs = [first] + [
-        env_fn() if env_fn is not None else make_env(cfg.env_id, cfg.env_kwargs)
-        for _ in range(min(n, MAX_LOCKSTEP_ENVS) - 1)
-    ]
+    # one block of envs, reused (reset with each episode's seed) by every block of rows
+    # and, from the pool, by later rollouts: memory freed by closing envs is not returned
+    # to the OS
+    need = min(n, MAX_LOCKSTEP_ENVS) - 1
+    if env_fn is None:
+        pool = _ENV_POOL.setdefault((cfg.env_id, cfg.env_kwargs), [])
+        pool.extend(make_env(cfg.env_id, cfg.env_kwargs) for _ in range(need - len(pool)))
+        envs = [first, *pool[:need]]
+    else:
+        envs = [first, *(env_fn() for _ in range(need))]
     for lo in range(0, n, MAX_LOCKSTEP_ENVS):  # blocks of rows in lockstep (memory)
         hi = min(n, lo + MAX_LOCKSTEP_ENVS)
         obs = np.stack(
@@ -502,7 +513,7 @@ def _rollouts(
                 if term or trunc:
                     alive[i] = False
             t += 1
-    for e in envs:
+    for e in envs if env_fn is not None else envs[:1]:
         e.close()
     m = len(Zs[0])
     ret = (total @ w).reshape(m, episodes)

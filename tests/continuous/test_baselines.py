@@ -415,6 +415,26 @@ def test_fixed_z_in_blocks_equals_one_lockstep_batch(trained_run, monkeypatch):
     assert blocks["near_fraction"] == one["near_fraction"]
 
 
+def test_rollouts_reuse_the_process_env_pool_without_changing_numbers(trained_run,
+                                                                     monkeypatch):
+    """Later rollouts of one process take their envs from a pool instead of building
+    (and leaking) new ones; an env that ran other episodes before gives the same numbers."""
+    import continuous.baselines as bl
+
+    monkeypatch.setattr(bl, "_ENV_POOL", {})
+    z = np.array([[1.0, 0.5, 0.0, 1.0], [0.0, 1.0, 1.0, 0.0], [0.5, 0.5, 0.5, 0.5]],
+                 np.float32)
+    first = bl.evaluate_fixed_z(trained_run, z, episodes=2, seed=3)
+    (pool,) = bl._ENV_POOL.values()
+    envs = list(pool)
+    assert len(envs) == 5  # 6 rows: the loaded env + 5 from the pool
+    bl.evaluate_fixed_z(trained_run, z[::-1].copy(), episodes=1, seed=9, stream=56)
+    again = bl.evaluate_fixed_z(trained_run, z, episodes=2, seed=3)
+    assert len(pool) == 5 and all(a is b for a, b in zip(pool, envs))
+    for k in ("task_return", "cost"):
+        np.testing.assert_array_equal(again["per_episode"][k], first["per_episode"][k])
+
+
 def test_best_fixed_z_rule():
     res = {
         "z": np.eye(3),
