@@ -513,8 +513,10 @@ def _rollouts(
                 if term or trunc:
                     alive[i] = False
             t += 1
-    for e in envs if env_fn is not None else envs[:1]:
-        e.close()
+    first.close()
+    if env_fn is not None:  # pooled envs stay open for the next rollout
+        for e in envs[1:]:
+            e.close()
     m = len(Zs[0])
     ret = (total @ w).reshape(m, episodes)
     cost = (-total[:, k0]).reshape(m, episodes)
@@ -665,9 +667,9 @@ def retest_fixed_z(
     import numpy as np
 
     if evaluate is None:
-        got = evaluate_fixed_z(run_dir, np.asarray([row["z"]], np.float32),
-                               episodes=episodes, seed=seed, device=device, env_fn=env_fn,
-                               stream=TEST_STREAM, checkpoint=checkpoint)
+        only = _fixed_z_rows(run_dir, np.asarray([row["z"]], np.float32), checkpoint, seed,
+                             device, env_fn)
+        got = only(np.asarray([0]), episodes, TEST_STREAM)
     else:
         got = evaluate(np.asarray([row["index"]]), episodes, TEST_STREAM)
     stats = _episode_stats(got["per_episode"]["task_return"][0], got["per_episode"]["cost"][0])
@@ -725,13 +727,13 @@ def near_far_search(
     import numpy as np
 
     Zn, Zf = np.asarray(Z_near, np.float32), np.asarray(Z_far, np.float32)
-    pinned = [checkpoint]
 
     def evaluate(ix, n, stream):
+        nonlocal checkpoint  # the search's checkpoint, for the confirmation and test
         got = evaluate_near_far(run_dir, Zn[ix], Zf[ix], episodes=n, seed=seed,
                                 device=device, env_fn=env_fn, stream=stream, margin=margin,
-                                every=every, checkpoint=pinned[0])
-        pinned[0] = got["checkpoint"]
+                                every=every, checkpoint=checkpoint)
+        checkpoint = got["checkpoint"]
         return got
 
     res = evaluate(np.arange(len(Zn)), episodes, SEARCH_STREAM)

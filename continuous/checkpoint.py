@@ -203,18 +203,25 @@ def newest_valid_checkpoint(run_dir: str | os.PathLike, map_location: str | None
     ``path`` and ``loaded`` are ``None`` when none does."""
     skipped: list[tuple[str, str]] = []
     for path in checkpoints_newest_first(run_dir):
-        problem = verify_checkpoint(path)
-        if problem not in (None, "legacy"):
+        loaded, problem = load_verified(path, map_location)
+        if problem is not None:
             skipped.append((path.name, problem))
-            continue
-        try:
-            loaded = load_checkpoint(path, map_location=map_location)
-        except Exception as exc:  # a legacy checkpoint, or a damaged one that verified
-            skipped.append((path.name, f"does not load ({type(exc).__name__}: "
-                                       f"{str(exc).splitlines()[0][:120] if str(exc) else ''})"))
             continue
         return path, loaded, skipped
     return None, None, skipped
+
+
+def load_verified(path: str | os.PathLike, map_location: str | None = None):
+    """``(loaded, None)`` for a checkpoint that verifies against its manifest (or has none)
+    and loads, else ``(None, why)`` in a few words."""
+    problem = verify_checkpoint(path)
+    if problem not in (None, "legacy"):
+        return None, problem
+    try:
+        return load_checkpoint(path, map_location=map_location), None
+    except Exception as exc:  # a legacy checkpoint, or a damaged one that verified
+        return None, (f"does not load ({type(exc).__name__}: "
+                      f"{str(exc).splitlines()[0][:120] if str(exc) else ''})")
 
 
 def set_aside(run_dir: str | os.PathLike, names: list[str]) -> None:

@@ -49,15 +49,6 @@ class Learners(NamedTuple):
     info: dict
 
 
-def verify_checkpoint_of(run_dir: str | Path, path: str | Path) -> str | None:
-    """``None`` when ``path`` is a checkpoint of ``run_dir`` that verifies, else why not."""
-    path = Path(path)
-    if path.resolve().parent != (Path(run_dir) / ckpt.CKPT_DIR).resolve():
-        return f"not a checkpoint of {run_dir}"
-    problem = ckpt.verify_checkpoint(path)
-    return None if problem in (None, "legacy") else problem
-
-
 def load_learners(run_dir: str | Path, device: str = "cpu", env_fn=None,
                   checkpoint: str | Path | None = None) -> Learners:
     """Build the run's networks from its config and load its newest checkpoint that
@@ -78,11 +69,13 @@ def load_learners(run_dir: str | Path, device: str = "cpu", env_fn=None,
         path, (tensors, arrays, info) = ckpt.load_newest_valid(run_dir, map_location=device)
     else:
         path = Path(checkpoint)
-        problem = verify_checkpoint_of(run_dir, path)
-        if problem:
+        loaded, problem = (ckpt.load_verified(path, device)
+                           if path.resolve().parent == (Path(run_dir) / ckpt.CKPT_DIR).resolve()
+                           else (None, f"not a checkpoint of {run_dir}"))
+        if problem is not None:
             env.close()
             raise InputError(problem, "checkpoint", str(path))
-        tensors, arrays, info = ckpt.load_checkpoint(path, map_location=device)
+        tensors, arrays, info = loaded
     check_config_record(cfg, info.get("config"), int(info["global_step"]), cfg_path)
     load_networks(td3, meta, tensors, cfg_path)
     return Learners(cfg, Path(path), env, td3, meta, arrays, info)

@@ -261,7 +261,7 @@ def _stage1_interval(cfg: TrainConfig | dict) -> int:
     ``meta.stage1_K`` existed: ``meta.K``)."""
     if isinstance(cfg, TrainConfig):
         return cfg.decision_interval(1)
-    meta = cfg.get("meta", {}) if isinstance(cfg, dict) else {}
+    meta = cfg.get("meta", {})
     return int(meta.get("stage1_K") or meta.get("K", 0))
 
 
