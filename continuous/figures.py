@@ -33,6 +33,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -302,11 +303,13 @@ def episode_weights(run: RunCurves, key: str) -> np.ndarray | None:
     return np.where(ok, per_window[np.clip(idx, 0, es.size - 1)], 1.0)
 
 
-def q1_stats(run: RunCurves, frac: float = 0.2) -> dict[str, float]:
+def q1_stats(run: RunCurves, frac: float = 0.2) -> dict[str, Any]:
     """Per-run Q1 numbers over the last ``frac`` of Stages 2 and 3 (episode-weighted).
 
     ``stage3_cost`` vs ``threshold``; ``return_ratio = stage3_return / stage2_return``;
-    ``stage3_entropy``, ``stage3_lambda`` (row means).
+    ``stage3_entropy``, ``stage3_lambda`` (row means); ``stage3_z_mean`` (one entry per
+    reward dimension: the mean chosen ``z``, row means) and ``stage3_z_sd`` (its standard
+    deviation over the window's rows: how much the meta-policy's mean choice drifts).
     """
     if run.stage_bounds is None or run.total_steps is None:
         raise ValueError("q1_stats needs a three-stage run")
@@ -332,6 +335,17 @@ def q1_stats(run: RunCurves, frac: float = 0.2) -> dict[str, float]:
             s, v = run.series[key]
             out[f"stage3_{name}"] = window_mean(s, v, *w3)
             out[f"stage2_{name}"] = window_mean(s, v, *w2)
+    zkeys = sorted((k for k in run.series if k.startswith("meta/z_mean_")),
+                   key=lambda k: int(k.rsplit("_", 1)[1]))
+    for stage, (lo, hi) in (("stage2", w2), ("stage3", w3)):
+        means, sds = [], []
+        for k in zkeys:
+            s, v = run.series[k]
+            m = (s > lo) & (s <= hi) & np.isfinite(v)
+            means.append(float(np.mean(v[m])) if np.any(m) else float("nan"))
+            sds.append(float(np.std(v[m])) if np.any(m) else float("nan"))
+        if zkeys:
+            out[f"{stage}_z_mean"], out[f"{stage}_z_sd"] = means, sds
     out["cost_ok"] = float(out["stage3_cost"] <= out["threshold"])
     return out
 

@@ -161,6 +161,31 @@ def test_q1_stats_weight_episodes(runs, tmp_path):
     assert q["stage3_lambda"] == pytest.approx(0.5)
 
 
+def test_q1_stats_z_means_by_dimension_over_the_window(tmp_path):
+    """``stage3_z_mean[k]`` / ``stage3_z_sd[k]`` are the mean and spread of the logged mean
+    ``z_k`` over the last ``frac`` of Stage 3 (empty cells dropped), hand values."""
+    from continuous.rundata import load_curves
+
+    d = tmp_path / "zrun"
+    write_run(d, 2.0, 0)
+    rows = list(csv.reader(open(d / "progress.csv")))
+    head, body = rows[0], rows[1:]
+    head = head + ["meta/z_mean_0", "meta/z_mean_1"]
+    for r in body:
+        step = int(r[0])
+        # z_0 = step / 3000 everywhere; z_1 only logged on even hundreds (others empty)
+        r += [f"{step / 3000}", f"{step % 200 == 0 and 0.25 or ''}"]
+    with open(d / "progress.csv", "w", newline="") as fh:
+        csv.writer(fh).writerows([head, *body])
+    q = q1_stats(load_curves(d, ["meta.alpha"]), 0.2)
+    # the window (2800, 3000] holds the rows 2900 and 3000 for z_0, only 3000 for z_1
+    z0 = np.array([2900, 3000]) / 3000
+    assert q["stage3_z_mean"] == pytest.approx([z0.mean(), 0.25])
+    assert q["stage3_z_sd"] == pytest.approx([z0.std(), 0.0])
+    # Stage 2's window (1800, 2000]
+    assert q["stage2_z_mean"][0] == pytest.approx(np.mean([1900, 2000]) / 3000)
+
+
 def test_plot_rejects_a_non_run_directory(tmp_path, capsys):
     (tmp_path / "empty").mkdir()
     rc = main(["continuous", "plot", str(tmp_path / "empty"), "--out", str(tmp_path / "x.png")])
