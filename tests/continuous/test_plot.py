@@ -168,13 +168,13 @@ def test_q1_stats_z_means_by_dimension_over_the_window(tmp_path):
 
     d = tmp_path / "zrun"
     write_run(d, 2.0, 0)
-    rows = list(csv.reader(open(d / "progress.csv")))
-    head, body = rows[0], rows[1:]
-    head = head + ["meta/z_mean_0", "meta/z_mean_1"]
+    with open(d / "progress.csv", newline="") as fh:
+        rows = list(csv.reader(fh))
+    head, body = [*rows[0], "meta/z_mean_0", "meta/z_mean_1"], rows[1:]
     for r in body:
         step = int(r[0])
         # z_0 = step / 3000 everywhere; z_1 only logged on even hundreds (others empty)
-        r += [f"{step / 3000}", f"{step % 200 == 0 and 0.25 or ''}"]
+        r += [f"{step / 3000}", "0.25" if step % 200 == 0 else ""]
     with open(d / "progress.csv", "w", newline="") as fh:
         csv.writer(fh).writerows([head, *body])
     q = q1_stats(load_curves(d, ["meta.alpha"]), 0.2)
