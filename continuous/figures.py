@@ -309,7 +309,8 @@ def q1_stats(run: RunCurves, frac: float = 0.2) -> dict[str, Any]:
     ``stage3_cost`` vs ``threshold``; ``return_ratio = stage3_return / stage2_return``;
     ``stage3_entropy``, ``stage3_lambda`` (row means); ``stage3_z_mean`` (one entry per
     reward dimension: the mean chosen ``z``, row means) and ``stage3_z_sd`` (its standard
-    deviation over the window's rows: how much the meta-policy's mean choice drifts).
+    deviation over the window's rows: how much the meta-policy's mean choice drifts);
+    ``stage2_*`` the same over Stage 2's window.
     """
     if run.stage_bounds is None or run.total_steps is None:
         raise ValueError("q1_stats needs a three-stage run")
