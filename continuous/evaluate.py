@@ -69,9 +69,10 @@ def load_learners(run_dir: str | Path, device: str = "cpu", env_fn=None,
         path, (tensors, arrays, info) = ckpt.load_newest_valid(run_dir, map_location=device)
     else:
         path = Path(checkpoint)
-        loaded, problem = (ckpt.load_verified(path, device)
-                           if path.resolve().parent == (Path(run_dir) / ckpt.CKPT_DIR).resolve()
-                           else (None, f"not a checkpoint of {run_dir}"))
+        if path.resolve().parent != (Path(run_dir) / ckpt.CKPT_DIR).resolve():
+            loaded, problem = None, f"not a checkpoint of {run_dir}"
+        else:
+            loaded, problem = ckpt.load_verified(path, device)
         if problem is not None:
             env.close()
             raise InputError(problem, "checkpoint", str(path))

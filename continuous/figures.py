@@ -288,6 +288,12 @@ def window_mean(
     return float(np.sum(w * values[m]) / np.sum(w)) if np.sum(w) > 0 else float("nan")
 
 
+def window_sd(steps: np.ndarray, values: np.ndarray, lo: float, hi: float) -> float:
+    """Standard deviation of the values logged at steps in ``(lo, hi]``; NaN if none."""
+    m = (steps > lo) & (steps <= hi)
+    return float(np.std(values[m])) if np.any(m) else float("nan")
+
+
 def episode_weights(run: RunCurves, key: str) -> np.ndarray | None:
     """Episodes that finished in the log window of each of ``key``'s rows.
 
@@ -338,15 +344,10 @@ def q1_stats(run: RunCurves, frac: float = 0.2) -> dict[str, Any]:
             out[f"stage2_{name}"] = window_mean(s, v, *w2)
     zkeys = sorted((k for k in run.series if k.startswith("meta/z_mean_")),
                    key=lambda k: int(k.rsplit("_", 1)[1]))
-    for stage, (lo, hi) in (("stage2", w2), ("stage3", w3)):
-        means, sds = [], []
-        for k in zkeys:
-            s, v = run.series[k]
-            m = (s > lo) & (s <= hi) & np.isfinite(v)
-            means.append(float(np.mean(v[m])) if np.any(m) else float("nan"))
-            sds.append(float(np.std(v[m])) if np.any(m) else float("nan"))
-        if zkeys:
-            out[f"{stage}_z_mean"], out[f"{stage}_z_sd"] = means, sds
+    if zkeys:
+        for stage, (lo, hi) in (("stage2", w2), ("stage3", w3)):
+            out[f"{stage}_z_mean"] = [window_mean(*run.series[k], lo, hi) for k in zkeys]
+            out[f"{stage}_z_sd"] = [window_sd(*run.series[k], lo, hi) for k in zkeys]
     out["cost_ok"] = float(out["stage3_cost"] <= out["threshold"])
     return out
 
