@@ -149,6 +149,13 @@ class MetaConfig:
     cost, a steep function of the policy near ``λ*``, magnifies."""
     alpha: float = 2.0
     """Entropy coefficient α (fixed; the paper's settings are 2 and 0.2)."""
+    stage3_alpha: float = 0.0
+    """Beyond the paper: the entropy coefficient of Stage 3 (0: :attr:`alpha`, as in the
+    paper). Stage 2 still trains the low level under the meta-policy's ``z``, so Stage 2's
+    α shapes the low level too (a narrow Stage 2 leaves it competent on fewer ``z``); with
+    this field a run keeps a broad Stage 2 and narrows ω in Stage 3 only. Stages 1–2 never
+    read it, so it may change on resume until Stage 3 begins: one Stage-2 run branches
+    into several Stage-3 α."""
     K: int = 5
     """Environment steps per high-level decision (option length) in Stages 2–3, and in
     Stage 1 unless ``stage1_K`` is set."""
@@ -271,6 +278,11 @@ class MetaConfig:
     ``z`` on a rare cost is not buried under the variation between states. Needs an env
     with ``get_state``/``set_state``; Stage 3 then simulates ``(1 + probes)·K`` steps per
     decision (the budget counts the real ones). 0 = off, the paper."""
+
+    def alpha_in(self, stage: int) -> float:
+        """The entropy coefficient of ``stage`` (:attr:`stage3_alpha` in Stage 3 when set,
+        else :attr:`alpha`)."""
+        return self.stage3_alpha if stage == 3 and self.stage3_alpha else self.alpha
 
 
 def corridor_pid(**changes: Any) -> PIDConfig:
@@ -556,6 +568,7 @@ def validate(cfg: TrainConfig) -> TrainConfig:
         raise _bad("clips the low level's values, so it needs --meta.critic low_level",
                    "meta.value_clip")
     positive("meta.alpha", m.alpha)
+    positive("meta.stage3_alpha", m.stage3_alpha, allow_zero=True)
     pos_int("meta.K", m.K)
     pos_int("meta.stage1_K", m.stage1_K, 0)
     in_open01("meta.tau", m.tau, right_closed=True)

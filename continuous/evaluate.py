@@ -142,7 +142,7 @@ def evaluate(run_dir: str | Path, episodes: int = 10, seed: int = 0, device: str
         "task_return": float(np.mean(returns)), "cost": float(np.mean(costs)),
         "entropy": float(np.mean(entropies)),
         "per_episode": {"task_return": returns, "cost": costs, "entropy": entropies},
-        "threshold": float(cfg.pid.thresholds[0]), "alpha": cfg.meta.alpha,
-        "backup": cfg.meta.backup,
+        "threshold": float(cfg.pid.thresholds[0]),
+        "alpha": cfg.meta.alpha_in(int(meta_json["stage"])), "backup": cfg.meta.backup,
     }
     return summary, arrays

@@ -78,7 +78,10 @@ def group_label(cfg_dict: dict, fields: list[str]) -> str:
             if isinstance(v, float)
             else str(v)
         )
-        parts.append(f"α = {shown}" if f == "meta.alpha" else f"{f}={shown}")
+        if f == "meta.stage3_alpha":  # 0 reads as the run's α (the field's meaning)
+            parts.append(f"Stage-3 α = {v or _field(cfg_dict, 'meta.alpha'):g}")
+        else:
+            parts.append(f"α = {shown}" if f == "meta.alpha" else f"{f}={shown}")
     return ", ".join(parts)
 
 

@@ -27,7 +27,7 @@ import sys
 import time
 import warnings
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import gymnasium as gym
@@ -102,7 +102,7 @@ PRE_STAGE3_INVARIANT = {
                          "lambda_max", "integral_cap", "target_margin", "update_every", "measure",
                          "lambda_init", "d_delay")
 } | {"meta.explore", "meta.explore_until", "meta.probes", "meta.z_head", "meta.actor_avg",
-     "meta.z_head_fit", "meta.z_head_window"}
+     "meta.z_head_fit", "meta.z_head_window", "meta.stage3_alpha"}
 #: Stage 1's draw of each decision's z per :attr:`TD3Config.z_sampling`, with the entropy of
 #: one weight's law in nats (U[0, 1]: 0; Beta(½, ½): log(π/4)).
 STAGE1_Z = {
@@ -323,6 +323,8 @@ class Trainer:
         init_gen = torch.Generator().manual_seed(cfg.seed + 1_000_003)
         self.td3 = make_td3(self.obs_dim, self.d, self.act_dim, cfg.td3, init_gen, self.device)
         self.meta = make_meta(self.obs_dim, self.d, cfg.meta, init_gen, self.device)
+        #: the meta settings of Stage 3's updates (meta.stage3_alpha in place of meta.alpha)
+        self._meta_cfg3 = replace(cfg.meta, alpha=cfg.meta.alpha_in(3))
         o, d, a = self.obs_dim, self.d, self.act_dim
         self.ll_buf = ReplayBuffer(cfg.td3.buffer_size, {
             "obs": ((o,), np.float32), "z": ((d,), np.float32), "act": ((a,), np.float32),
@@ -555,6 +557,8 @@ class Trainer:
 
     def _meta_update(self) -> None:
         m = self.cfg.meta
+        if self.stage == 3 and m.stage3_alpha:
+            m = self._meta_cfg3
         if m.critic == "low_level":
             idx = self.hl_buf.sample_indices(self.rng, m.batch_size)
             obs = self._tensor(self.hl_buf.data["obs"][idx])

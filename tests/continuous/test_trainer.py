@@ -718,3 +718,43 @@ def test_arcsine_z_sampling_draws_stage1_z_from_beta_half(tmp_path):
     assert stats.kstest(zs["arcsine"], "uniform").pvalue < 1e-6
     edge = {m: float(np.mean(np.minimum(v, 1 - v) < 0.05)) for m, v in zs.items()}
     assert edge["arcsine"] > 2 * edge["uniform"]  # 0.29 vs 0.10 in expectation
+
+
+def test_stage3_alpha_changes_only_stage3_and_branches_at_its_boundary(tmp_path):
+    """meta.stage3_alpha: Stages 1–2 are bit-identical to the run without it, Stage 3
+    trains with the new α (its ω differs from α's; equal to α gives α's run bit for bit),
+    a Stage-2 checkpoint resumed with it equals the straight run, meta.alpha may not change
+    there, and eval reports the Stage-3 α."""
+    from continuous.evaluate import evaluate
+    from continuous.rundata import group_label
+
+    plain = tiny()
+    narrow = tiny(meta=replace(plain.meta, stage3_alpha=0.05))
+    same = tiny(meta=replace(plain.meta, stage3_alpha=plain.meta.alpha))
+    boundary = plain.stage1_steps + plain.stage2_steps
+    a, b, c, e = (tmp_path / n for n in "abce")
+    assert train(plain, a, stop_at=boundary).status == "interrupted"
+    assert train(narrow, b, stop_at=boundary).status == "interrupted"
+    _assert_same_state(a, b)
+    assert train(plain, c, stop_at=boundary).status == "interrupted"
+    with pytest.raises(InputError, match=r"meta\.alpha"):  # Stage 2 read α
+        train(replace(plain, meta=replace(plain.meta, alpha=0.05)), c, resume=True)
+    assert train(narrow, c, resume=True).status == "done"  # the branch into a Stage-3 α
+    assert train(narrow, b, resume=True).status == "done"
+    _assert_same_state(b, c)
+    assert train(plain, a, resume=True).status == "done"
+    assert train(same, e).status == "done"
+    _assert_same_state(a, e)
+    ta, tb = _params(a)[0]["meta"]["actor"], _params(b)[0]["meta"]["actor"]
+    assert any(not torch.equal(v, tb[k]) for k, v in ta.items())
+    with pytest.raises(InputError, match=r"meta\.stage3_alpha"):  # Stage 3 has read it
+        train(replace(narrow, stage3_steps=narrow.stage3_steps + 40,
+                      meta=replace(narrow.meta, stage3_alpha=0.5)), b, resume=True)
+    assert evaluate(b, episodes=1)[0]["alpha"] == 0.05
+    assert evaluate(a, episodes=1)[0]["alpha"] == plain.meta.alpha
+    cfg_b = json.loads((b / "config.json").read_text())
+    assert group_label(cfg_b, ["meta.stage3_alpha"]) == "Stage-3 α = 0.05"
+    assert group_label(json.loads((a / "config.json").read_text()),
+                       ["meta.alpha", "meta.stage3_alpha"]) == "α = 2, Stage-3 α = 2"
+    with pytest.raises(InputError, match=r"meta\.stage3_alpha"):
+        validate(replace(plain, meta=replace(plain.meta, stage3_alpha=-1.0)))
