@@ -108,3 +108,15 @@ class TabularCMDPEnv(gym.Env):
         info = {"state": nxt, "cost": cost, "cost_total": float(cost.sum())}
         info.update({name: float(v) for name, v in zip(self.cmdp.reward_names, r)})
         return self._obs(), r, False, self._t >= self.horizon, info
+
+    def get_state(self) -> dict:
+        """A snapshot of everything the env's future depends on (state, step count, random
+        stream): after :meth:`set_state` the same actions give the same transitions (a
+        lookahead from a decision state, the continuous trainer's ``meta.probes``)."""
+        return {"state": self._state, "t": self._t,
+                "rng": self.np_random.bit_generator.state}
+
+    def set_state(self, state: dict) -> None:
+        """Restore a :meth:`get_state` snapshot."""
+        self._state, self._t = int(state["state"]), int(state["t"])
+        self.np_random.bit_generator.state = state["rng"]

@@ -87,8 +87,10 @@ def run(args: argparse.Namespace) -> int:
     cfg, out = build_config(args)
     from continuous.trainer import train  # torch is imported here, not at module level
 
+    alpha = f"α={cfg.meta.alpha:g}" + (f" (Stage 3: {cfg.meta.stage3_alpha:g})"
+                                       if cfg.meta.stage3_alpha else "")
     banner = (f"smorl continuous train: {out} (stages {cfg.stage1_steps}/{cfg.stage2_steps}/"
-              f"{cfg.stage3_steps} steps, α={cfg.meta.alpha:g}, seed {cfg.seed}, {cfg.device})")
+              f"{cfg.stage3_steps} steps, {alpha}, seed {cfg.seed}, {cfg.device})")
     # the banner follows the checks of the run directory, so bad input stays one line
     result = train(cfg, out, resume=args.resume,
                    on_start=lambda: print(banner, file=sys.stderr, flush=True))

@@ -71,3 +71,27 @@ def test_distribution_actions_sample_the_given_policy_and_replay_exactly():
     assert again == states
     with pytest.raises(ValueError):
         env.step(np.array([0.5, 0.6, 0.1]))
+
+
+def test_snapshot_restores_state_step_count_and_random_stream():
+    c = corridor(length=6, width=3, n_obstacles=2, slip=0.2, gamma=0.9, seed=0)
+    env = TabularCMDPEnv(c, horizon=8, action_mode="distribution")
+    env.reset(seed=4)
+    p = np.full(c.A, 1.0 / c.A)
+    for _ in range(3):
+        env.step(p)
+    snap = env.get_state()
+
+    def run(n):
+        out = [env.step(p) for _ in range(n)]
+        return [(info["state"], r.tolist(), trunc) for _, r, _, trunc, info in out]
+
+    first = run(5)  # reaches the horizon: the step count is part of the snapshot
+    assert first[-1][2] and not first[0][2]
+    env.set_state(snap)
+    assert run(5) == first
+    env.set_state(snap)
+    env.step(p)  # the snapshot is a copy: stepping on leaves it intact
+    env.set_state(snap)
+    assert run(5) == first
+    assert len({s for s, _, _ in first}) > 1  # the check sees transitions, not one state
