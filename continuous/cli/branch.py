@@ -6,10 +6,10 @@ A branch is a copy of the run's config, its log up to that step and that checkpo
 ``smorl continuous train --resume --out NEW --FIELD VALUE …`` continues it with other
 settings. Which settings may still change is checked on resume: before Stage 2 the
 meta-policy's learning settings (``meta.alpha``, its learning rates, …) and the PID's,
-before Stage 3 the PID's (``pid.thresholds``, gains, cap), always the budgets. The
-continuation is then the same as a fresh run with the new settings (Stage 1 does not read
-the meta-policy's settings, Stages 1–2 do not read the PID's), so one Stage-1 run serves
-every α, and one Stage-2 run every threshold.
+before Stage 3 the PID's (``pid.thresholds``, gains, cap) and ``meta.stage3_alpha``, always
+the budgets. The continuation is then the same as a fresh run with the new settings (Stage 1
+does not read the meta-policy's settings, Stages 1–2 do not read the PID's), so one Stage-1
+run serves every α, and one Stage-2 run every threshold and every Stage-3 α.
 """
 
 from __future__ import annotations
