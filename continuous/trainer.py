@@ -323,7 +323,7 @@ class Trainer:
         init_gen = torch.Generator().manual_seed(cfg.seed + 1_000_003)
         self.td3 = make_td3(self.obs_dim, self.d, self.act_dim, cfg.td3, init_gen, self.device)
         self.meta = make_meta(self.obs_dim, self.d, cfg.meta, init_gen, self.device)
-        #: the meta settings of Stage 3's updates (meta.stage3_alpha in place of meta.alpha)
+        #: the meta settings of Stage 3's updates (meta.stage3_alpha, when set, as meta.alpha)
         self._meta_cfg3 = replace(cfg.meta, alpha=cfg.meta.alpha_in(3))
         o, d, a = self.obs_dim, self.d, self.act_dim
         self.ll_buf = ReplayBuffer(cfg.td3.buffer_size, {
@@ -556,9 +556,7 @@ class Trainer:
         return lo.to(q.device), hi.to(q.device)
 
     def _meta_update(self) -> None:
-        m = self.cfg.meta
-        if self.stage == 3 and m.stage3_alpha:
-            m = self._meta_cfg3
+        m = self._meta_cfg3 if self.stage == 3 else self.cfg.meta
         if m.critic == "low_level":
             idx = self.hl_buf.sample_indices(self.rng, m.batch_size)
             obs = self._tensor(self.hl_buf.data["obs"][idx])
