@@ -275,11 +275,16 @@ def figure3(
 # ---------------------------------------------------------------- Q1 numbers
 
 
+def _window(steps: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    """The rows logged at steps in ``(lo, hi]`` (the one window rule of the Q1 numbers)."""
+    return (steps > lo) & (steps <= hi)
+
+
 def window_mean(
     steps: np.ndarray, values: np.ndarray, lo: float, hi: float, weights: np.ndarray | None = None
 ) -> float:
     """Mean of the values logged at steps in ``(lo, hi]`` (weighted if given); NaN if none."""
-    m = (steps > lo) & (steps <= hi)
+    m = _window(steps, lo, hi)
     if not np.any(m):
         return float("nan")
     if weights is None:
@@ -290,7 +295,7 @@ def window_mean(
 
 def window_sd(steps: np.ndarray, values: np.ndarray, lo: float, hi: float) -> float:
     """Standard deviation of the values logged at steps in ``(lo, hi]``; NaN if none."""
-    m = (steps > lo) & (steps <= hi)
+    m = _window(steps, lo, hi)
     return float(np.std(values[m])) if np.any(m) else float("nan")
 
 
