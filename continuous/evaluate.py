@@ -82,15 +82,26 @@ def load_learners(run_dir: str | Path, device: str = "cpu", env_fn=None,
     return Learners(cfg, Path(path), env, td3, meta, arrays, info)
 
 
+#: ``evaluate``'s choices of meta-policy: the averaged actor ω̄ where the run keeps one
+#: (``meta.actor_avg``; else the last iterate), or the last iterate ω, which is what
+#: training acted with when it stopped.
+ACTORS = ("averaged", "online")
+
+
 def evaluate(run_dir: str | Path, episodes: int = 10, seed: int = 0, device: str = "cpu",
-             env_fn=None) -> tuple[dict, dict[str, np.ndarray]]:
-    """Run ``episodes`` episodes; returns the JSON summary and the ``z``-sample arrays."""
+             env_fn=None, actor: str = "averaged") -> tuple[dict, dict[str, np.ndarray]]:
+    """Run ``episodes`` episodes with the meta-policy ``actor`` (one of :data:`ACTORS`);
+    returns the JSON summary and the ``z``-sample arrays."""
     if episodes < 1:
         raise InputError(f"must be >= 1, got {episodes}", "--episodes", "argument")
+    if actor not in ACTORS:
+        raise InputError(f"must be one of {', '.join(ACTORS)}, got {actor!r}", "--actor",
+                         "argument")
     if device.startswith("cuda") and not torch.cuda.is_available():
         raise InputError("CUDA is not available on this machine", "--device", "argument")
     cfg, path, env, td3, meta, _, meta_json = load_learners(run_dir, device, env_fn)
     d = env_dims(env)[2]
+    averaged = actor == "averaged" and meta.actor_avg is not None and meta.n_avg > 0
     low, high = env.action_space.low.astype(np.float64), env.action_space.high.astype(np.float64)
 
     def low_level(obs, z):
@@ -116,7 +127,7 @@ def evaluate(run_dir: str | Path, episodes: int = 10, seed: int = 0, device: str
         while True:
             with torch.no_grad():
                 o = torch.as_tensor(np.asarray(obs, dtype=np.float32), device=device).view(1, -1)
-                mu, log_std = gaussian_params(meta, o, cfg.meta, averaged=True)
+                mu, log_std = gaussian_params(meta, o, cfg.meta, averaged=averaged)
                 eps = torch.randn(mu.shape, generator=tgen, device=mu.device)
                 u = mu + log_std.exp() * eps
                 logp = float(log_prob_u(u, mu, log_std)[0])

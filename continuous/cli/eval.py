@@ -19,6 +19,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", required=True, metavar="OUT", help="summary JSON to write")
     parser.add_argument("--seed", type=int, default=0, help="seed of the evaluation episodes")
     parser.add_argument("--device", default="cpu", help="cpu or cuda")
+    parser.add_argument("--actor", default="averaged", choices=("averaged", "online"),
+                        help="meta-policy to run: the averaged actor where the run keeps one "
+                             "(meta.actor_avg; else the last iterate), or the last iterate "
+                             "(default averaged)")
     parser.add_argument("--z-out", default=None, metavar="NPZ",
                         help="where to save the z samples (default: OUT with _z.npz)")
 
@@ -33,11 +37,12 @@ def run(args: argparse.Namespace) -> int:
     from smorl.io import save_npz, write_json
 
     summary, arrays = evaluate(args.dir, episodes=args.episodes, seed=args.seed,
-                               device=args.device)
+                               device=args.device, actor=args.actor)
     zpath = Path(args.z_out) if args.z_out else z_samples_path(args.json)
     save_npz(zpath, **arrays)
     summary["z_samples"] = str(zpath)
     write_json(args.json, summary)
     print(f"task_return {summary['task_return']:.2f}  cost {summary['cost']:.2f}  "
-          f"entropy {summary['entropy']:.3f}  ({args.episodes} episodes)", file=sys.stderr)
+          f"entropy {summary['entropy']:.3f}  ({args.episodes} episodes, "
+          f"{summary['actor']} actor)", file=sys.stderr)
     return 0

@@ -21,6 +21,7 @@ from continuous.config import (
     override,
     validate,
 )
+from continuous.evaluate import ACTORS, evaluate
 from continuous.logger import read_csv
 from continuous.testing import FULL_ID
 from continuous.trainer import Trainer, train
@@ -689,6 +690,22 @@ def test_actor_avg_reports_the_stage3_average_and_leaves_training_unchanged(tmp_
         m_on, _ = gaussian_params(state, obs, avg.meta)
         want = state.actor_avg(obs)[0][:, :d]
     assert torch.equal(m_avg, want) and not torch.equal(m_avg, m_on)
+    # eval --actor: the same episode and noise stream with ω̄ or the last iterate ω; a run
+    # without ω̄ reads ω either way
+    (s_avg, z_avg), (s_on, z_on) = (evaluate(b, episodes=1, actor=x) for x in ACTORS)
+    assert (s_avg["actor"], s_on["actor"]) == ACTORS
+    o0 = torch.as_tensor(z_on["obs"][:1])
+    assert np.array_equal(z_avg["obs"][0], z_on["obs"][0])
+    with torch.no_grad():
+        for arr, averaged in ((z_avg, True), (z_on, False)):
+            mu0 = gaussian_params(state, o0, avg.meta, averaged=averaged)[0][0].numpy()
+            np.testing.assert_allclose(arr["mu"][0], mu0, rtol=1e-6)
+    assert not np.allclose(z_avg["mu"][0], z_on["mu"][0])
+    (p_avg, zp_avg), (p_on, zp_on) = (evaluate(a, episodes=1, actor=x) for x in ACTORS)
+    assert p_avg["actor"] == p_on["actor"] == "online"
+    assert np.array_equal(zp_avg["z"], zp_on["z"]) and p_avg["cost"] == p_on["cost"]
+    with pytest.raises(InputError, match="--actor"):
+        evaluate(b, episodes=1, actor="last")
     assert train(avg, c, resume=True, stop_at=boundary + 3 * avg.meta.K + 1).status \
         == "interrupted"
     assert train(avg, c, resume=True).status == "done"
@@ -725,7 +742,6 @@ def test_stage3_alpha_changes_only_stage3_and_branches_at_its_boundary(tmp_path)
     trains with the new α (its ω differs from α's; equal to α gives α's run bit for bit),
     a Stage-2 checkpoint resumed with it equals the straight run, meta.alpha may not change
     there, and eval reports the Stage-3 α."""
-    from continuous.evaluate import evaluate
     from continuous.rundata import group_label
 
     plain = tiny()
