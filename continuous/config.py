@@ -249,6 +249,12 @@ class MetaConfig:
     the online ω and never reads ω̄. A constrained cost is a steep function of the policy
     near ``λ*``, so the final iterate's SGD noise, which this averages out, shows in it
     magnified (0 = off, the paper: report the last iterate)."""
+    act_avg: bool = False
+    """Beyond the paper: in Stage 3 *act* with the averaged actor ω̄ of :attr:`actor_avg`
+    (which this needs), not with the last iterate ω. The PID then measures and holds the
+    cost of the policy that is reported, and the decisions stored are ω̄'s; the critics and
+    ω still learn as before (off-policy, with ω's own next-decision ``z'``). Before the
+    first Stage-3 update ω̄ is ω. False = act with ω, the paper."""
     z_head: bool = False
     """Beyond the paper: from the start of Stage 3 each critic is ``MLP(s, z) + W z + c``
     with a linear head on ``z`` (zero at that point, so the critic is unchanged there, and
@@ -556,6 +562,9 @@ def validate(cfg: TrainConfig) -> TrainConfig:
     pos_int("meta.probes", m.probes, 0)
     if not (math.isfinite(m.actor_avg) and 0.0 <= m.actor_avg <= 1.0):
         raise _bad(f"must be in [0, 1], got {m.actor_avg}", "meta.actor_avg")
+    if m.act_avg and m.actor_avg == 0:
+        raise _bad("acts with the averaged actor, so it needs --meta.actor_avg > 0",
+                   "meta.act_avg")
     if m.z_head_fit not in ("sgd", "lstsq"):
         raise _bad(f"must be sgd or lstsq, got {m.z_head_fit!r}", "meta.z_head_fit")
     if m.z_head_fit != "sgd" and not m.z_head:

@@ -202,12 +202,14 @@ def log_prob_z(z: torch.Tensor, mu: torch.Tensor, log_std: torch.Tensor,
 
 
 def sample(state: MetaState, obs: torch.Tensor, cfg: MetaConfig, generator: torch.Generator,
-           deterministic: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
+           deterministic: bool = False,
+           averaged: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
     """Reparameterised ``z ~ ω(·|s)`` and ``log ω(z|s)``; ``(B, d)``, ``(B,)``.
 
-    ``deterministic`` returns the squashed mean ``(1 + tanh μ)/2``.
+    ``deterministic`` returns the squashed mean ``(1 + tanh μ)/2``; ``averaged`` samples
+    the averaged actor ω̄ as :func:`gaussian_params` reads it.
     """
-    mu, log_std = gaussian_params(state, obs, cfg)
+    mu, log_std = gaussian_params(state, obs, cfg, averaged)
     if deterministic:
         u = mu
     else:

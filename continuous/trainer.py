@@ -102,7 +102,7 @@ PRE_STAGE3_INVARIANT = {
                          "lambda_max", "integral_cap", "target_margin", "update_every", "measure",
                          "lambda_init", "d_delay")
 } | {"meta.explore", "meta.explore_until", "meta.probes", "meta.z_head", "meta.actor_avg",
-     "meta.z_head_fit", "meta.z_head_window", "meta.stage3_alpha"}
+     "meta.act_avg", "meta.z_head_fit", "meta.z_head_window", "meta.stage3_alpha"}
 #: Stage 1's draw of each decision's z per :attr:`TD3Config.z_sampling`, with the entropy of
 #: one weight's law in nats (U[0, 1]: 0; Beta(½, ½): log(π/4)).
 STAGE1_Z = {
@@ -640,7 +640,8 @@ class Trainer:
         else:
             with torch.no_grad():
                 o = torch.as_tensor(np.asarray(self.obs, dtype=np.float32), device=self.device)
-                zt, logp = sample(self.meta, o.view(1, -1), self.cfg.meta, self.tgen)
+                zt, logp = sample(self.meta, o.view(1, -1), self.cfg.meta, self.tgen,
+                                  averaged=stage == 3 and self.cfg.meta.act_avg)
             self.logger.record("charts/meta_entropy", -float(logp[0]))
             z = to_numpy_z(zt[0])
             eps = self.explore_rate()  # 0 outside Stage 3: no draw, the paper's stream

@@ -774,3 +774,27 @@ def test_stage3_alpha_changes_only_stage3_and_branches_at_its_boundary(tmp_path)
                        ["meta.alpha", "meta.stage3_alpha"]) == "α = 2, Stage-3 α = 2"
     with pytest.raises(InputError, match=r"meta\.stage3_alpha"):
         validate(replace(plain, meta=replace(plain.meta, stage3_alpha=-1.0)))
+
+
+def test_act_avg_acts_with_the_averaged_actor_in_stage3_only(tmp_path):
+    """meta.act_avg: Stages 1–2 are bit-identical to the run without it; with ω̄ equal to
+    the last iterate (τ̄ = 1) the whole run is too, so acting reads ω̄ and nothing else
+    changes; with a slower average Stage 3's decisions differ; a Stage-2 checkpoint
+    resumed with it equals the straight run; it needs meta.actor_avg > 0."""
+    base = tiny(meta=replace(tiny().meta, actor_avg=0.05))
+    acting = replace(base, meta=replace(base.meta, act_avg=True))
+    boundary = base.stage1_steps + base.stage2_steps
+    a, b, c, e, f = (tmp_path / n for n in "abcef")
+    assert train(base, a).status == "done" and train(acting, b).status == "done"
+    rows_a, rows_b = _log_rows(a), _log_rows(b)
+    assert all(rows_a[k] == rows_b[k] for k in rows_a if int(k) <= boundary)
+    assert any(rows_a[k] != rows_b[k] for k in rows_a if int(k) > boundary)
+    one = replace(base, meta=replace(base.meta, actor_avg=1.0))
+    assert train(one, e).status == "done"
+    assert train(replace(one, meta=replace(one.meta, act_avg=True)), f).status == "done"
+    _assert_same_state(e, f)
+    assert train(base, c, stop_at=boundary).status == "interrupted"
+    assert train(acting, c, resume=True).status == "done"  # the branch into act_avg
+    _assert_same_state(b, c)
+    with pytest.raises(InputError, match=r"meta\.act_avg"):
+        validate(replace(acting, meta=replace(acting.meta, actor_avg=0.0)))
