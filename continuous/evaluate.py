@@ -149,7 +149,7 @@ def evaluate(run_dir: str | Path, episodes: int = 10, seed: int = 0, device: str
     arrays = {k: np.asarray(v) for k, v in rec.items()}
     summary = {
         "run_dir": str(run_dir), "checkpoint": str(path), "step": meta_json["global_step"],
-        "episodes": episodes, "seed": seed,
+        "episodes": episodes, "seed": seed, "actor": "averaged" if averaged else "online",
         "task_return": float(np.mean(returns)), "cost": float(np.mean(costs)),
         "entropy": float(np.mean(entropies)),
         "per_episode": {"task_return": returns, "cost": costs, "entropy": entropies},
