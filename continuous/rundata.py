@@ -80,6 +80,8 @@ def group_label(cfg_dict: dict, fields: list[str]) -> str:
         )
         if f == "meta.stage3_alpha":  # 0 reads as the run's α (the field's meaning)
             parts.append(f"Stage-3 α = {v or _field(cfg_dict, 'meta.alpha'):g}")
+        elif f == "meta.act_avg":  # which actor Stage 3 acted with
+            parts.append("Stage 3 acts with ω̄" if v else "Stage 3 acts with ω")
         else:
             parts.append(f"α = {shown}" if f == "meta.alpha" else f"{f}={shown}")
     return ", ".join(parts)

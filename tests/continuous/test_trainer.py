@@ -798,3 +798,7 @@ def test_act_avg_acts_with_the_averaged_actor_in_stage3_only(tmp_path):
     _assert_same_state(b, c)
     with pytest.raises(InputError, match=r"meta\.act_avg"):
         validate(replace(acting, meta=replace(acting.meta, actor_avg=0.0)))
+    from continuous.rundata import group_label
+
+    assert [group_label(json.loads((d / "config.json").read_text()), ["meta.act_avg"])
+            for d in (a, b)] == ["Stage 3 acts with ω", "Stage 3 acts with ω̄"]
