@@ -19,7 +19,7 @@ import torch
 
 from continuous import checkpoint as ckpt
 from continuous.config import TrainConfig, load_run_config
-from continuous.meta_policy import gaussian_params, log_prob_u, make_meta
+from continuous.meta_policy import gaussian_params, holds_average, log_prob_u, make_meta
 from continuous.option_env import OptionEnv
 from continuous.td3 import make_td3, policy
 from continuous.trainer import check_config_record, env_dims, load_networks, make_env
@@ -101,7 +101,7 @@ def evaluate(run_dir: str | Path, episodes: int = 10, seed: int = 0, device: str
         raise InputError("CUDA is not available on this machine", "--device", "argument")
     cfg, path, env, td3, meta, _, meta_json = load_learners(run_dir, device, env_fn)
     d = env_dims(env)[2]
-    averaged = actor == "averaged" and meta.actor_avg is not None and meta.n_avg > 0
+    averaged = actor == "averaged" and holds_average(meta)
     low, high = env.action_space.low.astype(np.float64), env.action_space.high.astype(np.float64)
 
     def low_level(obs, z):

@@ -173,14 +173,19 @@ def log_dz_du(u: torch.Tensor) -> torch.Tensor:
     return LOG2 - 2.0 * u - 2.0 * F.softplus(-2.0 * u)
 
 
+def holds_average(state: MetaState) -> bool:
+    """Whether ``state`` keeps an averaged actor ω̄ with at least one iterate in it (else
+    whatever asks for ω̄ reads the last iterate ω)."""
+    return state.actor_avg is not None and state.n_avg > 0
+
+
 def gaussian_params(state: MetaState, obs: torch.Tensor, cfg: MetaConfig,
                     averaged: bool = False):
     """``(μ, log σ)``, each ``(B, d)``; log σ squashed smoothly into [min, max].
 
     ``averaged``: read the averaged actor ω̄ (``MetaConfig.actor_avg``) where it holds any
     iterate, else the online actor — what evaluation reports; training acts with ω."""
-    actor = (state.actor_avg if averaged and state.actor_avg is not None and state.n_avg > 0
-             else state.actor)
+    actor = state.actor_avg if averaged and holds_average(state) else state.actor
     out = actor(obs)[0]
     mu, raw = out[:, : state.d], out[:, state.d :]
     lo, hi = cfg.log_std_min, cfg.log_std_max
