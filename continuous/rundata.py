@@ -67,23 +67,29 @@ def _default(dotted: str):
     return v
 
 
+def _shown(v) -> str:
+    """A config value as a group label shows it."""
+    if isinstance(v, list):
+        return ",".join(map(str, v))
+    return f"{v:g}" if isinstance(v, float) else str(v)
+
+
+#: Group labels for fields whose ``field=value`` reads badly or misleads: ``(value, the
+#: run's config dict) -> label``. Every other field reads ``field=value``.
+_LABELS = {
+    "meta.alpha": lambda v, cfg: f"α = {_shown(v)}",
+    # 0 reads as the run's α (the field's meaning)
+    "meta.stage3_alpha": lambda v, cfg: f"Stage-3 α = {v or _field(cfg, 'meta.alpha'):g}",
+    # which actor Stage 3 acted with
+    "meta.act_avg": lambda v, cfg: "Stage 3 acts with ω̄" if v else "Stage 3 acts with ω",
+}
+
+
 def group_label(cfg_dict: dict, fields: list[str]) -> str:
     parts = []
     for f in fields:
         v = _field(cfg_dict, f)
-        shown = (
-            ",".join(map(str, v))
-            if isinstance(v, list)
-            else f"{v:g}"
-            if isinstance(v, float)
-            else str(v)
-        )
-        if f == "meta.stage3_alpha":  # 0 reads as the run's α (the field's meaning)
-            parts.append(f"Stage-3 α = {v or _field(cfg_dict, 'meta.alpha'):g}")
-        elif f == "meta.act_avg":  # which actor Stage 3 acted with
-            parts.append("Stage 3 acts with ω̄" if v else "Stage 3 acts with ω")
-        else:
-            parts.append(f"α = {shown}" if f == "meta.alpha" else f"{f}={shown}")
+        parts.append(_LABELS[f](v, cfg_dict) if f in _LABELS else f"{f}={_shown(v)}")
     return ", ".join(parts)
 
 
