@@ -10,7 +10,7 @@ export MPLBACKEND ?= Agg
 export OPENBLAS_NUM_THREADS ?= 1
 export OMP_NUM_THREADS ?= 1
 
-.PHONY: setup demo test lint bench clean slow
+.PHONY: setup demo test test-tier2 test-all lint bench clean slow
 
 $(STAMP): pyproject.toml
 	test -d $(VENV) || $(PY) -m venv $(VENV)
@@ -27,9 +27,17 @@ setup: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/python -m tabular.demo
 
+# the fast tier (at most 2 minutes here): unit, property, bad-input, quick known-answer tests
 test: $(STAMP)
 	$(BIN)/ruff check .
-	$(BIN)/python -m pytest -n 2 --dist loadgroup
+	$(BIN)/python -m pytest -n 2 --dist loadgroup -m "not slow and not tier2"
+
+# the second tier: the tests listed in tests/tier2.txt (each more than ~3 s)
+test-tier2: $(STAMP)
+	$(BIN)/python -m pytest -n 2 --dist loadgroup -m "tier2 and not slow"
+
+# both tiers (what CI runs)
+test-all: test test-tier2
 
 slow: $(STAMP)
 	$(BIN)/python -m pytest -m slow
