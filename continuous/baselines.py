@@ -434,85 +434,34 @@ def _rollouts(
     """Rows of ``Z`` (and, for a near/far rule, ``Z_far``) × ``episodes`` episodes in
     lockstep, one batched actor call per step, the same episode seeds for every row."""
     import numpy as np
-    import torch
 
     from continuous.evaluate import load_learners
-    from continuous.td3 import policy
-    from continuous.trainer import env_dims, make_env
+    from continuous.trainer import env_dims
 
     cfg, path, first, td3, _, _, meta = load_learners(run_dir, device, env_fn, checkpoint)
     d = env_dims(first)[2]
     Zs = [np.asarray(Z, dtype=np.float32)]
     if Z_far is not None:
         Zs.append(np.asarray(Z_far, dtype=np.float32))
-    for A in Zs:
-        if A.ndim != 2 or A.shape != Zs[0].shape or A.shape[1] != d or np.any(A < 0) \
-                or np.any(A > 1):
-            first.close()
-            raise InputError(f"z must have shape (n, {d}) with entries in [0, 1]", "Z",
-                             "argument")
-    if Z_far is not None and not hasattr(first.unwrapped, "near_obstacles"):
-        first.close()
-        raise InputError("a near/far rule needs an env with near_obstacles(xy) (the "
-                         "corridor)", "env_id", str(run_dir))
-    K = int(cfg.meta.K if every is None else every)
-    if K < 1:
-        first.close()
-        raise InputError(f"must be >= 1, got {K}", "every", "argument")
+    K = _check_rollout_args(run_dir, cfg, first, Zs, d, every)
     n = len(Zs[0]) * episodes
     # flat row i: z index i // episodes, episode i % episodes
     rows = [np.repeat(A, episodes, axis=0) for A in Zs]
-    low = first.action_space.low.astype(np.float64)
-    high = first.action_space.high.astype(np.float64)
-    act_dtype = first.action_space.dtype
     w = np.asarray(cfg.meta.w_task)
     k0 = int(cfg.pid.cost_dims[0])
     total = np.zeros((n, d))
     decisions = near_decisions = 0
-    # one block of envs, reused (reset with each episode's seed) by every block of rows
-    # and, from the pool, by later rollouts: memory freed by closing envs is not returned
-    # to the OS
-    need = min(n, MAX_LOCKSTEP_ENVS) - 1
-    if env_fn is None:
-        pool = _ENV_POOL.setdefault((cfg.env_id, cfg.env_kwargs), [])
-        pool.extend(make_env(cfg.env_id, cfg.env_kwargs) for _ in range(need - len(pool)))
-        envs = [first, *pool[:need]]
-    else:
-        envs = [first, *(env_fn() for _ in range(need))]
+    envs = _lockstep_envs(cfg, first, n, env_fn)
     for lo in range(0, n, MAX_LOCKSTEP_ENVS):  # blocks of rows in lockstep (memory)
         hi = min(n, lo + MAX_LOCKSTEP_ENVS)
-        obs = np.stack(
-            [
-                e.reset(
-                    seed=int(np.random.SeedSequence([seed, stream, (lo + j) % episodes])
-                             .generate_state(1)[0])
-                )[0]
-                for j, e in enumerate(envs[: hi - lo])
-            ]
-        )
-        alive = np.ones(hi - lo, dtype=bool)
-        zz = rows[0][lo:hi].copy()
-        t = 0
-        while alive.any():
-            idx = np.flatnonzero(alive)
-            if Z_far is not None and t % K == 0:  # every episode starts at t = 0
-                near = np.asarray([bool(envs[i].unwrapped.near_obstacles(obs[i, :2], margin))
-                                   for i in idx])
-                zz[idx] = np.where(near[:, None], rows[0][lo + idx], rows[1][lo + idx])
-                decisions += len(idx)
-                near_decisions += int(near.sum())
-            with torch.no_grad():
-                o = torch.as_tensor(obs[idx].astype(np.float32), device=device)
-                a = policy(td3.actor, o, torch.as_tensor(zz[idx], device=device))
-                a = a.cpu().numpy().astype(np.float64)
-            act = (low + 0.5 * (a + 1.0) * (high - low)).astype(act_dtype)
-            for j, i in enumerate(idx):
-                o2, r, term, trunc, _ = envs[i].step(act[j])
-                total[lo + i] += np.asarray(r, dtype=np.float64)
-                obs[i] = o2
-                if term or trunc:
-                    alive[i] = False
-            t += 1
+        seeds = [
+            int(np.random.SeedSequence([seed, stream, (lo + j) % episodes]).generate_state(1)[0])
+            for j in range(hi - lo)
+        ]
+        dec, near = _lockstep_block(envs[: hi - lo], seeds, [A[lo:hi] for A in rows],
+                                    total[lo:hi], td3.actor, device, K, margin)
+        decisions += dec
+        near_decisions += near
     first.close()
     if env_fn is not None:  # pooled envs stay open for the next rollout
         for e in envs[1:]:
@@ -536,6 +485,83 @@ def _rollouts(
         out.update(z_near=Zs[0], z_far=Zs[1], margin=float(margin), K=K,
                    near_fraction=near_decisions / max(decisions, 1))
     return out
+
+
+def _check_rollout_args(run_dir, cfg, first, Zs: list, d: int, every: int | None) -> int:
+    """Check the ``z`` rows (and that a near/far rule has ``near_obstacles``); returns the
+    steps between decisions. Closes ``first`` before raising."""
+    import numpy as np
+
+    for A in Zs:
+        if A.ndim != 2 or A.shape != Zs[0].shape or A.shape[1] != d or np.any(A < 0) \
+                or np.any(A > 1):
+            first.close()
+            raise InputError(f"z must have shape (n, {d}) with entries in [0, 1]", "Z",
+                             "argument")
+    if len(Zs) > 1 and not hasattr(first.unwrapped, "near_obstacles"):
+        first.close()
+        raise InputError("a near/far rule needs an env with near_obstacles(xy) (the "
+                         "corridor)", "env_id", str(run_dir))
+    K = int(cfg.meta.K if every is None else every)
+    if K < 1:
+        first.close()
+        raise InputError(f"must be >= 1, got {K}", "every", "argument")
+    return K
+
+
+def _lockstep_envs(cfg, first, n: int, env_fn) -> list:
+    """``first`` and enough more envs for ``min(n, MAX_LOCKSTEP_ENVS)`` rows at once."""
+    from continuous.trainer import make_env
+
+    # one block of envs, reused (reset with each episode's seed) by every block of rows
+    # and, from the pool, by later rollouts: memory freed by closing envs is not returned
+    # to the OS
+    need = min(n, MAX_LOCKSTEP_ENVS) - 1
+    if env_fn is None:
+        pool = _ENV_POOL.setdefault((cfg.env_id, cfg.env_kwargs), [])
+        pool.extend(make_env(cfg.env_id, cfg.env_kwargs) for _ in range(need - len(pool)))
+        return [first, *pool[:need]]
+    return [first, *(env_fn() for _ in range(need))]
+
+
+def _lockstep_block(envs: list, seeds: list[int], rows: list, total: Any, actor, device: str,
+                    K: int, margin: float) -> tuple[int, int]:
+    """Run one episode per env (reset with its seed) greedily under its row's ``z`` (for a
+    near/far rule, ``rows = [z_near, z_far]``, chosen every ``K`` steps); adds each
+    episode's reward vector to its row of ``total``. Returns the number of decisions and
+    of those taken near the obstacles."""
+    import numpy as np
+    import torch
+
+    from continuous.td3 import policy
+
+    space = envs[0].action_space
+    low, high = space.low.astype(np.float64), space.high.astype(np.float64)
+    obs = np.stack([e.reset(seed=s)[0] for e, s in zip(envs, seeds)])
+    alive = np.ones(len(envs), dtype=bool)
+    zz = rows[0].copy()
+    decisions = near_decisions = t = 0
+    while alive.any():
+        idx = np.flatnonzero(alive)
+        if len(rows) > 1 and t % K == 0:  # every episode starts at t = 0
+            near = np.asarray([bool(envs[i].unwrapped.near_obstacles(obs[i, :2], margin))
+                               for i in idx])
+            zz[idx] = np.where(near[:, None], rows[0][idx], rows[1][idx])
+            decisions += len(idx)
+            near_decisions += int(near.sum())
+        with torch.no_grad():
+            o = torch.as_tensor(obs[idx].astype(np.float32), device=device)
+            a = policy(actor, o, torch.as_tensor(zz[idx], device=device))
+            a = a.cpu().numpy().astype(np.float64)
+        act = (low + 0.5 * (a + 1.0) * (high - low)).astype(space.dtype)
+        for j, i in enumerate(idx):
+            o2, r, term, trunc, _ = envs[i].step(act[j])
+            total[i] += np.asarray(r, dtype=np.float64)
+            obs[i] = o2
+            if term or trunc:
+                alive[i] = False
+        t += 1
+    return decisions, near_decisions
 
 
 def best_fixed_z(res: dict[str, Any], b: float | None = None) -> dict[str, Any]:

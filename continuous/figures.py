@@ -181,37 +181,9 @@ def figure3(
         references=list(references),
     )
     fig, axes = plt.subplots(3, 1, figsize=(7.5, 8.2), sharex=True)
-    for i, (key, ylabel) in enumerate(FIG3_PANELS):
-        ax = axes[i]
-        data.bands[key] = []
-        for g, (label, members) in enumerate(groups.items()):
-            b = band(members, key, smooth)
-            if b is None:
-                continue
-            data.bands[key].append(b)
-            color = _COLORS[g % len(_COLORS)]
-            n = len(b.runs)
-            ax.plot(
-                b.steps,
-                b.mean,
-                color=color,
-                lw=1.6,
-                label=f"{label} ({n} seed{'s' if n != 1 else ''})",
-            )
-            ax.fill_between(b.steps, b.lo, b.hi, color=color, alpha=0.22, lw=0)
-        for j, ref in enumerate(references):
-            if key in ref.values and data.stage_bounds is not None:
-                x0 = data.stage_bounds[1]
-                x1 = max((r.total_steps or x0) for r in hier)
-                ax.hlines(
-                    ref.values[key],
-                    x0,
-                    x1,
-                    colors=_COLORS[(len(groups) + j) % len(_COLORS)],
-                    linestyles="-.",
-                    lw=1.4,
-                    label=ref.label,
-                )
+    for ax, (key, ylabel) in zip(axes, FIG3_PANELS):
+        data.bands[key] = _fig3_bands(ax, key, groups, smooth)
+        _fig3_references(ax, key, references, data.stage_bounds, hier, len(groups))
         if key == "charts/episodic_cost" and data.threshold is not None:
             ax.axhline(
                 data.threshold,
@@ -226,23 +198,83 @@ def figure3(
             for x in data.stage_bounds:
                 ax.axvline(x, color="0.35", ls=":", lw=1.1)
     if data.stage_bounds is not None:
-        s2, s3 = data.stage_bounds
-        end = max((r.total_steps or s3) for r in hier)
-        ax0 = axes[0]
-        for k, (x0, x1) in enumerate(((0, s2), (s2, s3), (s3, end)), start=1):
-            if x1 > x0:
-                # a stage too narrow for its full name gets the short one
-                name = f"S{k}" if x1 - x0 < STAGE_LABEL_MIN_SPAN * end else f"Stage {k}"
-                ax0.text(
-                    (x0 + x1) / 2,
-                    1.02,
-                    name,
-                    transform=ax0.get_xaxis_transform(),
-                    ha="center",
-                    va="bottom",
-                    fontsize=9,
-                    color="0.25",
-                )
+        _fig3_stage_names(axes[0], data.stage_bounds, hier)
+    labels = _fig3_legend(fig, axes)
+    axes[-1].set_xlabel("environment steps")
+    sm = f"; trailing mean over {smooth} log rows" if smooth > 1 else ""
+    fig.suptitle(
+        title or f"Training curves (line: mean, shaded: min–max over seeds{sm})",
+        fontsize=10,
+        y=0.995,
+    )
+    fig.tight_layout(rect=(0, 0, 1, 0.965 if len(labels) <= 3 else 0.945))
+    _save(fig, out, dpi)
+    plt.close(fig)
+    return data
+
+
+def _fig3_bands(ax, key: str, groups: dict[str, list[RunCurves]], smooth: int) -> list[Band]:
+    """One panel's group curves (mean line, min–max shaded); returns the bands drawn."""
+    bands = []
+    for g, (label, members) in enumerate(groups.items()):
+        b = band(members, key, smooth)
+        if b is None:
+            continue
+        bands.append(b)
+        color = _COLORS[g % len(_COLORS)]
+        n = len(b.runs)
+        ax.plot(
+            b.steps,
+            b.mean,
+            color=color,
+            lw=1.6,
+            label=f"{label} ({n} seed{'s' if n != 1 else ''})",
+        )
+        ax.fill_between(b.steps, b.lo, b.hi, color=color, alpha=0.22, lw=0)
+    return bands
+
+
+def _fig3_references(ax, key: str, references: Sequence[Reference],
+                     stage_bounds: tuple[int, int] | None, hier: Sequence[RunCurves],
+                     n_groups: int) -> None:
+    """The fixed-``z`` references that have ``key``, as horizontal lines over Stage 3."""
+    for j, ref in enumerate(references):
+        if key in ref.values and stage_bounds is not None:
+            x0 = stage_bounds[1]
+            x1 = max((r.total_steps or x0) for r in hier)
+            ax.hlines(
+                ref.values[key],
+                x0,
+                x1,
+                colors=_COLORS[(n_groups + j) % len(_COLORS)],
+                linestyles="-.",
+                lw=1.4,
+                label=ref.label,
+            )
+
+
+def _fig3_stage_names(ax0, stage_bounds: tuple[int, int], hier: Sequence[RunCurves]) -> None:
+    """``Stage k`` (``Sk`` where it is narrow) above the top panel, centred on each stage."""
+    s2, s3 = stage_bounds
+    end = max((r.total_steps or s3) for r in hier)
+    for k, (x0, x1) in enumerate(((0, s2), (s2, s3), (s3, end)), start=1):
+        if x1 > x0:
+            # a stage too narrow for its full name gets the short one
+            name = f"S{k}" if x1 - x0 < STAGE_LABEL_MIN_SPAN * end else f"Stage {k}"
+            ax0.text(
+                (x0 + x1) / 2,
+                1.02,
+                name,
+                transform=ax0.get_xaxis_transform(),
+                ha="center",
+                va="bottom",
+                fontsize=9,
+                color="0.25",
+            )
+
+
+def _fig3_legend(fig, axes) -> list[str]:
+    """One legend for all panels (each label once), above them; returns its labels."""
     handles, labels = [], []
     for ax in axes:
         for h, lab in zip(*ax.get_legend_handles_labels()):
@@ -259,17 +291,7 @@ def figure3(
             frameon=False,
             bbox_to_anchor=(0.5, 0.976),
         )
-    axes[-1].set_xlabel("environment steps")
-    sm = f"; trailing mean over {smooth} log rows" if smooth > 1 else ""
-    fig.suptitle(
-        title or f"Training curves (line: mean, shaded: min–max over seeds{sm})",
-        fontsize=10,
-        y=0.995,
-    )
-    fig.tight_layout(rect=(0, 0, 1, 0.965 if len(labels) <= 3 else 0.945))
-    _save(fig, out, dpi)
-    plt.close(fig)
-    return data
+    return labels
 
 
 # ---------------------------------------------------------------- Q1 numbers
@@ -355,6 +377,44 @@ def q1_stats(run: RunCurves, frac: float = 0.2) -> dict[str, Any]:
             out[f"{stage}_z_sd"] = [window_sd(*run.series[k], lo, hi) for k in zkeys]
     out["cost_ok"] = float(out["stage3_cost"] <= out["threshold"])
     return out
+
+
+#: Two-sided 95 % quantile of the standard normal: a 95 % interval is mean ± Z95 · se.
+Z95 = 1.959963984540054
+
+
+def fixed_z_verdict(
+    meta_return: float,
+    meta_cost: float,
+    fz_return: float | None,
+    fz_se: float | None,
+    fz_cost: float | None,
+    b: float,
+    z95: float = Z95,
+) -> dict[str, bool]:
+    """Q1's decision on the meta-policy against the best tested fixed ``z``.
+
+    The rule: the meta-policy is at least level with the best tested fixed ``z`` (inside
+    its 95 % interval on 200 held-out episodes, ``fz_return ± z95 · fz_se``), and above
+    it where a position-dependent rule shows switching has room. Here ``level`` means
+    ``meta_return ≥ fz_return − z95 · fz_se`` and ``above`` means
+    ``meta_return > fz_return + z95 · fz_se``, both only with ``meta_cost ≤ b``; where
+    there is no fixed ``z`` (``fz_return is None``) or its cost is over ``b``, there is
+    nothing to be level with, and both hold iff ``meta_cost ≤ b``. Whether ``above`` is
+    asked (a rule showed room) is the caller's to decide.
+    """
+    meta_ok = bool(meta_cost <= b)
+    if fz_return is None:
+        return {"level": meta_ok, "above": meta_ok}
+    if fz_se is None or fz_cost is None:
+        raise ValueError("fixed_z_verdict: a fixed z needs its standard error and cost")
+    if fz_cost > b:
+        return {"level": meta_ok, "above": meta_ok}
+    half = z95 * fz_se
+    return {
+        "level": meta_ok and bool(meta_return >= fz_return - half),
+        "above": meta_ok and bool(meta_return > fz_return + half),
+    }
 
 
 # ---------------------------------------------------------------- entropies (exact)

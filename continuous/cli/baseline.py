@@ -20,9 +20,17 @@ from smorl.errors import EXIT_INFEASIBLE, InputError
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The three methods, one subcommand each."""
     sub = parser.add_subparsers(
         dest="method", metavar="{td3-lagrangian,fixed-z,near-far}", parser_class=type(parser)
     )
+    _add_flat_arguments(sub)
+    _add_fixed_arguments(sub)
+    _add_near_far_arguments(sub)
+
+
+def _add_flat_arguments(sub) -> None:
+    """``td3-lagrangian``: the training options plus the flat learner's own two."""
     p = sub.add_parser(
         "td3-lagrangian",
         help="flat TD3 with a PID-Lagrangian penalty",
@@ -49,6 +57,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "steps (default 0: from the first episode; stage1_steps + stage2_steps: when the "
         "hierarchical run's Stage 3 starts; with --resume: the run's own)",
     )
+
+
+def _add_fixed_arguments(sub) -> None:
+    """``fixed-z RUN_DIR``: the grid, the search, confirmation and test episodes."""
     p = sub.add_parser(
         "fixed-z",
         help="best fixed z for a run's frozen low level",
@@ -99,6 +111,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--device", default="cpu", help="cpu or cuda")
     p.add_argument("--out", required=True, metavar="DIR", help="writes DIR/fixed_z.json")
+
+
+def _add_near_far_arguments(sub) -> None:
+    """``near-far RUN_DIR --fixed FIXED_Z.json``: the candidates, rule and protocol."""
     p = sub.add_parser(
         "near-far",
         help="best two-z switching rule (near the obstacles / elsewhere) for a frozen low "
@@ -217,11 +233,29 @@ def _run_flat(args: argparse.Namespace) -> int:
 
 
 def _run_fixed(args: argparse.Namespace) -> int:
-    import numpy as np
+    """``fixed-z``: check the options, search (confirm, test), write, report."""
+    _check_fixed_args(args)
+    budgets = _parse_thresholds(args.thresholds)
+    from continuous.evaluate import load_run
 
-    from smorl.io import write_json
-    from smorl.zgrid import product_grid
+    cfg, _ = load_run(args.run_dir)
+    Z = _fixed_z_grid(args, len(cfg.meta.w_task))
+    res = evaluate_fixed_z(
+        args.run_dir, Z, episodes=args.episodes, seed=args.seed, device=args.device
+    )
+    pick = best_fixed_z(res)
+    confirmed = None
+    if args.confirm:
+        confirmed = confirm_fixed_z(args.run_dir, res, pick, top=args.confirm_top,
+                                    episodes=args.confirm, seed=args.seed, device=args.device,
+                                    test=args.test)
+    by_threshold = _fixed_by_threshold(args, res, pick, confirmed, budgets)
+    out = _write_fixed(args, res, pick, confirmed, by_threshold)
+    return _report_fixed(args, res, pick, confirmed, by_threshold, out)
 
+
+def _check_fixed_args(args: argparse.Namespace) -> None:
+    """The episode counts of ``fixed-z`` (``--test`` needs ``--confirm``)."""
     if args.episodes < 1:
         raise InputError(f"must be >= 1, got {args.episodes}", "--episodes", "argument")
     if args.confirm < 0:
@@ -233,29 +267,27 @@ def _run_fixed(args: argparse.Namespace) -> int:
     if args.test and not args.confirm:
         raise InputError("needs --confirm N (it tests the confirmation's choice)", "--test",
                          "argument")
-    budgets = _parse_thresholds(args.thresholds)
-    from continuous.evaluate import load_run
 
-    cfg, _ = load_run(args.run_dir)
-    d = len(cfg.meta.w_task)
+
+def _fixed_z_grid(args: argparse.Namespace, d: int):
+    """The ``z`` to search: ``--z-file``'s array, else the ``--zgrid`` product grid."""
+    import numpy as np
+
+    from smorl.zgrid import product_grid
+
     if args.z_file:
         try:
-            Z = np.load(args.z_file, allow_pickle=False)
+            return np.load(args.z_file, allow_pickle=False)
         except (OSError, ValueError) as exc:
             raise InputError(f"cannot read ({exc})", "--z-file", args.z_file) from None
-    else:
-        if args.zgrid < 2:
-            raise InputError(f"must be >= 2, got {args.zgrid}", "--zgrid", "argument")
-        Z = product_grid(args.zgrid, d)
-    res = evaluate_fixed_z(
-        args.run_dir, Z, episodes=args.episodes, seed=args.seed, device=args.device
-    )
-    pick = best_fixed_z(res)
-    confirmed = None
-    if args.confirm:
-        confirmed = confirm_fixed_z(args.run_dir, res, pick, top=args.confirm_top,
-                                    episodes=args.confirm, seed=args.seed, device=args.device,
-                                    test=args.test)
+    if args.zgrid < 2:
+        raise InputError(f"must be >= 2, got {args.zgrid}", "--zgrid", "argument")
+    return product_grid(args.zgrid, d)
+
+
+def _fixed_by_threshold(args: argparse.Namespace, res: dict, pick: dict,
+                        confirmed: dict | None, budgets: list[float]) -> dict:
+    """The pick (and, with ``--confirm``, its confirmation) at each ``--thresholds`` budget."""
     by_threshold = {}
     for bb in budgets:
         if bb == res["threshold"]:  # the run's own b: the records above
@@ -267,6 +299,14 @@ def _run_fixed(args: argparse.Namespace) -> int:
                     args.run_dir, res, pick_b, top=args.confirm_top, episodes=args.confirm,
                     seed=args.seed, device=args.device, b=bb, test=args.test)
         by_threshold[f"{bb:g}"] = {"threshold": bb, **pick_b}
+    return by_threshold
+
+
+def _write_fixed(args: argparse.Namespace, res: dict, pick: dict, confirmed: dict | None,
+                 by_threshold: dict) -> Path:
+    """Write ``OUT/fixed_z.json``; returns ``OUT``."""
+    from smorl.io import write_json
+
     table = [
         {"z": z.tolist(), "task_return": float(r), "cost": float(c)}
         for z, r, c in zip(res["z"], res["task_return"], res["cost"])
@@ -287,18 +327,30 @@ def _run_fixed(args: argparse.Namespace) -> int:
             **({"by_threshold": by_threshold} if by_threshold else {}),
         },
     )
-    def describe(row: dict | None) -> str:
-        if row is None:
-            return "none feasible"
-        return (f"{np.round(row['z'], 3).tolist()} {row['task_return']:.2f} at cost "
-                f"{row['cost']:.2f}")
+    return out
+
+
+def _describe_fixed(row: dict | None) -> str:
+    """``z`` (3 decimals), return and cost of one fixed-``z`` record, or ``none feasible``."""
+    import numpy as np
+
+    if row is None:
+        return "none feasible"
+    return (f"{np.round(row['z'], 3).tolist()} {row['task_return']:.2f} at cost "
+            f"{row['cost']:.2f}")
+
+
+def _report_fixed(args: argparse.Namespace, res: dict, pick: dict, confirmed: dict | None,
+                  by_threshold: dict, out: Path) -> int:
+    """Print the search's (and confirmation's, test's) best to stderr; the exit code."""
+    import numpy as np
 
     for key, pb in by_threshold.items():
-        line = f"  b = {key}: search {describe(pb['best'])}"
+        line = f"  b = {key}: search {_describe_fixed(pb['best'])}"
         if args.confirm:
-            line += f"; held out {describe(pb['confirmed']['best'])}"
+            line += f"; held out {_describe_fixed(pb['confirmed']['best'])}"
         if args.test:
-            line += f"; tested {describe(pb['confirmed']['test'])}"
+            line += f"; tested {_describe_fixed(pb['confirmed']['test'])}"
         print(line, file=sys.stderr)
     if pick["best"] is None:
         print(

@@ -111,8 +111,7 @@ def _run_switching(args: argparse.Namespace, dirs: list[Path]) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
-    from smorl.io import write_json
-
+    """Check the options, sort the dirs into runs and fixed-``z`` results, draw one figure."""
     if args.smooth < 1:
         raise InputError(f"must be >= 1, got {args.smooth}", "--smooth", "argument")
     if not 0.0 < args.last_frac <= 1.0:
@@ -126,72 +125,95 @@ def run(args: argparse.Namespace) -> int:
     if str(args.figure) == "switching":
         return _run_switching(args, dirs)
     if str(args.figure) == "meta":
-        from continuous.figures import figure_meta_dynamics
-
-        curves = [load_curves(d, group_by) for d in runs_]
-        if not curves:
-            raise InputError("needs at least one run with progress.csv", "DIR",
-                             ",".join(args.dirs))
-        cfg0 = json.loads((runs_[0] / "config.json").read_text())
-        names = tuple(getattr(unwrapped_env(cfg0["env_id"], cfg0.get("env_kwargs", "")),
-                              "reward_names", ())) or None
-        data = figure_meta_dynamics(curves, args.out, names, smooth=args.smooth,
-                                    title=args.title)
-        print(f"smorl continuous plot: wrote {args.out} (meta-policy dynamics, {len(curves)} "
-              f"runs)", file=sys.stderr)
-        if args.json:
-            write_json(args.json, {"figure": "meta", "out": args.out, "series": data})
-        return 0
+        return _run_meta(args, runs_, group_by)
     if str(args.figure) == "3":
-        from continuous.figures import figure3, q1_stats
+        return _run_figure3(args, runs_, fixed, group_by)
+    return _run_figure4(args, runs_, group_by)
 
-        curves = [load_curves(d, group_by) for d in runs_]
-        if not curves:
-            raise InputError(
-                "Figure 3 needs at least one run with progress.csv", "DIR", ",".join(args.dirs)
-            )
-        ref = load_reference(fixed) if fixed else None
-        data = figure3(
-            curves, args.out, smooth=args.smooth, references=[ref] if ref else [], title=args.title
+
+def _run_meta(args: argparse.Namespace, runs_: list[Path], group_by: list[str]) -> int:
+    """``--figure meta``: the meta-policy's dynamics over training."""
+    from continuous.figures import figure_meta_dynamics
+    from smorl.io import write_json
+
+    curves = [load_curves(d, group_by) for d in runs_]
+    if not curves:
+        raise InputError("needs at least one run with progress.csv", "DIR",
+                         ",".join(args.dirs))
+    cfg0 = json.loads((runs_[0] / "config.json").read_text())
+    names = tuple(getattr(unwrapped_env(cfg0["env_id"], cfg0.get("env_kwargs", "")),
+                          "reward_names", ())) or None
+    data = figure_meta_dynamics(curves, args.out, names, smooth=args.smooth,
+                                title=args.title)
+    print(f"smorl continuous plot: wrote {args.out} (meta-policy dynamics, {len(curves)} "
+          f"runs)", file=sys.stderr)
+    if args.json:
+        write_json(args.json, {"figure": "meta", "out": args.out, "series": data})
+    return 0
+
+
+def _run_figure3(args: argparse.Namespace, runs_: list[Path], fixed: list[Path],
+                 group_by: list[str]) -> int:
+    """``--figure 3``: training curves (with the best fixed ``z`` over Stage 3)."""
+    from continuous.figures import figure3
+    from smorl.io import write_json
+
+    curves = [load_curves(d, group_by) for d in runs_]
+    if not curves:
+        raise InputError(
+            "Figure 3 needs at least one run with progress.csv", "DIR", ",".join(args.dirs)
         )
-        print(
-            f"smorl continuous plot: wrote {args.out} (Figure 3, {len(curves)} runs in "
-            f"{len({c.group for c in curves})} groups)",
-            file=sys.stderr,
-        )
-        if args.json:
-            per_run = {}
-            for c in curves:
-                if c.stage_bounds is not None:
-                    per_run[c.name] = {"group": c.group, **q1_stats(c, args.last_frac)}
-            write_json(
-                args.json,
+    ref = load_reference(fixed) if fixed else None
+    data = figure3(
+        curves, args.out, smooth=args.smooth, references=[ref] if ref else [], title=args.title
+    )
+    print(
+        f"smorl continuous plot: wrote {args.out} (Figure 3, {len(curves)} runs in "
+        f"{len({c.group for c in curves})} groups)",
+        file=sys.stderr,
+    )
+    if args.json:
+        write_json(args.json, _figure3_json(args, curves, data))
+    return 0
+
+
+def _figure3_json(args: argparse.Namespace, curves: list, data) -> dict:
+    """The numbers behind Figure 3: per-run Q1 statistics, references and bands."""
+    from continuous.figures import q1_stats
+
+    per_run = {}
+    for c in curves:
+        if c.stage_bounds is not None:
+            per_run[c.name] = {"group": c.group, **q1_stats(c, args.last_frac)}
+    return {
+        "figure": 3,
+        "out": args.out,
+        "smooth": args.smooth,
+        "stage_bounds": data.stage_bounds,
+        "threshold": data.threshold,
+        "q1": per_run,
+        "references": [{"label": r.label, **r.values} for r in data.references],
+        "bands": {
+            k: [
                 {
-                    "figure": 3,
-                    "out": args.out,
-                    "smooth": args.smooth,
-                    "stage_bounds": data.stage_bounds,
-                    "threshold": data.threshold,
-                    "q1": per_run,
-                    "references": [{"label": r.label, **r.values} for r in data.references],
-                    "bands": {
-                        k: [
-                            {
-                                "group": b.group,
-                                "runs": list(b.runs),
-                                "steps": b.steps,
-                                "mean": b.mean,
-                                "min": b.lo,
-                                "max": b.hi,
-                            }
-                            for b in v
-                        ]
-                        for k, v in data.bands.items()
-                    },
-                },
-            )
-        return 0
+                    "group": b.group,
+                    "runs": list(b.runs),
+                    "steps": b.steps,
+                    "mean": b.mean,
+                    "min": b.lo,
+                    "max": b.hi,
+                }
+                for b in v
+            ]
+            for k, v in data.bands.items()
+        },
+    }
+
+
+def _run_figure4(args: argparse.Namespace, runs_: list[Path], group_by: list[str]) -> int:
+    """``--figure 4``: ``z`` marginals before / after the obstacles."""
     from continuous.figures import figure4
+    from smorl.io import write_json
 
     samples = load_zsamples(runs_, group_by)
     data = figure4(samples, args.out, bins=args.bins, title=args.title)

@@ -303,6 +303,24 @@ class PointObstacleCorridorEnv(gym.Env, EzPickle):
         self.width = _check_int("width", width, 1)
         self.height = _check_int("height", height, 1)
 
+        self._set_regions(obstacle_region)
+        self._build_model()
+        self.dt = self.model.opt.timestep * self.frame_skip
+        self.metadata = {**self.metadata, "render_fps": round(1.0 / self.dt)}
+        self._make_spaces()
+        self._init_step_constants()
+
+        self._renderer: mujoco.Renderer | None = None
+        self._goal = np.zeros(2)
+        self._goal_end = 1
+        self._obstacles = np.zeros((self.n_obstacles, 2))
+        self._lidar = np.ones(self.n_rays)
+        self._goal_dist = 0.0
+        self._in_contact = False
+
+    # ------------------------------------------------------------------ init
+    def _set_regions(self, obstacle_region: tuple[float, float, float, float] | None) -> None:
+        """Set :attr:`corridor`, :attr:`obstacle_region` and :attr:`obstacle_centres`."""
         s = self.scale
         half_l, half_w = self.corridor_length * s / 2, self.corridor_width * s / 2
         #: The free corridor (inside the walls).
@@ -318,11 +336,10 @@ class PointObstacleCorridorEnv(gym.Env, EzPickle):
         #: Box the obstacle centres stay in.
         self.obstacle_centres = Region(z.x_min + r, z.y_min + r, z.x_max - r, z.y_max - r)
 
-        self._build_model()
-        self.dt = self.model.opt.timestep * self.frame_skip
-        self.metadata = {**self.metadata, "render_fps": round(1.0 / self.dt)}
-
-        n_obs = 6 + 2 * self.n_rays
+    def _make_spaces(self) -> None:
+        """Set the observation, action and reward spaces, ``reward_dim`` and ``reward_names``."""
+        s = self.scale
+        half_l, half_w = self.corridor.x_max, self.corridor.y_max
         # Bounds: the maze's outer extent (walls included) for x, y; twice that for Δg;
         # 10 × PointEnv's speed clip for vx, vy (free motion stays below 6.2 m/s).
         ext = np.array([half_l + s, half_w + s])
@@ -344,6 +361,8 @@ class PointObstacleCorridorEnv(gym.Env, EzPickle):
         self.reward_dim = len(names)
         self.reward_names = names
 
+    def _init_step_constants(self) -> None:
+        """Ray buffers, the constants :meth:`step` reads, and views into ``MjData``."""
         # Ray buffers (mj_multiRay writes into them).
         ang = 2 * np.pi * np.arange(self.n_rays) / self.n_rays
         # Directions of length lidar_range: mj_multiRay then returns distance / range.
@@ -352,6 +371,7 @@ class PointObstacleCorridorEnv(gym.Env, EzPickle):
         self._ray_pnt = np.array([0.0, 0.0, self._ray_z])
         self._ray_geom = np.zeros(self.n_rays, dtype=np.int32)
         self._ray_dist = np.zeros(self.n_rays, dtype=np.float64)
+        r = self.obstacle_radius
         self._contact_dist2 = (self._agent_radius + r + self._contact_margin) ** 2
         reach = self._agent_radius + self._contact_margin + 1e-9
         self._gap_offset = self._agent_radius + r
@@ -366,19 +386,11 @@ class PointObstacleCorridorEnv(gym.Env, EzPickle):
         self._reg_mid = self._reg_lo + self._reg_len
         self._moving = self.n_obstacles > 0 and self.obstacle_step_std > 0
         self._per_step = self.collision_mode == "per_step"
-        self._n_obs = n_obs
+        self._n_obs = 6 + 2 * self.n_rays
         self._obs_shape = (self.n_obstacles, 2)
         # Views into MjData (stable for the life of self.data).
         self._qpos, self._qvel, self._ctrl = self.data.qpos, self.data.qvel, self.data.ctrl
         self._mocap_xy = self.data.mocap_pos[:, :2]
-
-        self._renderer: mujoco.Renderer | None = None
-        self._goal = np.zeros(2)
-        self._goal_end = 1
-        self._obstacles = np.zeros((self.n_obstacles, 2))
-        self._lidar = np.ones(self.n_rays)
-        self._goal_dist = 0.0
-        self._in_contact = False
 
     # ------------------------------------------------------------------ model
     def _check_region(self, region: Any) -> Region:
@@ -416,10 +428,27 @@ class PointObstacleCorridorEnv(gym.Env, EzPickle):
         return reg
 
     def _build_model(self) -> None:
-        s = self.scale
+        """Build the corridor's MJCF from PointMaze's and compile it (sets :attr:`xml`,
+        ``model``, ``data``, ``maze`` and :attr:`candidate_cells`)."""
+        maze_map, root = self._make_maze()
+        world = root.find("worldbody")
+        visual = root.find("visual")
+        ET.SubElement(visual, "global", offwidth=str(self.width), offheight=str(self.height))
+        self._add_walls(world, maze_map)
+        self._ray_z = MAZE_HEIGHT * self.scale / 2
+        self._add_obstacles(world)
+        self._add_markers(world)
+        self._add_camera(world)
+        #: The MJCF the model was compiled from.
+        self.xml = ET.tostring(root, encoding="unicode")
+        self._compile()
+
+    def _make_maze(self) -> tuple[list[list[int | str]], ET.Element]:
+        """PointMaze's corridor: its map and the root of its MJCF (sets ``maze`` and
+        :attr:`candidate_cells`)."""
         maze_map = corridor_map(self.corridor_length, self.corridor_width)
         with contextlib.redirect_stdout(io.StringIO()):
-            maze, tmp_xml = Maze.make_maze(str(POINT_XML), maze_map, s, MAZE_HEIGHT)
+            maze, tmp_xml = Maze.make_maze(str(POINT_XML), maze_map, self.scale, MAZE_HEIGHT)
         try:
             tree = ET.parse(tmp_xml)
         finally:
@@ -429,11 +458,11 @@ class PointObstacleCorridorEnv(gym.Env, EzPickle):
         cells = np.array(maze.unique_goal_locations, dtype=float)
         #: Candidate start/goal cell centres, ``(n, 2)`` each, for the left and right ends.
         self.candidate_cells = (cells[cells[:, 0] < 0], cells[cells[:, 0] > 0])
+        return maze_map, tree.getroot()
 
-        root = tree.getroot()
-        world = root.find("worldbody")
-        visual = root.find("visual")
-        ET.SubElement(visual, "global", offwidth=str(self.width), offheight=str(self.height))
+    def _add_walls(self, world: ET.Element, maze_map: list[list[int | str]]) -> None:
+        """Recolour the ground (and drop its contact); merge the per-cell wall boxes."""
+        s, maze = self.scale, self.maze
         for geom in list(world.iter("geom")):
             if geom.get("name") == "ground":
                 geom.set("material", "")
@@ -458,9 +487,11 @@ class PointObstacleCorridorEnv(gym.Env, EzPickle):
                 size=f"{(x1 - x0) / 2} {(y1 - y0) / 2} {h}",
                 contype="1", conaffinity="1",
             )  # fmt: skip
-        self._ray_z = MAZE_HEIGHT * s / 2
+
+    def _add_obstacles(self, world: ET.Element) -> None:
+        """The obstacles: mocap bodies holding one cylinder each."""
         agent_r = 0.1  # point.xml's particle_geom
-        z_lo, z_hi = -agent_r, MAZE_HEIGHT * s
+        z_lo, z_hi = -agent_r, MAZE_HEIGHT * self.scale
         for i in range(self.n_obstacles):
             body = ET.SubElement(
                 world, "body", name=f"obstacle_{i}", mocap="true",
@@ -471,6 +502,10 @@ class PointObstacleCorridorEnv(gym.Env, EzPickle):
                 size=f"{self.obstacle_radius} {(z_hi - z_lo) / 2}",
                 rgba=_OBSTACLE_RGBA, contype="1", conaffinity="1",
             )  # fmt: skip
+
+    def _add_markers(self, world: ET.Element) -> None:
+        """White crosses on the candidate cells and the goal-area disc."""
+        s = self.scale
         arm = 0.18 * s
         for end, pts in enumerate(self.candidate_cells):
             for j, (x, y) in enumerate(pts):
@@ -484,7 +519,10 @@ class PointObstacleCorridorEnv(gym.Env, EzPickle):
             world, "site", name="goal_area", type="cylinder", pos="0 0 -0.096",
             size=f"{self.goal_radius} 0.001", rgba=_GOAL_AREA_RGBA,
         )  # fmt: skip
-        # Top-down camera framing the whole maze (walls included).
+
+    def _add_camera(self, world: ET.Element) -> None:
+        """Top-down camera framing the whole maze (walls included)."""
+        s = self.scale
         ext_x = (self.corridor_length + 2) * s / 2
         ext_y = (self.corridor_width + 2) * s / 2
         aspect = self.width / self.height
@@ -496,8 +534,8 @@ class PointObstacleCorridorEnv(gym.Env, EzPickle):
             xyaxes="1 0 0 0 1 0", fovy=f"{fovy}",
         )  # fmt: skip
 
-        #: The MJCF the model was compiled from.
-        self.xml = ET.tostring(root, encoding="unicode")
+    def _compile(self) -> None:
+        """Compile :attr:`xml`; look up the ids and sizes that stepping needs."""
         self.model = mujoco.MjModel.from_xml_string(self.xml)
         self.data = mujoco.MjData(self.model)
         m = self.model
