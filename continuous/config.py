@@ -22,32 +22,20 @@ Presets
     to master a point-mass navigation task in Stage 1, and for hundreds of PID updates
     (one per episode) in Stage 3.
 ``cpu``
-    Figure 3 on two CPU cores in about 70 minutes: 64×64 networks, 150 k + 100 k + 300 k
-    steps, the low level whose ``z`` expresses safety (SiLU, per-channel reward std,
-    collisions ×2), ``K = 25`` and the meta-policy settings measured best on the corridor.
-``cpu-zhead``
-    ``cpu`` with, from Stage 3 on, the meta critic's linear ``z`` head, PID ``K_I = 2``, the
-    averaged actor for evaluation and a 1.8 M-step Stage 3 (beyond the paper).
-``cpu-long``
-    ``cpu-zhead`` with a Stage 1 three times as long (450 k steps): a low level whose safe
-    ``z`` keep their speed (docs/experiments.md, "Where Q1 stands"). A finished 150 k
-    ``cpu`` or ``cpu-zhead`` Stage 1 extends into it on resume, exactly (tested).
-``cpu-margin``
-    ``cpu-long`` with the PID aimed at ``b − 0.15`` (``pid.target_margin``), its integral
-    clamped at λ's cap (``pid.integral_cap``) and the cap raised from 1 000 to 5 000, all
-    beyond the paper and read only in Stage 3: Stage-3 cost ≤ b in 6 of 6 runs, half of
-    Stage 2's return kept in 4 of 6, above the best fixed ``z`` in 5 of 6.
-``cpu-margin-900k``
-    ``cpu-margin`` with a 900 k-step Stage 1 (twice ``cpu-long``'s): the low level is fast
-    and safe under more ``z``, every run keeps half of Stage 2's return and 5 of 6 end
-    under b, but the meta-policy beats the best fixed ``z`` of its low level in only 2 of 6
-    (docs/experiments.md). A finished 450 k Stage 1 extends into it on resume.
+    The recommended run on a CPU (about 25 minutes per run on one core here): 64×64
+    networks, 450 k + 100 k + 1.8 M steps, the low level whose ``z`` expresses safety
+    (SiLU, per-channel reward std, collisions ×2), ``K = 25``, the meta critic's linear
+    ``z`` head from Stage 3, the averaged actor reported, and the PID aimed at
+    ``b − 0.15`` with its integral clamped and λ ≤ 5 000. Stage-3 cost ≤ b in 6 of 6 runs
+    (docs/experiments.md).
+
+Every other setting that a documented result used is a TOML file under
+``experiments/configs/`` (``train --config FILE``, read by :func:`load_config_file`).
 """
 
 from __future__ import annotations
 
 import ast
-import dataclasses
 import math
 import os
 from dataclasses import dataclass, field, replace
@@ -369,69 +357,90 @@ _SMOKE = TrainConfig(
     meta=MetaConfig(hidden=(64, 64), batch_size=64, buffer_size=5_000, learning_starts=100),
 )
 
-# Figure 3 on two CPU cores in under two hours (docs/experiments.md, "cpu preset"): the smoke
-# networks, budgets at which the low level is competent (Stage 1 = 150 k steps) and
-# Stage 3 has 300 PID updates, the low level whose z expresses safety (SiLU, per-channel
-# reward std, collision x2) and the meta-policy settings measured best on the corridor
-# (K = 25, critics in std units, z gain 4, rates 1e-3, PID 0.5/0.5 up to 1000).
-_CPU = dataclasses.replace(
-    _SMOKE, stage1_steps=150_000, stage2_steps=100_000, stage3_steps=300_000,
-    log_every=5_000, checkpoint_every=50_000,
-    td3=dataclasses.replace(_SMOKE.td3, buffer_size=300_000, learning_starts=5_000,
-                            activation="silu", reward_norm="std",
-                            reward_scale=(1.0, 1.0, 1.0, 2.0)),
-    meta=dataclasses.replace(_SMOKE.meta, buffer_size=100_000, learning_starts=500, K=25,
-                             critic_norm="std", z_gain=4.0, actor_lr=1e-3,
-                             critic_lr=1e-3),
-    pid=corridor_pid(k_p=0.5, k_i=0.5, lambda_max=1000.0),
-)
-# cpu with Stage-3 settings beyond the paper (docs/experiments.md, "Where Q1
-# stands"): a linear z head on the meta critic, a faster PID integrator,
-# the actor averaged for evaluation, and a 1.8 M-step Stage 3 (six times cpu's). Stages 1-2
-# read none of these fields, so a cpu run branches into it (tested).
-_CPU_ZHEAD = dataclasses.replace(
-    _CPU, stage3_steps=1_800_000,
-    meta=dataclasses.replace(_CPU.meta, z_head=True, actor_avg=0.001),
-    pid=dataclasses.replace(_CPU.pid, k_i=2.0),
+# The recommended setting on a CPU (docs/experiments.md): the smoke networks, a Stage 1 at
+# which the low level's safe z are fast (450 k), a long Stage 3 for the slow PID loop
+# (1.8 M), the low level whose z expresses safety (SiLU, per-channel reward std,
+# collisions x2), the meta-policy settings measured best on the corridor (K = 25, critics
+# in std units, z gain 4, rates 1e-3, a linear z head from Stage 3, the averaged actor
+# reported) and the PID aimed 0.15 under b with its integral clamped at λ ≤ 5 000.
+# Measured: Stage-3 cost <= b in 6 of 6 runs; earlier settings are config files under
+# experiments/configs/.
+_CPU = TrainConfig(
+    stage1_steps=450_000, stage2_steps=100_000, stage3_steps=1_800_000,
+    log_every=5_000, checkpoint_every=50_000, torch_threads=1,
+    td3=TD3Config(hidden=(64, 64), batch_size=64, n_relabel=3, buffer_size=300_000,
+                  learning_starts=5_000, activation="silu", reward_norm="std",
+                  reward_scale=(1.0, 1.0, 1.0, 2.0)),
+    meta=MetaConfig(hidden=(64, 64), batch_size=64, buffer_size=100_000, learning_starts=500,
+                    K=25, critic_norm="std", z_gain=4.0, actor_lr=1e-3, critic_lr=1e-3,
+                    z_head=True, actor_avg=0.001),
+    pid=corridor_pid(k_p=0.5, k_i=2.0, lambda_max=5000.0, target_margin=0.15,
+                     integral_cap=True),
 )
 
-# cpu-zhead with a 450 k-step Stage 1 (three times cpu's): the low level's safe z keep their
-# speed (docs/experiments.md, "Where Q1 stands"). Only the Stage-1 budget differs, so a
-# finished 150 k Stage 1 of either preset extends into it on resume (tested).
-_CPU_LONG = dataclasses.replace(_CPU_ZHEAD, stage1_steps=450_000)
-
-# cpu-long with the PID aimed 0.15 under b, its integral clamped at λ's cap, and the cap at
-# 5 000 (beyond the paper): Stage-3 cost ≤ b in 6 of 6 runs (docs/experiments.md, "Where Q1
-# stands"). Only Stage-3 fields differ, so a cpu-long Stage-2 checkpoint branches into it.
-_CPU_MARGIN = dataclasses.replace(
-    _CPU_LONG,
-    pid=dataclasses.replace(_CPU_LONG.pid, target_margin=0.15, integral_cap=True,
-                            lambda_max=5000.0),
-)
-
-# cpu-margin with a 900 k-step Stage 1 (twice cpu-long's): the low level is safe and fast
-# under more z (docs/experiments.md, "Where Q1 stands"). Only the Stage-1 budget differs,
-# so a finished 450 k Stage 1 extends into it on resume (a branch at --stage 2; tested).
-_CPU_MARGIN_900K = dataclasses.replace(_CPU_MARGIN, stage1_steps=900_000)
-
-# cpu-margin-900k with the meta-policy deciding every 5 steps instead of 25 (the paper's K)
-# while Stage 1 keeps drawing z every 25: hand-made rules switching between two safe z by
-# position gain over the best fixed z at K = 5, not at 25 (docs/experiments.md, "How much
-# can switching gain"). Stage 1 is the same, so a finished cpu-margin-900k Stage 1
-# branches into it (tested).
-_CPU_MARGIN_K5 = dataclasses.replace(
-    _CPU_MARGIN_900K, meta=dataclasses.replace(_CPU_MARGIN_900K.meta, K=5, stage1_K=25))
-
+#: The three named starting points (``train --preset``); every other setting a documented
+#: result used is a file under experiments/configs/ (``train --config FILE``).
 PRESETS: dict[str, TrainConfig] = {
-    "paper": TrainConfig(),
     "smoke": _SMOKE,
     "cpu": _CPU,
-    "cpu-zhead": _CPU_ZHEAD,
-    "cpu-long": _CPU_LONG,
-    "cpu-margin": _CPU_MARGIN,
-    "cpu-margin-900k": _CPU_MARGIN_900K,
-    "cpu-margin-k5": _CPU_MARGIN_K5,
+    "paper": TrainConfig(),
 }
+
+
+#: The preset ``train`` starts from when neither ``--preset`` nor ``--config`` is given.
+DEFAULT_PRESET = "cpu"
+
+#: Fields beyond the paper's method and TD3's standard settings, set only by experiment
+#: files under experiments/configs/ and by the known-answer checks: ``train --help`` and
+#: docs/config.md list them apart, after the fields a user of the presets needs.
+ADVANCED_FIELDS = (
+    "progress", "keep_checkpoints",
+    "td3.lr_decay", "td3.target", "td3.z_gain", "td3.z_input", "td3.z_sampling", "td3.bf16",
+    "meta.lr_decay", "meta.stage3_alpha", "meta.stage1_K", "meta.updates_per_decision",
+    "meta.log_std_min", "meta.log_std_max", "meta.activation", "meta.target",
+    "meta.n_critics", "meta.target_samples", "meta.actor_q", "meta.backup", "meta.critic",
+    "meta.value_clip", "meta.explore", "meta.explore_until", "meta.act_avg",
+    "meta.z_head_fit", "meta.z_head_window", "meta.probes",
+    "pid.k_i_decay", "pid.a_p", "pid.a_d", "pid.d_delay", "pid.lambda_init",
+    "pid.update_every", "pid.measure",
+)
+
+
+#: The key of a config file that names the preset its fields apply to.
+CONFIG_FILE_PRESET_KEY = "preset"
+
+
+def config_file_overrides(path: str | os.PathLike,
+                          preset: str | None = None) -> tuple[str, dict[str, Any]]:
+    """``(preset name, dotted overrides)`` of a TOML config file: its ``preset`` key (the
+    base; ``paper`` when absent, ``preset`` given here replaces it) and its fields — top-level
+    keys for :class:`TrainConfig`'s own fields, tables ``[td3]``, ``[meta]``, ``[pid]`` for
+    the sections (the dotted names of the ``--section.field`` flags). Every problem (no
+    file, not TOML, an unknown preset or field, a bad value) is one :class:`InputError`
+    naming the file and the field."""
+    from smorl.config import flatten_mapping, read_toml
+
+    source = str(path)
+    data = read_toml(source)
+    base_name = data.pop(CONFIG_FILE_PRESET_KEY, "paper")
+    if preset is not None:
+        base_name = preset
+    if base_name not in PRESETS:
+        raise InputError(f"unknown preset {base_name!r} (one of {', '.join(sorted(PRESETS))})",
+                         CONFIG_FILE_PRESET_KEY, source)
+    overrides = flatten_mapping(data)
+    try:
+        validate(override(PRESETS[base_name], overrides))
+    except InputError as exc:
+        raise InputError(exc.problem, exc.field, source) from None
+    return base_name, overrides
+
+
+def load_config_file(path: str | os.PathLike, preset: str | None = None) -> TrainConfig:
+    """The validated :class:`TrainConfig` of a TOML config file (``train --config FILE``;
+    the format and errors of :func:`config_file_overrides`)."""
+    base_name, overrides = config_file_overrides(path, preset)
+    return validate(override(PRESETS[base_name], overrides))
 
 
 # ---------------------------------------------------------------- validation
@@ -458,6 +467,40 @@ def load_run_config(run_dir: str | os.PathLike) -> TrainConfig:
     return config_from_data(data, str(path))
 
 
+#: Config fields removed from smorl: ``dotted name → (the value every run had unless it set
+#: the field, the measurement that retired it)``. A run directory written before the removal
+#: still loads, evaluates and resumes when it left the field at that value (the key is
+#: dropped); one that set another value is refused in one line, since this version no longer
+#: computes what that run did. docs/config.md lists them.
+RETIRED_FIELDS: dict[str, tuple[Any, str]] = {}
+
+
+def strip_retired(data: object, source: str, prefix: str | None = None) -> object:
+    """``data`` (a config as parsed JSON) without the :data:`RETIRED_FIELDS` it holds at their
+    old default; a retired field set to anything else is an :class:`InputError` naming
+    ``source`` and the field (under ``prefix``)."""
+    if not isinstance(data, dict):
+        return data
+    import copy
+
+    out = copy.deepcopy(data)
+    for dotted, (default, why) in RETIRED_FIELDS.items():
+        *path, name = dotted.split(".")
+        node = out
+        for part in path:
+            node = node.get(part) if isinstance(node, dict) else None
+        if not isinstance(node, dict) or name not in node:
+            continue
+        value = node.pop(name)
+        same = (list(value) == list(default) if isinstance(default, tuple | list)
+                and isinstance(value, tuple | list) else value == default)
+        if not same:
+            where = ".".join(f for f in (prefix, dotted) if f)
+            raise InputError(f"set to {value!r}, but the field was removed ({why}); this "
+                             f"version cannot reproduce that run", where, source)
+    return out
+
+
 def config_from_data(data: object, source: str, prefix: str | None = None) -> TrainConfig:
     """The validated :class:`TrainConfig` of parsed JSON ``data``; a problem is one
     :class:`InputError` naming ``source`` and the field (under ``prefix``, where the
@@ -466,6 +509,7 @@ def config_from_data(data: object, source: str, prefix: str | None = None) -> Tr
     def field(name: str | None) -> str | None:
         return ".".join(f for f in (prefix, name) if f) or None
 
+    data = strip_retired(data, source, prefix)
     try:
         return validate(from_dict(TrainConfig, data))
     except InputError as exc:

@@ -21,8 +21,9 @@ from continuous import checkpoint as ckpt
 from continuous.config import TrainConfig, load_run_config
 from continuous.meta_policy import gaussian_params, holds_average, log_prob_u, make_meta
 from continuous.option_env import OptionEnv
+from continuous.resume import check_config_record, load_networks
+from continuous.runtime import env_dims, make_env
 from continuous.td3 import make_td3, policy
-from continuous.trainer import check_config_record, env_dims, load_networks, make_env
 from smorl.errors import InputError
 
 

@@ -283,7 +283,7 @@ def train_batch(cfgs: list[TrainConfig], run_dirs: list[str | Path],
                 resume: bool | list[bool] = False,
                 stop_at: int | None = None, env_fns: list | None = None) -> list:
     """Train the runs ``cfgs`` (into ``run_dirs``) in lockstep; one
-    :class:`~continuous.trainer.TrainResult` per run, in order. ``resume`` is one flag
+    :class:`~continuous.runtime.TrainResult` per run, in order. ``resume`` is one flag
     for all runs or one per run.
 
     Runs whose configs differ in :data:`SHARED_FIELDS`, or that resume from different
@@ -318,7 +318,7 @@ def train_batch(cfgs: list[TrainConfig], run_dirs: list[str | Path],
             pending = [i for i in pending if i not in done]
     finally:
         _restore_signals(old)
-    from continuous.trainer import TrainResult
+    from continuous.runtime import TrainResult
 
     for i in pending:  # a signal came before their group started: nothing changed
         results[i] = TrainResult("interrupted", 0, "not started (signal); train again to "

@@ -312,6 +312,6 @@ def load_fixed_held_out(path: Path) -> dict[str, dict]:
 
 def unwrapped_env(env_id: str, env_kwargs: str):
     """The unwrapped env of a run (for its reward names and obstacle phase)."""
-    from continuous.trainer import make_env
+    from continuous.runtime import make_env
 
     return make_env(env_id, env_kwargs).unwrapped

@@ -85,9 +85,11 @@ def _slug(v: str) -> str:
 
 
 def plan(
-    preset: str, seeds: list[int], alphas: list[float], sets: list[tuple[str, list[str]]]
+    preset: str, seeds: list[int], alphas: list[float], sets: list[tuple[str, list[str]]],
+    base: dict[str, Any] | None = None,
 ) -> list[dict[str, Any]]:
-    """One spec per combination: ``{"name", "preset", "overrides", "grid"}``.
+    """One spec per combination: ``{"name", "preset", "overrides", "grid"}``; ``base``
+    holds overrides every run starts from (a config file's fields, ``sweep --config``).
 
     Every spec's config is built and validated here, so a typo fails before anything runs.
     """
@@ -107,6 +109,7 @@ def plan(
         overrides = {
             "progress": "false",
             "torch_threads": "1",
+            **(base or {}),
             **fixed,
             **{n: val for (n, _), val in zip(varying, vals)},
             "meta.alpha": repr(alpha),

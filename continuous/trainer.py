@@ -9,41 +9,29 @@ and the meta-policy updates. In Stage 3 the PID Lagrangian (``smorl.pid``) updat
 ``λ`` from the mean undiscounted episodic cost of the episodes finished since its last
 update; ``λ = 0`` before.
 
-**Exact resumption.** Every random draw comes from two explicit streams (a NumPy
-Generator and a torch Generator) saved in checkpoints together with networks,
-optimisers, targets, replay buffers, PID state, counters and the logger window. Each
-episode is reset with its own seed (from ``SeedSequence([seed, episode])``) and the
-actions of the current episode are saved, so a checkpoint taken mid-episode is resumed
-by replaying them in a freshly reset env (checked against the saved observation). This
-needs only that the env is deterministic given its reset seed and the actions.
+Where the rest lives: the low level's TD3 (acting, buffer, update) in
+:mod:`continuous.lowlevel`; what a checkpoint holds and which config fields may change on
+resume in :mod:`continuous.resume` (exact resumption, branching); the env, episode seeds,
+the run-directory lock and how a run ends in :mod:`continuous.runtime`.
 """
 
 from __future__ import annotations
 
-import math
 import os
 import signal
 import sys
 import time
-import warnings
 from collections import deque
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
 
-import gymnasium as gym
 import numpy as np
 import torch
 
 from continuous import checkpoint as ckpt
-from continuous.config import (
-    TrainConfig,
-    load_run_config,
-    parse_env_kwargs,
-    to_dict,
-    validate,
-    validate_against_env,
-)
+from continuous.config import TrainConfig, to_dict, validate, validate_against_env
 from continuous.logger import Logger
+from continuous.lowlevel import LowLevelLearner
 from continuous.meta_policy import (
     Z_HEAD_REFIT_EVERY,
     MetaBatch,
@@ -55,13 +43,22 @@ from continuous.meta_policy import (
     sample,
     to_numpy_z,
 )
-from continuous.option_env import OptionEnv, StepRecord, reward_dim
+from continuous.option_env import OptionEnv, StepRecord
 from continuous.replay import ReplayBuffer
-from continuous.td3 import TD3Batch, critic_values, make_td3, policy, td3_update
+from continuous.resume import record_resumed_config, restore_trainer, resumed_config, save_trainer
+from continuous.runtime import (
+    NonFiniteError,
+    TrainResult,
+    check_finite,
+    env_dims,
+    episode_seed,
+    lock_run_dir,
+    make_env,
+)
+from continuous.td3 import critic_values, policy
 from smorl.errors import InputError
 from smorl.io import write_json
 from smorl.pid import PIDLagrangianVector
-from smorl.relabel import relabel_indices
 
 LOG_KEYS = [
     "charts/stage",
@@ -81,188 +78,12 @@ LOG_KEYS = [
 ]
 # followed by one "meta/z_mean_k" per reward dimension k (the mean z chosen in the window)
 
-#: Smallest standard deviation ``td3.reward_norm = "std"`` divides a reward channel by
-#: (a channel that has not varied yet is scaled by at most 1 / this).
-REWARD_STD_FLOOR = 1e-2
-
-#: Config fields that may differ between a run and its resumption.
-RESUMABLE_CHANGES = {"device", "progress", "tensorboard", "torch_threads", "stage1_steps",
-                     "stage2_steps", "stage3_steps", "log_every", "checkpoint_every",
-                     "keep_checkpoints"}
-
-
-#: Config fields that Stages 1–2 never read (the PID Lagrangian's settings; λ is 0 before
-#: Stage 3). A run resumed from a checkpoint taken before Stage 3 began may change them:
-#: one Stage-2 run branches into several thresholds, or into runs with λ held fixed
-#: (``k_p = k_i = 0``, ``lambda_init = λ``), and each continuation equals a fresh run with
-#: the new values (the controller saved before Stage 3 has never updated, so it is rebuilt
-#: from the new config; see :meth:`Trainer._load_pid`).
-PRE_STAGE3_INVARIANT = {
-    f"pid.{f}" for f in ("thresholds", "k_p", "k_i", "k_i_decay", "k_d", "a_p", "a_d",
-                         "lambda_max", "integral_cap", "target_margin", "update_every", "measure",
-                         "lambda_init", "d_delay")
-} | {"meta.explore", "meta.explore_until", "meta.probes", "meta.z_head", "meta.actor_avg",
-     "meta.act_avg", "meta.z_head_fit", "meta.z_head_window", "meta.stage3_alpha"}
 #: Stage 1's draw of each decision's z per :attr:`TD3Config.z_sampling`, with the entropy of
 #: one weight's law in nats (U[0, 1]: 0; Beta(½, ½): log(π/4)).
 STAGE1_Z = {
     "uniform": (lambda rng, d: rng.random(d), 0.0),
     "arcsine": (lambda rng, d: rng.beta(0.5, 0.5, d), float(np.log(np.pi / 4))),
 }
-
-#: Config fields that Stage 1 never reads (the meta-policy's learning, and PRE_STAGE3_INVARIANT):
-#: a Stage-1 checkpoint may branch into several α.
-STAGE1_INVARIANT = PRE_STAGE3_INVARIANT | {
-    "meta.alpha", "meta.actor_lr", "meta.critic_lr", "meta.tau", "meta.batch_size",
-    "meta.learning_starts", "meta.updates_per_decision", "meta.log_std_min",
-    "meta.log_std_max", "meta.buffer_size", "meta.z_gain", "meta.critic_norm",
-    "meta.activation", "meta.lr_decay", "meta.actor_q", "meta.target", "meta.critic",
-    "meta.value_clip",
-}
-
-
-class NonFiniteError(RuntimeError):
-    """A loss, reward or observation became NaN/Inf."""
-
-
-@dataclass(frozen=True)
-class TrainResult:
-    """How a run ended: ``status`` is ``done``, ``interrupted``, ``nonfinite`` or
-    ``io_error`` (a write failed, e.g. the disk is full; the last checkpoint is intact)."""
-
-    status: str
-    step: int
-    message: str
-    checkpoint: str | None
-
-
-def make_env(env_id: str, env_kwargs: str = "") -> gym.Env:
-    """``gym.make(env_id, **kwargs)`` (``env_kwargs`` as in :attr:`TrainConfig.env_kwargs`);
-    an unknown id or a rejected argument is an :class:`InputError`."""
-    import continuous  # noqa: F401  (registers the corridor)
-
-    kwargs = parse_env_kwargs(env_kwargs)
-    try:
-        return gym.make(env_id, disable_env_checker=True, **kwargs)
-    except (gym.error.Error, ModuleNotFoundError, ImportError) as exc:
-        raise InputError(f"cannot make env: {exc}", "env_id", "config") from None
-    except (TypeError, ValueError) as exc:
-        raise InputError(f"rejected by the env: {exc}", "env_kwargs", "config") from None
-
-
-def episode_seed(seed: int, episode: int) -> int:
-    """The reset seed of episode ``episode`` (independent of everything else)."""
-    return int(np.random.SeedSequence([seed, 7, episode]).generate_state(1)[0])
-
-
-def env_dims(env: gym.Env) -> tuple[int, int, int]:
-    """``(obs_dim, act_dim, d)`` of a Box-observation, Box-action, vector-reward env."""
-    d = reward_dim(env)
-    if d is None:
-        raise InputError("env has no reward_space (a vector reward is required)", "env_id",
-                         "config")
-    return (int(np.prod(env.observation_space.shape)), int(np.prod(env.action_space.shape)), d)
-
-
-LOCK_FILE = ".lock"
-
-
-def _lock_run_dir(run_dir: Path):
-    """An exclusive lock on ``run_dir/.lock`` held while a trainer uses the directory (the
-    OS drops it when the process dies, however it dies). A second trainer on the same
-    directory is refused with one line."""
-    try:
-        import fcntl
-    except ImportError:  # not POSIX: no lock
-        return None
-    run_dir.mkdir(parents=True, exist_ok=True)
-    fh = open(run_dir / LOCK_FILE, "a+")  # noqa: SIM115 (held open until close())
-    try:
-        fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except OSError:
-        fh.seek(0)
-        holder = fh.read().strip()
-        fh.close()
-        who = f" (pid {holder})" if holder else ""
-        raise InputError(f"in use by another training process{who}", "--out",
-                         str(run_dir)) from None
-    fh.seek(0)
-    fh.truncate()
-    fh.write(str(os.getpid()))
-    fh.flush()
-    return fh
-
-
-def config_record(cfg: TrainConfig) -> dict:
-    """``to_dict(cfg)`` as it reads back from JSON (tuples as lists), for comparisons."""
-    import json
-
-    return json.loads(json.dumps(to_dict(cfg)))
-
-
-def check_config_record(cfg: TrainConfig, recorded: dict | None, step: int,
-                        path: str) -> None:
-    """``config.json`` (``cfg``) must still describe the checkpoint at ``step``: the config
-    it recorded may differ only in fields that may change on resume (``None``: a
-    checkpoint from before records, nothing to check)."""
-    if recorded is None:
-        return
-    allowed = resumable_changes(cfg, step, recorded)
-    bad = [k for k in _diff(recorded, config_record(cfg)) if k not in allowed
-           and not _added_since(recorded, cfg, k)]
-    if bad:
-        raise InputError(f"differs from the config recorded in the checkpoint at step {step} "
-                         f"({', '.join(bad)}): edited or damaged", bad[0], path)
-
-
-def _added_since(recorded: dict, cfg: TrainConfig, dotted: str) -> bool:
-    """``dotted`` is a config field the checkpoint's record does not have (added to smorl
-    after the checkpoint was written) and ``cfg`` holds its default: the same behaviour as
-    the run had, so not a difference."""
-    node = recorded
-    for part in dotted.split(".")[:-1]:
-        node = node.get(part) if isinstance(node, dict) else None
-    if not isinstance(node, dict) or dotted.split(".")[-1] in node:
-        return False
-    value, default = cfg, TrainConfig()
-    for part in dotted.split("."):
-        value, default = getattr(value, part, None), getattr(default, part, None)
-    return value == default
-
-
-def load_networks(td3, meta, tensors: dict, path: str) -> None:
-    """Load a checkpoint's low level and meta-policy; a shape mismatch with the networks
-    that ``config.json`` (``path``) describes is one :class:`InputError`."""
-    try:
-        td3.load_state_dict(tensors["td3"])
-        meta.load_state_dict(tensors["meta"])
-    except (RuntimeError, KeyError, ValueError) as exc:
-        raise InputError(f"the checkpoint's networks do not fit this config "
-                         f"({str(exc).splitlines()[0][:160]})", None, path) from None
-
-
-def resumable_changes(saved: TrainConfig, step: int,
-                      given: TrainConfig | dict | None = None) -> set[str]:
-    """Config fields that may differ from ``saved`` when a run resumes at ``step`` (as
-    ``given``). Before Stage 2, ``meta.K`` and ``meta.stage1_K`` may change together when
-    Stage 1's interval stays (Stage 1 reads only that; ``given`` holds the new values)."""
-    allowed = set(RESUMABLE_CHANGES)
-    if step <= saved.stage1_steps:
-        allowed |= STAGE1_INVARIANT  # nothing has read them yet: branch the run here
-        if given is not None and _stage1_interval(given) == _stage1_interval(saved):
-            allowed |= {"meta.K", "meta.stage1_K"}
-    elif step <= saved.stage1_steps + saved.stage2_steps:
-        allowed |= PRE_STAGE3_INVARIANT
-    return allowed
-
-
-def _stage1_interval(cfg: TrainConfig | dict) -> int:
-    """Stage 1's steps per decision of a config or of its JSON record (a record from before
-    ``meta.stage1_K`` existed: ``meta.K``)."""
-    if isinstance(cfg, TrainConfig):
-        return cfg.decision_interval(1)
-    meta = cfg.get("meta", {})
-    return int(meta.get("stage1_K") or meta.get("K", 0))
 
 
 class Trainer:
@@ -272,7 +93,7 @@ class Trainer:
                  env_fn=None, low_level=None):
         cfg = validate(cfg)
         self.run_dir = Path(run_dir)
-        self._lock = _lock_run_dir(self.run_dir)
+        self._lock = lock_run_dir(self.run_dir)
         try:
             self._init(cfg, resume, env_fn, low_level)
         except BaseException:
@@ -294,8 +115,8 @@ class Trainer:
             # aside (kept as corrupt-…)
             _, loaded = ckpt.load_newest_valid(self.run_dir, map_location="cpu",
                                                set_aside_damaged=True)
-            cfg = self._resumed_config(cfg, int(loaded[2]["global_step"]),
-                                       loaded[2].get("config"))
+            cfg = resumed_config(self.run_dir, cfg, int(loaded[2]["global_step"]),
+                                 loaded[2].get("config"))
         elif has_ckpt:
             raise InputError("already holds a run; pass --resume or choose another --out",
                              "--out", str(self.run_dir))
@@ -321,15 +142,12 @@ class Trainer:
         self.tgen = torch.Generator(device=self.device)
         self.tgen.manual_seed(cfg.seed)
         init_gen = torch.Generator().manual_seed(cfg.seed + 1_000_003)
-        self.td3 = make_td3(self.obs_dim, self.d, self.act_dim, cfg.td3, init_gen, self.device)
+        self.low = LowLevelLearner(self.obs_dim, self.d, self.act_dim, cfg.td3, self.rng,
+                                   self.tgen, init_gen, self.device)
         self.meta = make_meta(self.obs_dim, self.d, cfg.meta, init_gen, self.device)
         #: the meta settings of Stage 3's updates (meta.stage3_alpha, when set, as meta.alpha)
         self._meta_cfg3 = replace(cfg.meta, alpha=cfg.meta.alpha_in(3))
         o, d, a = self.obs_dim, self.d, self.act_dim
-        self.ll_buf = ReplayBuffer(cfg.td3.buffer_size, {
-            "obs": ((o,), np.float32), "z": ((d,), np.float32), "act": ((a,), np.float32),
-            "rew": ((d,), np.float32), "next_obs": ((o,), np.float32),
-            "terminated": ((), np.float32)})
         self.hl_buf = ReplayBuffer(cfg.meta.buffer_size, {
             "obs": ((o,), np.float32), "z": ((d,), np.float32), "ret": ((d,), np.float32),
             "steps": ((), np.float32), "terminated": ((), np.float32),
@@ -369,16 +187,12 @@ class Trainer:
         self._stop_signal: int | None = None
         self._saved_step = -1
         self._norm_action = np.zeros(a)
-        # running per-channel statistics of the low level's per-step rewards (Welford)
-        self.rew_count = 0
-        self.rew_mean = np.zeros(d)
-        self.rew_m2 = np.zeros(d)
         self.meta_scale: np.ndarray | None = None  # meta.critic_norm = std, once frozen
 
         logger_state = None
         if resume:
-            logger_state = self._load(loaded)
-            self._record_resumed_config()
+            logger_state = restore_trainer(self, loaded)
+            record_resumed_config(self)
         else:
             self.run_dir.mkdir(parents=True, exist_ok=True)
             write_json(self.run_dir / "config.json", to_dict(cfg))
@@ -387,37 +201,6 @@ class Trainer:
                              logger_state)
         self._t_last = time.perf_counter()
         self._step_last = self.global_step
-
-    # ------------------------------------------------------------ config on resume
-
-    def _record_resumed_config(self) -> None:
-        """Rewrite ``config.json`` with the resumed config (e.g. new stage budgets); the
-        replaced versions go to ``config_history.json`` with the step they applied up to."""
-        import json
-
-        path = self.run_dir / "config.json"
-        old, new = json.loads(path.read_text()), to_dict(self.cfg)
-        if old == new:
-            return
-        hist_path = self.run_dir / "config_history.json"
-        hist = json.loads(hist_path.read_text()) if hist_path.exists() else []
-        hist.append({"until_step": int(self.global_step), "config": old})
-        write_json(hist_path, hist)
-        write_json(path, new)
-
-    def _resumed_config(self, given: TrainConfig, step: int,
-                        recorded: dict | None = None) -> TrainConfig:
-        """``given``, checked against the run's ``config.json`` and against the config the
-        checkpoint recorded (``recorded``; catches a config.json edited or damaged since)."""
-        saved = load_run_config(self.run_dir)
-        path = str(self.run_dir / "config.json")
-        check_config_record(saved, recorded, step, path)
-        allowed = resumable_changes(saved, step, given)
-        bad = [k for k in _diff(to_dict(saved), to_dict(given)) if k not in allowed]
-        if bad:
-            raise InputError(f"differs from the run being resumed ({', '.join(bad)})",
-                             bad[0], path)
-        return validate(given)
 
     # ------------------------------------------------------------ acting
 
@@ -430,24 +213,12 @@ class Trainer:
 
     def _low_level(self, obs: np.ndarray, z: np.ndarray) -> np.ndarray:
         """The low level's action in env units (exploration in Stages 1–2 only)."""
-        stage = self.cfg.stage_of(self.global_step)
-        t = self.cfg.td3
-        if stage < 3 and self.global_step < t.learning_starts:
-            a = self.rng.uniform(-1.0, 1.0, self.act_dim)
-        elif self.batch_client is not None and stage < 3:
-            # (in Stage 3 the low level is frozen, and this run's own networks were synced
-            # with the batch at the stage boundary's checkpoint: it acts alone)
-            a = self.batch_client.act(np.asarray(obs, dtype=np.float32), z)
-            if stage < 3 and t.expl_noise > 0:
-                a = np.clip(a + self.rng.normal(0.0, t.expl_noise, self.act_dim), -1.0, 1.0)
-        else:
-            with torch.no_grad():
-                o = torch.as_tensor(np.asarray(obs, dtype=np.float32), device=self.device)
-                zt = torch.as_tensor(z, dtype=torch.float32, device=self.device)
-                a = policy(self.td3.actor, o.view(1, -1), zt.view(1, -1))[0].cpu().numpy()
-            a = a.astype(np.float64)
-            if stage < 3 and t.expl_noise > 0:
-                a = np.clip(a + self.rng.normal(0.0, t.expl_noise, self.act_dim), -1.0, 1.0)
+        learning = self.cfg.stage_of(self.global_step) < 3
+        # (in Stage 3 the low level is frozen, and this run's own networks were synced with
+        # a lockstep batch at the stage boundary's checkpoint: it acts alone)
+        a = self.low.act(obs, z, explore=learning,
+                         random=learning and self.global_step < self.cfg.td3.learning_starts,
+                         client=self.batch_client if learning else None)
         self._norm_action = a
         return self._scale(a).astype(self.env.action_space.dtype)
 
@@ -461,15 +232,12 @@ class Trainer:
             disc = self.cfg.td3.gamma ** self.ep_len
             self.ep_disc_cost -= disc * np.asarray(rec.reward, dtype=float)[self.cost_dims]
         if train_low:
-            self.ll_buf.add(obs=rec.obs, z=rec.z, act=self._norm_action, rew=rec.reward,
-                            next_obs=rec.next_obs, terminated=float(rec.terminated))
+            self.low.buf.add(obs=rec.obs, z=rec.z, act=self._norm_action, rew=rec.reward,
+                             next_obs=rec.next_obs, terminated=float(rec.terminated))
         # the per-step reward statistics: the low level's transitions, or with a given
         # (frozen) low level every step until meta.critic_norm's scale is frozen
         if train_low or (self.frozen_low_level is not None and self.meta_scale is None):
-            self.rew_count += 1
-            delta = rec.reward - self.rew_mean
-            self.rew_mean += delta / self.rew_count
-            self.rew_m2 += delta * (rec.reward - self.rew_mean)
+            self.low.observe_reward(rec.reward)
         self.ep_actions.append(np.asarray(rec.action))
         self.ep_ret += rec.reward
         self.ep_len += 1
@@ -490,45 +258,21 @@ class Trainer:
                            self._tensor((self.w_task_np / self.meta_scale).astype(np.float32)),
                            self._tensor(self.meta_scale[self.cost_dims].astype(np.float32)))
 
-    def _reward_std_scale(self) -> np.ndarray:
-        """``1 / std`` of each channel's per-step reward so far (1 where unknown)."""
-        if self.rew_count < 2:
-            return np.ones(self.d)
-        var = self.rew_m2 / (self.rew_count - 1)
-        return 1.0 / np.sqrt(np.maximum(var, REWARD_STD_FLOOR**2))
+    # the low level's state, as the rest of the run (lockstep, checks, tests) reads it
+    td3 = property(lambda self: self.low.state)
+    ll_buf = property(lambda self: self.low.buf)
+    rew_mean = property(lambda self: self.low.rew_mean)
 
     def reward_scale(self) -> np.ndarray:
-        """The per-channel factors ``s`` of the reward the low level learns from (``s ⊙ r``):
-        ``td3.reward_norm`` (1 / running std, std floored at :data:`REWARD_STD_FLOOR`) times
-        ``td3.reward_scale``."""
-        t = self.cfg.td3
-        s = self._reward_std_scale() if t.reward_norm == "std" else np.ones(self.d)
-        if t.reward_scale:
-            s = s * np.asarray(t.reward_scale, dtype=np.float64)
-        return s
+        """The per-channel factors ``s`` of the reward the low level learns from
+        (:meth:`continuous.lowlevel.LowLevelLearner.reward_scale`)."""
+        return self.low.reward_scale()
 
     def _ll_update(self) -> None:
-        t = self.cfg.td3
-        idx = self.ll_buf.sample_indices(self.rng, t.batch_size)
-        b = self.ll_buf.get(idx)
-        extra = None
-        if t.n_relabel > 0:
-            zidx = relabel_indices(self.rng, t.batch_size, self.ll_buf.size, t.n_relabel)
-            extra = self._tensor(self.ll_buf.data["z"][zidx])
-        if t.reward_norm != "none" or t.reward_scale:
-            b["rew"] = (b["rew"] * self.reward_scale()).astype(np.float32)
-        batch = TD3Batch(*(self._tensor(b[k]) for k in
-                           ("obs", "z", "act", "rew", "next_obs", "terminated")))
         # the update follows env step global_step − 1 (the counter has moved on)
-        if self.batch_client is not None:
-            info = self.batch_client.update(
-                batch, extra, self._lr_factor(t.lr_decay, self.global_step - 1))
-        else:
-            self._decay_lr(t.lr_decay, self.global_step - 1,
-                           ((self.td3.actor_opt, t.actor_lr), (self.td3.critic_opt,
-                                                                t.critic_lr)))
-            info = td3_update(self.td3, batch, extra, t, self.tgen)
-        _check_finite(info, "low-level", self.global_step)
+        factor = self._lr_factor(self.cfg.td3.lr_decay, self.global_step - 1)
+        info = self.low.update(factor, client=self.batch_client)
+        check_finite(info, "low-level", self.global_step)
         self.logger.record("losses/ll_critic", info["critic_loss"])
         if "actor_loss" in info:
             self.logger.record("losses/ll_actor", info["actor_loss"])
@@ -564,7 +308,7 @@ class Trainer:
             self._decay_lr(m.lr_decay, self.global_step, ((self.meta.actor_opt, m.actor_lr),))
             info = actor_update_on(self.meta, obs, self.low_level_values, m, self.w_task,
                                    self.cost_dims, lam, self.thresholds, self.tgen)
-            _check_finite(info, "meta-policy", self.global_step)
+            check_finite(info, "meta-policy", self.global_step)
             self._average_actor()
             self.logger.record("losses/meta_actor", info["actor_loss"])
             self.logger.record("losses/meta_J", info["J"])
@@ -576,7 +320,7 @@ class Trainer:
             # critics in units s ⊙ ψ: pass s ⊙ r^K, w_task / s, λ / s_c, b·s_c — the same
             # J_λ = w_task·ψ − λ·(ψ_c − b) in raw units
             if self.meta_scale is None:
-                self._set_meta_scale(self._reward_std_scale())
+                self._set_meta_scale(self.low.reward_std_scale())
             _, w_task, sc = self._meta_norm
             lam = lam / sc
             thresholds = thresholds * sc
@@ -590,7 +334,7 @@ class Trainer:
             self._refit_z_head(w_task, lam, thresholds)
         info = meta_update(self.meta, batch, m, self.cfg.td3.gamma, w_task, self.cost_dims,
                            lam, thresholds, self.tgen, use_head=use_head)
-        _check_finite(info, "meta-policy", self.global_step)
+        check_finite(info, "meta-policy", self.global_step)
         self._average_actor()
         self.logger.record("losses/meta_critic", info["critic_loss"])
         self.logger.record("losses/meta_actor", info["actor_loss"])
@@ -826,38 +570,6 @@ class Trainer:
 
     # ------------------------------------------------------------ checkpoints
 
-    def save(self, pin: bool = False) -> Path:
-        """Write a checkpoint of everything at the current decision boundary (``pin``: never
-        pruned, see :func:`continuous.checkpoint.branch_run`)."""
-        if self.batch_client is not None:
-            self.batch_client.sync_out()  # this run's slice of the batch's ensemble
-        tensors = {"td3": self.td3.state_dict(), "meta": self.meta.state_dict(),
-                   "torch_rng": self.tgen.get_state()}
-        arrays = {f"ll/{k}": v for k, v in self.ll_buf.state_dict().items()}
-        arrays.update({f"hl/{k}": v for k, v in self.hl_buf.state_dict().items()})
-        arrays["obs"] = np.asarray(self.obs if self.obs is not None else np.zeros(0))
-        arrays["ep_ret"] = self.ep_ret
-        arrays["ep_disc_cost"] = self.ep_disc_cost
-        if self.meta_scale is not None:
-            arrays["meta_scale"] = self.meta_scale
-        arrays["rew_stats"] = np.stack([np.full(self.d, float(self.rew_count)), self.rew_mean,
-                                        self.rew_m2])
-        arrays["ep_actions"] = (np.stack(self.ep_actions) if self.ep_actions
-                                else np.zeros((0, self.act_dim)))
-        meta = {
-            "global_step": self.global_step, "episode": self.episode, "stage": self.stage,
-            "need_reset": self.need_reset, "ep_len": self.ep_len,
-            "np_rng": self.rng.bit_generator.state, "pid": self.pid.state_dict(),
-            "pid_window": self.pid_window, "recent": list(self.recent),
-            "next_log": self.next_log, "next_ckpt": self.next_ckpt,
-            "logger": self.logger.state_dict(), "d": self.d,
-            "config": config_record(self.cfg),  # what config.json must say on resume
-        }
-        path = ckpt.save_checkpoint(self.run_dir, self.global_step, tensors, arrays, meta,
-                                    keep=self.cfg.keep_checkpoints, pin=pin)
-        self._saved_step = self.global_step
-        return path
-
     def _refit_z_head(self, w_task, lam, thresholds) -> None:
         """``meta.z_head_fit = lstsq``: refit the heads on the most recent decisions (in
         the critics' units, as the update's batch)."""
@@ -874,97 +586,15 @@ class Trainer:
             b["ret"] = (b["ret"] * self._meta_norm[0]).astype(np.float32)
         return MetaBatch(*(self._tensor(b[k]) for k in MetaBatch._fields))
 
-    def _load_pid(self, state: dict) -> None:
-        """Restore the PID controllers, unless none has updated yet: before Stage 3 the
-        saved controller is the initial state of the config it was built with, and the
-        fresh one built from the current config (a branch may change ``lambda_init`` and
-        ``d_delay`` there) is what a fresh run would have."""
-        if all(int(c["n_updates"]) == 0 for c in state["controllers"]):
-            return
-        self.pid.load_state_dict(state)
-
-    def _load(self, loaded: tuple) -> dict:
-        """Restore everything from a loaded checkpoint ``(tensors, arrays, meta)``."""
-        tensors, arrays, meta = loaded
-        load_networks(self.td3, self.meta, tensors, str(self.run_dir / "config.json"))
-        # Adam's saved param groups carry the learning rate of the run that wrote them; the
-        # resumed config's rates apply (they may differ on a branch, STAGE1_INVARIANT)
-        for opt, lr in ((self.td3.actor_opt, self.cfg.td3.actor_lr),
-                        (self.td3.critic_opt, self.cfg.td3.critic_lr),
-                        (self.meta.actor_opt, self.cfg.meta.actor_lr),
-                        (self.meta.critic_opt, self.cfg.meta.critic_lr)):
-            for group in opt.param_groups:
-                group["lr"] = lr
-        try:
-            self.tgen.set_state(tensors["torch_rng"].cpu())
-        except RuntimeError:  # the run moved between CPU and CUDA: streams cannot carry over
-            warnings.warn("torch RNG state not restorable on this device; reseeded (the "
-                          "resumed run is no longer bit-identical)", stacklevel=2)
-            self.tgen.manual_seed(self.cfg.seed + int(meta["global_step"]))
-        self.ll_buf.load_state_dict({k[3:]: v for k, v in arrays.items() if k.startswith("ll/")})
-        self.hl_buf.load_state_dict({k[3:]: v for k, v in arrays.items() if k.startswith("hl/")})
-        if "meta_scale" in arrays:
-            self._set_meta_scale(arrays["meta_scale"])
-        if "rew_stats" in arrays:
-            stats = np.asarray(arrays["rew_stats"], dtype=np.float64)
-            self.rew_count = int(stats[0, 0])
-            self.rew_mean, self.rew_m2 = stats[1].copy(), stats[2].copy()
-        self.rng.bit_generator.state = meta["np_rng"]
-        self._load_pid(meta["pid"])
-        self.global_step = int(meta["global_step"])
-        self.episode = int(meta["episode"])
-        self.stage = int(meta["stage"])
-        self.pid_window = [list(map(float, c)) for c in meta["pid_window"]]
-        self.recent = deque((tuple(r) for r in meta["recent"]), maxlen=20)
-        self.next_log = int(meta["next_log"])
-        self.next_ckpt = int(meta["next_ckpt"])
-        self.need_reset = bool(meta["need_reset"])
-        if not self.need_reset:
-            self._replay_episode(arrays, int(meta["ep_len"]))
-        return meta["logger"]
-
-    def _replay_episode(self, arrays: dict, ep_len: int) -> None:
-        """Rebuild the mid-episode env state: reset with the episode's seed, replay actions."""
-        obs, _ = self.option_env.reset(seed=episode_seed(self.cfg.seed, self.episode))
-        actions = arrays["ep_actions"]
-        for a in actions:
-            obs, *_ = self.env.step(a.astype(self.env.action_space.dtype))
-        saved = arrays["obs"]
-        if obs.shape != saved.shape or not np.array_equal(np.asarray(obs), saved):
-            warnings.warn("the env did not reproduce the saved mid-episode state; the "
-                          "interrupted episode is dropped and a new one starts", stacklevel=2)
-            self.episode += 1
-            self.need_reset = True
-            return
-        self.option_env._obs = obs
-        self.obs = obs
-        self.ep_ret = np.asarray(arrays["ep_ret"], dtype=np.float64).copy()
-        self.ep_disc_cost = np.asarray(arrays.get("ep_disc_cost", np.zeros(len(
-            self.cost_dims))), dtype=np.float64).copy()
-        self.ep_len = ep_len
-        self.ep_actions = [a for a in actions]
+    def save(self, pin: bool = False) -> Path:
+        """Write a checkpoint at the current decision boundary (``pin``: never pruned;
+        the layout is :func:`continuous.resume.save_trainer`'s)."""
+        return save_trainer(self, pin)
 
     def close(self) -> None:
         self.logger.close()
         self.env.close()
         self._release_lock()
-
-
-def _check_finite(info: dict, who: str, step: int) -> None:
-    for k, v in info.items():
-        if not math.isfinite(v):
-            raise NonFiniteError(f"non-finite {who} {k} ({v}) at step {step}")
-
-
-def _diff(a: dict, b: dict, prefix: str = "") -> list[str]:
-    out = []
-    for k in a.keys() | b.keys():
-        va, vb = a.get(k), b.get(k)
-        if isinstance(va, dict) and isinstance(vb, dict):
-            out.extend(_diff(va, vb, prefix + k + "."))
-        elif va != vb:
-            out.append(prefix + k)
-    return sorted(out)
 
 
 def train(cfg: TrainConfig, run_dir: str | Path, resume: bool = False, env_fn=None,

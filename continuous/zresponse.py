@@ -146,7 +146,7 @@ def critic_sweeps(run_dir: str | Path, levels: int = 5, n_states: int = 2000,
 
     from continuous.evaluate import load_learners
     from continuous.meta_policy import critic_value, meta_critic, read_critics
-    from continuous.trainer import env_dims
+    from continuous.runtime import env_dims
 
     cfg, _, env, _, meta, arrays, info = load_learners(run_dir, device)
     obs_dim, _, d = env_dims(env)
@@ -242,7 +242,7 @@ def same_state_slopes(meta, mcfg, arrays: dict, scale: np.ndarray, n_rows: int =
 
 
 def _reward_names(cfg, d: int) -> list[str]:
-    from continuous.trainer import make_env
+    from continuous.runtime import make_env
 
     try:
         env = make_env(cfg.env_id, cfg.env_kwargs)

@@ -260,11 +260,13 @@ def add_config_arguments(
     base: Any,
     *,
     skip: tuple[str, ...] = (),
+    only: tuple[str, ...] | None = None,
     grid: bool = False,
     base_name: str = "default",
     shown: dict[str, str] | None = None,
 ) -> None:
-    """Add ``--section.field VALUE`` for every leaf field of ``cls`` (except ``skip``).
+    """Add ``--section.field VALUE`` for every leaf field of ``cls`` (except ``skip``;
+    with ``only``, just those fields).
 
     The help text is the field's docstring and its value in ``base`` (shown as
     ``[base_name: value]``). With ``grid=True`` each flag takes comma-separated values
@@ -273,7 +275,7 @@ def add_config_arguments(
     "1/min b"}``).
     """
     for dotted, owner, _default, doc in flat_fields(cls):
-        if dotted in skip:
+        if dotted in skip or (only is not None and dotted not in only):
             continue
         tp = field_type(owner, dotted.rsplit(".", 1)[-1])
         metavar = type_name(tp)
@@ -316,3 +318,34 @@ def config_grid(args: argparse.Namespace, cls: type,
                 skip: tuple[str, ...] = ()) -> list[tuple[str, list[str]]]:
     """The ``--section.field V1,V2`` flags of a sweep, as ``[(dotted, [values…]), …]``."""
     return [(d, grid_values(cls, d, v)) for d, v in config_overrides(args, cls, skip).items()]
+
+
+# ---------------------------------------------------------------- config files (TOML)
+
+
+def flatten_mapping(data: dict, prefix: str = "") -> dict[str, Any]:
+    """``{"td3": {"batch_size": 64}}`` → ``{"td3.batch_size": 64}`` (tables become dotted
+    sections; values are kept as parsed, :func:`override` coerces them)."""
+    out: dict[str, Any] = {}
+    for key, value in data.items():
+        if isinstance(value, dict):
+            out.update(flatten_mapping(value, f"{prefix}{key}."))
+        else:
+            out[prefix + key] = value
+    return out
+
+
+def read_toml(path: str) -> dict:
+    """The parsed TOML file ``path``; a missing, unreadable or malformed file is one
+    :class:`InputError` naming the file (and the line, from the parser's message)."""
+    import tomllib
+
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError:
+        raise InputError("no such file", None, path) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"cannot read ({exc})", None, path) from None
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"not valid TOML ({exc})", None, path) from None

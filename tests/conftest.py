@@ -1,9 +1,11 @@
 """Shared test settings: hypothesis profile (no deadline: machines are noisy)."""
 
 import os
+import pathlib
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 
+import pytest
 from hypothesis import HealthCheck, settings
 
 settings.register_profile(
@@ -13,10 +15,6 @@ settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "smorl"))
 
 
 # ---------------------------------------------------------------- the two tiers
-
-import pathlib
-
-import pytest
 
 #: the second tier (``make test-all``): node ids listed in tests/tier2.txt
 _TIER2_FILE = pathlib.Path(__file__).with_name("tier2.txt")

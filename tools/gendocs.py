@@ -96,13 +96,15 @@ def _cell(value: object) -> str:
     return f"`{value}`"
 
 
-def _table(cls: type, columns: dict[str, object]) -> str:
+def _table(cls: type, columns: dict[str, object], only=None, skip=()) -> str:
     from smorl.config import field_type, flat_fields, get_dotted, type_name
 
     head = "| field | type | " + " | ".join(columns) + " | meaning |\n"
     head += "|---|---|" + "---|" * len(columns) + "---|\n"
     rows = []
     for dotted, owner, _default, doc in flat_fields(cls):
+        if dotted in skip or (only is not None and dotted not in only):
+            continue
         tp = type_name(field_type(owner, dotted.rsplit(".", 1)[-1])).lower()
         vals = " | ".join(_cell(get_dotted(c, dotted)) for c in columns.values())
         meaning = doc.replace("|", "\\|")
@@ -112,19 +114,39 @@ def _table(cls: type, columns: dict[str, object]) -> str:
 
 def render_config() -> str:
     """The whole ``docs/config.md`` text."""
-    from continuous.config import PRESETS, TrainConfig
+    from continuous.config import (
+        ADVANCED_FIELDS,
+        DEFAULT_PRESET,
+        PRESETS,
+        RETIRED_FIELDS,
+        TrainConfig,
+    )
     from tabular.learn.algorithm import LearnConfig
 
-    # every preset, the default (paper) first
-    names = ("paper", *sorted(n for n in PRESETS if n != "paper"))
-    presets = {f"`{name}`": PRESETS[name] for name in names}
+    presets = {f"`{name}`": PRESETS[name] for name in ("smoke", "cpu", "paper")}
+    retired = "".join(f"| `{k}` | `{_cell(v)}` | {why} |\n"
+                      for k, (v, why) in sorted(RETIRED_FIELDS.items()))
     return "".join([
         _CONFIG_HEADER,
         "\n## `smorl continuous train`: `continuous.config.TrainConfig`\n\n",
         "Sections: `td3` (the low level), `meta` (the meta-policy), `pid` (the PID "
-        "Lagrangian, `smorl.pid.PIDConfig`). The presets (`--preset`) are values of this "
-        "dataclass; `paper` is the default.\n\n",
-        _table(TrainConfig, presets),
+        "Lagrangian, `smorl.pid.PIDConfig`). The three presets (`--preset`) are values of "
+        f"this dataclass; `{DEFAULT_PRESET}` is the default. Every other documented setting "
+        "is a TOML file under `experiments/configs/` (`--config FILE`; "
+        "[its index](../experiments/configs/README.md)) holding a `preset` key and the "
+        "fields that differ from it.\n\n",
+        _table(TrainConfig, presets, skip=ADVANCED_FIELDS),
+        "\n### Advanced fields\n\n",
+        "Beyond the paper's method and TD3's standard settings: set only by the files under "
+        "`experiments/configs/` and by the known-answer checks (`train --help` lists them "
+        "in a group of their own). The defaults are the paper's behaviour.\n\n",
+        _table(TrainConfig, presets, only=ADVANCED_FIELDS),
+        "\n### Retired fields\n\n",
+        "Removed because no preset, experiment file or check uses them; a run directory "
+        "that left one at the value below still loads, evaluates and resumes, one that set "
+        "another value is refused in one line.\n\n",
+        "| field | value every run had | the measurement that retired it |\n|---|---|---|\n",
+        retired or "| — | — | — |\n",
         "\n## `smorl tabular learn`: `tabular.learn.algorithm.LearnConfig`\n\n",
         "Sections: `low` (vector Q-learning), `high` (critic table and logits actor), `pid`. "
         "`K` and `alpha` are required flags; `pid.k_i` defaults to 1/min b on the command "

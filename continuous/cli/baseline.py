@@ -14,8 +14,8 @@ from continuous.baselines import (
     best_fixed_z,
     confirm_fixed_z,
     evaluate_fixed_z,
-    train_td3_lagrangian,
 )
+from continuous.flat import train_td3_lagrangian
 from smorl.errors import EXIT_INFEASIBLE, InputError
 
 
@@ -192,19 +192,19 @@ def _run_flat(args: argparse.Namespace) -> int:
     if args.out is None:
         if args.resume:
             raise InputError("--resume needs --out DIR", "--resume", "argument")
-        from continuous.config import PRESETS, override
+        from continuous.config import DEFAULT_PRESET
 
-        preset = args.preset or "paper"
-        cfg0 = override(PRESETS[preset], {"seed": str(args.seed or 0)})
-        args.out = f"runs/continuous/td3lag-{preset}-seed{cfg0.seed}"
+        name = Path(args.config).stem if args.config else (args.preset or DEFAULT_PRESET)
+        args.out = f"runs/continuous/td3lag-{name}-seed{args.seed or 0}"
     if args.resume:
-        if args.preset is not None:
-            raise InputError("continues under the baseline's recorded config; give the "
-                             "fields to change instead", "--preset", "argument")
+        for flag, given in (("--preset", args.preset), ("--config", args.config)):
+            if given is not None:
+                raise InputError("continues under the baseline's recorded config; give the "
+                                 "fields to change instead", flag, "argument")
         # the run's own baseline.json is the base, as config.json is for `train --resume`
-        from continuous.baselines import read_baseline_record
         from continuous.cli.train import _overrides
         from continuous.config import override, validate
+        from continuous.flat import read_baseline_record
 
         out = Path(args.out)
         cfg = validate(override(read_baseline_record(out)[1], _overrides(args)))

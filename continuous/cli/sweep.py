@@ -33,8 +33,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--preset",
         choices=sorted(PRESETS),
-        default="paper",
-        help="base configuration of every run (default paper)",
+        default=None,
+        help="base configuration of every run (default paper; with --config: replaces the "
+        "file's preset)",
+    )
+    parser.add_argument(
+        "--config",
+        default=None,
+        metavar="FILE",
+        help="a TOML config file every run starts from (see experiments/configs/); the "
+        "config-field flags apply on top of it",
     )
     parser.add_argument("--seeds", default="0,1,2", help="comma-separated seeds (default 0,1,2)")
     parser.add_argument(
@@ -72,8 +80,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     group = parser.add_argument_group(
         "config fields (docs/config.md): one value = a fixed override, several = a grid "
         "axis; values of tuple fields are separated by ';', e.g. --td3.hidden '64,64;128,128'")
-    add_config_arguments(group, TrainConfig, PRESETS["paper"], skip=_AXES, grid=True,
-                         base_name="paper")
+    from continuous.config import ADVANCED_FIELDS
+
+    add_config_arguments(group, TrainConfig, PRESETS["paper"],
+                         skip=_AXES + tuple(ADVANCED_FIELDS), grid=True, base_name="paper")
+    advanced = parser.add_argument_group(
+        "advanced config fields (beyond the paper; docs/config.md#advanced-fields)")
+    add_config_arguments(advanced, TrainConfig, PRESETS["paper"], only=tuple(ADVANCED_FIELDS),
+                         grid=True, base_name="paper")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -94,7 +108,13 @@ def run(args: argparse.Namespace) -> int:
     from continuous.config import TrainConfig
 
     sets = config_grid(args, TrainConfig, skip=_AXES)
-    specs = plan(args.preset, seeds, alphas, sets)
+    base: dict[str, Any] = {}
+    if args.config is not None:
+        from continuous.config import config_file_overrides
+
+        args.preset, base = config_file_overrides(args.config, args.preset)
+    args.preset = args.preset or "paper"
+    specs = plan(args.preset, seeds, alphas, sets, base)
     out = (
         Path(args.out)
         if args.out
@@ -111,6 +131,7 @@ def run(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     state: dict[str, Any] = {
         "preset": args.preset,
+        "config": args.config,
         "seeds": seeds,
         "alpha": alphas,
         "set": {n: v for n, v in sets},

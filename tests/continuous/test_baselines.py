@@ -8,7 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from continuous.baselines import best_fixed_z, z_lambda
+from continuous.baselines import best_fixed_z
+from continuous.flat import z_lambda
 from smorl.cli import main
 from smorl.errors import InputError
 
@@ -122,8 +123,8 @@ def test_td3_lagrangian_train_weights_shape_the_learner_not_the_reported_return(
 
     import gymnasium as gym
 
-    from continuous.baselines import train_td3_lagrangian
     from continuous.cli.train import add_arguments, build_config
+    from continuous.flat import train_td3_lagrangian
 
     parser = argparse.ArgumentParser()
     add_arguments(parser)
@@ -369,8 +370,8 @@ def test_fixed_z_matches_a_direct_rollout(trained_run):
     from continuous import checkpoint as ckpt
     from continuous.baselines import evaluate_fixed_z
     from continuous.evaluate import load_run
+    from continuous.runtime import env_dims, make_env
     from continuous.td3 import make_td3, policy
-    from continuous.trainer import env_dims, make_env
 
     z = np.array([[1.0, 0.5, 0.0, 1.0], [0.0, 1.0, 1.0, 0.0]], np.float32)
     res = evaluate_fixed_z(trained_run, z, episodes=2, seed=3)
@@ -473,8 +474,8 @@ def test_td3_lagrangian_resumes_exactly(tmp_path):
     import subprocess
     import sys
 
-    from continuous.baselines import train_td3_lagrangian
     from continuous.cli.train import add_arguments, build_config
+    from continuous.flat import train_td3_lagrangian
 
     flags = [*TINY, "--checkpoint_every", "100", "--pid.lambda_init", "1"]
     parser = argparse.ArgumentParser()

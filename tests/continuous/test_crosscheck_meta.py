@@ -10,13 +10,19 @@ import torch
 
 from continuous.config import MetaConfig
 from continuous.crosscheck.meta import (
+    LAMBDA_BAND,
+    THRESHOLDS,
     GaussianFamily,
+    MetaCheck,
     SmoothOptions,
     best_in_family,
     check_cmdp,
+    cost_band,
     evaluate_cells,
     family_cost,
     family_lambda_star,
+    family_target,
+    format_check,
     paper_fixed_point,
     soft_optimum,
     tent_weights,
@@ -36,6 +42,12 @@ def opts():
 @pytest.fixture(scope="module")
 def fam(opts):
     return GaussianFamily(opts, -5.0, 2.0)
+
+
+@pytest.fixture(scope="module")
+def soft_star(fam):
+    """``(λ*, θ*)`` of the soft backup on the coarse grid (solved once per module)."""
+    return family_lambda_star(fam, ALPHA, "soft")
 
 
 def test_tent_weights_are_a_partition_of_unity_and_hit_vertices():
@@ -125,14 +137,68 @@ def test_soft_optimum_is_a_boltzmann_fixed_point_and_dominates_the_family(opts, 
             assert float(fam.evaluate(pert, lam, ALPHA)[0]) <= F_fam + 1e-9
 
 
-def test_lambda_star_meets_the_threshold_for_both_backups(fam):
+def test_lambda_star_meets_the_threshold_for_both_backups(fam, soft_star):
     b = float(fam.opts.cmdp.thresholds[0])
     for backup in ("soft", "paper"):
-        lam, theta = family_lambda_star(fam, ALPHA, backup)
+        lam, theta = soft_star if backup == "soft" else family_lambda_star(fam, ALPHA, backup)
         assert lam > 0
         assert abs(family_cost(fam, theta, lam, ALPHA) - b) <= 1e-5 * b
     _, res = paper_fixed_point(fam, lam, ALPHA)
     assert res < 1e-6
+
+
+def test_cost_band_brackets_the_exact_cost_at_lambda_star_and_falls_with_lambda(fam, soft_star):
+    """The band is the exact in-family target's cost solved at λ*(1 ± LAMBDA_BAND): it
+    brackets the target's cost at λ* (= b), the cost falls monotonically with λ across it,
+    and on the check's CMDP it spans roughly 0.72–1.25 b (soft backup; coarse grid here)."""
+    b = float(fam.opts.cmdp.thresholds[0])
+    lam, theta = soft_star
+    low, high = cost_band(fam, lam, ALPHA, "soft", theta0=theta)
+    c_star = family_cost(fam, theta, lam, ALPHA)
+    assert low < c_star < high and c_star == pytest.approx(b, rel=1e-5)
+    # monotone in λ: high > C(λ*(1 − δ/2)) > C(λ*) > C(λ*(1 + δ/2)) > low
+    inner = [family_cost(fam, family_target(fam, lam * (1 + d), ALPHA, "soft", theta),
+                         lam * (1 + d), ALPHA) for d in (-LAMBDA_BAND / 2, LAMBDA_BAND / 2)]
+    costs = [high, inner[0], c_star, inner[1], low]
+    assert np.all(np.diff(costs) < 0), costs
+    assert 0.65 < low / b < 0.8 and 1.2 < high / b < 1.35, (low / b, high / b)
+    # a constraint that does not bind: any feasible cost
+    assert cost_band(fam, 0.0, ALPHA, "soft") == (0.0, b)
+
+
+def _hand_check(mode="fixed", cost=0.05, objective_error=0.01, lambda_error=0.0):
+    """A MetaCheck made by hand (no training): b = 0.05, band [0.036, 0.0625] (0.72–1.25 b)."""
+    F_star, lam_star = -0.35, 15.0
+    return MetaCheck(
+        backup="soft", mode=mode, seed=0, steps=1, alpha=ALPHA, K=K, threshold=0.05,
+        lam_star=lam_star, lam_final=lam_star * (1 + lambda_error),
+        objective=F_star - objective_error * abs(F_star), objective_exact=F_star,
+        objective_soft_optimum=-0.29, objective_scale=abs(F_star), cost=cost, cost_exact=0.05,
+        entropy=-0.9, entropy_exact=-0.83, quadrature_rel_diff=1e-4, cost_band_low=0.036,
+        cost_band_high=0.0625)
+
+
+def test_passed_judges_the_cost_by_the_band_in_both_modes():
+    """The verdict: cost inside [low, high] (ends included), objective within 2 %, and with
+    the PID λ within 3.5 % of λ*; 25 % off b but inside the band passes, just outside fails."""
+    assert THRESHOLDS == {"objective": 0.02, "lambda": 0.035}
+    for mode in ("fixed", "pid"):
+        for cost, ok in [(0.05, True), (0.0375, True), (0.06, True), (0.036, True),
+                         (0.0625, True), (0.0359, False), (0.0626, False), (0.03, False)]:
+            r = _hand_check(mode, cost=cost)
+            assert r.passed() is ok and r.in_band() is ok, (mode, cost)
+            assert ("in band" if ok else "OUT of band") in format_check(r)
+            assert format_check(r).endswith("PASS" if ok else "FAIL")
+        assert not _hand_check(mode, objective_error=0.021).passed()
+        assert _hand_check(mode, objective_error=0.019).passed()
+    assert _hand_check("pid", lambda_error=0.034).passed()
+    assert _hand_check("pid", lambda_error=-0.034).passed()
+    assert not _hand_check("pid", lambda_error=0.036).passed()
+    d = _hand_check("fixed", cost=0.0375).to_dict()
+    assert d["passed"] and d["cost_in_band"]
+    assert d["cost_band_low_vs_b"] == pytest.approx(0.72)
+    assert d["cost_band_high_vs_b"] == pytest.approx(1.25)
+    assert d["cost_vs_b"] == pytest.approx(0.75)
 
 
 def _quick(backup="soft", **kw):
@@ -213,12 +279,13 @@ def _full(backup, mode, seed):
     return run_meta_check(backup, mode, seed, reference=_REFS[backup], cmdp=cmdp)
 
 
-#: What the full runs reach (docs/continuous.md; 2 backups × 2 modes × 3 seeds, 90 k steps
-#: with λ fixed and 180 k with the PID, the check's settings): objective error 0.43–2.01 %,
-#: final PID λ within 0.6–2.1 % of λ*, discounted cost 0.0–4.5 % off b (11 of 12 runs meet
-#: every target). Asserted with margin for other CPUs (the earlier settings reached
-#: 1.1–6.6 %, 0.3–9.2 % and 3–58 %).
-REACHED = {"objective": 0.03, "cost": 0.15, "lambda": 0.05}
+#: The full runs (docs/continuous.md; 2 backups × 2 modes × seeds 0–2, 90 k steps with λ
+#: fixed and 180 k with the PID, the check's settings) meet the verdict (MetaCheck.passed:
+#: cost in the band, objective within 2 %, PID λ within 3.5 %) in 11 of 12; ``make slow``
+#: asserts it. The one miss: paper backup, λ fixed, seed 0, cost 0.958 b (in the band) but
+#: objective 2.01 % — asserted within REACHED and reported as xfail.
+KNOWN_MISSES = {("paper", "fixed", 0)}
+REACHED = {"objective": 0.03}
 
 
 @pytest.mark.slow
@@ -226,17 +293,17 @@ REACHED = {"objective": 0.03, "cost": 0.15, "lambda": 0.05}
 @pytest.mark.parametrize("mode", ["fixed", "pid"])
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_slow_meta_policy_reaches_the_exact_optimum(backup, mode, seed):
-    # what holds today is asserted; the full targets (THRESHOLDS) are reported as
-    # xfail until the learner meets them (measured: 11 of the 12 runs do)
-    from continuous.crosscheck.meta import format_check
-
     res = _full(backup, mode, seed)
-    assert res.objective_error <= REACHED["objective"], format_check(res)
-    assert res.cost_error <= REACHED["cost"], format_check(res)
-    if mode == "pid":
-        assert res.lambda_error <= REACHED["lambda"], format_check(res)
-    if not res.passed():
-        pytest.xfail("full thresholds not met yet: " + format_check(res))
+    ref = _REFS[backup]
+    # the band the verdict uses is the reference's, computed (not typed)
+    assert (res.cost_band_low, res.cost_band_high) == (ref.cost_band_low, ref.cost_band_high)
+    assert res.cost_band_low < res.threshold < res.cost_band_high
+    if (backup, mode, seed) in KNOWN_MISSES:
+        assert res.objective_error <= REACHED["objective"], format_check(res)
+        assert res.in_band(), format_check(res)
+        if not res.passed():
+            pytest.xfail("known miss: " + format_check(res))
+    assert res.passed(), format_check(res)
 
 
 _REFS: dict = {}
@@ -330,8 +397,24 @@ def test_exact_reference_cache_returns_the_same_reference(tmp_path, monkeypatch)
         m.setattr(M, "family_lambda_star", boom)
         again = M.exact_reference(cmdp, K, ALPHA, "soft", n_fine=20, cache=tmp_path)
     for f in ("lam_star", "F_star", "cost_star", "entropy_star", "F_soft_optimum",
-              "quadrature_rel_diff", "scale"):
+              "quadrature_rel_diff", "scale", "cost_band_low", "cost_band_high"):
         assert getattr(again, f) == getattr(first, f), f
+    assert first.cost_band_low < first.cost_star < first.cost_band_high
+    assert M.cost_band(first, None, ALPHA, "soft") == pytest.approx(
+        (first.cost_band_low, first.cost_band_high), rel=1e-9)
+    # an entry written before the band was stored still loads; its band is computed and added
+    old = M._read_reference(files[0])
+    assert old["band"] == (first.cost_band_low, first.cost_band_high)
+    np.savez(files[0], lam=np.float64(old["lam"]), theta=old["theta"],
+             fine_F=np.float64(old["fine_F"]))
+    assert M._read_reference(files[0])["band"] is None
+    with monkeypatch.context() as m:
+        m.setattr(M, "family_lambda_star", boom)
+        legacy = M.exact_reference(cmdp, K, ALPHA, "soft", n_fine=20, cache=tmp_path)
+    assert legacy.lam_star == first.lam_star
+    assert (legacy.cost_band_low, legacy.cost_band_high) == pytest.approx(
+        (first.cost_band_low, first.cost_band_high), rel=1e-9)
+    assert M._read_reference(files[0])["band"] is not None
     assert torch.equal(again.theta_star.detach(), first.theta_star.detach().double())
     # another α, backup or resolution is another entry
     keys = {M.reference_key(cmdp, K, a, b, -5.0, 2.0, n) for a, b, n in

@@ -239,7 +239,7 @@ def test_killed_sweep_driver_takes_its_workers_down_and_the_rerun_resumes(tmp_pa
     driver.wait(timeout=60)
     # the workers stop on their own (SIGTERM from the kernel when the driver died)
     deadline = time.time() + 120
-    from continuous.trainer import _lock_run_dir
+    from continuous.runtime import lock_run_dir as _lock_run_dir
 
     free = False
     while time.time() < deadline and not free:

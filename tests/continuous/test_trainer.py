@@ -6,6 +6,7 @@ import json
 import os
 import signal
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -380,50 +381,80 @@ def test_smoke_preset_is_within_budget():
     assert PRESETS["paper"].meta.alpha == 2.0 and PRESETS["paper"].pid.thresholds == (2.0,)
 
 
-def test_cpu_presets_differ_from_their_parent_only_where_a_run_may_branch():
-    # each cpu-* preset differs from the one it is built on only in fields that the
-    # earlier stages never read (or that a resume may change), so a run of the parent
-    # branches or extends into it; cpu-zhead from cpu first. Each is a valid config
-    from continuous.trainer import (
+def test_three_presets_and_config_files_reproduce_the_earlier_presets():
+    # the presets are smoke, cpu and paper; cpu is the earlier cpu-margin, and every earlier
+    # preset is a file under experiments/configs/ that loads to exactly what it was (the
+    # frozen records in tests/data/legacy_presets/), so documented runs stay reproducible
+    from continuous.config import load_config_file
+    from continuous.resume import config_record
+
+    assert sorted(PRESETS) == ["cpu", "paper", "smoke"]
+    legacy = Path(__file__).parents[1] / "data" / "legacy_presets"
+    configs = Path(__file__).parents[2] / "experiments" / "configs"
+
+    def record(name):
+        return json.loads((legacy / f"{name}.json").read_text())
+
+    for name in ("smoke", "paper"):
+        assert config_record(PRESETS[name]) == record(name)
+    assert config_record(PRESETS["cpu"]) == record("cpu-margin")
+    files = {"cpu-short": "cpu", "cpu-zhead": "cpu-zhead", "cpu-long": "cpu-long",
+             "cpu-margin-900k": "cpu-margin-900k", "cpu-margin-k5": "cpu-margin-k5"}
+    for file, name in files.items():
+        cfg = load_config_file(configs / f"{file}.toml")
+        assert config_record(cfg) == record(name), file
+    # every file under experiments/configs/ is a valid config
+    for path in sorted(configs.glob("*.toml")):
+        assert validate(load_config_file(path)) is not None, path.name
+
+
+def test_earlier_presets_differ_from_their_parent_only_where_a_run_may_branch():
+    # each configuration of the chain that led to the cpu preset differs from the one it
+    # was built on only in fields that the earlier stages never read (or that a resume may
+    # change), so a run of the parent branches or extends into it
+    from continuous.config import load_config_file
+    from continuous.resume import (
         PRE_STAGE3_INVARIANT,
         RESUMABLE_CHANGES,
-        _diff,
         config_record,
+        diff_fields,
         resumable_changes,
     )
 
-    cpu, zh = PRESETS["cpu"], PRESETS["cpu-zhead"]
-    changed = set(_diff(config_record(cpu), config_record(zh)))
+    configs = Path(__file__).parents[2] / "experiments" / "configs"
+
+    def load(name):
+        return PRESETS["cpu"] if name == "cpu" else load_config_file(configs / f"{name}.toml")
+
+    cpu, zh = load("cpu-short"), load("cpu-zhead")
+    changed = set(diff_fields(config_record(cpu), config_record(zh)))
     assert changed == {"stage3_steps", "meta.z_head", "meta.actor_avg", "pid.k_i"}
     assert changed <= PRE_STAGE3_INVARIANT | RESUMABLE_CHANGES
-    assert validate(zh) is zh and zh.stage3_steps == 6 * cpu.stage3_steps
-    # cpu-long: cpu-zhead with a longer Stage 1 only, a change a resume may make
-    long = PRESETS["cpu-long"]
-    assert set(_diff(config_record(zh), config_record(long))) == {"stage1_steps"}
+    assert zh.stage3_steps == 6 * cpu.stage3_steps
+    long = load("cpu-long")
+    assert set(diff_fields(config_record(zh), config_record(long))) == {"stage1_steps"}
     assert "stage1_steps" in RESUMABLE_CHANGES
-    assert validate(long) is long and long.stage1_steps == 3 * cpu.stage1_steps
-    # cpu-margin: cpu-long with three PID fields that only Stage 3 reads, so a cpu-long
-    # Stage-2 checkpoint branches into it
-    margin = PRESETS["cpu-margin"]
-    changed = set(_diff(config_record(long), config_record(margin)))
+    assert long.stage1_steps == 3 * cpu.stage1_steps
+    # the cpu preset: cpu-long with three PID fields that only Stage 3 reads, so a
+    # cpu-long Stage-2 checkpoint branches into it
+    margin = load("cpu")
+    changed = set(diff_fields(config_record(long), config_record(margin)))
     assert changed == {"pid.target_margin", "pid.integral_cap", "pid.lambda_max"}
     assert changed <= PRE_STAGE3_INVARIANT
-    assert validate(margin) is margin and margin.pid.target_margin < margin.pid.thresholds[0]
-    # cpu-margin-900k: cpu-margin with Stage 1 twice as long, a change a resume may make
-    m900 = PRESETS["cpu-margin-900k"]
-    assert set(_diff(config_record(margin), config_record(m900))) == {"stage1_steps"}
-    assert validate(m900) is m900 and m900.stage1_steps == 2 * long.stage1_steps
+    assert margin.pid.target_margin < margin.pid.thresholds[0]
+    m900 = load("cpu-margin-900k")
+    assert set(diff_fields(config_record(margin), config_record(m900))) == {"stage1_steps"}
+    assert m900.stage1_steps == 2 * long.stage1_steps
     # cpu-margin-k5: the meta-policy decides every 5 steps, Stage 1 still every 25, so a
     # finished cpu-margin-900k Stage 1 branches into it (and not into K = 5 alone)
-    k5 = PRESETS["cpu-margin-k5"]
-    assert set(_diff(config_record(m900), config_record(k5))) == {"meta.K", "meta.stage1_K"}
+    k5 = load("cpu-margin-k5")
+    assert set(diff_fields(config_record(m900), config_record(k5))) == {"meta.K", "meta.stage1_K"}
     assert k5.decision_interval(1) == m900.decision_interval(1) == 25
     assert k5.decision_interval(2) == k5.decision_interval(3) == 5
     assert {"meta.K", "meta.stage1_K"} <= resumable_changes(m900, m900.stage1_steps, k5)
     only_k = replace(m900, meta=replace(m900.meta, K=5))
     assert "meta.K" not in resumable_changes(m900, m900.stage1_steps, only_k)
     assert "meta.K" not in resumable_changes(m900, m900.stage1_steps + 1, k5)
-    assert validate(k5) is k5
 
 
 def test_frozen_low_level_and_discounted_pid_measure(tmp_path):
@@ -529,7 +560,7 @@ def test_meta_policy_on_the_low_level_critic(tmp_path):
 def test_checkpoints_from_before_a_new_config_field_still_resume():
     """A checkpoint records its config; a field added to smorl since (absent from the
     record) is no difference when the run holds its default, and is one otherwise."""
-    from continuous.trainer import check_config_record, config_record
+    from continuous.resume import check_config_record, config_record
     from smorl.errors import InputError
 
     cfg = tiny()

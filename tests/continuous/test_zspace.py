@@ -14,7 +14,9 @@ import torch
 import continuous  # noqa: F401  (registers the corridor)
 from continuous.config import TD3Config, override, parse_env_kwargs, validate
 from continuous.logger import read_csv
-from continuous.trainer import REWARD_STD_FLOOR, Trainer, make_env, train
+from continuous.lowlevel import REWARD_STD_FLOOR
+from continuous.runtime import make_env
+from continuous.trainer import Trainer, train
 from continuous.zresponse import axis_sweeps, summarise
 from smorl.cli import main
 from smorl.errors import InputError
@@ -106,7 +108,7 @@ def test_clearance_gap_matches_geometry():
 
 
 def _capture_batches(trainer, monkeypatch):
-    import continuous.trainer as tr
+    import continuous.lowlevel as tr
 
     seen = []
     real = tr.td3_update
