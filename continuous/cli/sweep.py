@@ -90,9 +90,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                          grid=True, base_name="paper")
 
 
-def run(args: argparse.Namespace) -> int:
-    from smorl.io import write_json
-
+def _check_args(args: argparse.Namespace) -> tuple[list[int], list[float]]:
+    """The seeds and α of the sweep, after checking every option that has a range."""
     seeds = _ints(args.seeds, "--seeds")
     alphas = _floats(args.alpha, "--alpha")
     if len(set(seeds)) != len(seeds) or len(set(alphas)) != len(alphas):
@@ -105,6 +104,11 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"must be >= 1, got {args.batch}", "--batch", "argument")
     if args.batch > 1 and args.ray:
         raise InputError("lockstep batches run in local processes only", "--batch", "argument")
+    return seeds, alphas
+
+
+def _plan(args: argparse.Namespace, seeds: list[int], alphas: list[float]):
+    """``(specs, grid axes)`` of the sweep: the preset or config file, then the flags."""
     from continuous.config import TrainConfig
 
     sets = config_grid(args, TrainConfig, skip=_AXES)
@@ -114,7 +118,12 @@ def run(args: argparse.Namespace) -> int:
 
         args.preset, base = config_file_overrides(args.config, args.preset)
     args.preset = args.preset or "paper"
-    specs = plan(args.preset, seeds, alphas, sets, base)
+    return plan(args.preset, seeds, alphas, sets, base), sets
+
+
+def run(args: argparse.Namespace) -> int:
+    seeds, alphas = _check_args(args)
+    specs, sets = _plan(args, seeds, alphas)
     out = (
         Path(args.out)
         if args.out
@@ -128,6 +137,13 @@ def run(args: argparse.Namespace) -> int:
             print(f"{s['name']}: {s['overrides']}")
         print(f"{len(specs)} runs into {out} ({executor})", file=sys.stderr)
         return 0
+    return _execute(args, specs, sets, seeds, alphas, out, executor)
+
+
+def _execute(args, specs, sets, seeds, alphas, out: Path, executor: str) -> int:
+    """Run the sweep's unfinished runs, keeping ``sweep.json`` current, then its figures."""
+    from smorl.io import write_json
+
     out.mkdir(parents=True, exist_ok=True)
     state: dict[str, Any] = {
         "preset": args.preset,
