@@ -58,11 +58,6 @@ class TD3Config:
     """Adam learning rate of the actor π(s, z)."""
     critic_lr: float = 3e-4
     """Adam learning rate of the twin vector critics ψ_lo(s, z, a)."""
-    lr_decay: float = 1.0
-    """Learning-rate factor reached at the end of each stage the low level trains in: the
-    actor's and critics' rates fall linearly from ``lr`` at the stage's first update to
-    ``lr_decay · lr`` at its last (1 = constant, TD3's). The value is a function of the
-    step, so a resumed run follows the same schedule."""
     gamma: float = 0.99
     """Per-step discount of the low level."""
     tau: float = 0.005
@@ -99,17 +94,6 @@ class TD3Config:
     units; only the low level's scalarisation ``z·(s ⊙ r)`` and its critic see ``s ⊙ r``."""
     reward_scale: tuple[float, ...] = ()
     """Fixed per-channel multipliers applied after ``reward_norm`` (empty = all 1)."""
-    z_gain: float = 1.0
-    """The actor and critics see ``z_gain · z`` (the first layers' inputs): with 4 weights
-    beside a 70-dim observation of metres and m/s, ``z`` otherwise moves the
-    pre-activations little, and the learned behaviour hardly depends on it."""
-    z_input: str = "cube"
-    """What the actor and critics see of ``z``: ``cube`` (``z`` itself, the paper's) or
-    ``simplex`` (``z/Σz``, beyond the paper). A linear scalarisation is scale-invariant —
-    ``argmax_a cz·ψ = argmax_a z·ψ`` for ``c > 0``, so ``π(s, cz) = π(s, z)`` and
-    ``ψ(s, cz, a) = ψ(s, z, a)`` at the fixed point, and the twin selection ``argmin_i
-    z·ψ_i`` is unchanged too. ``simplex`` builds that symmetry in: every ``z`` of a ray is
-    one input, so the networks learn a function of ``d − 1`` dimensions."""
     z_sampling: str = "uniform"
     """How Stage 1 draws each decision's ``z`` (and so the ``z`` that relabeling reuses):
     ``uniform`` on ``[0,1]^d`` (the paper's) or ``arcsine``, each weight from Beta(½, ½),
@@ -130,11 +114,6 @@ class MetaConfig:
     """Adam learning rate of the actor."""
     critic_lr: float = 3e-4
     """Adam learning rate of the twin vector critics."""
-    lr_decay: float = 1.0
-    """Learning-rate factor reached at the end of each stage the meta-policy trains in
-    (Stages 2 and 3, each on its own linear ramp from ``lr`` to ``lr_decay · lr``; 1 =
-    constant). A decaying rate shrinks the final iterate's SGD noise, which a constraint's
-    cost, a steep function of the policy near ``λ*``, magnifies."""
     alpha: float = 2.0
     """Entropy coefficient α (fixed; the paper's settings are 2 and 0.2)."""
     stage3_alpha: float = 0.0
@@ -163,35 +142,11 @@ class MetaConfig:
     """High-level transitions collected before the first meta update."""
     updates_per_decision: int = 1
     """Meta updates (critic and actor) per high-level decision."""
-    log_std_min: float = -5.0
-    """Lower bound of the pre-squash Gaussian log-std."""
-    log_std_max: float = 2.0
-    """Upper bound of the pre-squash Gaussian log-std."""
     w_task: tuple[float, ...] = CORRIDOR_W_TASK
     """Task weights w_task on the reward vector (paper: goal only)."""
-    activation: str = "relu"
-    """Hidden nonlinearity of the actor and critics: ``relu``, ``silu`` or ``elu`` (smooth:
-    the critic's gradient in ``z``, which the reparameterised actor climbs, is continuous)."""
     z_gain: float = 1.0
-    """The critics see ``z_gain · z`` (as :attr:`TD3Config.z_gain`): the actor climbs the
-    critics' gradient in ``z``, which a ``z`` drowned among the observation's inputs
-    leaves flat."""
-    target: str = "min"
-    """Bootstrap of the twin critics: ``min`` (the vector of the critic whose ``J_λ`` is
-    lower, as :attr:`TD3Config.target`) or ``mean`` (their average). Under a constraint
-    the min picks the twin that expects more cost, so it biases ω to the safe side of
-    ``b`` by an amount that grows with λ."""
-    n_critics: int = 2
-    """Critics of the meta-policy (beyond the paper for ``n > 2``; 2 = the paper's twins).
-    With ``n > 2`` the ``min`` target is REDQ's (Chen et al. 2021): the lower of two critics
-    drawn at random per update, so its pessimism is the twin-min's whatever ``n``; the
-    actor's ``mean`` then averages ``n`` critics, whose errors partly cancel."""
-    target_samples: int = 1
-    """Beyond the paper: next-decision ``z' ~ ω(·|s')`` drawn per target and averaged (an
-    expected backup over ω; the twins are selected per draw). One draw is the paper's and
-    SAC's; more draws shrink the variance of the target the critics regress on. Measured on
-    the meta known-answer check (paper backup, λ fixed, seed 0): 8 draws made ω narrower
-    (−1.06 against −0.93 nats; target −0.83), objective error 3.5 % against 2.0 %."""
+    """The critics see ``z_gain · z``: the actor climbs the critics' gradient in ``z``,
+    which a ``z`` drowned among the observation's inputs leaves flat."""
     actor_q: str = "min"
     """How the actor reads the twin critics: ``min`` (SAC's: the lower ``J_λ`` of the two) or
     ``mean`` (their average). The min is lowest where the twins disagree, in ω's tails
@@ -224,11 +179,10 @@ class MetaConfig:
     explore: float = 0.0
     """Beyond the paper: at the start of Stage 3 this fraction of the decisions draws ``z``
     uniformly from ``[0, 1]^d`` instead of from ω (stored in the replay buffer like any
-    decision), falling linearly to 0 at :attr:`explore_until` of Stage 3. The critics then
-    see the whole cube, not only ω's mode — in particular the safe ``z`` that a
-    meta-policy fitted at λ = 0 in Stage 2 never visits (0 = off, the paper)."""
-    explore_until: float = 0.5
-    """Fraction of Stage 3 at which :attr:`explore` has fallen to 0 (in ``(0, 1]``)."""
+    decision), falling linearly to 0 halfway through Stage 3
+    (:data:`continuous.trainer.EXPLORE_UNTIL`). The critics then see the whole cube, not
+    only ω's mode — in particular the safe ``z`` that a meta-policy fitted at λ = 0 in
+    Stage 2 never visits (0 = off, the paper)."""
     actor_avg: float = 0.0
     """Beyond the paper: average the actor's weights over the Stage-3 updates (rate
     ``max(τ̄, 1/(n + 1))`` at the ``n``-th update: the uniform mean of the first ``1/τ̄``
@@ -256,14 +210,13 @@ class MetaConfig:
     """How :attr:`z_head` is fitted: ``sgd`` (with the critic, by its loss) or ``lstsq``
     (beyond the paper: every :data:`continuous.meta_policy.Z_HEAD_REFIT_EVERY` updates, set
     ``W, c`` by least squares of what the MLP leaves of the TD targets, ``y − MLP(s, z)``,
-    on ``[z, 1]`` over the last :attr:`z_head_window` decisions; the MLP then trains on
+    on ``[z, 1]`` over the last :data:`continuous.meta_policy.Z_HEAD_WINDOW` decisions; the
+    MLP then trains on
     ``y − W z − c``). Gradient steps shrink a weak slope on a noisy rare cost. Measured
     on the corridor (collisions per decision from ``z_collision = 0`` to 1, where probed
     decisions show 0.047 ± 0.004): with probes the critic's slope goes from 0.023 (SGD)
     to 0.034 (least squares). On the run's own decisions, where ``z`` follows the state,
     the fit is confounded too (0.009)."""
-    z_head_window: int = 20000
-    """Decisions (the most recent) that :attr:`z_head_fit` ``lstsq`` fits on."""
     probes: int = 0
     """Beyond the paper: at every Stage-3 decision, also run this many counterfactual
     options from a snapshot of the simulator (``z ~ U[0,1]^d`` each; the env is put back
@@ -395,12 +348,11 @@ DEFAULT_PRESET = "cpu"
 #: docs/config.md list them apart, after the fields a user of the presets needs.
 ADVANCED_FIELDS = (
     "progress", "keep_checkpoints",
-    "td3.lr_decay", "td3.target", "td3.z_gain", "td3.z_input", "td3.z_sampling", "td3.bf16",
-    "meta.lr_decay", "meta.stage3_alpha", "meta.stage1_K", "meta.updates_per_decision",
-    "meta.log_std_min", "meta.log_std_max", "meta.activation", "meta.target",
-    "meta.n_critics", "meta.target_samples", "meta.actor_q", "meta.backup", "meta.critic",
-    "meta.value_clip", "meta.explore", "meta.explore_until", "meta.act_avg",
-    "meta.z_head_fit", "meta.z_head_window", "meta.probes",
+    "td3.target", "td3.z_sampling", "td3.bf16",
+    "meta.stage3_alpha", "meta.stage1_K", "meta.updates_per_decision",
+    "meta.actor_q", "meta.backup", "meta.critic",
+    "meta.value_clip", "meta.explore", "meta.act_avg",
+    "meta.z_head_fit", "meta.probes",
     "pid.k_i_decay", "pid.a_p", "pid.a_d", "pid.d_delay", "pid.lambda_init",
     "pid.update_every", "pid.measure",
 )
@@ -454,17 +406,14 @@ def load_run_config(run_dir: str | os.PathLike) -> TrainConfig:
     """The validated config of a run directory; every problem is an :class:`InputError`
     naming ``DIR/config.json`` and the field (missing file, not JSON, not an object, an
     unknown field — e.g. from another version —, a wrong type or value)."""
-    import json
     from pathlib import Path
+
+    from smorl.io import read_json
 
     path = Path(run_dir) / "config.json"
     if not path.exists():
         raise InputError("no config.json: not a run directory", "DIR", str(run_dir))
-    try:
-        data = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, ValueError) as exc:
-        raise InputError(f"not valid JSON ({exc})", None, str(path)) from None
-    return config_from_data(data, str(path))
+    return config_from_data(read_json(path), str(path))
 
 
 #: Config fields removed from smorl: ``dotted name → (the value every run had unless it set
@@ -472,7 +421,34 @@ def load_run_config(run_dir: str | os.PathLike) -> TrainConfig:
 #: still loads, evaluates and resumes when it left the field at that value (the key is
 #: dropped); one that set another value is refused in one line, since this version no longer
 #: computes what that run did. docs/config.md lists them.
-RETIRED_FIELDS: dict[str, tuple[Any, str]] = {}
+RETIRED_FIELDS: dict[str, tuple[Any, str]] = {
+    "td3.lr_decay": (1.0, "docs/crosscheck_history.md, The LQR check: 0.05 gave return ratio "
+                          "0.90–0.999, critic error 0.04–1.14 vs 0.954–0.998 / 0.04–0.68"),
+    "td3.z_gain": (1.0, "docs/crosscheck_history.md, The LQR check: 4 gave 0.957–0.997 / "
+                        "0.07–0.95, no gain over 0.954–0.998 / 0.04–0.68"),
+    "td3.z_input": ("cube", "docs/crosscheck_history.md, The LQR check: simplex (z/Σz) "
+                            "did not help, worst error 51 % with the twin-min, 15 % with the "
+                            "mean"),
+    "meta.lr_decay": (1.0, "docs/crosscheck_history.md, Fixes tried on the meta-policy: 0.1 "
+                           "passed 0 of 3 runs (cost 8 / 16 / 7 % off b)"),
+    "meta.log_std_min": (-5.0, "never varied in a documented result; now "
+                               "continuous.meta_policy.LOG_STD_MIN"),
+    "meta.log_std_max": (2.0, "never varied in a documented result; now "
+                              "continuous.meta_policy.LOG_STD_MAX"),
+    "meta.activation": ("relu", "docs/crosscheck_history.md, The meta-policy check: silu "
+                                "improved the paper backup but worsened the soft one "
+                                "(1.6 % / 3 % to 5.3 % / 41 %)"),
+    "meta.target": ("min", "docs/crosscheck_history.md, The meta-policy check: mean at "
+                           "180 000 steps passed 7 of 12 against 9 of 12 with min"),
+    "meta.n_critics": (2, "docs/crosscheck_history.md, Fixes tried on the meta-policy: REDQ "
+                          "with 10 critics, cost 11 / 14 / 0.5 % off b, 1 of 3 runs pass"),
+    "meta.target_samples": (1, "docs/crosscheck_history.md, Fixes tried on the paper "
+                               "backup's narrow, safe miss: 8 draws gave objective error "
+                               "3.5 % against 2.0 %"),
+    "meta.explore_until": (0.5, "only ever used at 0.5; now continuous.trainer.EXPLORE_UNTIL"),
+    "meta.z_head_window": (20000, "only ever used at 20 000; now "
+                                  "continuous.meta_policy.Z_HEAD_WINDOW"),
+}
 
 
 def strip_retired(data: object, source: str, prefix: str | None = None) -> object:
@@ -521,58 +497,65 @@ def config_from_data(data: object, source: str, prefix: str | None = None) -> Tr
 
 def validate(cfg: TrainConfig) -> TrainConfig:
     """Reject bad values with an :class:`InputError` naming the field; return ``cfg``."""
+    for check in (_check_run, _check_td3, _check_meta_options, _check_meta_numbers,
+                  _check_pid):
+        check(cfg)
+    return cfg
 
-    def pos_int(name: str, v: int, minimum: int = 1) -> None:
-        if not isinstance(v, int) or v < minimum:
-            raise _bad(f"must be an integer >= {minimum}, got {v!r}", name)
 
-    def finite(name: str, v: float) -> None:
-        if not math.isfinite(v):
-            raise _bad(f"must be finite, got {v!r}", name)
+def _pos_int(name: str, v: int, minimum: int = 1) -> None:
+    if not isinstance(v, int) or v < minimum:
+        raise _bad(f"must be an integer >= {minimum}, got {v!r}", name)
 
-    def in_open01(name: str, v: float, right_closed: bool = False) -> None:
-        finite(name, v)
-        ok = 0.0 < v <= 1.0 if right_closed else 0.0 < v < 1.0
-        if not ok:
-            raise _bad(f"must lie in (0, 1{']' if right_closed else ')'}, got {v!r}", name)
+def _finite(name: str, v: float) -> None:
+    if not math.isfinite(v):
+        raise _bad(f"must be finite, got {v!r}", name)
 
-    def positive(name: str, v: float, allow_zero: bool = False) -> None:
-        finite(name, v)
-        if v < 0 or (v == 0 and not allow_zero):
-            raise _bad(f"must be {'>=' if allow_zero else '>'} 0, got {v!r}", name)
+def _in_open01(name: str, v: float, right_closed: bool = False) -> None:
+    _finite(name, v)
+    ok = 0.0 < v <= 1.0 if right_closed else 0.0 < v < 1.0
+    if not ok:
+        raise _bad(f"must lie in (0, 1{']' if right_closed else ')'}, got {v!r}", name)
 
+def _positive(name: str, v: float, allow_zero: bool = False) -> None:
+    _finite(name, v)
+    if v < 0 or (v == 0 and not allow_zero):
+        raise _bad(f"must be {'>=' if allow_zero else '>'} 0, got {v!r}", name)
+
+
+def _check_run(cfg: TrainConfig) -> None:
     for name in ("stage1_steps", "stage2_steps", "stage3_steps"):
-        pos_int(name, getattr(cfg, name), 0)
+        _pos_int(name, getattr(cfg, name), 0)
     if cfg.total_steps < 1:
         raise _bad("the three stage budgets sum to 0", "stage1_steps")
-    pos_int("log_every", cfg.log_every)
-    pos_int("checkpoint_every", cfg.checkpoint_every)
-    pos_int("keep_checkpoints", cfg.keep_checkpoints)
-    pos_int("torch_threads", cfg.torch_threads, 0)
+    _pos_int("log_every", cfg.log_every)
+    _pos_int("checkpoint_every", cfg.checkpoint_every)
+    _pos_int("keep_checkpoints", cfg.keep_checkpoints)
+    _pos_int("torch_threads", cfg.torch_threads, 0)
     if cfg.device not in ("cpu", "cuda") and not cfg.device.startswith("cuda:"):
         raise _bad(f"must be 'cpu' or 'cuda', got {cfg.device!r}", "device")
     if not cfg.env_id:
         raise _bad("must not be empty", "env_id")
     parse_env_kwargs(cfg.env_kwargs)
 
+
+def _check_td3(cfg: TrainConfig) -> None:
     t = cfg.td3
     if not t.hidden or any(h < 1 for h in t.hidden):
         raise _bad(f"widths must be >= 1, got {t.hidden}", "td3.hidden")
-    positive("td3.actor_lr", t.actor_lr)
-    positive("td3.critic_lr", t.critic_lr)
-    in_open01("td3.lr_decay", t.lr_decay, right_closed=True)
-    in_open01("td3.gamma", t.gamma)
-    in_open01("td3.tau", t.tau, right_closed=True)
-    positive("td3.policy_noise", t.policy_noise, allow_zero=True)
-    positive("td3.noise_clip", t.noise_clip, allow_zero=True)
-    positive("td3.expl_noise", t.expl_noise, allow_zero=True)
-    pos_int("td3.policy_delay", t.policy_delay)
-    pos_int("td3.batch_size", t.batch_size)
-    pos_int("td3.n_relabel", t.n_relabel, 0)
-    pos_int("td3.buffer_size", t.buffer_size)
-    pos_int("td3.learning_starts", t.learning_starts, 0)
-    pos_int("td3.updates_per_step", t.updates_per_step, 0)
-    positive("td3.z_gain", t.z_gain)
+    _positive("td3.actor_lr", t.actor_lr)
+    _positive("td3.critic_lr", t.critic_lr)
+    _in_open01("td3.gamma", t.gamma)
+    _in_open01("td3.tau", t.tau, right_closed=True)
+    _positive("td3.policy_noise", t.policy_noise, allow_zero=True)
+    _positive("td3.noise_clip", t.noise_clip, allow_zero=True)
+    _positive("td3.expl_noise", t.expl_noise, allow_zero=True)
+    _pos_int("td3.policy_delay", t.policy_delay)
+    _pos_int("td3.batch_size", t.batch_size)
+    _pos_int("td3.n_relabel", t.n_relabel, 0)
+    _pos_int("td3.buffer_size", t.buffer_size)
+    _pos_int("td3.learning_starts", t.learning_starts, 0)
+    _pos_int("td3.updates_per_step", t.updates_per_step, 0)
     if t.reward_norm not in ("none", "std"):
         raise _bad(f"must be none or std, got {t.reward_norm!r}", "td3.reward_norm")
     if not all(math.isfinite(v) and v >= 0 for v in t.reward_scale):
@@ -581,29 +564,23 @@ def validate(cfg: TrainConfig) -> TrainConfig:
         raise _bad(f"must be min or mean, got {t.target!r}", "td3.target")
     if t.z_sampling not in ("uniform", "arcsine"):
         raise _bad(f"must be uniform or arcsine, got {t.z_sampling!r}", "td3.z_sampling")
-    if t.z_input not in ("cube", "simplex"):
-        raise _bad(f"must be cube or simplex, got {t.z_input!r}", "td3.z_input")
     if t.activation not in ("relu", "silu", "elu"):
         raise _bad(f"must be relu, silu or elu, got {t.activation!r}", "td3.activation")
 
+
+def _check_meta_options(cfg: TrainConfig) -> None:
     m = cfg.meta
     if not m.hidden or any(h < 1 for h in m.hidden):
         raise _bad(f"widths must be >= 1, got {m.hidden}", "meta.hidden")
-    positive("meta.actor_lr", m.actor_lr)
-    positive("meta.critic_lr", m.critic_lr)
-    in_open01("meta.lr_decay", m.lr_decay, right_closed=True)
-    if m.target not in ("min", "mean"):
-        raise _bad(f"must be min or mean, got {m.target!r}", "meta.target")
-    pos_int("meta.n_critics", m.n_critics, 2)
-    pos_int("meta.target_samples", m.target_samples, 1)
+    _positive("meta.actor_lr", m.actor_lr)
+    _positive("meta.critic_lr", m.critic_lr)
     if m.actor_q not in ("min", "mean"):
         raise _bad(f"must be min or mean, got {m.actor_q!r}", "meta.actor_q")
     if m.critic not in ("learned", "low_level"):
         raise _bad(f"must be learned or low_level, got {m.critic!r}", "meta.critic")
     if not 0.0 <= m.explore <= 1.0:
         raise _bad(f"must be in [0, 1], got {m.explore}", "meta.explore")
-    in_open01("meta.explore_until", m.explore_until, right_closed=True)
-    pos_int("meta.probes", m.probes, 0)
+    _pos_int("meta.probes", m.probes, 0)
     if not (math.isfinite(m.actor_avg) and 0.0 <= m.actor_avg <= 1.0):
         raise _bad(f"must be in [0, 1], got {m.actor_avg}", "meta.actor_avg")
     if m.act_avg and m.actor_avg == 0:
@@ -613,45 +590,43 @@ def validate(cfg: TrainConfig) -> TrainConfig:
         raise _bad(f"must be sgd or lstsq, got {m.z_head_fit!r}", "meta.z_head_fit")
     if m.z_head_fit != "sgd" and not m.z_head:
         raise _bad("fits the z head, so it needs --meta.z_head true", "meta.z_head_fit")
-    pos_int("meta.z_head_window", m.z_head_window)
     if m.z_head and m.critic != "learned":
         raise _bad("is a head on the meta critics, which --meta.critic low_level does not "
                    "train", "meta.z_head")
     if m.value_clip and m.critic != "low_level":
         raise _bad("clips the low level's values, so it needs --meta.critic low_level",
                    "meta.value_clip")
-    positive("meta.alpha", m.alpha)
-    positive("meta.stage3_alpha", m.stage3_alpha, allow_zero=True)
-    pos_int("meta.K", m.K)
-    pos_int("meta.stage1_K", m.stage1_K, 0)
-    in_open01("meta.tau", m.tau, right_closed=True)
-    pos_int("meta.batch_size", m.batch_size)
-    pos_int("meta.buffer_size", m.buffer_size)
-    pos_int("meta.learning_starts", m.learning_starts, 0)
-    pos_int("meta.updates_per_decision", m.updates_per_decision, 0)
-    finite("meta.log_std_min", m.log_std_min)
-    finite("meta.log_std_max", m.log_std_max)
-    if m.log_std_min >= m.log_std_max:
-        raise _bad("log_std_min must be < log_std_max", "meta.log_std_min")
+
+
+def _check_meta_numbers(cfg: TrainConfig) -> None:
+    m = cfg.meta
+    _positive("meta.alpha", m.alpha)
+    _positive("meta.stage3_alpha", m.stage3_alpha, allow_zero=True)
+    _pos_int("meta.K", m.K)
+    _pos_int("meta.stage1_K", m.stage1_K, 0)
+    _in_open01("meta.tau", m.tau, right_closed=True)
+    _pos_int("meta.batch_size", m.batch_size)
+    _pos_int("meta.buffer_size", m.buffer_size)
+    _pos_int("meta.learning_starts", m.learning_starts, 0)
+    _pos_int("meta.updates_per_decision", m.updates_per_decision, 0)
     if not m.w_task or not all(math.isfinite(w) for w in m.w_task):
         raise _bad(f"must be finite numbers, got {m.w_task}", "meta.w_task")
-    if m.activation not in ("relu", "silu", "elu"):
-        raise _bad(f"must be relu, silu or elu, got {m.activation!r}", "meta.activation")
-    positive("meta.z_gain", m.z_gain)
+    _positive("meta.z_gain", m.z_gain)
     if m.critic_norm not in ("none", "std"):
         raise _bad(f"must be none or std, got {m.critic_norm!r}", "meta.critic_norm")
     if m.backup not in ("paper", "soft"):
         raise _bad(f"must be 'paper' or 'soft', got {m.backup!r}", "meta.backup")
 
+
+def _check_pid(cfg: TrainConfig) -> None:
     p = cfg.pid  # PIDConfig checks its own fields; here what the corridor run adds
     if len(p.thresholds) != len(p.cost_dims):
         raise _bad(f"needs one threshold per cost dim {p.cost_dims}, got {p.thresholds}",
                    "pid.thresholds")
     for name in ("k_p", "k_i", "k_d", "lambda_init", "a_p", "a_d"):
-        finite(f"pid.{name}", getattr(p, name))
+        _finite(f"pid.{name}", getattr(p, name))
     if p.lambda_max is not None:
-        finite("pid.lambda_max", p.lambda_max)
-    return cfg
+        _finite("pid.lambda_max", p.lambda_max)
 
 
 def parse_env_kwargs(text: str) -> dict[str, Any]:

@@ -41,7 +41,7 @@ from continuous.lowlevel import LowLevelLearner
 from continuous.resume import RESUMABLE_CHANGES, config_record, diff_fields
 from continuous.runtime import env_dims, episode_seed, make_env
 from smorl.errors import InputError
-from smorl.io import write_json
+from smorl.io import read_json, write_json
 from smorl.pid import PIDLagrangianVector
 
 #: CSV keys of the flat baseline (a subset of the hierarchical trainer's, same names).
@@ -68,15 +68,10 @@ def read_baseline_record(run_dir: str | Path) -> tuple[dict[str, Any], TrainConf
     """``(record, config)``: ``baseline.json`` of a flat-baseline run directory and its
     validated :class:`~continuous.config.TrainConfig`; every problem is one
     :class:`InputError` naming the file (and the field)."""
-    import json
-
     path = Path(run_dir) / "baseline.json"
     if not path.exists():
         raise InputError("no baseline.json: not a flat-baseline run", "--out", str(run_dir))
-    try:
-        rec = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, ValueError) as exc:
-        raise InputError(f"not valid JSON ({exc})", None, str(path)) from None
+    rec = read_json(path)
     if not isinstance(rec, dict) or rec.get("method") != "td3-lagrangian":
         raise InputError("not a td3-lagrangian record", "method", str(path))
     for key in ("config", "train_weights", "pid_start"):

@@ -79,8 +79,6 @@ def _stacked_module(parts: list[EnsembleMLP]) -> EnsembleMLP:
         for i, (w, b) in enumerate(net._layers):
             w.copy_(torch.cat([p._layers[i][0] for p in parts], 0))
             b.copy_(torch.cat([p._layers[i][1] for p in parts], 0))
-    net.z_gain = getattr(first, "z_gain", 1.0)
-    net.z_input = getattr(first, "z_input", "cube")
     net.requires_grad_(first.weights[0].requires_grad)
     return net
 
@@ -233,14 +231,6 @@ class LockstepServer:
         return list(a.astype(np.float64))
 
     def _update(self, payloads: list) -> list[dict]:
-        factors = {p[2] for p in payloads}
-        if len(factors) != 1:
-            raise RuntimeError(f"lockstep: the runs' learning rates diverged ({factors})")
-        f = factors.pop()
-        for opt, lr in ((self.state.actor_opt, self.cfg.actor_lr),
-                        (self.state.critic_opt, self.cfg.critic_lr)):
-            for group in opt.param_groups:
-                group["lr"] = lr * f
         gens = [self.trainers[r].tgen for r in self.members]
         return td3_update_runs(self.state, [p[0] for p in payloads],
                                [p[1] for p in payloads], self.cfg, gens)
@@ -255,8 +245,8 @@ class _Client:
     def act(self, obs: np.ndarray, z: np.ndarray) -> np.ndarray:
         return self.server.call(self.r, "act", (np.asarray(obs), np.asarray(z)))
 
-    def update(self, batch, extra, lr_factor: float) -> dict:
-        return self.server.call(self.r, "update", (batch, extra, lr_factor))
+    def update(self, batch, extra) -> dict:
+        return self.server.call(self.r, "update", (batch, extra))
 
     def sync_out(self) -> None:
         self.server.sync_out(self.r)

@@ -119,15 +119,13 @@ class LowLevelLearner:
 
     # ------------------------------------------------------------ learning
 
-    def update(self, lr_factor: float = 1.0, z: np.ndarray | None = None,
-               client=None) -> dict[str, float]:
+    def update(self, z: np.ndarray | None = None, client=None) -> dict[str, float]:
         """One TD3 update on a sampled batch; returns the losses.
 
         The batch's ``z`` are the stored ones, relabelled with ``n_relabel`` extra ``z``
         from the buffer — or, when ``z`` is given, that one ``z`` for every row (no
-        relabeling). With ``td3.lr_decay < 1`` both optimisers' rates are set to
-        ``lr · lr_factor`` first. ``client`` (a lockstep batch) computes the update for
-        all the batch's runs at once.
+        relabeling). ``client`` (a lockstep batch) computes the update for all the batch's
+        runs at once.
         """
         t = self.cfg
         b = self.buf.get(self.buf.sample_indices(self.rng, t.batch_size))
@@ -141,12 +139,7 @@ class LowLevelLearner:
         batch = TD3Batch(*(self._tensor(x) for x in
                            (b["obs"], zb, b["act"], b["rew"], b["next_obs"], b["terminated"])))
         if client is not None:
-            return client.update(batch, extra, lr_factor)
-        if t.lr_decay != 1.0:
-            for opt, lr in ((self.state.actor_opt, t.actor_lr),
-                            (self.state.critic_opt, t.critic_lr)):
-                for group in opt.param_groups:
-                    group["lr"] = lr * lr_factor
+            return client.update(batch, extra)
         return td3_update(self.state, batch, extra, t, self.tgen)
 
     def _tensor(self, x: np.ndarray) -> torch.Tensor:

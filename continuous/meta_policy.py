@@ -17,10 +17,6 @@ SMDP target (docs/math.md §5; ``k`` = steps actually executed, ``δ`` = termina
     z' ~ ω(·|s'),   i* = argmin_i J_λ(s', z'; ψ_i^targ)
     y  = r^K + γ^k (1 − δ) ψ_{i*}^targ(s', z')          (smorl.smdp.smdp_target)
 
-(``MetaConfig.target = "mean"`` bootstraps from ``½ Σ_i ψ_i^targ(s', z')`` instead.
-``MetaConfig.n_critics = n > 2`` keeps ``n`` critics; the min is then taken over two of
-them drawn afresh per update, as REDQ does.)
-
 ``MetaConfig.backup`` picks the fixed point (docs/math.md §6):
 
 - ``paper`` — the target above carries no entropy term (Eq. 1 as printed, with the
@@ -38,8 +34,8 @@ the MLP alone learns a weak effect on a rare cost last.
 
 **Actor loss** ``E_s E_{z~ω}[α log ω(z|s) − min_i Q_i(s, z)]`` (Eq. 4), reparameterised,
 α fixed, with ``Q = J_λ`` (paper) or ``J_λ + h`` (soft); ``MetaConfig.actor_q = "mean"``
-reads ``½ Σ_i Q_i`` instead of the min. Both rates can fall linearly over each stage
-(``MetaConfig.lr_decay``, applied by the trainer).
+reads ``½ Σ_i Q_i`` instead of the min. The hidden layers are ReLU; ``log σ`` is squashed
+into ``[LOG_STD_MIN, LOG_STD_MAX]`` (SAC's customary bounds).
 """
 
 from __future__ import annotations
@@ -59,6 +55,9 @@ from smorl.smdp import smdp_target
 
 LOG2 = math.log(2.0)
 HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)
+#: Bounds of the actor's pre-squash Gaussian log-std (:func:`gaussian_params`).
+LOG_STD_MIN = -5.0
+LOG_STD_MAX = 2.0
 
 
 class MetaBatch(NamedTuple):
@@ -126,12 +125,11 @@ def critic_dim(d: int, cfg: MetaConfig) -> int:
 
 def make_meta(obs_dim: int, d: int, cfg: MetaConfig, generator: torch.Generator,
               device: torch.device | str = "cpu") -> MetaState:
-    f = cfg.activation
-    actor = EnsembleMLP(1, obs_dim, cfg.hidden, 2 * d, generator, device, f)
+    actor = EnsembleMLP(1, obs_dim, cfg.hidden, 2 * d, generator, device)
     out = critic_dim(d, cfg)
-    n = cfg.n_critics
-    critic = EnsembleMLP(n, obs_dim + d, cfg.hidden, out, generator, device, f)
-    critic_t = EnsembleMLP(n, obs_dim + d, cfg.hidden, out, generator, device, f)
+    n = 2  # the twin critics
+    critic = EnsembleMLP(n, obs_dim + d, cfg.hidden, out, generator, device)
+    critic_t = EnsembleMLP(n, obs_dim + d, cfg.hidden, out, generator, device)
     critic_t.load_state_dict(critic.state_dict())
     for p in critic_t.parameters():
         p.requires_grad_(False)
@@ -140,7 +138,7 @@ def make_meta(obs_dim: int, d: int, cfg: MetaConfig, generator: torch.Generator,
     if cfg.z_head:
         # zero weights need no random numbers: the run's generator is not touched, so
         # everything before Stage 3 is bit-identical to a run without heads
-        pair = [EnsembleMLP(n, d, (), out, torch.Generator().manual_seed(0), device, f)
+        pair = [EnsembleMLP(n, d, (), out, torch.Generator().manual_seed(0), device)
                 for _ in range(2)]
         for h in pair:
             with torch.no_grad():
@@ -181,14 +179,15 @@ def holds_average(state: MetaState) -> bool:
 
 def gaussian_params(state: MetaState, obs: torch.Tensor, cfg: MetaConfig,
                     averaged: bool = False):
-    """``(μ, log σ)``, each ``(B, d)``; log σ squashed smoothly into [min, max].
+    """``(μ, log σ)``, each ``(B, d)``; log σ squashed smoothly into
+    ``[LOG_STD_MIN, LOG_STD_MAX]``.
 
     ``averaged``: read the averaged actor ω̄ (``MetaConfig.actor_avg``) where it holds any
     iterate, else the online actor — what evaluation reports; training acts with ω."""
     actor = state.actor_avg if averaged and holds_average(state) else state.actor
     out = actor(obs)[0]
     mu, raw = out[:, : state.d], out[:, state.d :]
-    lo, hi = cfg.log_std_min, cfg.log_std_max
+    lo, hi = LOG_STD_MIN, LOG_STD_MAX
     log_std = lo + 0.5 * (hi - lo) * (torch.tanh(raw) + 1.0)
     return mu, log_std
 
@@ -262,29 +261,18 @@ def meta_target(state: MetaState, batch: MetaBatch, cfg: MetaConfig, gamma: floa
                 use_head: bool = False) -> torch.Tensor:
     """SMDP target ``y`` of each decision, ``(B, d)`` or ``(B, d + 1)`` (soft; no gradient)."""
     d = state.d
-    m = cfg.target_samples
     with torch.no_grad():
-        # m > 1: m draws of z' per decision (rows i, i + B, …), averaged below
-        nobs = batch.next_obs if m == 1 else batch.next_obs.repeat(m, 1)
+        nobs = batch.next_obs
         z2, logp2 = sample(state, nobs, cfg, generator)
         q2 = meta_critic(state.critic_target, nobs, z2, cfg,
-                         head=heads(state, use_head)[1])  # (n, m·B, d[+1])
-        if cfg.target == "mean":
-            nv = q2.mean(0)
-        else:
-            if q2.shape[0] > 2:  # REDQ: two of the n critics, drawn afresh per update
-                pick = torch.randperm(q2.shape[0], generator=generator,
-                                      device=generator.device)[:2]
-                q2 = q2[pick.to(q2.device)]
-            j2 = critic_value(q2, d, w_task, cost_dims, lam, thresholds)  # (2, B)
-            idx = j2.argmin(0)
-            nv = q2.gather(0, idx.view(1, -1, 1).expand(1, *q2.shape[1:])).squeeze(0)
+                         head=heads(state, use_head)[1])  # (2, B, d[+1])
+        j2 = critic_value(q2, d, w_task, cost_dims, lam, thresholds)  # (2, B)
+        idx = j2.argmin(0)
+        nv = q2.gather(0, idx.view(1, -1, 1).expand(1, *q2.shape[1:])).squeeze(0)
         ret = batch.ret
         if q2.shape[-1] > d:  # soft: entropy bonus of the next decision, reward 0 now
             nv = torch.cat([nv[:, :d], (nv[:, d] - cfg.alpha * logp2).unsqueeze(-1)], -1)
             ret = torch.cat([ret, torch.zeros_like(ret[:, :1])], -1)
-        if m > 1:
-            nv = nv.view(m, -1, nv.shape[-1]).mean(0)
     y = smdp_target(ret.cpu().numpy(), batch.steps.cpu().numpy(),
                     batch.terminated.cpu().numpy(), nv.cpu().numpy(), gamma)
     return torch.as_tensor(y, dtype=batch.ret.dtype, device=batch.ret.device)
@@ -292,6 +280,9 @@ def meta_target(state: MetaState, batch: MetaBatch, cfg: MetaConfig, gamma: floa
 
 #: ``meta.z_head_fit = lstsq`` refits the heads every this many meta updates.
 Z_HEAD_REFIT_EVERY = 25
+#: ``meta.z_head_fit = lstsq`` fits the heads on this many decisions, the most recent (the
+#: trainer reads it from this module at each refit).
+Z_HEAD_WINDOW = 20_000
 #: Ridge on the heads' ``W`` (not ``c``) in the least-squares refit, per decision: keeps the
 #: solve defined when a window's ``z`` barely vary, and is negligible otherwise.
 Z_HEAD_RIDGE = 1e-6

@@ -52,18 +52,16 @@ PRE_STAGE3_INVARIANT = {
     f"pid.{f}" for f in ("thresholds", "k_p", "k_i", "k_i_decay", "k_d", "a_p", "a_d",
                          "lambda_max", "integral_cap", "target_margin", "update_every", "measure",
                          "lambda_init", "d_delay")
-} | {"meta.explore", "meta.explore_until", "meta.probes", "meta.z_head", "meta.actor_avg",
-     "meta.act_avg", "meta.z_head_fit", "meta.z_head_window", "meta.stage3_alpha"}
+} | {"meta.explore", "meta.probes", "meta.z_head", "meta.actor_avg", "meta.act_avg",
+     "meta.z_head_fit", "meta.stage3_alpha"}
 
 
 #: Config fields that Stage 1 never reads (the meta-policy's learning, and PRE_STAGE3_INVARIANT):
 #: a Stage-1 checkpoint may branch into several α.
 STAGE1_INVARIANT = PRE_STAGE3_INVARIANT | {
     "meta.alpha", "meta.actor_lr", "meta.critic_lr", "meta.tau", "meta.batch_size",
-    "meta.learning_starts", "meta.updates_per_decision", "meta.log_std_min",
-    "meta.log_std_max", "meta.buffer_size", "meta.z_gain", "meta.critic_norm",
-    "meta.activation", "meta.lr_decay", "meta.actor_q", "meta.target", "meta.critic",
-    "meta.value_clip",
+    "meta.learning_starts", "meta.updates_per_decision", "meta.buffer_size", "meta.z_gain",
+    "meta.critic_norm", "meta.actor_q", "meta.critic", "meta.value_clip",
 }
 
 
@@ -205,7 +203,7 @@ def restore_trainer(tr: Trainer, loaded: tuple) -> dict:
     tr.ll_buf.load_state_dict({k[3:]: v for k, v in arrays.items() if k.startswith("ll/")})
     tr.hl_buf.load_state_dict({k[3:]: v for k, v in arrays.items() if k.startswith("hl/")})
     if "meta_scale" in arrays:
-        tr._set_meta_scale(arrays["meta_scale"])
+        tr.high.set_scale(arrays["meta_scale"])
     if "rew_stats" in arrays:
         tr.low.load_stats(arrays["rew_stats"])
     tr.rng.bit_generator.state = meta["np_rng"]

@@ -75,9 +75,6 @@ def make_td3(obs_dim: int, z_dim: int, act_dim: int, cfg: TD3Config, generator: 
     actor_t = EnsembleMLP(1, obs_dim + z_dim, cfg.hidden, act_dim, generator, device, f)
     critic_t = EnsembleMLP(2, obs_dim + z_dim + act_dim, cfg.hidden, z_dim, generator, device,
                            f)
-    for net in (actor, critic, actor_t, critic_t):  # read by net_z()
-        net.z_gain = float(cfg.z_gain)
-        net.z_input = cfg.z_input
     actor_t.load_state_dict(actor.state_dict())
     critic_t.load_state_dict(critic.state_dict())
     for p in (*actor_t.parameters(), *critic_t.parameters()):
@@ -87,27 +84,11 @@ def make_td3(obs_dim: int, z_dim: int, act_dim: int, cfg: TD3Config, generator: 
                     make_adam(critic.parameters(), cfg.critic_lr))
 
 
-#: Below this ``Σz`` the simplex projection of :func:`net_z` leaves ``z`` unscaled (``z = 0``
-#: weighs nothing; its direction is undefined).
-SIMPLEX_EPS = 1e-6
-
-
-def net_z(net: EnsembleMLP, z: torch.Tensor) -> torch.Tensor:
-    """The weights as the network sees them: ``z_gain · z`` (``z_input = cube``, the
-    paper's) or ``z_gain · z / Σz`` (``simplex``; :attr:`TD3Config.z_input`). Both are read
-    from attributes that :func:`make_td3` sets on the module."""
-    if getattr(net, "z_input", "cube") == "simplex":
-        z = z / z.sum(-1, keepdim=True).clamp_min(SIMPLEX_EPS)
-    g = getattr(net, "z_gain", 1.0)
-    return z * g if g != 1.0 else z
-
-
 def policy(actor: EnsembleMLP, obs: torch.Tensor, z: torch.Tensor, **kw) -> torch.Tensor:
-    """``π(s, z) = tanh(MLP([s, net_z(z)]))``, shape ``(N, A)``.
+    """``π(s, z) = tanh(MLP([s, z]))``, shape ``(N, A)``.
 
-    ``obs`` may have ``N/m`` rows (shared by ``m`` consecutive rows of ``z``). The network
-    sees :func:`net_z` of ``z``; ``kw`` go to the network (``detach_params``)."""
-    z = net_z(actor, z)
+    ``obs`` may have ``N/m`` rows (shared by ``m`` consecutive rows of ``z``); ``kw`` go to
+    the network (``detach_params``)."""
     if obs.shape[0] == z.shape[0]:
         return torch.tanh(actor(torch.cat([obs, z], -1), **kw)[0])
     return torch.tanh(actor.forward_split(obs, z, **kw)[0])
@@ -115,9 +96,7 @@ def policy(actor: EnsembleMLP, obs: torch.Tensor, z: torch.Tensor, **kw) -> torc
 
 def critic_values(critic: EnsembleMLP, obs: torch.Tensor, z: torch.Tensor, act: torch.Tensor,
                   **kw) -> torch.Tensor:
-    """``ψ_i(s, z, a)``, ``(n, N, d)``; ``obs`` may be shared and ``z`` is seen as in
-    :func:`policy`."""
-    z = net_z(critic, z)
+    """``ψ_i(s, z, a)``, ``(n, N, d)``; ``obs`` may be shared as in :func:`policy`."""
     if obs.shape[0] == z.shape[0]:
         return critic(torch.cat([obs, z, act], -1), **kw)
     return critic.forward_split(obs, torch.cat([z, act], -1), **kw)
@@ -226,7 +205,6 @@ def _twins(x: torch.Tensor) -> torch.Tensor:
 def policy_runs(actor: EnsembleMLP, obs: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
     """:func:`policy` of ``R`` runs' actors at once: ``actor`` has ``R`` members, ``obs``
     ``(R, B, o)``, ``z`` ``(R, N, d)`` (``N`` a multiple of ``B``); returns ``(R, N, A)``."""
-    z = net_z(actor, z)
     if obs.shape[1] == z.shape[1]:
         return torch.tanh(actor(torch.cat([obs, z], -1)))
     return torch.tanh(actor.forward_split(obs, z))
@@ -238,7 +216,6 @@ def critic_values_runs(critic: EnsembleMLP, obs: torch.Tensor, z: torch.Tensor,
     """:func:`critic_values` of ``R`` runs' twin critics (``2R`` members, run ``r``'s at
     ``2r, 2r + 1``): inputs ``(R, ·, ·)``; returns ``(R, 2, N, d)`` (``(R, 1, N, d)`` with
     ``member = slice(0, None, 2)``, the first twin of each run)."""
-    z = net_z(critic, z)
     pair = torch.cat([z, act], -1)
     spread = _twins if member is None else (lambda x: x)
     R = obs.shape[0]

@@ -10,7 +10,8 @@ and the meta-policy updates. In Stage 3 the PID Lagrangian (``smorl.pid``) updat
 update; ``λ = 0`` before.
 
 Where the rest lives: the low level's TD3 (acting, buffer, update) in
-:mod:`continuous.lowlevel`; what a checkpoint holds and which config fields may change on
+:mod:`continuous.lowlevel`; the meta-policy's replay, critics' units and update in
+:mod:`continuous.meta_learner`; what a checkpoint holds and which config fields may change on
 resume in :mod:`continuous.resume` (exact resumption, branching); the env, episode seeds,
 the run-directory lock and how a run ends in :mod:`continuous.runtime`.
 """
@@ -22,7 +23,6 @@ import signal
 import sys
 import time
 from collections import deque
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -32,19 +32,12 @@ from continuous import checkpoint as ckpt
 from continuous.config import TrainConfig, to_dict, validate, validate_against_env
 from continuous.logger import Logger
 from continuous.lowlevel import LowLevelLearner
+from continuous.meta_learner import MetaLearner
 from continuous.meta_policy import (
-    Z_HEAD_REFIT_EVERY,
-    MetaBatch,
-    actor_update_on,
-    average_actor,
-    make_meta,
-    meta_update,
-    refit_z_head,
     sample,
     to_numpy_z,
 )
 from continuous.option_env import OptionEnv, StepRecord
-from continuous.replay import ReplayBuffer
 from continuous.resume import record_resumed_config, restore_trainer, resumed_config, save_trainer
 from continuous.runtime import (
     NonFiniteError,
@@ -85,6 +78,10 @@ STAGE1_Z = {
     "arcsine": (lambda rng, d: rng.beta(0.5, 0.5, d), float(np.log(np.pi / 4))),
 }
 
+#: The fraction of Stage 3 at which ``meta.explore``'s share of uniform decisions has fallen
+#: linearly to 0 (:meth:`Trainer.explore_rate`).
+EXPLORE_UNTIL = 0.5
+
 
 class Trainer:
     """State holder of one run; :meth:`run` trains until done, interrupted or non-finite."""
@@ -106,20 +103,7 @@ class Trainer:
             self._lock = None
 
     def _init(self, cfg: TrainConfig, resume: bool, env_fn, low_level) -> None:
-        has_ckpt = bool(ckpt.checkpoints_newest_first(self.run_dir))
-        loaded = None
-        if resume:
-            if not has_ckpt:
-                raise InputError("no checkpoint to resume from", "--resume", str(self.run_dir))
-            # the newest checkpoint that verifies; damaged newer ones are reported and set
-            # aside (kept as corrupt-…)
-            _, loaded = ckpt.load_newest_valid(self.run_dir, map_location="cpu",
-                                               set_aside_damaged=True)
-            cfg = resumed_config(self.run_dir, cfg, int(loaded[2]["global_step"]),
-                                 loaded[2].get("config"))
-        elif has_ckpt:
-            raise InputError("already holds a run; pass --resume or choose another --out",
-                             "--out", str(self.run_dir))
+        cfg, loaded = self._open(cfg, resume)
         self.cfg = cfg
         if cfg.torch_threads:
             torch.set_num_threads(cfg.torch_threads)
@@ -144,21 +128,11 @@ class Trainer:
         init_gen = torch.Generator().manual_seed(cfg.seed + 1_000_003)
         self.low = LowLevelLearner(self.obs_dim, self.d, self.act_dim, cfg.td3, self.rng,
                                    self.tgen, init_gen, self.device)
-        self.meta = make_meta(self.obs_dim, self.d, cfg.meta, init_gen, self.device)
-        #: the meta settings of Stage 3's updates (meta.stage3_alpha, when set, as meta.alpha)
-        self._meta_cfg3 = replace(cfg.meta, alpha=cfg.meta.alpha_in(3))
-        o, d, a = self.obs_dim, self.d, self.act_dim
-        self.hl_buf = ReplayBuffer(cfg.meta.buffer_size, {
-            "obs": ((o,), np.float32), "z": ((d,), np.float32), "ret": ((d,), np.float32),
-            "steps": ((), np.float32), "terminated": ((), np.float32),
-            "next_obs": ((o,), np.float32)})
-        p = cfg.pid
-        self.pid = PIDLagrangianVector(
-            p, np.array(p.thresholds))
-        self.cost_dims = [int(k) for k in p.cost_dims]
+        self.high = MetaLearner(self.obs_dim, self.d, cfg, self.rng, self.tgen, init_gen,
+                                self.device)
+        self.pid = PIDLagrangianVector(cfg.pid, np.array(cfg.pid.thresholds))
+        self.cost_dims = [int(k) for k in cfg.pid.cost_dims]
         self.w_task_np = np.array(cfg.meta.w_task, dtype=np.float64)
-        self.w_task = torch.tensor(cfg.meta.w_task, dtype=torch.float32, device=self.device)
-        self.thresholds = torch.tensor(p.thresholds, dtype=torch.float32, device=self.device)
         # a given low level is frozen: no low-level buffer, no TD3 updates in any stage
         self.frozen_low_level = low_level
         # set by continuous.lockstep when this run trains in a batch: the low level's
@@ -170,24 +144,7 @@ class Trainer:
             raise InputError(f"{cfg.env_id} cannot snapshot its state (no get_state/"
                              f"set_state), so it cannot run probes", "meta.probes", "config")
 
-        # counters and episode state
-        self.global_step = 0
-        self.episode = 0
-        self.stage = 0
-        self.need_reset = True
-        self.obs: np.ndarray | None = None
-        self.ep_ret = np.zeros(d)
-        self.ep_disc_cost = np.zeros(len(self.cost_dims))  # Σ_t γ^t c_t of this episode
-        self.ep_len = 0
-        self.ep_actions: list[np.ndarray] = []
-        self.pid_window: list[list[float]] = []
-        self.recent: deque = deque(maxlen=20)
-        self.next_log = cfg.log_every
-        self.next_ckpt = cfg.checkpoint_every
-        self._stop_signal: int | None = None
-        self._saved_step = -1
-        self._norm_action = np.zeros(a)
-        self.meta_scale: np.ndarray | None = None  # meta.critic_norm = std, once frozen
+        self._reset_counters()
 
         logger_state = None
         if resume:
@@ -201,6 +158,45 @@ class Trainer:
                              logger_state)
         self._t_last = time.perf_counter()
         self._step_last = self.global_step
+
+    def _reset_counters(self) -> None:
+        """Counters and episode state of a fresh run (a resume then restores them)."""
+        self.global_step = 0
+        self.episode = 0
+        self.stage = 0
+        self.need_reset = True
+        self.obs: np.ndarray | None = None
+        self.ep_ret = np.zeros(self.d)
+        self.ep_disc_cost = np.zeros(len(self.cost_dims))  # Σ_t γ^t c_t of this episode
+        self.ep_len = 0
+        self.ep_actions: list[np.ndarray] = []
+        self.pid_window: list[list[float]] = []
+        self.recent: deque = deque(maxlen=20)
+        self.next_log = self.cfg.log_every
+        self.next_ckpt = self.cfg.checkpoint_every
+        self._stop_signal: int | None = None
+        self._saved_step = -1
+        self._norm_action = np.zeros(self.act_dim)
+
+    def _open(self, cfg: TrainConfig, resume: bool) -> tuple[TrainConfig, tuple | None]:
+        """The config to run and, on resume, the newest checkpoint that verifies (damaged
+        newer ones are reported and set aside as corrupt-…); a directory that holds a run
+        is refused without ``resume``."""
+        has_ckpt = bool(ckpt.checkpoints_newest_first(self.run_dir))
+        loaded = None
+        if resume:
+            if not has_ckpt:
+                raise InputError("no checkpoint to resume from", "--resume", str(self.run_dir))
+            # the newest checkpoint that verifies; damaged newer ones are reported and set
+            # aside (kept as corrupt-…)
+            _, loaded = ckpt.load_newest_valid(self.run_dir, map_location="cpu",
+                                               set_aside_damaged=True)
+            cfg = resumed_config(self.run_dir, cfg, int(loaded[2]["global_step"]),
+                                 loaded[2].get("config"))
+        elif has_ckpt:
+            raise InputError("already holds a run; pass --resume or choose another --out",
+                             "--out", str(self.run_dir))
+        return cfg, loaded
 
     # ------------------------------------------------------------ acting
 
@@ -250,13 +246,12 @@ class Trainer:
     def _tensor(self, x: np.ndarray) -> torch.Tensor:
         return torch.as_tensor(x, device=self.device)
 
-    def _set_meta_scale(self, s: np.ndarray) -> None:
-        """Freeze the meta critics' channel scale ``s`` (and the derived ``w_task / s`` and
-        ``s_c`` tensors used by every meta update)."""
-        self.meta_scale = np.asarray(s, dtype=np.float64).copy()
-        self._meta_norm = (self.meta_scale,
-                           self._tensor((self.w_task_np / self.meta_scale).astype(np.float32)),
-                           self._tensor(self.meta_scale[self.cost_dims].astype(np.float32)))
+    # the meta-policy's state, as the rest of the run (checks, evaluation, tests) reads it
+    meta = property(lambda self: self.high.state)
+    hl_buf = property(lambda self: self.high.buf)
+    meta_scale = property(lambda self: self.high.scale)
+    w_task = property(lambda self: self.high.w_task)
+    thresholds = property(lambda self: self.high.thresholds)
 
     # the low level's state, as the rest of the run (lockstep, checks, tests) reads it
     td3 = property(lambda self: self.low.state)
@@ -269,9 +264,7 @@ class Trainer:
         return self.low.reward_scale()
 
     def _ll_update(self) -> None:
-        # the update follows env step global_step − 1 (the counter has moved on)
-        factor = self._lr_factor(self.cfg.td3.lr_decay, self.global_step - 1)
-        info = self.low.update(factor, client=self.batch_client)
+        info = self.low.update(client=self.batch_client)
         check_finite(info, "low-level", self.global_step)
         self.logger.record("losses/ll_critic", info["critic_loss"])
         if "actor_loss" in info:
@@ -300,50 +293,12 @@ class Trainer:
         return lo.to(q.device), hi.to(q.device)
 
     def _meta_update(self) -> None:
-        m = self._meta_cfg3 if self.stage == 3 else self.cfg.meta
-        if m.critic == "low_level":
-            idx = self.hl_buf.sample_indices(self.rng, m.batch_size)
-            obs = self._tensor(self.hl_buf.data["obs"][idx])
-            lam = torch.as_tensor(self.lam, dtype=torch.float32, device=self.device)
-            self._decay_lr(m.lr_decay, self.global_step, ((self.meta.actor_opt, m.actor_lr),))
-            info = actor_update_on(self.meta, obs, self.low_level_values, m, self.w_task,
-                                   self.cost_dims, lam, self.thresholds, self.tgen)
-            check_finite(info, "meta-policy", self.global_step)
-            self._average_actor()
-            self.logger.record("losses/meta_actor", info["actor_loss"])
-            self.logger.record("losses/meta_J", info["J"])
-            return
-        idx = self.hl_buf.sample_indices(self.rng, m.batch_size)
-        lam = torch.as_tensor(self.lam, dtype=torch.float32, device=self.device)
-        w_task, thresholds = self.w_task, self.thresholds
-        if m.critic_norm == "std":
-            # critics in units s ⊙ ψ: pass s ⊙ r^K, w_task / s, λ / s_c, b·s_c — the same
-            # J_λ = w_task·ψ − λ·(ψ_c − b) in raw units
-            if self.meta_scale is None:
-                self._set_meta_scale(self.low.reward_std_scale())
-            _, w_task, sc = self._meta_norm
-            lam = lam / sc
-            thresholds = thresholds * sc
-        batch = self._meta_batch(idx)
-        use_head = m.z_head and self.stage == 3
-        opts = [(self.meta.actor_opt, m.actor_lr), (self.meta.critic_opt, m.critic_lr)]
-        if use_head and m.z_head_fit == "sgd":
-            opts.append((self.meta.z_head_opt, m.critic_lr))
-        self._decay_lr(m.lr_decay, self.global_step, opts)
-        if use_head and m.z_head_fit == "lstsq" and self.meta.n_updates % Z_HEAD_REFIT_EVERY == 0:
-            self._refit_z_head(w_task, lam, thresholds)
-        info = meta_update(self.meta, batch, m, self.cfg.td3.gamma, w_task, self.cost_dims,
-                           lam, thresholds, self.tgen, use_head=use_head)
+        info = self.high.update(self.stage, self.lam, self.low.reward_std_scale,
+                                self.low_level_values)
         check_finite(info, "meta-policy", self.global_step)
-        self._average_actor()
-        self.logger.record("losses/meta_critic", info["critic_loss"])
-        self.logger.record("losses/meta_actor", info["actor_loss"])
-        self.logger.record("losses/meta_J", info["J"])
-
-    def _average_actor(self) -> None:
-        """``meta.actor_avg``: fold this update's actor into ω̄ (Stage 3 only)."""
-        if self.cfg.meta.actor_avg > 0 and self.stage == 3:
-            average_actor(self.meta, self.cfg.meta.actor_avg)
+        for key in ("critic_loss", "actor_loss", "J"):
+            if key in info:
+                self.logger.record(f"losses/meta_{key.removesuffix('_loss')}", info[key])
 
     def stage_fraction(self, step: int) -> float:
         """How far env step ``step`` lies into its stage: 0 at the stage's first step, 1 at
@@ -354,27 +309,13 @@ class Trainer:
         lo, hi = bounds[k - 1], bounds[k]
         return min(1.0, max(0.0, (step - lo) / max(1, hi - 1 - lo)))
 
-    def _lr_factor(self, decay: float, step: int) -> float:
-        """``1 − (1 − decay)·stage_fraction(step)`` (1 without decay)."""
-        return 1.0 if decay == 1.0 else 1.0 - (1.0 - decay) * self.stage_fraction(step)
-
-    def _decay_lr(self, decay: float, step: int, pairs) -> None:
-        """Set each optimiser's rate to ``lr · (1 − (1 − decay)·stage_fraction(step))``
-        (``TD3Config.lr_decay``/``MetaConfig.lr_decay``; nothing to do at 1)."""
-        if decay == 1.0:
-            return
-        f = self._lr_factor(decay, step)
-        for opt, lr in pairs:
-            for group in opt.param_groups:
-                group["lr"] = lr * f
-
     def explore_rate(self) -> float:
-        """``meta.explore`` falling linearly to 0 at ``meta.explore_until`` of Stage 3 (0
+        """``meta.explore`` falling linearly to 0 at :data:`EXPLORE_UNTIL` of Stage 3 (0
         outside Stage 3)."""
         m = self.cfg.meta
         if m.explore == 0.0 or self.cfg.stage_of(self.global_step) != 3:
             return 0.0
-        return m.explore * max(0.0, 1.0 - self.stage_fraction(self.global_step) / m.explore_until)
+        return m.explore * max(0.0, 1.0 - self.stage_fraction(self.global_step) / EXPLORE_UNTIL)
 
     def _choose_z(self, stage: int) -> np.ndarray:
         if stage == 1:
@@ -477,35 +418,42 @@ class Trainer:
                 ckpt.fault_point("decision")  # SMORL_FAULT=decision:n (crash tests)
                 if callback is not None:
                     callback(self)
-            dumped = self.logger.last_step < self.global_step
-            if dumped:
-                self._dump_logs()
-            if dumped or self._saved_step != self.global_step:
-                path = self.save(pin=True)
-            else:
-                path = ckpt.latest_checkpoint(self.run_dir)
-                ckpt.pin_checkpoint(self.run_dir, path.name, self.global_step)
-            return TrainResult("done", self.global_step,
-                               f"finished {self.global_step} steps", str(path))
+            return self._finish()
         except NonFiniteError as exc:
             last = ckpt.latest_checkpoint(self.run_dir)
             return TrainResult("nonfinite", self.global_step,
                                f"{exc}; stopped without saving; last good checkpoint: {last}",
                                str(last) if last else None)
         except OSError as exc:  # e.g. ENOSPC while writing a checkpoint or the log
-            # the failed checkpoint was written to a temporary directory and removed; the
-            # previous one is intact, and resume continues from it once the disk is fixed
-            last = ckpt.latest_checkpoint(self.run_dir)
-            what = os.strerror(exc.errno) if exc.errno else str(exc)
-            return TrainResult("io_error", self.global_step,
-                               f"{what} ({exc.filename or self.run_dir}) at step "
-                               f"{self.global_step}; the last checkpoint {last} is intact: "
-                               f"free space and resume with --resume",
-                               str(last) if last else None)
+            return self._io_error(exc)
         finally:
             if bar is not None:
                 bar.close()
             self._restore_signals(old)
+
+    def _finish(self) -> TrainResult:
+        """The end of Stage 3: the last log row and a pinned final checkpoint."""
+        dumped = self.logger.last_step < self.global_step
+        if dumped:
+            self._dump_logs()
+        if dumped or self._saved_step != self.global_step:
+            path = self.save(pin=True)
+        else:
+            path = ckpt.latest_checkpoint(self.run_dir)
+            ckpt.pin_checkpoint(self.run_dir, path.name, self.global_step)
+        return TrainResult("done", self.global_step,
+                           f"finished {self.global_step} steps", str(path))
+
+    def _io_error(self, exc: OSError) -> TrainResult:
+        """A write failed: the failed checkpoint was written to a temporary directory and
+        removed; the previous one is intact, and resume continues from it once the disk is
+        fixed."""
+        last = ckpt.latest_checkpoint(self.run_dir)
+        what = os.strerror(exc.errno) if exc.errno else str(exc)
+        return TrainResult("io_error", self.global_step,
+                           f"{what} ({exc.filename or self.run_dir}) at step "
+                           f"{self.global_step}; the last checkpoint {last} is intact: "
+                           f"free space and resume with --resume", str(last) if last else None)
 
     def _decision(self, stage: int) -> None:
         z = self._choose_z(stage)
@@ -569,22 +517,6 @@ class Trainer:
         ckpt.restore_handlers(old)
 
     # ------------------------------------------------------------ checkpoints
-
-    def _refit_z_head(self, w_task, lam, thresholds) -> None:
-        """``meta.z_head_fit = lstsq``: refit the heads on the most recent decisions (in
-        the critics' units, as the update's batch)."""
-        m = self.cfg.meta
-        batch = self._meta_batch(self.hl_buf.last_indices(m.z_head_window))
-        refit_z_head(self.meta, batch, m, self.cfg.td3.gamma, w_task, self.cost_dims, lam,
-                     thresholds, self.tgen)
-
-    def _meta_batch(self, idx: np.ndarray) -> MetaBatch:
-        """Rows ``idx`` of the high-level replay as tensors, the option returns in the
-        critics' units (``s ⊙ r^K`` under ``meta.critic_norm = std``)."""
-        b = self.hl_buf.get(idx)
-        if self.cfg.meta.critic_norm == "std":
-            b["ret"] = (b["ret"] * self._meta_norm[0]).astype(np.float32)
-        return MetaBatch(*(self._tensor(b[k]) for k in MetaBatch._fields))
 
     def save(self, pin: bool = False) -> Path:
         """Write a checkpoint at the current decision boundary (``pin``: never pruned;

@@ -1,4 +1,5 @@
-"""Atomic file output: nothing is ever half-written (write to a temp file, then rename)."""
+"""Atomic file output: nothing is ever half-written (write to a temp file, then rename);
+and strict JSON input (one line naming the file when it is not JSON)."""
 
 from __future__ import annotations
 
@@ -63,3 +64,14 @@ def save_npz(path: str | os.PathLike, **arrays: Any) -> None:
     """``np.savez_compressed`` atomically."""
     with atomic_path(path, suffix=".npz") as tmp:
         np.savez_compressed(tmp, **arrays)
+
+
+def read_json(path: str | os.PathLike) -> Any:
+    """The parsed JSON file ``path``; unreadable or invalid JSON is one
+    :class:`smorl.errors.InputError` naming the file."""
+    from smorl.errors import InputError
+
+    try:
+        return json.loads(Path(path).read_text())
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise InputError(f"not valid JSON ({exc})", None, str(path)) from None

@@ -46,7 +46,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                         help="a config field of the check's training runs, as `train` takes "
                              "it (repeatable), e.g. --set td3.target=mean or --set "
-                             "meta.n_critics=10; the check's other settings stay")
+                             "meta.actor_q=mean; the check's other settings stay")
     parser.add_argument("--no-cache", action="store_true",
                         help="meta: recompute the exact reference instead of reading it from "
                              "$SMORL_CACHE (default ~/.cache/smorl), keyed by every input and "

@@ -636,9 +636,10 @@ class ExactReference:
 
 
 def exact_reference(cmdp: TabularCMDP, K: int, alpha: float, backup: str,
-                    log_std_min: float = -5.0, log_std_max: float = 2.0,
                     n_fine: int = N_FINE, cache: str | Path | None = None) -> ExactReference:
-    """λ*, the in-family target and the soft optimum (with its quadrature check).
+    """λ*, the in-family target and the soft optimum (with its quadrature check), in the
+    family of the learner's actor (log σ within :data:`continuous.meta_policy.LOG_STD_MIN`,
+    :data:`~continuous.meta_policy.LOG_STD_MAX`).
 
     ``cache``: a directory where the expensive part (λ* and θ* by Brent's method over
     in-family solves, the soft optimum at twice the resolution, and the cost band
@@ -649,6 +650,9 @@ def exact_reference(cmdp: TabularCMDP, K: int, alpha: float, backup: str,
     stored is read, and its band computed and added."""
     import torch
 
+    from continuous.meta_policy import LOG_STD_MAX, LOG_STD_MIN
+
+    log_std_min, log_std_max = LOG_STD_MIN, LOG_STD_MAX
     opts = SmoothOptions(cmdp, K, n_fine=n_fine)
     fam = GaussianFamily(opts, log_std_min, log_std_max)
     path = None
@@ -790,44 +794,25 @@ def learned_theta(meta_state, meta_cfg, S: int, averaged: bool = True):
     exactly the learner's distribution."""
     import torch
 
-    from continuous.meta_policy import gaussian_params
+    from continuous.meta_policy import LOG_STD_MAX, LOG_STD_MIN, gaussian_params
 
     with torch.no_grad():
         mu, log_std = gaussian_params(meta_state, torch.eye(S), meta_cfg, averaged=averaged)
-    lo, hi = meta_cfg.log_std_min, meta_cfg.log_std_max
+    lo, hi = LOG_STD_MIN, LOG_STD_MAX
     x = (2.0 * (log_std.double() - lo) / (hi - lo) - 1.0).clamp(-1 + 1e-15, 1 - 1e-15)
     return torch.cat([mu.double(), torch.atanh(x)], -1)
 
 
-def run_meta_check(backup: str = "soft", mode: str = "fixed", seed: int = 0,
-                   steps: int | None = None, K: int = 3, alpha: float = 0.05, horizon: int = 100,
-                   reference: ExactReference | None = None, run_dir: str | Path | None = None,
-                   cmdp: TabularCMDP | None = None, return_theta: bool = False,
-                   diagnose: bool = False, overrides: dict[str, str] | None = None,
-                   **meta: object) -> MetaCheck:
-    """Train the meta-policy with the corridor's trainer and compare it with the exact one.
-
-    ``mode`` is ``fixed`` (λ = λ*) or ``pid`` (λ learned by the PID from 0); ``steps``
-    defaults to the mode's budget (:data:`STEPS`);
-    ``diagnose`` adds :func:`critic_diagnosis` of the final networks; ``overrides`` are
-    dotted config fields as on the command line (``{"meta.n_critics": "10"}``).
-    """
+def _train_meta_check(cfg, cmdp: TabularCMDP, ref: ExactReference, steps: int, horizon: int,
+                      alpha: float, run_dir, diagnose: bool):
+    """Train the check's run; ``(ω̄'s θ, the last iterate's θ or None, the critic diagnosis
+    or None, λ at each episode's end, the mixture's iterates)``."""
     import tempfile
 
-    import torch
-
-    from continuous.config import validate
     from continuous.trainer import Trainer
-    from smorl.config import override
     from tabular.gym_env import TabularCMDPEnv
 
-    steps = STEPS[mode] if steps is None else steps
-    cmdp = cmdp if cmdp is not None else check_cmdp()
-    ref = reference if reference is not None else exact_reference(cmdp, K, alpha, backup)
     opts = ref.opts
-    cfg = meta_check_config(cmdp, K, alpha, backup, steps, seed,
-                            ref.lam_star if mode == "fixed" else None, horizon, **meta)
-    cfg = validate(override(cfg, overrides or {}))
 
     def low_level(obs, z):
         return opts.policy(np.asarray(z, dtype=float))[int(np.argmax(obs))]
@@ -865,6 +850,36 @@ def run_meta_check(backup: str = "soft", mode: str = "fixed", seed: int = 0,
                                      trainer.meta_scale) if diagnose else None)
         finally:
             trainer.close()
+    return theta, theta_last, diag, lam_hist, snaps
+
+
+def run_meta_check(backup: str = "soft", mode: str = "fixed", seed: int = 0,
+                   steps: int | None = None, K: int = 3, alpha: float = 0.05, horizon: int = 100,
+                   reference: ExactReference | None = None, run_dir: str | Path | None = None,
+                   cmdp: TabularCMDP | None = None, return_theta: bool = False,
+                   diagnose: bool = False, overrides: dict[str, str] | None = None,
+                   **meta: object) -> MetaCheck:
+    """Train the meta-policy with the corridor's trainer and compare it with the exact one.
+
+    ``mode`` is ``fixed`` (λ = λ*) or ``pid`` (λ learned by the PID from 0); ``steps``
+    defaults to the mode's budget (:data:`STEPS`);
+    ``diagnose`` adds :func:`critic_diagnosis` of the final networks; ``overrides`` are
+    dotted config fields as on the command line (``{"meta.actor_q": "mean"}``).
+    """
+    import torch
+
+    from continuous.config import validate
+    from smorl.config import override
+
+    steps = STEPS[mode] if steps is None else steps
+    cmdp = cmdp if cmdp is not None else check_cmdp()
+    ref = reference if reference is not None else exact_reference(cmdp, K, alpha, backup)
+    cfg = meta_check_config(cmdp, K, alpha, backup, steps, seed,
+                            ref.lam_star if mode == "fixed" else None, horizon, **meta)
+    cfg = validate(override(cfg, overrides or {}))
+
+    theta, theta_last, diag, lam_hist, snaps = _train_meta_check(
+        cfg, cmdp, ref, steps, horizon, alpha, run_dir, diagnose)
     if mode == "pid" and not lam_hist:
         raise RuntimeError(f"no episode ended in {steps} steps: the PID never measured a cost")
     tail = lam_hist[-max(1, len(lam_hist) // 5):]

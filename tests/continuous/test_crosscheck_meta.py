@@ -314,16 +314,16 @@ def test_critic_norm_has_a_scale_with_a_frozen_low_level(monkeypatch):
     transitions; ``meta.critic_norm = std`` must still measure the per-step reward scale
     (every env step until it freezes) instead of silently staying at 1. The rarer
     collision channel gets the larger factor."""
-    from continuous.trainer import Trainer
+    from continuous.meta_learner import MetaLearner
 
     seen = []
-    real = Trainer._set_meta_scale
+    real = MetaLearner.set_scale
 
     def spy(self, s):
         seen.append(np.array(s, dtype=float))
         return real(self, s)
 
-    monkeypatch.setattr(Trainer, "_set_meta_scale", spy)
+    monkeypatch.setattr(MetaLearner, "set_scale", spy)
     cmdp = check_cmdp()
     key = ("quick", "soft")
     if key not in _REFS:

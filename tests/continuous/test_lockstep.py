@@ -77,18 +77,6 @@ def test_runs_with_other_low_level_settings_train_as_separate_groups(tmp_path):
     _same(tmp_path / "g1", tmp_path / "alone")
 
 
-def test_a_batched_run_with_simplex_z_input_equals_the_run_alone(tmp_path):
-    """The merged ensemble keeps each run's ``td3.z_input`` (it is read from the module)."""
-    cfgs = _cfgs((0, 1), td3=replace(tiny().td3, z_input="simplex"))
-    res = train_batch(cfgs, [tmp_path / "b0", tmp_path / "b1"])
-    assert [r.status for r in res] == ["done", "done"]
-    assert train(cfgs[0], tmp_path / "alone").status == "done"
-    _same(tmp_path / "b0", tmp_path / "alone")
-    assert train(tiny(seed=0), tmp_path / "cube").status == "done"
-    with pytest.raises(AssertionError):  # the option really changes the run
-        _same(tmp_path / "cube", tmp_path / "alone")
-
-
 def test_batch_refuses_two_runs_in_one_directory(tmp_path):
     from smorl.errors import InputError
 

@@ -225,7 +225,7 @@ def test_crosscheck_cli_writes_json_and_fails_an_untrained_low_level(tmp_path, c
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--backup" in err[0]
     assert main(["continuous", "crosscheck", "lqr", "--steps", "0"]) == 2
-    for bad in ("td3.target", "td3.nope=1", "td3.target=max", "meta.n_critics=1"):
+    for bad in ("td3.target", "td3.nope=1", "td3.target=max", "meta.actor_q=max"):
         capsys.readouterr()
         assert main(["continuous", "crosscheck", "lqr", "--steps", "300", "--set", bad]) == 2
         err = capsys.readouterr().err.strip().splitlines()

@@ -10,6 +10,8 @@ from scipy import stats
 
 from continuous.config import MetaConfig
 from continuous.meta_policy import (
+    LOG_STD_MAX,
+    LOG_STD_MIN,
     MetaBatch,
     actor_update_on,
     average_actor,
@@ -56,7 +58,7 @@ def test_samples_in_cube_and_log_prob_consistent():
     assert z.shape == (64, D) and torch.all((z >= 0) & (z <= 1))
     mu, log_std = gaussian_params(state, obs, cfg)
     torch.testing.assert_close(log_prob_z(z, mu, log_std), logp, atol=2e-3, rtol=1e-4)
-    assert torch.all(log_std >= cfg.log_std_min) and torch.all(log_std <= cfg.log_std_max)
+    assert torch.all(log_std >= LOG_STD_MIN) and torch.all(log_std <= LOG_STD_MAX)
 
 
 def test_entropy_estimate_matches_numerical_integral():
@@ -109,51 +111,10 @@ def test_smdp_target_termination_vs_truncation_and_lagrangian_twin_min():
     torch.testing.assert_close(y[0], ret[0] + gamma**5 * torch.tensor(c0))
 
 
-def test_mean_target_and_mean_actor_read_the_twins_average():
-    from dataclasses import replace
-
-    state, cfg = _meta()
-    c0, c1 = [1.0, 0.0, 0.0, -1.0], [0.5, 0.0, 0.0, 0.0]
-    _constant_critic(state.critic_target, [c0, c1])
-    gamma, ret, batch, w, b = _three_decisions()
-    g = torch.Generator().manual_seed(0)
-    y = meta_target(state, batch, replace(cfg, target="mean"), gamma, w, [3],
-                    torch.tensor([1.0]), b, g)
-    mid = 0.5 * (torch.tensor(c0) + torch.tensor(c1))  # no selection, whatever λ
-    torch.testing.assert_close(y[0], ret[0] + gamma**5 * mid)
+def test_mean_actor_reads_the_twins_average():
     # the actor: α·log ω − ½(J_0 + J_1) = 0.5·log ω − 2.5 with J = (3, 2)
     info, logp = _frozen_critic_actor_update(actor_q="mean")
     assert abs(info["actor_loss"] - float(0.5 * logp.mean() - 2.5)) < 1e-5
-
-
-def test_redq_target_takes_the_min_of_two_critics_drawn_per_update_and_the_actor_all():
-    """``n_critics = 4``: each update's target is the lower-``J_λ`` vector of two distinct
-    critics drawn from the update's generator (REDQ); over many draws every pair occurs.
-    The actor reads all four (their mean with ``actor_q = mean``)."""
-    state, cfg = _meta(n_critics=4)
-    cs = [[float(i), 0.0, 0.0, 0.0] for i in (4, 1, 3, 2)]  # J = ψ_0 at λ = 0
-    _constant_critic(state.critic_target, cs)
-    gamma, ret, batch, w, b = _three_decisions()
-    g = torch.Generator().manual_seed(0)
-    seen = set()
-    for _ in range(60):
-        g2 = torch.Generator()
-        g2.set_state(g.get_state())
-        y = meta_target(state, batch, cfg, gamma, w, [3], torch.tensor([0.0]), b, g)
-        sample(state, batch.next_obs, cfg, g2)  # the target samples z' first
-        pick = torch.randperm(4, generator=g2)[:2].tolist()
-        lo = min(cs[i][0] for i in pick)
-        assert abs(float(y[0, 0]) - float(ret[0, 0] + gamma**5 * lo)) < 1e-5
-        seen.add(frozenset(pick))
-    assert len(seen) == 6
-    st, cfg = _meta(alpha=0.5, critic_lr=0.0, n_critics=4, actor_q="mean")
-    _constant_critic(st.critic, [[v, 0, 0, 0] for v in (3.0, 2.0, 5.0, 6.0)])
-    obs = torch.zeros(4, OBS)
-    gen = torch.Generator().manual_seed(7)
-    info = actor_update_on(st, obs, lambda o, z: meta_critic(st.critic, o, z, cfg), cfg,
-                           torch.tensor([1.0, 0, 0, 0]), [3], torch.tensor([0.0]),
-                           torch.tensor([2.0]), gen)
-    assert abs(info["actor_loss"] - (-0.5 * info["entropy"] - 4.0)) < 1e-5
 
 
 def _frozen_critic_actor_update(**kw):
@@ -184,8 +145,6 @@ def test_actor_update_on_a_given_critic_is_hand_derived():
     # meta.critic = low_level: the actor climbs given twin values; here ψ_0 = (3, 0, 0, −z_0)
     # and ψ_1 = (2, 0, 0, 0) with λ = 10 on the cost dim 3 (b = 0.5):
     # J_0 = 3 − 10 (z_0 − 0.5), J_1 = 2 + 5, and the min is taken per sample
-    from continuous.meta_policy import actor_update_on
-
     state, cfg = _meta(alpha=0.5)
     obs = torch.zeros(4, OBS)
 
@@ -253,45 +212,6 @@ def test_average_actor_is_the_uniform_mean_then_an_exponential_average():
     assert not any(p.requires_grad for p in state.actor_avg.parameters())
 
 
-def test_target_samples_average_the_selected_next_values_of_m_draws():
-    """``target_samples = m``: the bootstrap is the mean over m draws of ``z'`` of the
-    twin-selected next vector (soft: with each draw's entropy bonus), re-derived here from
-    the same generator; and its spread over generators is smaller than one draw's."""
-    from dataclasses import replace
-
-    from continuous.meta_policy import critic_value
-
-    gamma, m = 0.9, 4
-    w, b, lam = torch.tensor([1.0, 0, 0, 0]), torch.tensor([2.0]), torch.tensor([0.7])
-    for backup in ("paper", "soft"):
-        state, cfg = _meta(target_samples=m, backup=backup)
-        gen = torch.Generator().manual_seed(3)
-        obs = torch.randn(5, OBS, generator=gen)
-        ret = torch.randn(5, D, generator=gen)
-        batch = MetaBatch(obs, torch.rand(5, D, generator=gen), ret, torch.full((5,), 3.0),
-                          torch.zeros(5), torch.randn(5, OBS, generator=gen))
-        g, g2 = torch.Generator().manual_seed(11), torch.Generator().manual_seed(11)
-        y = meta_target(state, batch, cfg, gamma, w, [3], lam, b, g)
-        with torch.no_grad():
-            z2, logp2 = sample(state, batch.next_obs.repeat(m, 1), cfg, g2)
-            q2 = meta_critic(state.critic_target, batch.next_obs.repeat(m, 1), z2, cfg)
-            pick = critic_value(q2, D, w, [3], lam, b).argmin(0)  # (m·5,)
-            nv = q2[pick, torch.arange(m * 5)]
-            if backup == "soft":
-                nv[:, D] -= cfg.alpha * logp2
-                ret_ = torch.cat([ret, torch.zeros(5, 1)], -1)
-            else:
-                ret_ = ret
-            expect = ret_ + gamma**3 * nv.view(m, 5, -1).mean(0)
-        torch.testing.assert_close(y, expect, rtol=1e-5, atol=1e-5)
-
-        spread = [float(torch.stack([
-            meta_target(state, batch, replace(cfg, target_samples=k), gamma, w, [3], lam, b,
-                        torch.Generator().manual_seed(s)) for s in range(200)]).std(0).mean())
-            for k in (1, 16)]
-        assert spread[1] < 0.5 * spread[0], spread
-
-
 def test_least_squares_z_head_solves_the_normal_equations_and_recovers_a_planted_slope():
     """meta.z_head_fit = lstsq: after refit_z_head each critic's residual y − MLP − W z − c
     is orthogonal to [z, 1] (the normal equations, up to the named ridge), W equals an
@@ -315,7 +235,7 @@ def test_least_squares_z_head_solves_the_normal_equations_and_recovers_a_planted
         mlp = meta_critic(st.critic, batch.obs, z, cfg).numpy()
         head = st.z_head(z).numpy()
     x = np.c_[z.numpy(), np.ones(n)]
-    for i in range(cfg.n_critics):
+    for i in range(2):  # the twin critics
         resid = ret.numpy() - mlp[i]
         ridge = np.diag([Z_HEAD_RIDGE * n] * D + [0.0])
         beta = np.linalg.solve(x.T @ x + ridge, x.T @ resid)

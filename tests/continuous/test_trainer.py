@@ -307,8 +307,6 @@ def test_nan_guard_keeps_last_good_checkpoint(tmp_path):
     ({"td3.batch_size": "2.5"}, "td3.batch_size"),
     ({"meta.alpha": "-1"}, "meta.alpha"),
     ({"meta.K": "0"}, "meta.K"),
-    ({"td3.lr_decay": "0"}, "td3.lr_decay"),
-    ({"meta.lr_decay": "1.5"}, "meta.lr_decay"),
     ({"meta.critic": "oracle"}, "meta.critic"),
     ({"pid.thresholds": "1,2"}, "pid.thresholds"),
     ({"pid.a_p": "1.0"}, "pid.a_p"),
@@ -317,7 +315,6 @@ def test_nan_guard_keeps_last_good_checkpoint(tmp_path):
     ({"td3.z_sampling": "beta"}, "td3.z_sampling"),
     ({"meta.actor_avg": "-0.1"}, "meta.actor_avg"),
     ({"meta.actor_avg": "nan"}, "meta.actor_avg"),
-    ({"meta.target_samples": "0"}, "meta.target_samples"),
     ({"td3.bogus": "1"}, "td3.bogus"),
 ])
 def test_bad_config_rejected(updates, field):
@@ -385,7 +382,7 @@ def test_three_presets_and_config_files_reproduce_the_earlier_presets():
     # the presets are smoke, cpu and paper; cpu is the earlier cpu-margin, and every earlier
     # preset is a file under experiments/configs/ that loads to exactly what it was (the
     # frozen records in tests/data/legacy_presets/), so documented runs stay reproducible
-    from continuous.config import load_config_file
+    from continuous.config import load_config_file, strip_retired
     from continuous.resume import config_record
 
     assert sorted(PRESETS) == ["cpu", "paper", "smoke"]
@@ -393,7 +390,9 @@ def test_three_presets_and_config_files_reproduce_the_earlier_presets():
     configs = Path(__file__).parents[2] / "experiments" / "configs"
 
     def record(name):
-        return json.loads((legacy / f"{name}.json").read_text())
+        # the frozen records hold the fields retired since at their old defaults
+        path = legacy / f"{name}.json"
+        return strip_retired(json.loads(path.read_text()), str(path))
 
     for name in ("smoke", "paper"):
         assert config_record(PRESETS[name]) == record(name)
@@ -496,37 +495,6 @@ def test_frozen_low_level_and_discounted_pid_measure(tmp_path):
     assert lams[-1] == pytest.approx(3 * (J - 0.5), rel=1e-6)  # three updates of K_I·(J − b)
 
 
-def test_lr_decay_ramps_each_training_stage_and_resumes_exactly(tmp_path):
-    """``lr_decay``: each learner's rates fall linearly over every stage it trains in (TD3 in
-    Stages 1–2, the meta-policy in 2–3), restart at the next stage, and resume exactly."""
-    cfg = tiny(td3=replace(tiny().td3, lr_decay=0.1), meta=replace(tiny().meta, lr_decay=0.2))
-    seen: dict[tuple[int, str], list[float]] = {}
-
-    def record(tr):
-        st = tr.cfg.stage_of(tr.global_step - 1)
-        for who, opt in (("td3", tr.td3.critic_opt), ("meta", tr.meta.actor_opt)):
-            seen.setdefault((st, who), []).append(opt.param_groups[0]["lr"])
-
-    a, b = tmp_path / "a", tmp_path / "b"
-    assert train(cfg, a, callback=record).status == "done"
-    t, m = cfg.td3, cfg.meta
-    for stage, who, lr, decay in ((1, "td3", t.critic_lr, 0.1), (2, "td3", t.critic_lr, 0.1),
-                                  (2, "meta", m.actor_lr, 0.2), (3, "meta", m.actor_lr, 0.2)):
-        rates = np.array(seen[(stage, who)])
-        trained = rates[rates < lr]  # before a learner's first update its rate is untouched
-        assert len(trained) > 10, (stage, who)
-        assert np.all(np.diff(trained) <= 1e-15), (stage, who)  # non-increasing
-        # the last update lies within one decision (K = 5 steps) of the stage's end
-        n = {1: cfg.stage1_steps, 2: cfg.stage2_steps, 3: cfg.stage3_steps}[stage]
-        assert trained[-1] == pytest.approx(lr * decay, abs=lr * (1 - decay) * 5 / n), \
-            (stage, who)
-        assert trained[0] > lr * (1 - (1 - decay) * 0.5), (stage, who)  # restarts each stage
-    # the rate is a function of the step: a resumed run follows the same schedule
-    assert train(cfg, b, stop_at=203).status == "interrupted"
-    assert train(cfg, b, resume=True).status == "done"
-    _assert_same_state(a, b)
-
-
 def test_meta_policy_on_the_low_level_critic(tmp_path):
     """``meta.critic = low_level``: the actor climbs the low level's twin critics at its
     own action, in raw units (divided by the low level's reward scale); the meta critics
@@ -565,7 +533,7 @@ def test_checkpoints_from_before_a_new_config_field_still_resume():
 
     cfg = tiny()
     old = config_record(cfg)
-    del old["meta"]["critic"], old["td3"]["lr_decay"]
+    del old["meta"]["critic"], old["td3"]["z_sampling"]
     check_config_record(cfg, old, 350, "config.json")  # defaults: accepted (Stage 3)
     changed = replace(cfg, meta=replace(cfg.meta, critic="low_level"))
     with pytest.raises(InputError, match=r"meta\.critic"):
@@ -574,6 +542,45 @@ def test_checkpoints_from_before_a_new_config_field_still_resume():
     edited["meta"]["alpha"] = 0.123  # a recorded field that differs is still refused
     with pytest.raises(InputError, match=r"meta\.alpha"):
         check_config_record(cfg, edited, 350, "config.json")
+
+
+def test_run_records_with_retired_fields_load_at_their_old_default_only(tmp_path, capsys):
+    """A ``config.json`` written before fields were retired (:data:`RETIRED_FIELDS`) loads
+    when it holds each at its old default, and is the current config; a retired field at
+    another value is one ``InputError`` naming it, exit 2 with one line from the CLI."""
+    from continuous.config import RETIRED_FIELDS, load_run_config, to_dict
+
+    assert RETIRED_FIELDS
+    cfg = tiny(meta=replace(tiny().meta, z_head=True, actor_avg=0.01))
+
+    def write(run, changes=None):
+        record = json.loads(json.dumps(to_dict(cfg)))
+        for dotted, (default, _) in RETIRED_FIELDS.items():
+            *path, name = dotted.split(".")
+            node = record
+            for part in path:
+                node = node[part]
+            assert name not in node, dotted  # retired: the current record lacks it
+            node[name] = list(default) if isinstance(default, tuple) else default
+        for dotted, value in (changes or {}).items():
+            section, name = dotted.split(".")
+            record[section][name] = value
+        run.mkdir()
+        (run / "config.json").write_text(json.dumps(record))
+        return run
+
+    assert load_run_config(write(tmp_path / "old")) == cfg
+    for dotted, value in (("td3.lr_decay", 0.5), ("meta.n_critics", 10),
+                          ("meta.log_std_min", -4.0), ("meta.z_head_window", 50)):
+        run = write(tmp_path / dotted, {dotted: value})
+        with pytest.raises(InputError) as exc:
+            load_run_config(run)
+        assert exc.value.field == dotted and "removed" in exc.value.problem
+        capsys.readouterr()
+        code = main(["continuous", "eval", str(run), "--json", str(tmp_path / "x.json")])
+        err = capsys.readouterr().err.strip().splitlines()
+        assert code == 2 and len(err) == 1 and dotted in err[0], err
+        assert not (tmp_path / "x.json").exists()
 
 
 def test_meta_value_clip_keeps_low_level_values_in_their_possible_range(tmp_path):
@@ -669,10 +676,13 @@ def test_z_head_starts_at_stage3_and_resumes_exactly(tmp_path):
             assert torch.equal(v, tc["meta"][part][k]), (part, k)
 
 
-def test_least_squares_z_head_refits_in_stage3_and_resumes_exactly(tmp_path):
+def test_least_squares_z_head_refits_in_stage3_and_resumes_exactly(tmp_path, monkeypatch):
     """meta.z_head_fit = lstsq: the heads are set by least squares from Stage 3 on (zero
     before, nonzero after), and stop + resume equals a straight run."""
-    cfg = tiny(meta=replace(tiny().meta, z_head=True, z_head_fit="lstsq", z_head_window=50))
+    import continuous.meta_policy
+
+    monkeypatch.setattr(continuous.meta_policy, "Z_HEAD_WINDOW", 50)  # shorter than the run
+    cfg = tiny(meta=replace(tiny().meta, z_head=True, z_head_fit="lstsq"))
     a, b = tmp_path / "a", tmp_path / "b"
     boundary = cfg.stage1_steps + cfg.stage2_steps
     assert train(cfg, a, stop_at=boundary).status == "interrupted"

@@ -278,60 +278,6 @@ def test_logger_resumes_a_run_with_fewer_columns(tmp_path):
         Logger(tmp_path, ["a"], tensorboard=False).record("b", 1.0)
 
 
-def test_z_gain_is_a_scaled_first_layer():
-    import torch
-
-    from continuous.td3 import critic_values, make_td3, policy
-
-    o, d, a = 6, 3, 2
-    plain = make_td3(o, d, a, TD3Config(hidden=(8, 8)), torch.Generator().manual_seed(0))
-    gained = make_td3(o, d, a, TD3Config(hidden=(8, 8), z_gain=3.0),
-                      torch.Generator().manual_seed(0))
-    with torch.no_grad():
-        plain.actor.weights[0][:, o:o + d] *= 3.0
-        plain.critic.weights[0][:, o:o + d] *= 3.0
-    g = torch.Generator().manual_seed(1)
-    obs, z = torch.randn(5, o, generator=g), torch.rand(5, d, generator=g)
-    act = torch.rand(5, a, generator=g)
-    torch.testing.assert_close(policy(gained.actor, obs, z), policy(plain.actor, obs, z))
-    torch.testing.assert_close(critic_values(gained.critic, obs, z, act),
-                               critic_values(plain.critic, obs, z, act))
-    # the shared-state path (relabelled pairs) scales z the same way
-    z2 = torch.rand(10, d, generator=g)
-    torch.testing.assert_close(policy(gained.actor, obs, z2), policy(plain.actor, obs, z2))
-    assert gained.actor_target.z_gain == 3.0 and gained.critic_target.z_gain == 3.0
-
-
-def test_simplex_input_makes_the_low_level_scale_invariant_in_z():
-    """``td3.z_input = simplex``: ``π(s, cz) = π(s, z)`` and ``ψ(s, cz, a) = ψ(s, z, a)``
-    for every ``c > 0`` (both twins, plain and shared-state paths), as the scalarisation's
-    own symmetry says; with the paper's cube input they differ. ``z = 0`` stays finite."""
-    import torch
-
-    from continuous.td3 import critic_values, make_td3, policy
-
-    o, d, a = 6, 3, 2
-    g = torch.Generator().manual_seed(1)
-    obs, z = torch.randn(5, o, generator=g), torch.rand(5, d, generator=g) + 0.05
-    act = torch.rand(5, a, generator=g)
-    c = torch.tensor([[0.1], [0.5], [2.0], [3.0], [7.0]])
-    z2 = torch.rand(10, d, generator=g) + 0.05
-    for z_input, invariant in (("simplex", True), ("cube", False)):
-        st = make_td3(o, d, a, TD3Config(hidden=(8, 8), z_input=z_input, z_gain=2.0),
-                      torch.Generator().manual_seed(0))
-        pairs = [(policy(st.actor, obs, z), policy(st.actor, obs, c * z)),
-                 (critic_values(st.critic, obs, z, act),
-                  critic_values(st.critic, obs, c * z, act)),
-                 (policy(st.actor, obs, z2), policy(st.actor, obs, 4.0 * z2))]
-        for x, y in pairs:
-            assert torch.allclose(x, y, atol=1e-6) == invariant, z_input
-        assert st.critic_target.z_input == z_input
-    zero = policy(st.actor, obs, torch.zeros(5, d))
-    assert torch.isfinite(zero).all()
-    with pytest.raises(InputError, match=r"td3\.z_input"):
-        validate(replace(tiny(), td3=replace(tiny().td3, z_input="sphere")))
-
-
 def test_branching_a_stage1_run_into_another_alpha_equals_a_fresh_run(tmp_path):
     import shutil
 
@@ -355,7 +301,7 @@ def test_branching_a_stage1_run_into_another_alpha_equals_a_fresh_run(tmp_path):
 def test_meta_critic_norm_keeps_the_raw_lagrangian(tmp_path, monkeypatch):
     import torch
 
-    import continuous.trainer as tr
+    import continuous.meta_policy as tr
     from continuous.meta_policy import lagrangian_scalarise
 
     cfg = tiny(meta=replace(tiny().meta, critic_norm="std", z_gain=2.0),
