@@ -243,9 +243,6 @@ class Trainer:
             for _ in range(t.updates_per_step):
                 self._ll_update()
 
-    def _tensor(self, x: np.ndarray) -> torch.Tensor:
-        return torch.as_tensor(x, device=self.device)
-
     # the meta-policy's state, as the rest of the run (checks, evaluation, tests) reads it
     meta = property(lambda self: self.high.state)
     hl_buf = property(lambda self: self.high.buf)
