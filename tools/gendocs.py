@@ -124,7 +124,7 @@ def render_config() -> str:
     from tabular.learn.algorithm import LearnConfig
 
     presets = {f"`{name}`": PRESETS[name] for name in ("smoke", "cpu", "paper")}
-    retired = "".join(f"| `{k}` | `{_cell(v)}` | {why} |\n"
+    retired = "".join(f"| `{k}` | {_cell(v)} | {why} |\n"
                       for k, (v, why) in sorted(RETIRED_FIELDS.items()))
     return "".join([
         _CONFIG_HEADER,
