@@ -370,6 +370,18 @@ def config_file_overrides(path: str | os.PathLike,
     the sections (the dotted names of the ``--section.field`` flags). Every problem (no
     file, not TOML, an unknown preset or field, a bad value) is one :class:`InputError`
     naming the file and the field."""
+    base_name, overrides, _ = _read_config_file(path, preset)
+    return base_name, overrides
+
+
+def load_config_file(path: str | os.PathLike, preset: str | None = None) -> TrainConfig:
+    """The validated :class:`TrainConfig` of a TOML config file (``train --config FILE``;
+    the format and errors of :func:`config_file_overrides`)."""
+    return _read_config_file(path, preset)[2]
+
+
+def _read_config_file(path: str | os.PathLike,
+                      preset: str | None) -> tuple[str, dict[str, Any], TrainConfig]:
     from smorl.config import flatten_mapping, read_toml
 
     source = str(path)
@@ -382,17 +394,9 @@ def config_file_overrides(path: str | os.PathLike,
                          CONFIG_FILE_PRESET_KEY, source)
     overrides = flatten_mapping(data)
     try:
-        validate(override(PRESETS[base_name], overrides))
+        return base_name, overrides, validate(override(PRESETS[base_name], overrides))
     except InputError as exc:
         raise InputError(exc.problem, exc.field, source) from None
-    return base_name, overrides
-
-
-def load_config_file(path: str | os.PathLike, preset: str | None = None) -> TrainConfig:
-    """The validated :class:`TrainConfig` of a TOML config file (``train --config FILE``;
-    the format and errors of :func:`config_file_overrides`)."""
-    base_name, overrides = config_file_overrides(path, preset)
-    return validate(override(PRESETS[base_name], overrides))
 
 
 # ---------------------------------------------------------------- validation

@@ -131,8 +131,8 @@ class Trainer:
         self.high = MetaLearner(self.obs_dim, self.d, cfg, self.rng, self.tgen, init_gen,
                                 self.device)
         self.pid = PIDLagrangianVector(cfg.pid, np.array(cfg.pid.thresholds))
-        self.cost_dims = [int(k) for k in cfg.pid.cost_dims]
-        self.w_task_np = np.array(cfg.meta.w_task, dtype=np.float64)
+        self.cost_dims = self.high.cost_dims
+        self.w_task_np = self.high.w_task_np
         # a given low level is frozen: no low-level buffer, no TD3 updates in any stage
         self.frozen_low_level = low_level
         # set by continuous.lockstep when this run trains in a batch: the low level's
