@@ -11,7 +11,7 @@ import importlib
 import sys
 import time
 
-BENCHMARKS = ("lp", "front", "interventions", "hv", "meta", "env", "td3", "lockstep")
+BENCHMARKS = ("lp", "front", "interventions", "hv", "meta", "env", "td3", "lockstep", "mo_gym")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -12,11 +12,52 @@ from tabular.model import TabularCMDP, load_cmdp
 
 
 def add_cmdp_argument(p: argparse.ArgumentParser) -> None:
-    p.add_argument("cmdp", metavar="F.npz", help="tabular CMDP file (docs/formats.md format)")
+    """The CMDP of a subcommand: a file ``F.npz``, or ``--env mo-gymnasium:ID`` (with
+    ``--env-kwargs`` and ``--gamma``) for the exact model of a finite MO-Gymnasium
+    environment (:mod:`tabular.mo_gym`); exactly one of the two (checked by :func:`load`)."""
+    p.add_argument("cmdp", metavar="F.npz", nargs="?", default=None,
+                   help="tabular CMDP file (docs/formats.md format); or give --env")
+    g = p.add_argument_group("a finite MO-Gymnasium environment instead of F.npz")
+    g.add_argument("--env", metavar="mo-gymnasium:ID",
+                   help="build the exact CMDP of this environment, e.g. "
+                        "mo-gymnasium:deep-sea-treasure-v0 (time limits are not modelled)")
+    g.add_argument("--env-kwargs", metavar="k=v,...",
+                   help="constructor arguments of the environment, e.g. depth=7 (values: "
+                        "int, float, true/false or text)")
+    g.add_argument("--gamma", type=_discount, metavar="G",
+                   help="discount of the environment's CMDP (default 0.99); only with --env")
+
+
+def _discount(text: str) -> float:
+    """``--gamma``: a number in ``[0, 1)`` (argparse type; exit 2 with one line otherwise)."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--gamma must be a number, got {text!r}") from None
+    if not (np.isfinite(v) and 0.0 <= v < 1.0):
+        raise argparse.ArgumentTypeError(f"--gamma must be in [0, 1), got {text!r}")
+    return v
 
 
 def load(args: argparse.Namespace) -> TabularCMDP:
-    return load_cmdp(args.cmdp)
+    """The CMDP of ``F.npz`` or of ``--env`` (exactly one; ``InputError`` otherwise)."""
+    path, env = getattr(args, "cmdp", None), getattr(args, "env", None)
+    kwargs, gamma = getattr(args, "env_kwargs", None), getattr(args, "gamma", None)
+    if path is not None and env is not None:
+        raise InputError(f"give either F.npz ({path}) or --env, not both", "--env", "argument")
+    if env is None:
+        if path is None:
+            raise InputError("a CMDP is required: give F.npz or --env mo-gymnasium:ID",
+                             "F.npz", "argument")
+        for name, val in (("--env-kwargs", kwargs), ("--gamma", gamma)):
+            if val is not None:
+                raise InputError("only with --env (a CMDP file carries its own)", name,
+                                 "argument")
+        return load_cmdp(path)
+    from tabular.mo_gym import build_cmdp, parse_env_kwargs, parse_env_spec
+
+    env_id = parse_env_spec(env)
+    return build_cmdp(env_id, parse_env_kwargs(kwargs), gamma)
 
 
 def parse_floats(text: str | None, name: str, length: int | None = None) -> np.ndarray | None:
