@@ -49,6 +49,7 @@ Hypervolume: :func:`smorl.pareto.hypervolume` with :func:`smorl.pareto.default_r
 from __future__ import annotations
 
 import itertools
+import time
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -78,8 +79,30 @@ CERTIFY_MIN_COLUMNS = 2000
 #: budget SMDP of the default corridor, 31 920 columns, is out of HiGHS's reach; a 9 × 5
 #: corridor's, 14 924, is faster with HiGHS).
 NESTED_MIN_COLUMNS = 20_000
-#: Safety cap on oracle calls of :func:`lp_front`.
-MAX_CALLS = 20_000
+#: Default limit on oracle calls of :func:`lp_front` (``--max-calls``). Reaching it never
+#: passes silently: the result is ``"incomplete"`` with a certified ``gap_bound``.
+MAX_CALLS = 1_000_000
+#: A corner is cut by a new point that reaches the surface there within this (rescaled);
+#: ties are cut too, so that the local recomputation sees every point tight there.
+CUT_TOL = 1e-12
+#: New points per block when testing which corners they cut (bounds the memory).
+CUT_CHUNK = 512
+#: Memory for the reduced-cost matrices of :class:`_CornerCertifier` (most recent kept).
+CERTIFY_CACHE_BYTES = 1 << 30
+#: :class:`_CornerCertifier` uses dense algebra up to this many constraint-matrix entries.
+DENSE_CERTIFY_MAX_ENTRIES = 4_000_000
+#: An incomplete run's gap at a corner the Delaunay triangulation does not place is
+#: bounded by the best combination of this many nearest queried weights.
+GAP_NEIGHBOURS = 48
+#: A facet of the lifted data's hull is a lower one if its normal's value component is
+#: below minus this (vertical facets over the simplex's boundary are not).
+LOWER_FACET_NORMAL = 1e-9
+#: Above this many halfspaces a Qhull precision error is raised, not brute-forced.
+BRUTE_FORCE_MAX_ROWS = 40
+
+
+class FrontIncomplete(RuntimeError):
+    """A front was asked to be exact but a limit stopped it (see ``FrontResult.gap_bound``)."""
 
 
 @dataclass(frozen=True)
@@ -90,8 +113,11 @@ class FrontResult:
         objectives: ``(k,)`` reward-dimension indices of the objectives.
         points: ``(n, k)`` for ``lp_front`` the extreme points of the non-dominated set;
             for ``fixed_front`` the non-dominated feasible ``V(π_z)``.
-        status: ``"optimal"`` or ``"infeasible"`` (no policy meets the constraints; no
-            points).
+        status: ``"optimal"`` (exact to ``tol``), ``"incomplete"`` (a limit stopped the
+            run: the points are exact, achievable extreme points of an inner approximation
+            and ``gap_bound`` bounds what is missing) or ``"infeasible"`` (no policy meets
+            the constraints; no points). Read it: :meth:`require_optimal` raises unless
+            it is ``"optimal"``.
         n_oracle_calls: LP solves (``lp_front``) or option evaluations (``fixed_front``).
         weights: ``lp_front``: ``(n_calls, k)`` the weights queried (on the simplex of the
             objectives); ``fixed_front``: ``(nz, d)`` the ``z`` evaluated.
@@ -100,6 +126,15 @@ class FrontResult:
             basis instead of an LP solve.
         oracle: ``lp_front``: the oracle that answered the queries (``"lp"`` or
             ``"lagrangian"``); ``fixed_front``: ``"options"``.
+        gap_bound: ``lp_front``: a certified bound on ``sup_w (V*(w) − u(w))`` over the
+            weight simplex, ``V*`` the LP optimum and ``u`` the support function of the
+            points, objectives rescaled by ``objective_range``: every achievable return
+            lies below the convex hull of the points shifted up by ``gap_bound ·
+            objective_range`` in every objective. ``≤ tol`` when optimal.
+        stop_reason: the limit that stopped an ``"incomplete"`` run, else ``None``.
+        objective_range: ``(k,)`` the unit of ``gap_bound`` and ``tol`` per objective (the
+            range of the points found at the simplex vertices).
+        n_corners: corner weights of the final surface.
     """
 
     objectives: np.ndarray
@@ -110,6 +145,26 @@ class FrontResult:
     policies: list | None
     n_certified: int = 0
     oracle: str = "lp"
+    gap_bound: float = 0.0
+    stop_reason: str | None = None
+    objective_range: np.ndarray | None = None
+    n_corners: int = 0
+
+    @property
+    def exact(self) -> bool:
+        """``True`` when the points are the exact front (``status == "optimal"``)."""
+        return self.status == "optimal"
+
+    def require_optimal(self) -> FrontResult:
+        """This result if it is the exact front; :class:`FrontIncomplete` (naming the limit
+        and the gap bound) if a limit stopped it; ``ValueError`` if infeasible."""
+        if self.status == "incomplete":
+            raise FrontIncomplete(
+                f"front incomplete: stopped at {self.stop_reason}; "
+                f"support-function gap ≤ {self.gap_bound:.3g} of the objective range")
+        if self.status != "optimal":
+            raise ValueError(f"no front: status {self.status}")
+        return self
 
 
 def _objectives(cmdp: TabularCMDP, objectives, unconstrained: bool) -> np.ndarray:
@@ -195,19 +250,23 @@ def _key(w: np.ndarray) -> tuple:
     return tuple(np.round(w, WEIGHT_DECIMALS).tolist())
 
 
-def _vertices_brute_force(H: np.ndarray, interior: np.ndarray) -> np.ndarray:
-    """All feasible intersections of ``dim`` halfspace boundaries (small cases only)."""
+def _vertices_brute_force(H: np.ndarray, interior: np.ndarray, facets: bool = False):
+    """All feasible intersections of ``dim`` halfspace boundaries (small cases only); with
+    ``facets`` also the rows tight at each (within 1e-9)."""
     dim = H.shape[1] - 1
     A, b = H[:, :-1], H[:, -1]
-    out = []
+    out: list[np.ndarray] = []
     for combo in itertools.combinations(range(len(H)), dim):
         M = A[list(combo)]
         if abs(np.linalg.det(M)) < 1e-12:
             continue
         y = np.linalg.solve(M, -b[list(combo)])
-        if np.all(A @ y + b <= 1e-9):
+        if np.all(A @ y + b <= 1e-9) and not any(np.max(np.abs(y - o)) < 1e-12 for o in out):
             out.append(y)
-    return np.array(out) if out else interior[None]
+    V = np.array(out) if out else interior[None]
+    if not facets:
+        return V
+    return V, [np.nonzero(np.abs(A @ y + b) <= 1e-9)[0] for y in V] if out else []
 
 
 def _unique_rows(X: np.ndarray, tol: float) -> np.ndarray:
@@ -274,6 +333,8 @@ def lp_front(
     certify: bool | None = None,
     tol: float = FRONT_TOL,
     oracle: str | None = None,
+    max_calls: int = MAX_CALLS,
+    time_limit: float | None = None,
 ) -> FrontResult:
     """``F_LP`` by Optimistic Linear Support with the occupancy LP as oracle (exact).
 
@@ -311,224 +372,523 @@ def lp_front(
             the LP is as fast). An object with ``solve(w, basic=None)``,
             ``certificate()`` and ``n_calls`` (e.g. ``NestedLagrangian.at``) is used as
             it is, so that one solver's caches serve several fronts.
+        max_calls: stop after this many oracle calls (:data:`MAX_CALLS` by default).
+        time_limit: stop after this many seconds (``None``: no limit). A stopped run is
+            ``status="incomplete"`` with a certified ``gap_bound``; the call is checked
+            between oracle calls, so the run ends within one call (plus the bound's
+            computation) of the limit.
 
     Returns:
-        A :class:`FrontResult`; ``status="infeasible"`` with no points when no policy
-        meets the constraints.
+        A :class:`FrontResult` whose ``status`` the caller must read: ``"optimal"`` (the
+        exact front, to ``tol``), ``"incomplete"`` (a limit was hit: the points are exact
+        extreme points of the inner approximation, ``gap_bound`` bounds the distance to
+        the true front) or ``"infeasible"`` (no points: no policy meets the constraints).
+        :meth:`FrontResult.require_optimal` raises :class:`FrontIncomplete` unless optimal.
     """
     O = _objectives(cmdp, objectives, unconstrained)
-    k = O.size
     if not (np.isfinite(tol) and tol > 0):
         raise ValueError(f"tol must be a positive number, got {tol}")
-    if oracle is not None and not isinstance(oracle, str):  # a prepared oracle object
-        oracle_name, certify = getattr(oracle, "name", type(oracle).__name__), False
-    else:
-        if oracle is None:
-            from tabular.exact.lagrangian import DENSE_MAX_STATES
-
-            one = cmdp.m == 1 and not unconstrained
-            big = cmdp.S * cmdp.A >= CERTIFY_MIN_COLUMNS and cmdp.S <= DENSE_MAX_STATES
-            two = cmdp.m == 2 and not unconstrained and \
-                cmdp.S * cmdp.A >= NESTED_MIN_COLUMNS
-            oracle = "lagrangian" if (one and big) or two else "lp"
-        if oracle not in ("lp", "lagrangian"):
-            raise ValueError(f"oracle must be 'lp' or 'lagrangian', got {oracle!r}")
-        oracle_name = oracle
-        if oracle == "lagrangian":
-            from tabular.exact.lagrangian import LagrangianOracle, NestedLagrangian
-
-            certify = False
-            if cmdp.m == 2 and not unconstrained:
-                oracle = NestedLagrangian(cmdp)
-            else:
-                oracle = LagrangianOracle(cmdp, unconstrained=unconstrained)
-        else:
-            if certify is None:
-                certify = cmdp.S * cmdp.A >= CERTIFY_MIN_COLUMNS
-            oracle = WeightedLP(cmdp, unconstrained=unconstrained)
+    check_limits(max_calls, time_limit)
+    oracle, oracle_name, certify = _make_oracle(cmdp, oracle, certify, unconstrained)
     bar = None
     if progress:
         from tqdm import tqdm
 
         bar = tqdm(desc="front LP calls", unit="LP", leave=False)
-
-    queried: list[np.ndarray] = []  # weights in the original objective scale
-    certs_raw: list = []  # the basis certificate of each query (None when not certifying)
-
-    def query(w_obj: np.ndarray, basic=None):
-        w_obj = np.clip(w_obj, 0.0, None)
-        w_obj = w_obj / w_obj.sum()
-        w = np.zeros(cmdp.d)
-        w[O] = w_obj
-        sol = oracle.solve(w, basic=basic)
-        queried.append(w_obj)
-        ok = certify and sol.status == "optimal"
-        certs_raw.append(oracle.certificate() if ok else None)
-        if bar is not None:
-            bar.update(1)
-        return sol
-
     try:
-        first = query(np.eye(k)[0])
-        if first.status != "optimal":
-            return FrontResult(
-                O,
-                np.zeros((0, k)),
-                "infeasible",
-                oracle.n_calls,
-                np.array(queried),
-                [] if return_policies else None,
-                0,
-                oracle_name,
-            )
-        sols = [first] + [query(np.eye(k)[j]) for j in range(1, k)]
-        pts = [s.values[O] for s in sols]
-        pols = [s.policy for s in sols] if return_policies else None
-        if k == 1:
-            return replace(_finish(O, pts, pols, oracle.n_calls, queried, np.ones(1),
-                                   np.zeros(1), None, 0), oracle=oracle_name)
-        P0 = np.array(pts)
-        lo = P0.min(axis=0)
-        scale = P0.max(axis=0) - lo
-        scale = np.where(scale > 1e-12 * np.maximum(1.0, np.abs(lo)), scale, 1.0)
-
-        Ys = [(p - lo) / scale for p in pts]
-        done = {_key(e) for e in np.eye(k)}  # queried weights (rescaled space)
-        found_at = list(np.eye(k))  # the rescaled weight at which each point was found
-        Yu = _unique_rows(np.array(Ys), DEDUP_TOL)
-        certs: list[list] = [[] for _ in range(len(Yu))]  # optimal bases per row of Yu
-        checker = _CornerCertifier(O, scale, cmdp.d, tol * (1.0 - float(cmdp.gamma)))
-
-        def attach(y, cert):
-            if cert is None:
-                return
-            dist = np.max(np.abs(Yu - y), axis=1)
-            i = int(np.argmin(dist))
-            if dist[i] <= DEDUP_TOL:
-                certs[i].append(cert)
-
-        for y, cert in zip(Ys, certs_raw):
-            attach(y, cert)
-        n_certified = 0
-        last = np.eye(k)[-1]
-        while oracle.n_calls < MAX_CALLS:
-            corners = corner_weights(Yu) if len(Yu) > 1 else np.eye(k)
-            keys = [tuple(r) for r in np.round(corners, WEIGHT_DECIMALS).tolist()]
-            pending = [(c, key) for c, key in zip(corners, keys) if key not in done]
-            if not pending:
-                break
-            # query the pending corners in one batch; a corner that a point found earlier
-            # in the batch already beats is no corner any more (left for the next round)
-            Y_old = Yu
-            n_new = 0
-            order = nearest_neighbour_order(np.array([c for c, _ in pending]), last)
-            for c, key in (pending[i] for i in order):
-                if oracle.n_calls >= MAX_CALLS:
-                    break
-                vals = Yu @ c
-                top = float(vals.max())
-                if n_new and float(vals[-n_new:].max()) > float(np.max(Y_old @ c)) + tol:
-                    continue
-                if certify and checker.certified(c, vals, top, certs, tol):
-                    done.add(key)  # a known point's optimal basis is optimal at c
-                    n_certified += 1
-                    continue
-                done.add(key)
-                last = c
-                # restart from the basis of the point on top at c: optimal nearby
-                on_top = certs[int(np.argmax(vals))] if certify else []
-                basic = on_top[0].basic if on_top else None
-                sol = query(c / scale, basic)  # Σ_j c_j y_j = Σ_j (c_j/scale_j) p_j + const
-                y = (sol.values[O] - lo) / scale
-                if float(c @ y) > top + tol:
-                    Ys.append(y)
-                    found_at.append(c)
-                    pts.append(sol.values[O])
-                    if pols is not None:
-                        pols.append(sol.policy)
-                    if np.min(np.max(np.abs(Yu - y), axis=1)) > DEDUP_TOL:
-                        Yu = np.vstack([Yu, y])
-                        certs.append([])
-                        n_new += 1
-                attach(y, certs_raw[-1])
-        if oracle.n_calls >= MAX_CALLS:
-            import warnings
-
-            warnings.warn(
-                f"lp_front stopped at MAX_CALLS={MAX_CALLS} LP calls; the front may be incomplete",
-                RuntimeWarning,
-                stacklevel=2,
-            )
-        return replace(_finish(O, pts, pols, oracle.n_calls, queried, scale, lo,
-                               np.array(found_at), n_certified), oracle=oracle_name)
+        run = _OLS(cmdp, O, oracle, certify, tol, max_calls, time_limit, return_policies, bar)
+        return replace(run.solve(), oracle=oracle_name)
     finally:
         if bar is not None:
             bar.close()
 
 
+def check_limits(max_calls, time_limit) -> None:
+    """``ValueError`` unless ``max_calls`` is a positive integer and ``time_limit`` is
+    ``None`` or a positive number (the CLI checks the same before it loads anything)."""
+    if isinstance(max_calls, bool) or not isinstance(max_calls, (int, np.integer)) \
+            or max_calls < 1:
+        raise ValueError(f"max_calls must be a positive integer, got {max_calls!r}")
+    if time_limit is not None and not (np.isfinite(time_limit) and time_limit > 0):
+        raise ValueError(f"time_limit must be a positive number of seconds, got {time_limit!r}")
+
+
+def _make_oracle(cmdp, oracle, certify, unconstrained):
+    """The oracle object, its name and whether to certify corners (see :func:`lp_front`)."""
+    if oracle is not None and not isinstance(oracle, str):  # a prepared oracle object
+        return oracle, getattr(oracle, "name", type(oracle).__name__), False
+    if oracle is None:
+        from tabular.exact.lagrangian import DENSE_MAX_STATES
+
+        one = cmdp.m == 1 and not unconstrained
+        big = cmdp.S * cmdp.A >= CERTIFY_MIN_COLUMNS and cmdp.S <= DENSE_MAX_STATES
+        two = cmdp.m == 2 and not unconstrained and cmdp.S * cmdp.A >= NESTED_MIN_COLUMNS
+        oracle = "lagrangian" if (one and big) or two else "lp"
+    if oracle not in ("lp", "lagrangian"):
+        raise ValueError(f"oracle must be 'lp' or 'lagrangian', got {oracle!r}")
+    if oracle == "lagrangian":
+        from tabular.exact.lagrangian import LagrangianOracle, NestedLagrangian
+
+        if cmdp.m == 2 and not unconstrained:
+            return NestedLagrangian(cmdp), "lagrangian", False
+        return LagrangianOracle(cmdp, unconstrained=unconstrained), "lagrangian", False
+    if certify is None:
+        certify = cmdp.S * cmdp.A >= CERTIFY_MIN_COLUMNS
+    return WeightedLP(cmdp, unconstrained=unconstrained), "lp", bool(certify)
+
+
+class _Surface:
+    """The upper surface ``u(w) = max_i w·y_i`` over the weight simplex and its corners,
+    kept incrementally (the dual outer approximation of Benson's algorithm).
+
+    In ``x = (w_1, …, w_{k−1}, u)`` (``w_k = 1 − Σ w_j``) each point is the halfspace
+    ``w·y ≤ u``; with ``w ≥ 0`` and a cap ``u ≤ TOP`` they bound a polytope whose vertices
+    off the cap are the corner weights. Adding points changes only the corners they
+    cut: a corner survives unless a new point reaches ``u`` there (within
+    :data:`CUT_TOL`), and the new corners are the vertices of the polytope of the new
+    points and the points tight at the cut corners alone, where a new point is tight.
+    That local polytope is exact there: the cell of a new point is bounded only by points
+    whose old cells it cut, and every such cell had a cut corner (a cell meeting a
+    halfspace has a vertex in it). So each round computes the vertices of the changed
+    region only (Qhull on that subset), not of the whole surface.
+    """
+
+    def __init__(self, Y: np.ndarray):
+        n, k = Y.shape
+        self.k = k
+        self.top = float(max(2.0, Y.max() + 1.0))
+        self.Y = np.array(Y, dtype=float)
+        self.C = np.zeros((0, k))  # corner weights
+        self.u = np.zeros(0)  # u at each corner
+        self.act: list[np.ndarray] = []  # the points tight at each corner (Qhull's)
+        C, u, act = self._vertices(np.arange(n), np.arange(n))
+        self.C, self.u, self.act = C, u, act
+        self.settled = np.zeros(len(C), dtype=bool)  # queried, certified or a duplicate
+
+    @property
+    def n(self) -> int:
+        return len(self.Y)
+
+    def _bounds(self) -> np.ndarray:
+        k = self.k
+        eye = np.eye(k - 1)
+        return np.vstack([
+            np.concatenate([-eye, np.zeros((k - 1, 2))], axis=1),  # w_j ≥ 0, j < k
+            np.concatenate([np.ones((1, k - 1)), [[0.0, -1.0]]], axis=1),  # w_k ≥ 0
+            np.concatenate([np.zeros((1, k - 1)), [[1.0, -self.top]]], axis=1),  # u ≤ top
+        ])
+
+    def _vertices(self, ids: np.ndarray, new: np.ndarray):
+        """Corners of the surface of the points ``ids`` at which a point of ``new`` is tight
+        (combinatorially, or numerically within :data:`CUT_TOL`)."""
+        k = self.k
+        Y = self.Y[ids]
+        H = np.vstack([self._bounds(),
+                       np.concatenate([Y[:, :-1] - Y[:, -1:], -np.ones((len(Y), 1)),
+                                       Y[:, -1:]], axis=1)])
+        nb = k + 1
+        w0 = np.full(k, 1.0 / k)
+        interior = np.concatenate([w0[:-1], [(float(np.max(Y @ w0)) + self.top) / 2]])
+        V, facets = _halfspace_vertices(H, interior)
+        keep_rows, acts = [], []
+        is_new = np.zeros(self.n, dtype=bool)
+        is_new[new] = True
+        Ynew = self.Y[new]
+        for r, f in enumerate(facets):
+            f = np.asarray(f)
+            if np.any(f == nb - 1):  # on the cap u = top: not a corner
+                continue
+            pts = ids[f[f >= nb] - nb]
+            if not np.any(is_new[pts]):
+                w = np.append(V[r, :-1], 1.0 - V[r, :-1].sum())
+                if float(np.max(Ynew @ w)) < V[r, -1] - CUT_TOL:
+                    continue
+            keep_rows.append(r)
+            acts.append(pts)
+        V = V[keep_rows]
+        W = np.concatenate([V[:, :-1], 1.0 - V[:, :-1].sum(axis=1, keepdims=True)], axis=1)
+        W = np.clip(W, 0.0, None)
+        W /= W.sum(axis=1, keepdims=True)
+        u = np.array([float(np.max(self.Y[a] @ w)) for a, w in zip(acts, W)])
+        return W, u, acts
+
+    def add(self, Ynew: np.ndarray) -> np.ndarray:
+        """Add points (rows, none a duplicate of a known one); returns the indices of the
+        corners that are new (the survivors keep their order and come first)."""
+        if len(Ynew) == 0:
+            return np.zeros(0, dtype=int)
+        start = self.n
+        self.Y = np.vstack([self.Y, Ynew])
+        new = np.arange(start, self.n)
+        reach = np.full(len(self.C), -np.inf)
+        for lo in range(0, len(new), CUT_CHUNK):  # max_y c·y over the new points
+            reach = np.maximum(reach, (self.C @ self.Y[new[lo:lo + CUT_CHUNK]].T).max(axis=1))
+        cut = reach >= self.u - CUT_TOL
+        touched = [self.act[i] for i in np.nonzero(cut)[0]]
+        old = np.unique(np.concatenate(touched)) if touched else np.zeros(0, dtype=int)
+        C, u, act = self._vertices(np.concatenate([old, new]), new)
+        keep = np.nonzero(~cut)[0]
+        self.C = np.vstack([self.C[keep], C])
+        self.u = np.concatenate([self.u[keep], u])
+        self.act = [self.act[i] for i in keep] + act
+        self.settled = np.concatenate([self.settled[keep], np.zeros(len(C), dtype=bool)])
+        return np.arange(len(keep), len(self.C))
+
+
+def _halfspace_vertices(H: np.ndarray, interior: np.ndarray):
+    """Vertices of ``{x: H[:, :-1] x + H[:, -1] ≤ 0}`` and the rows tight at each (Qhull;
+    brute force on small systems when Qhull reports a precision problem)."""
+    from scipy.spatial import HalfspaceIntersection
+
+    try:
+        h = HalfspaceIntersection(H, interior)
+        return h.intersections, h.dual_facets
+    except Exception:  # qhull precision trouble
+        if len(H) > BRUTE_FORCE_MAX_ROWS:
+            raise
+        return _vertices_brute_force(H, interior, facets=True)
+
+
+class _Rows:
+    """A growing ``(n, k)`` array (amortised appends)."""
+
+    def __init__(self, k: int):
+        self._a = np.zeros((64, k))
+        self.n = 0
+
+    @property
+    def rows(self) -> np.ndarray:
+        return self._a[: self.n]
+
+    def append(self, y: np.ndarray) -> None:
+        if self.n == len(self._a):
+            self._a = np.vstack([self._a, np.zeros_like(self._a)])
+        self._a[self.n] = y
+        self.n += 1
+
+
+class _OLS:
+    """One run of :func:`lp_front` (Optimistic Linear Support on a :class:`_Surface`)."""
+
+    def __init__(self, cmdp, O, oracle, certify, tol, max_calls, time_limit, keep_pols, bar):
+        self.cmdp, self.O, self.oracle, self.certify = cmdp, O, oracle, certify
+        self.tol, self.max_calls, self.time_limit = tol, max_calls, time_limit
+        self.keep_pols, self.bar = keep_pols, bar
+        self.k = O.size
+        self.t0 = time.perf_counter()
+        self.queried: list[np.ndarray] = []  # weights in the original objective scale
+        self.cert_last = None
+        self.stop_reason: str | None = None
+
+    def limit_hit(self) -> bool:
+        if self.oracle.n_calls >= self.max_calls:
+            self.stop_reason = f"max_calls = {self.max_calls} oracle calls"
+        elif self.time_limit is not None and time.perf_counter() - self.t0 >= self.time_limit:
+            self.stop_reason = f"time_limit = {self.time_limit:g} s"
+        return self.stop_reason is not None
+
+    def query(self, w_obj: np.ndarray, basic=None):
+        w_obj = np.clip(w_obj, 0.0, None)
+        w_obj = w_obj / w_obj.sum()
+        w = np.zeros(self.cmdp.d)
+        w[self.O] = w_obj
+        sol = self.oracle.solve(w, basic=basic)
+        self.queried.append(w_obj)
+        ok = self.certify and sol.status == "optimal"
+        self.cert_last = self.oracle.certificate() if ok else None
+        if self.bar is not None:
+            self.bar.update(1)
+        return sol
+
+    def solve(self) -> FrontResult:
+        k, O = self.k, self.O
+        first = self.query(np.eye(k)[0])
+        if first.status != "optimal":
+            return FrontResult(O, np.zeros((0, k)), "infeasible", self.oracle.n_calls,
+                               np.array(self.queried), [] if self.keep_pols else None)
+        sols, certs0 = [first], [self.cert_last]
+        for j in range(1, k):
+            sols.append(self.query(np.eye(k)[j]))
+            certs0.append(self.cert_last)
+        P0 = np.array([s.values[O] for s in sols])
+        if k == 1:
+            return _finish(O, P0[:1], [sols[0].policy] if self.keep_pols else None,
+                           self.oracle.n_calls, self.queried, None, 0, "optimal", 0.0, None,
+                           np.ones(1))
+        lo = P0.min(axis=0)
+        scale = P0.max(axis=0) - lo
+        self.lo, self.scale = lo, np.where(scale > 1e-12 * np.maximum(1.0, np.abs(lo)), scale, 1.0)
+        Y0 = (P0 - lo) / self.scale
+        idx = _unique_index(Y0, DEDUP_TOL)
+        self.P = [P0[i] for i in idx]
+        self.pols = [sols[i].policy for i in idx] if self.keep_pols else None
+        self.certs: list[list] = [[] for _ in idx]
+        for j, y in enumerate(Y0):  # attach each vertex query's basis to its point
+            d = np.max(np.abs(Y0[idx] - y), axis=1)
+            if certs0[j] is not None:
+                self.certs[int(np.argmin(d))].append(certs0[j])
+        self.QW = list(np.eye(k))  # rescaled weights with V* known there, and V* (rescaled)
+        self.QV = [float(Y0[j, j]) for j in range(k)]
+        surface = _Surface(Y0[idx])
+        n_certified = self._rounds(surface)
+        status, gap = "optimal", self.tol
+        if self.stop_reason is not None:
+            gap = self._gap_bound(surface)
+            if not np.isfinite(gap) or gap > self.tol:
+                status = "incomplete"
+            else:
+                self.stop_reason = None  # every pending corner is already within tol
+        return _finish(O, np.array(self.P), self.pols, self.oracle.n_calls, self.queried,
+                       surface, n_certified, status, gap, self.stop_reason, self.scale)
+
+    def _rounds(self, surface: _Surface) -> int:
+        """Query the unsettled corners round by round until none is left (or a limit)."""
+        k, tol = self.k, self.tol
+        checker = _CornerCertifier(self.O, self.scale, self.cmdp.d,
+                                   tol * (1.0 - float(self.cmdp.gamma)))
+        self.done = {_key(e) for e in np.eye(k)}
+        n_certified = 0
+        last = np.eye(k)[-1]
+        while True:
+            pending = self._pending(surface)
+            if not len(pending):
+                return n_certified
+            batch = _Rows(k)  # the points found this round
+            order = nearest_neighbour_order(surface.C[pending], last)
+            for v in pending[order]:
+                if self.limit_hit():
+                    break
+                c, top, act = surface.C[v], float(surface.u[v]), surface.act[v]
+                if batch.n and float(np.max(batch.rows @ c)) > top + tol:
+                    continue  # cut by a point of this round: not a corner any more
+                self.done.add(_key(c))
+                surface.settled[v] = True
+                if self.certify and checker.certified(c, act, self.certs):
+                    n_certified += 1  # a known point's optimal basis is optimal at c
+                    self.QW.append(c)
+                    self.QV.append(top)
+                    continue
+                last = c
+                on_top = [cert for i in act for cert in self.certs[i]] if self.certify else []
+                sol = self.query(c / self.scale, on_top[0].basic if on_top else None)
+                y = (sol.values[self.O] - self.lo) / self.scale
+                self.QW.append(c)
+                self.QV.append(float(c @ y))
+                if float(c @ y) > top + tol:
+                    if not batch.n or np.min(np.max(np.abs(batch.rows - y), axis=1)) > DEDUP_TOL:
+                        batch.append(y)
+                        self.P.append(sol.values[self.O])
+                        if self.pols is not None:
+                            self.pols.append(sol.policy)
+                        self.certs.append([self.cert_last] if self.cert_last else [])
+                elif self.cert_last is not None:
+                    d = np.max(np.abs(surface.Y[act] - y), axis=1)
+                    if d.size and d.min() <= DEDUP_TOL:
+                        self.certs[int(act[np.argmin(d)])].append(self.cert_last)
+            surface.add(batch.rows)
+            if self.stop_reason is not None:
+                return n_certified
+
+    def _pending(self, surface: _Surface) -> np.ndarray:
+        """Unsettled corners, one per distinct weight (a corner whose weight was queried
+        before, or that repeats another in the list, is settled by it)."""
+        out, seen = [], set()
+        for v in np.nonzero(~surface.settled)[0]:
+            key = _key(surface.C[v])
+            if key in self.done:
+                surface.settled[v] = True
+            elif key not in seen:
+                seen.add(key)
+                out.append(v)
+        return np.array(out, dtype=int)
+
+    def _gap_bound(self, surface: _Surface) -> float:
+        """A certified bound on ``sup_w V*(w) − u(w)`` (rescaled units) when stopped early.
+
+        ``V* − u`` is convex on each cell of ``u`` (``V*`` convex, ``u`` linear there), so
+        its supremum is at a corner of ``u``. At a settled corner it is ``≤ tol``. At an
+        unsettled corner ``c``, convexity of ``V*`` bounds it by interpolation: if
+        ``c = Σ λ_i w_i`` with ``λ`` the barycentric coordinates of ``c`` in a simplex of
+        weights where ``V*`` is known (the queried ones; the simplex vertices are among
+        them, so every ``c`` is covered), ``V*(c) ≤ Σ λ_i V*(w_i)``.
+        """
+        todo = self._pending(surface)
+        if not len(todo):
+            return self.tol
+        C = surface.C[todo]
+        QW, QV = np.array(self.QW), np.array(self.QV)
+        upper = _interpolate_upper(QW, QV, C)
+        return float(max(self.tol, np.max(upper - surface.u[todo])))
+
+
 class _CornerCertifier:
     """Is a corner ``c`` (rescaled weights) certified by the optimal basis of a point on top
     there? Reduced costs ``≥ −cert_tol`` at ``c`` mean the point is suboptimal there by at
-    most ``tol`` (``Σx = 1/(1−γ)``), as good as the LP answer it replaces. Only the bases
-    (``S + m`` integers per point) are kept; the LU factors of the few most recently used
-    ones are cached."""
+    most ``tol`` (``Σx = 1/(1−γ)``), as good as the LP answer it replaces.
 
-    CACHE = 64
+    A basis's reduced costs are linear in the weights, ``d(w) = D w``; ``D`` restricted to
+    the objectives (one sparse LU and ``k`` triangular solves, once per basis) makes each
+    test one small matrix-vector product. The ``D`` of the most recently used bases are
+    kept up to :data:`CERTIFY_CACHE_BYTES`; an evicted one is recomputed when needed."""
 
     def __init__(self, O, scale, d, cert_tol):
         from collections import OrderedDict
 
         self.O, self.scale, self.d, self.cert_tol = O, scale, d, cert_tol
         self.cache: OrderedDict = OrderedDict()
+        self.bytes = 0
+        E = np.zeros((d, len(O)))
+        E[O, np.arange(len(O))] = 1.0 / scale  # rescaled weights → the LP's weights
+        self.E = E
 
-    def _factor(self, cert):
+    def _D(self, cert) -> np.ndarray:
         key = id(cert)
         if key in self.cache:
             self.cache.move_to_end(key)
             return self.cache[key][1]
-        f = cert.factor()
-        self.cache[key] = (cert, f)  # the cert is held so that its id stays unique
-        if len(self.cache) > self.CACHE:
-            self.cache.popitem(last=False)
-        return f
+        D = self._dense_D(cert) if self._small(cert) else cert.reduced_costs(self.E)
+        self.cache[key] = (cert, D)  # the cert is held so that its id stays unique
+        self.bytes += D.nbytes
+        while self.bytes > CERTIFY_CACHE_BYTES and len(self.cache) > 1:
+            _, (_, old) = self.cache.popitem(last=False)
+            self.bytes -= old.nbytes
+        return D
 
-    def certified(self, c, vals, top, certs, tol) -> bool:
-        w = np.zeros(self.d)
-        w[self.O] = c / self.scale
-        for i in np.nonzero(vals >= top - tol)[0]:
+    def _small(self, cert) -> bool:
+        lp = cert.lp
+        return lp.flow_cost.shape[0] * (lp.S + lp.m) <= DENSE_CERTIFY_MAX_ENTRIES
+
+    def _dense_D(self, cert) -> np.ndarray:
+        """``cert.reduced_costs(self.E)`` with dense algebra (small LPs: no sparse
+        bookkeeping per basis, which costs more than the solve there)."""
+        import scipy.linalg as sla
+
+        lp = cert.lp
+        if getattr(self, "_lp", None) is not lp:
+            self._lp = lp
+            self._A = lp.flow_cost.toarray()  # (columns, rows): column j of the LP is row j
+            self._C = -(np.asarray(cert.R, float) @ self.E)  # (columns, k)
+        A, C = self._A, self._C
+        n_row = lp.S + lp.m
+        basic = np.asarray(cert.basic, dtype=np.int64)
+        cols = basic[basic >= 0]
+        rows = -1 - basic[basic < 0]
+        B = np.zeros((n_row, n_row))
+        B[:, : len(cols)] = A[cols].T
+        B[rows, len(cols) + np.arange(len(rows))] = 1.0
+        CB = np.vstack([C[cols], np.zeros((len(rows), C.shape[1]))])
+        Y = sla.solve(B.T, CB, check_finite=False)
+        nonbasic = np.ones(A.shape[0], dtype=bool)
+        nonbasic[cols] = False
+        slack_rows = np.setdiff1d(np.arange(lp.S, n_row), rows)
+        return np.vstack([C[nonbasic] - A[nonbasic] @ Y, -Y[slack_rows]])
+
+    def certified(self, c, on_top, certs) -> bool:
+        """``on_top``: the points tight at the corner ``c``; ``certs``: bases per point."""
+        for i in on_top:
             for cert in certs[i]:
-                rc = cert.reduced_costs(w, self._factor(cert))
-                if rc.size == 0 or float(rc.min()) >= -self.cert_tol:
+                D = self._D(cert)
+                if D.size == 0 or float((D @ c).min()) >= -self.cert_tol:
                     return True
         return False
 
 
-def _finish(O, pts, pols, n_calls, queried, scale, lo, found_at, n_certified) -> FrontResult:
-    P = np.array(pts, dtype=float)
-    Y = (P - lo) / scale
-    # de-duplicate, drop weakly dominated, drop non-extreme (all in rescaled units)
-    idx = _unique_index(Y, DEDUP_TOL)
-    idx = idx[pareto_mask(Y[idx], tol=DEDUP_TOL)]
-    if len(idx) > 1:
-        # a point still the strict maximiser at the weight where it was found is extreme;
-        # the rest are decided by the LP of _extreme_mask
-        vals = Y[idx] @ found_at[idx].T  # (point j, weight of point i)
-        own = np.diag(vals).copy()
-        np.fill_diagonal(vals, -np.inf)
-        sure = own - vals.max(axis=0) > EXTREME_TOL
-        keep = sure.copy()
-        if not np.all(sure):
-            keep[~sure] = _extreme_mask(Y[idx], EXTREME_TOL, subset=np.nonzero(~sure)[0])
-        idx = idx[keep]
+def _interpolate_upper(QW: np.ndarray, QV: np.ndarray, C: np.ndarray) -> np.ndarray:
+    """The largest convex function equal to ``QV`` at the weights ``QW`` (rows on the
+    simplex, its vertices among them), at each row of ``C``: an upper bound there on
+    every convex function that takes those values, ``V*`` among them.
+
+    It is the lower convex envelope of the lifted points ``(w, QV)``: the maximum of the
+    affine functions of the lower facets of their convex hull (equal to
+    ``min Σ λ_i QV_i`` s.t. ``Σ λ_i QW_i = c``, ``λ ≥ 0`` over all the data at once). If
+    Qhull fails, the LP over the :data:`GAP_NEIGHBOURS` nearest weights and the simplex
+    vertices is solved per row instead (a looser, still valid bound)."""
+    from scipy.spatial import ConvexHull
+
+    X = np.concatenate([QW[:, :-1], QV[:, None]], axis=1)
+    try:
+        eq = ConvexHull(X, qhull_options="Qc Qx").equations  # n·x + off ≤ 0 inside
+    except Exception:
+        return _combination_upper(QW, QV, C)
+    low = eq[eq[:, -2] < -LOWER_FACET_NORMAL]  # facets facing down (v-component < 0)
+    a = -low[:, :-2] / low[:, -2:-1]  # v = a·w' + b on each lower facet
+    b = -low[:, -1] / low[:, -2]
+    out = np.full(len(C), -np.inf)
+    for lo in range(0, len(a), CUT_CHUNK * 8):
+        out = np.maximum(out, (C[:, :-1] @ a[lo:lo + CUT_CHUNK * 8].T
+                               + b[lo:lo + CUT_CHUNK * 8]).max(axis=1))
+    return out
+
+
+def _combination_upper(QW, QV, C) -> np.ndarray:
+    """``min Σ λ_i QV_i`` s.t. ``Σ λ_i QW_i = c``, ``λ ≥ 0`` over the nearest weights and the
+    simplex vertices (always feasible: ``c = Σ c_j e_j``), per row ``c`` of ``C``."""
+    from scipy.optimize import linprog
+    from scipy.spatial import cKDTree
+
+    k = QW.shape[1]
+    vertex = [int(np.nonzero(np.all(np.abs(QW - e) < 1e-15, axis=1))[0][0]) for e in np.eye(k)]
+    tree = cKDTree(QW)
+    out = np.empty(len(C))
+    for r, c in enumerate(C):
+        _, near = tree.query(c, k=min(GAP_NEIGHBOURS, len(QW)))
+        cols = np.unique(np.concatenate([np.atleast_1d(near), vertex]))
+        res = linprog(QV[cols], A_eq=QW[cols].T, b_eq=c, bounds=(0, None), method="highs")
+        out[r] = res.fun if res.status == 0 else float(c @ QV[vertex])
+    return out
+
+
+def _extreme_points(surface: _Surface) -> np.ndarray:
+    """Indices of the surface's points that are the unique maximiser (by more than
+    :data:`EXTREME_TOL`) of some weight on the simplex.
+
+    A point tight at no corner has no cell. Otherwise the centroid of its corners lies in
+    its cell; if the point beats every neighbour (a point sharing a corner) there by more
+    than the tolerance, that centroid is the witness (no other point can tie it inside
+    the cell). The rest (tiny or lower-dimensional cells) are decided by the LP of
+    :func:`_extreme_mask` over the point and its neighbours, which bound its cell.
+    """
+    n = surface.n
+    corners_of: list[list[int]] = [[] for _ in range(n)]
+    for v, act in enumerate(surface.act):
+        for i in act:
+            corners_of[i].append(v)
+    keep = np.zeros(n, dtype=bool)
+    Y, C = surface.Y, surface.C
+    for i in range(n):
+        vs = corners_of[i]
+        if not vs:
+            continue
+        nbrs = np.setdiff1d(np.concatenate([surface.act[v] for v in vs]), [i])
+        if nbrs.size == 0:
+            keep[i] = True
+            continue
+        g = C[vs].mean(axis=0)
+        if float(g @ Y[i] - np.max(Y[nbrs] @ g)) > EXTREME_TOL:
+            keep[i] = True
+        else:
+            keep[i] = bool(_extreme_mask(Y[np.concatenate([[i], nbrs])], EXTREME_TOL,
+                                         subset=[0])[0])
+    return np.nonzero(keep)[0]
+
+
+def _finish(O, P, pols, n_calls, queried, surface, n_certified, status, gap, stop_reason,
+            scale) -> FrontResult:
+    """The extreme points (sorted lexicographically) and the result record."""
+    idx = _extreme_points(surface) if surface is not None else np.arange(len(P))
     order = idx[np.lexsort(P[idx].T[::-1])]
     return FrontResult(
         objectives=O,
         points=P[order],
-        status="optimal",
+        status=status,
         n_oracle_calls=int(n_calls),
         weights=np.array(queried),
         policies=[pols[i] for i in order] if pols is not None else None,
         n_certified=int(n_certified),
+        gap_bound=float(gap),
+        stop_reason=stop_reason,
+        objective_range=np.asarray(scale, dtype=float),
+        n_corners=0 if surface is None else len(surface.C),
     )
 
 
