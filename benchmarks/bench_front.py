@@ -16,6 +16,17 @@
             at ``K``: seconds for ``F_LP``, ``F_switch`` (the option SMDP's LP front) and
             the rest, per ``tol``, with ``lp_front``'s default oracle for ``F_switch``
             (the warm-started Lagrangian one) and HiGHS (``--compare-oracles``).
+``garnet``  The scale targets on Garnet CMDPs (``tabular.gridworld.garnet``: A = 4,
+            branching 3, γ = 0.9, U[0,1) rewards, seed 0), exact (``tol = 1e-9``): 4
+            objectives at S = 50 without and with one binding constraint (5 reward
+            dims, the last a cost, b halfway between its least and its free value), 3
+            objectives at S = 200, and the sweep S = 25, 50, …, 400 for 3 and 4
+            objectives (unconstrained). Per instance: vertices, corners, oracle calls,
+            seconds, and as the baseline timed in the same run the seconds of one cold
+            HiGHS solve of the same LP through ``scipy.optimize.linprog`` (the ratio is
+            front seconds per vertex over that solve). ``--time-limit`` stops an
+            instance as ``incomplete`` with its certified gap bound. Each instance is a
+            JSON in ``--out`` (rerunning skips finished ones); ``--plot`` draws the sweep.
 ``scaling`` Seconds per vertex of the 4-objective unconstrained front of ``random_cmdp(S)``
             as the vertex count grows (default vs plain); ``--plot`` draws it.
 """
@@ -158,10 +169,133 @@ def bench_scaling(args) -> None:
         print(f"wrote {args.plot}")
 
 
+def garnet_instance(S: int, n_obj: int, constrained: bool, seed: int = 0) -> TabularCMDP:
+    """The benchmark's Garnet: ``n_obj`` objectives (+ one binding cost if constrained)."""
+    from tabular.gridworld import garnet, set_binding_thresholds
+
+    d = n_obj + 1 if constrained else n_obj
+    cmdp = garnet(S, 4, d=d, n_costs=1, branching=3, gamma=0.9,
+                  rng=np.random.default_rng(seed))
+    return set_binding_thresholds(cmdp) if constrained else cmdp
+
+
+def cold_highs_seconds(cmdp: TabularCMDP, O, unconstrained: bool, reps: int = 5) -> float:
+    """Median seconds of one cold ``scipy.optimize.linprog(method="highs")`` solve of the
+    occupancy LP at the uniform weight over ``O`` (the same LP the front's oracle solves)."""
+    from scipy.optimize import linprog
+
+    S, A = cmdp.S, cmdp.A
+    E = sp.csr_matrix((np.ones(S * A), (np.arange(S * A), np.repeat(np.arange(S), A))),
+                      shape=(S * A, S))
+    A_eq = (E - cmdp.gamma * cmdp.P).T.tocsr()
+    Rf = cmdp.R.reshape(S * A, cmdp.d)
+    w = np.zeros(cmdp.d)
+    w[list(O)] = 1.0 / len(O)
+    kw = {}
+    if cmdp.m and not unconstrained:
+        kw = dict(A_ub=-Rf[:, cmdp.cost_dims].T, b_ub=cmdp.thresholds)
+    times = []
+    for _ in range(reps):
+        t = time.perf_counter()
+        res = linprog(-(Rf @ w), A_eq=A_eq, b_eq=cmdp.mu, bounds=(0, None), method="highs", **kw)
+        times.append(time.perf_counter() - t)
+        assert res.status == 0, res.message
+    return float(np.median(times))
+
+
+def bench_garnet(args) -> None:
+    import json
+    import os
+
+    from smorl.io import write_json
+
+    os.makedirs(args.out, exist_ok=True)
+    cases = [(50, 4, False), (50, 4, True), (200, 3, False)]
+    cases += [(S, k, False) for k in (3, 4) for S in args.garnet_S]
+    seen = set()
+    print(f"{'S':>4} {'obj':>3} {'constr':>6} {'status':>10} {'vertices':>8} {'corners':>8} "
+          f"{'calls':>7} {'s':>8} {'gap bound':>9} {'HiGHS s':>8} {'ratio':>6}")
+    for S, k, con in cases:
+        if (S, k, con) in seen:
+            continue
+        seen.add((S, k, con))
+        path = os.path.join(args.out, f"garnet_S{S}_d{k}{'_c1' if con else ''}.json")
+        if os.path.exists(path):
+            with open(path) as fh:
+                r = json.load(fh)
+        else:
+            cmdp = garnet_instance(S, k, con)
+            O = list(range(k))
+            lp_s = cold_highs_seconds(cmdp, O, not con)
+            t = time.perf_counter()
+            f = lp_front(cmdp, O, unconstrained=not con, return_policies=False,
+                         time_limit=args.time_limit)
+            dt = time.perf_counter() - t
+            r = dict(S=S, objectives=k, constrained=con, status=f.status,
+                     vertices=len(f.points), corners=f.n_corners, calls=f.n_oracle_calls,
+                     seconds=dt, gap_bound=f.gap_bound, highs_seconds=lp_s,
+                     ratio=dt / max(len(f.points), 1) / lp_s, time_limit=args.time_limit)
+            write_json(path, r)
+        print(f"{r['S']:>4} {r['objectives']:>3} {r['constrained']!s:>6} {r['status']:>10} "
+              f"{r['vertices']:>8} {r['corners']:>8} {r['calls']:>7} {r['seconds']:>8.1f} "
+              f"{r['gap_bound']:>9.1e} {r['highs_seconds']:>8.4f} {r['ratio']:>6.2f}",
+              flush=True)
+    if args.garnet_plot:
+        plot_garnet(args.out, args.garnet_S, args.garnet_plot)
+
+
+def plot_garnet(out: str, sizes, path: str) -> None:
+    import json
+    import os
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4.2))
+    for k, marker in ((3, "o"), (4, "s")):
+        rows = []
+        for S in sizes:
+            f = os.path.join(out, f"garnet_S{S}_d{k}.json")
+            if os.path.exists(f):
+                with open(f) as fh:
+                    rows.append(json.load(fh))
+        if not rows:
+            continue
+        S_ = np.array([r["S"] for r in rows])
+        done = np.array([r["status"] == "optimal" for r in rows])
+        for ax, key in zip(axes, ("seconds", "vertices")):
+            y = np.array([r[key] for r in rows], float)
+            ax.plot(S_, y, marker + "-", label=f"{k} objectives")
+            if (~done).any():
+                ax.plot(S_[~done], y[~done], "x", color="k", ms=10,
+                        label=f"{k} objectives: stopped by the time limit" if key else None)
+    for ax, lab in zip(axes, ("wall time (s)", "extreme points of the front")):
+        ax.set_xscale("log", base=2)
+        ax.set_yscale("log")
+        ax.set_xlabel("states S (log scale; A = 4, branching 3)")
+        ax.set_ylabel(lab + " (log scale)")
+        ax.grid(alpha=0.3, which="both")
+        ax.legend()
+    axes[0].set_title("Exact front: time as S doubles")
+    axes[1].set_title("Exact front: size as S doubles")
+    fig.suptitle("Unconstrained fronts of Garnet CMDPs (γ = 0.9), exact to 1e-9, one core")
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
+    print(f"wrote {path}")
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    ap.add_argument("--only", nargs="*", default=["fronts", "compare", "scaling"],
-                    choices=["fronts", "compare", "scaling"])
+    ap.add_argument("--only", nargs="*", default=["fronts", "compare", "scaling", "garnet"],
+                    choices=["fronts", "compare", "scaling", "garnet"])
+    ap.add_argument("--garnet-S", type=int, nargs="*", default=[25, 50, 100, 200, 400])
+    ap.add_argument("--time-limit", type=float, default=900.0,
+                    help="garnet: seconds per instance before it stops as incomplete")
+    ap.add_argument("--garnet-plot", help="PNG of the garnet sweep (log-log)")
+    ap.add_argument("--out", default="benchmarks/results/front_garnet",
+                    help="garnet: a JSON per instance (finished ones are not rerun)")
     ap.add_argument("--no-random", action="store_true", help="skip the random-weight baseline")
     ap.add_argument("--compare-K", type=int, default=5)
     ap.add_argument("--compare-tol", type=float, nargs="*", default=[1e-6, 1e-9])
@@ -180,6 +314,8 @@ def main(argv=None) -> None:
         bench_scaling(args)
     if "compare" in args.only:
         bench_compare(args)
+    if "garnet" in args.only:
+        bench_garnet(args)
 
 
 if __name__ == "__main__":

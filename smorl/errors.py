@@ -6,6 +6,9 @@ EXIT_OK = 0
 EXIT_FAILED_CHECK = 1
 EXIT_BAD_INPUT = 2
 EXIT_INFEASIBLE = 3
+#: An exact solver stopped at a limit (``--max-calls``, ``--time-limit``, ``--max-iter``):
+#: the JSON is written with ``"status": "incomplete"`` and a certified bound on the gap.
+EXIT_INCOMPLETE = 4
 
 
 class InputError(ValueError):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 
 import numpy as np
 
@@ -171,6 +172,44 @@ def add_tol_argument(p) -> None:
             f"(default {FRONT_TOL:g}: exact to the LP's accuracy; 1e-6 gives far fewer points)"
         ),
     )
+
+
+def positive_int_arg(name: str):
+    """argparse type: an integer ≥ 1 (exit 2 with one line otherwise)."""
+
+    def conv(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be an integer, got {text!r}") from None
+        if v < 1:
+            raise argparse.ArgumentTypeError(f"{name} must be a positive integer, got {text!r}")
+        return v
+
+    return conv
+
+
+def add_limit_arguments(p, what: str = "front") -> None:
+    """``--max-calls N`` and ``--time-limit SECONDS`` of the exact front commands."""
+    from tabular.exact.fronts import MAX_CALLS
+
+    p.add_argument(
+        "--max-calls", type=positive_int_arg("--max-calls"), default=MAX_CALLS, metavar="N",
+        help=f"stop each {what} after N oracle (LP) calls (default {MAX_CALLS}); a stopped run "
+             "writes status 'incomplete' with a certified gap_bound and exits 4")
+    p.add_argument(
+        "--time-limit", type=positive_float("--time-limit"), default=None, metavar="SECONDS",
+        help="stop after this many seconds in all (default: no limit); as for --max-calls")
+
+
+def report_incomplete(command: str, parts) -> None:
+    """One line on stderr for an exact result stopped by a limit. ``parts``: ``(name,
+    FrontResult)`` pairs (the incomplete ones are named)."""
+    bits = [f"{n}: stopped at {f.stop_reason}, gap ≤ {f.gap_bound:.3g}" for n, f in parts
+            if f is not None and f.status == "incomplete"]
+    print(f"smorl tabular {command}: incomplete (not the exact front) — " + "; ".join(bits)
+          + " (relative to each objective's range); raise --max-calls/--time-limit",
+          file=sys.stderr)
 
 
 def add_objectives_argument(p) -> None:

@@ -3,26 +3,34 @@
 The front is that of docs/math.md §3.
 
 JSON: ``objectives[k], points[n][k], reference_point[k], hypervolume`` (+ ``objective_names``,
-``n_oracle_calls``, ``n_certified``, ``oracle``, ``tol``, ``status``). The reference point
+``n_oracle_calls``, ``n_certified``, ``n_corners``, ``oracle``, ``tol``, ``status``,
+``gap_bound``, ``objective_range``, ``stop_reason``, ``seconds``). The reference point
 defaults to :func:`smorl.pareto.default_reference_point` of the front (10% of the range below
 the worst point per objective); ``--reference`` overrides it.
+
+``status`` is ``"optimal"`` (the exact front, exit 0), ``"incomplete"`` (``--max-calls`` or
+``--time-limit`` stopped it: the points are exact achievable extreme points of an inner
+approximation, ``gap_bound`` bounds what is missing; exit 4) or ``"infeasible"`` (exit 3).
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+import time
 
 import numpy as np
 
-from smorl.errors import EXIT_INFEASIBLE
+from smorl.errors import EXIT_INCOMPLETE, EXIT_INFEASIBLE
 from smorl.io import write_json
 from smorl.pareto import default_reference_point, hypervolume
 from tabular.cli.common import (
     add_cmdp_argument,
+    add_limit_arguments,
     add_tol_argument,
     load,
     parse_floats,
+    report_incomplete,
     resolve_objectives,
 )
 
@@ -44,6 +52,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--reference", metavar="r1,...,rk", help="hypervolume reference point")
     add_tol_argument(p)
+    add_limit_arguments(p)
     p.add_argument("--json", required=True, metavar="OUT", help="output JSON (written atomically)")
     p.add_argument("--plot", metavar="P.png", help="2-D projections and a 3-D view of the front")
 
@@ -56,6 +65,7 @@ def run(args: argparse.Namespace) -> int:
     ref = parse_floats(args.reference, "--reference", objectives.size)
     from tabular.exact.fronts import lp_front
 
+    t0 = time.perf_counter()
     res = lp_front(
         cmdp,
         objectives=objectives,
@@ -63,7 +73,10 @@ def run(args: argparse.Namespace) -> int:
         progress=sys.stderr.isatty(),
         return_policies=False,
         tol=args.tol,
+        max_calls=args.max_calls,
+        time_limit=args.time_limit,
     )
+    seconds = time.perf_counter() - t0
     names = [cmdp.reward_names[i] for i in objectives]
     out: dict = {
         "status": res.status,
@@ -71,7 +84,7 @@ def run(args: argparse.Namespace) -> int:
         "objective_names": names,
         "tol": args.tol,
     }
-    if res.status != "optimal":
+    if res.status == "infeasible":
         from tabular.exact.lp import solve_cmdp
 
         out.update(
@@ -96,12 +109,19 @@ def run(args: argparse.Namespace) -> int:
         hypervolume=hv,
         n_oracle_calls=res.n_oracle_calls,
         n_certified=res.n_certified,
+        n_corners=res.n_corners,
         oracle=res.oracle,
+        gap_bound=res.gap_bound,
+        objective_range=res.objective_range,
+        stop_reason=res.stop_reason,
+        seconds=seconds,
+        max_calls=args.max_calls,
+        time_limit=args.time_limit,
     )
     if args.plot:
         from tabular.plots.fronts import plot_fronts
 
-        kind = (
+        kind = ("incomplete " if res.status == "incomplete" else "") + (
             "unconstrained"
             if args.unconstrained or cmdp.m == 0
             else f"feasible (b = {cmdp.thresholds.tolist()})"
@@ -114,6 +134,8 @@ def run(args: argparse.Namespace) -> int:
             title=f"{kind} Pareto front: {len(res.points)} extreme points, HV = {hv:.4g}",
         )
     write_json(args.json, out)
+    if res.status == "incomplete":
+        report_incomplete("front", [("front", res)])
     print(
         f"{len(res.points)} extreme points ({res.n_oracle_calls} {res.oracle} oracle calls, "
         f"{res.n_certified} corners certified without one), hypervolume {hv:.6g}",
@@ -126,4 +148,4 @@ def run(args: argparse.Namespace) -> int:
         print(" ".join(f"{v:12.5g}" for v in p))
     if len(res.points) > MAX_ROWS:
         print(f"... {len(res.points) - MAX_ROWS} more points in {args.json}")
-    return 0
+    return EXIT_INCOMPLETE if res.status == "incomplete" else 0

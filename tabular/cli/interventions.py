@@ -19,6 +19,9 @@ JSON: ``objectives, reference_point, lp{hypervolume_hull, task_return}``,
 n_points, hv_hull, hv_ratio, task_return, task_ratio}]``, ``budget[{… , budget (null =
 inf), switches, status, switch_probability[S], decision_occupancy[S]}]``; the budget
 rows describe the least-switching task optimum. Exit 3 if the CMDP is infeasible.
+``--max-calls`` (per front) and ``--time-limit`` (all fronts together): the fronts they stop
+are listed in ``incomplete_fronts`` (``front, stop_reason, gap_bound``), ``status`` is
+``"incomplete"`` and the exit code is 4.
 """
 
 from __future__ import annotations
@@ -27,10 +30,11 @@ import argparse
 import math
 import sys
 
-from smorl.errors import EXIT_INFEASIBLE, InputError
+from smorl.errors import EXIT_INCOMPLETE, EXIT_INFEASIBLE, InputError
 from smorl.io import write_json
 from tabular.cli.common import (
     add_cmdp_argument,
+    add_limit_arguments,
     add_objectives_argument,
     add_tol_argument,
     load,
@@ -83,6 +87,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "on large option SMDPs); the budget rows' front fields are null")
     add_objectives_argument(p)
     add_tol_argument(p)
+    add_limit_arguments(p)
     p.add_argument("--json", required=True, metavar="OUT", help="output JSON (written atomically)")
     p.add_argument("--plot", metavar="P.png", help="fractions of F_LP against K and against B")
     p.add_argument("--switch-map", metavar="P.png",
@@ -124,9 +129,9 @@ def run(args: argparse.Namespace) -> int:
     grids = {f"{n}^{cmdp.d}": product_grid(n, cmdp.d) for n in grids_n}
     res = interventions(cmdp, grids, Ks, budgets, budget_grid=f"{bgrid}^{cmdp.d}",
                         budget_K=bK, objectives=obj, tol=args.tol,
-                        budget_fronts=not args.budget_task_only)
+                        budget_fronts=not args.budget_task_only, max_calls=args.max_calls,
+                        time_limit=args.time_limit)
     out = res.to_json()
-    out["status"] = "optimal"
     out["objective_names"] = [cmdp.reward_names[i] for i in obj]
     if args.plot:
         from tabular.plots.meta import plot_interventions
@@ -148,4 +153,10 @@ def run(args: argparse.Namespace) -> int:
     for r in res.budget:
         print(f"budget {r.budget:>6g} ({r.grid}, K={r.K}): HV ratio {r.hv_ratio:.4f}, task "
               f"ratio {r.task_ratio:.4f}, discounted switches {r.switches:.3f}")
+    if res.incomplete:
+        bits = "; ".join(f"{f['front']}: stopped at {f['stop_reason']}, gap ≤ "
+                         f"{f['gap_bound']:.3g}" for f in res.incomplete)
+        print(f"smorl tabular interventions: incomplete (not exact) — {bits} (relative to each "
+              "objective's range); raise --max-calls/--time-limit", file=sys.stderr)
+        return EXIT_INCOMPLETE
     return 0

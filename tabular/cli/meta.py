@@ -8,7 +8,11 @@ option_of_z, iterations, lambda_evaluations`` and, for ``--zgrid``, ``log_cell_v
 (``entropy + log_cell_volume`` approximates a continuous meta-policy's differential
 entropy). ``--psi`` adds the vector critic ``psi[S][nz][d]``. Exit 3 when no λ reaches b:
 the JSON then has ``"status": "infeasible"`` and ``min_cost``, the least cost of any
-switching policy over these options.
+switching policy over these options. ``--max-iter`` (backups per solve) and
+``--time-limit`` (seconds for the λ search): a solve that ends above its tolerance, or a
+search stopped by the clock, writes ``"status": "incomplete"`` with ``stop_reason``,
+``value_error_bound`` (soft: ``residual/(1−γ^K)``) and ``cost_gap`` (``max |C − b|``) and
+exits 4.
 """
 
 from __future__ import annotations
@@ -18,10 +22,17 @@ import sys
 
 import numpy as np
 
-from smorl.errors import EXIT_INFEASIBLE, InputError
+from smorl.errors import EXIT_INCOMPLETE, EXIT_INFEASIBLE, InputError
 from smorl.io import write_json
 from smorl.zgrid import product_grid_cell_volume
-from tabular.cli.common import add_cmdp_argument, add_z_arguments, load, load_z, positive_float
+from tabular.cli.common import (
+    add_cmdp_argument,
+    add_z_arguments,
+    load,
+    load_z,
+    positive_float,
+    positive_int_arg,
+)
 
 
 def positive_int(name: str):
@@ -49,6 +60,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "ω = softmax(J^ω/α) with the entropy-free critic of Eq. 1")
     p.add_argument("--lambda", dest="lam", metavar="l1,...,lm",
                    help="fixed multipliers instead of searching λ*")
+    p.add_argument("--max-iter", type=positive_int_arg("--max-iter"), metavar="N",
+                   help="backups per solve (default 100000 soft, 2000 paper); a solve that "
+                        "stops above its tolerance makes the result 'incomplete' (exit 4)")
+    p.add_argument("--time-limit", type=positive_float("--time-limit"), metavar="SECONDS",
+                   help="seconds for the λ search (default: no limit); when it runs out the "
+                        "closest λ so far is written as 'incomplete' (exit 4)")
     p.add_argument("--psi", action="store_true", help="also write the vector critic psi[S][nz][d]")
     p.add_argument("--json", required=True, metavar="OUT", help="output JSON (written atomically)")
     p.add_argument("--plot", metavar="P.png",
@@ -71,7 +88,8 @@ def run(args: argparse.Namespace) -> int:
     from tabular.exact.options import option_models
 
     models = option_models(cmdp, Z, args.K)
-    sol = solve_meta(cmdp, Z, args.K, args.alpha, backup=args.backup, lam=lam, models=models)
+    sol = solve_meta(cmdp, Z, args.K, args.alpha, backup=args.backup, lam=lam, models=models,
+                     max_iter=args.max_iter, time_limit=args.time_limit)
     out = {
         "status": sol.status,
         "message": sol.message,
@@ -91,6 +109,11 @@ def run(args: argparse.Namespace) -> int:
         "n_options": models.n_options,
         "iterations": sol.iterations,
         "lambda_evaluations": sol.lambda_evaluations,
+        "stop_reason": sol.stop_reason,
+        "value_error_bound": sol.value_error_bound,
+        "cost_gap": sol.cost_gap,
+        "max_iter": args.max_iter,
+        "time_limit": args.time_limit,
     }
     if args.zgrid is not None:
         out["log_cell_volume"] = float(np.log(product_grid_cell_volume(args.zgrid, cmdp.d)))
@@ -98,7 +121,7 @@ def run(args: argparse.Namespace) -> int:
         out["psi"] = sol.psi
     if sol.min_cost is not None:
         out["min_cost"] = sol.min_cost
-    if sol.status == "optimal" and (args.plot or args.sweep_plot):
+    if sol.status != "infeasible" and (args.plot or args.sweep_plot):
         from tabular.plots import meta as meta_plots
 
         if args.plot:
@@ -126,4 +149,11 @@ def run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return EXIT_INFEASIBLE
+    if sol.status == "incomplete":
+        verr = (f"value error ≤ {sol.value_error_bound:.3g}, "
+                if np.isfinite(sol.value_error_bound) else "")
+        print(f"smorl tabular meta: incomplete (not the exact meta-policy) — {sol.stop_reason}; "
+              f"{verr}|C − b| = {sol.cost_gap:.3g}; raise --max-iter/--time-limit",
+              file=sys.stderr)
+        return EXIT_INCOMPLETE
     return 0

@@ -98,6 +98,8 @@ class FrontSummary:
         hypervolume_points: the same (kept for backward compatibility).
         hypervolume_hull: of their convex hull (for ``F_fixed``: mixtures of fixed ``z``
             drawn once per episode).
+        status: the front's status (:class:`tabular.exact.fronts.FrontResult`):
+            ``"incomplete"`` when a limit stopped it, with ``gap_bound`` and ``stop_reason``.
     """
 
     points: np.ndarray
@@ -105,6 +107,8 @@ class FrontSummary:
     hypervolume_points: float
     hypervolume_hull: float
     status: str
+    gap_bound: float = 0.0
+    stop_reason: str | None = None
 
 
 @dataclass(frozen=True)
@@ -137,13 +141,24 @@ class Comparison:
     rescued: np.ndarray
     n_options: int
 
+    @property
+    def status(self) -> str:
+        """``"infeasible"`` (no feasible policy), ``"incomplete"`` (an LP front stopped at a
+        limit) or ``"optimal"``."""
+        if self.lp.status == "infeasible":
+            return "infeasible"
+        if "incomplete" in (self.lp.status, self.switch.status):
+            return "incomplete"
+        return "optimal"
+
     def to_json(self, z: np.ndarray, thresholds: np.ndarray) -> dict:
         """The docs/formats.md keys (``lp, fixed, switch, reference_point``) and extras."""
 
         def front(f: FrontSummary) -> dict:
             return {"points": f.points, "hypervolume": f.hypervolume,
                     "hypervolume_points": f.hypervolume_points,
-                    "hypervolume_hull": f.hypervolume_hull, "status": f.status}
+                    "hypervolume_hull": f.hypervolume_hull, "status": f.status,
+                    "gap_bound": f.gap_bound, "stop_reason": f.stop_reason}
 
         return {
             "objectives": self.objectives,
@@ -170,13 +185,18 @@ def compare_fronts(
     K: int,
     objectives: np.ndarray | None = None,
     tol: float | None = None,
+    max_calls: int | None = None,
+    time_limit: float | None = None,
 ) -> Comparison:
     """``F_LP``, ``F_fixed(Z)``, ``F_switch(Z, K)``, hypervolumes and rescued ``z`` (docstring).
 
     ``tol``: the accuracy of the two LP fronts (:func:`tabular.exact.fronts.lp_front`; default
-    exact).
+    exact). ``max_calls``: oracle calls per LP front (default
+    :data:`tabular.exact.fronts.MAX_CALLS`); ``time_limit``: seconds for both together.
+    A front stopped by either is ``status="incomplete"`` in its summary
+    (:attr:`Comparison.status`), with its gap bound.
     """
-    from tabular.exact.fronts import FRONT_TOL, fixed_front, lp_front
+    from tabular.exact.fronts import FRONT_TOL, MAX_CALLS, Deadline, fixed_front, lp_front
 
     tol = FRONT_TOL if tol is None else tol
     from tabular.exact.lp import solve_cmdp
@@ -184,9 +204,13 @@ def compare_fronts(
     obj = cmdp.objective_dims if objectives is None else np.asarray(objectives, dtype=int)
     models = option_models(cmdp, Z, K)
     smdp = option_smdp_cmdp(cmdp, models)
-    f_lp = lp_front(cmdp, objectives=obj, return_policies=False, tol=tol)
+    clock = Deadline(time_limit)
+    limits = dict(max_calls=MAX_CALLS if max_calls is None else max_calls)
+    f_lp = lp_front(cmdp, objectives=obj, return_policies=False, tol=tol, **limits,
+                    time_limit=clock.left())
     f_fixed = fixed_front(cmdp, Z, objectives=obj, return_policies=False)
-    f_switch = lp_front(smdp, objectives=obj, return_policies=False, tol=tol)
+    f_switch = lp_front(smdp, objectives=obj, return_policies=False, tol=tol, **limits,
+                        time_limit=clock.left())
     sets = [np.asarray(f.points, float).reshape(-1, obj.size) for f in (f_lp, f_fixed, f_switch)]
     nonempty = [s for s in sets if s.size]
     ref = default_reference_point(*nonempty) if nonempty else np.zeros(obj.size)
@@ -196,7 +220,8 @@ def compare_fronts(
         hv_hull = hull_hypervolume(pts, ref)
         summaries.append(FrontSummary(
             points=pts, hypervolume=hv_pts,
-            hypervolume_points=hv_pts, hypervolume_hull=hv_hull, status=f.status))
+            hypervolume_points=hv_pts, hypervolume_hull=hv_hull, status=f.status,
+            gap_bound=f.gap_bound, stop_reason=f.stop_reason))
 
     cost_u = np.array([-policy_return(cmdp, pi)[cmdp.cost_dims] for pi in models.policies])
     fixed_costs = cost_u[models.option_of_z].reshape(models.nz, cmdp.m)

@@ -101,6 +101,19 @@ LOWER_FACET_NORMAL = 1e-9
 BRUTE_FORCE_MAX_ROWS = 40
 
 
+class Deadline:
+    """The seconds left of a time limit shared by several fronts (``None``: no limit); a
+    spent limit leaves a sliver, so the next front stops at its first check."""
+
+    def __init__(self, seconds: float | None):
+        self.end = None if seconds is None else time.perf_counter() + float(seconds)
+
+    def left(self) -> float | None:
+        if self.end is None:
+            return None
+        return max(self.end - time.perf_counter(), 1e-6)
+
+
 class FrontIncomplete(RuntimeError):
     """A front was asked to be exact but a limit stopped it (see ``FrontResult.gap_bound``)."""
 
@@ -536,17 +549,27 @@ class _Surface:
 
 
 def _halfspace_vertices(H: np.ndarray, interior: np.ndarray):
-    """Vertices of ``{x: H[:, :-1] x + H[:, -1] ≤ 0}`` and the rows tight at each (Qhull;
-    brute force on small systems when Qhull reports a precision problem)."""
+    """Vertices of ``{x: H[:, :-1] x + H[:, -1] ≤ 0}`` and the rows tight at each (Qhull).
+
+    Fronts with constraints are highly degenerate (many points tight at one corner), and
+    Qhull's merging can then fail with a topology error. It is retried with joggled input
+    (``QJ``: the halfspaces moved by about 1e-11 of their size). The corners found are
+    then that far from the exact ones, which moves ``V*`` and ``u`` there by as little
+    (both are 1-Lipschitz in the weights in rescaled units), far below ``FRONT_TOL``; the
+    queries at them still settle the surface. Small systems fall back to brute force."""
     from scipy.spatial import HalfspaceIntersection
 
     try:
         h = HalfspaceIntersection(H, interior)
         return h.intersections, h.dual_facets
-    except Exception:  # qhull precision trouble
-        if len(H) > BRUTE_FORCE_MAX_ROWS:
-            raise
-        return _vertices_brute_force(H, interior, facets=True)
+    except Exception:  # qhull precision or topology trouble
+        try:
+            h = HalfspaceIntersection(H, interior, qhull_options="QJ")
+            return h.intersections, h.dual_facets
+        except Exception:
+            if len(H) > BRUTE_FORCE_MAX_ROWS:
+                raise
+    return _vertices_brute_force(H, interior, facets=True)
 
 
 class _Rows:

@@ -332,6 +332,13 @@ class Interventions:
     fixed: dict  # grid → (hv_hull, hv_ratio, best feasible task return)
     period: list[PeriodRow]
     budget: list[BudgetRow]
+    #: the fronts a limit stopped: ``{"front", "stop_reason", "gap_bound"}`` each
+    incomplete: list = field(default_factory=list)
+
+    @property
+    def status(self) -> str:
+        """``"incomplete"`` when a limit stopped any front of the study, else ``"optimal"``."""
+        return "incomplete" if self.incomplete else "optimal"
 
     def to_json(self) -> dict:
         def row(r):
@@ -350,6 +357,8 @@ class Interventions:
                       for g, v in self.fixed.items()},
             "period": [row(r) for r in self.period],
             "budget": [row(r) for r in self.budget],
+            "status": self.status,
+            "incomplete_fronts": self.incomplete,
         }
 
 
@@ -366,7 +375,9 @@ def _ratio(x: float, ref: float) -> float:
 def interventions(cmdp: TabularCMDP, grids: dict[str, np.ndarray], Ks: list[int],
                   budgets: list[float], budget_grid: str | None = None,
                   budget_K: int | None = None, objectives=None, tol: float | None = None,
-                  budget_fronts: bool = True, min_switches: bool = True) -> Interventions:
+                  budget_fronts: bool = True, min_switches: bool = True,
+                  max_calls: int | None = None,
+                  time_limit: float | None = None) -> Interventions:
     """The period study over ``grids × Ks`` and the budget study at ``(budget_grid, budget_K)``
     (default: the first grid and the largest ``K``). All hull hypervolumes share one
     reference point, :func:`smorl.pareto.default_reference_point` of the union of every
@@ -378,13 +389,30 @@ def interventions(cmdp: TabularCMDP, grids: dict[str, np.ndarray], Ks: list[int]
 
     ``min_switches`` (default): each budget's switches, switch map and decision occupancy
     are those of the least-switching task optimum (:func:`min_switch_solution`), not of
-    whichever tied optimum the solver returns."""
-    from tabular.exact.fronts import FRONT_TOL, fixed_front, lp_front
+    whichever tied optimum the solver returns.
+
+    ``max_calls`` (oracle calls per front, default :data:`tabular.exact.fronts.MAX_CALLS`)
+    and ``time_limit`` (seconds for all fronts together): a front they stop is listed in
+    :attr:`Interventions.incomplete` with its gap bound, and the study's
+    :attr:`Interventions.status` is ``"incomplete"``."""
+    from tabular.exact.fronts import FRONT_TOL, MAX_CALLS, Deadline, fixed_front
+    from tabular.exact.fronts import lp_front as _lp_front
 
     tol = FRONT_TOL if tol is None else tol
     obj = cmdp.objective_dims if objectives is None else np.asarray(objectives, dtype=int)
-    f_lp = lp_front(cmdp, objectives=obj, return_policies=False, tol=tol)
-    if f_lp.status != "optimal":
+    clock = Deadline(time_limit)
+    incomplete: list[dict] = []
+
+    def lp_front(c, name, **kw):
+        f = _lp_front(c, max_calls=MAX_CALLS if max_calls is None else max_calls,
+                      time_limit=clock.left(), **kw)
+        if f.status == "incomplete":
+            incomplete.append({"front": name, "stop_reason": f.stop_reason,
+                               "gap_bound": f.gap_bound})
+        return f
+
+    f_lp = lp_front(cmdp, "F_LP", objectives=obj, return_policies=False, tol=tol)
+    if f_lp.status == "infeasible":
         raise ValueError("the CMDP is infeasible: no policy meets the constraints")
     lp_task = _task(cmdp)
     fixed_pts, fixed_task = {}, {}
@@ -407,7 +435,8 @@ def interventions(cmdp: TabularCMDP, grids: dict[str, np.ndarray], Ks: list[int]
             m = option_models(cmdp, Z, K)
             models[(g, K)] = m
             smdp = option_smdp_cmdp(cmdp, m)
-            fs = lp_front(smdp, objectives=obj, return_policies=False, tol=tol)
+            fs = lp_front(smdp, f"F_switch {g} K={K}", objectives=obj,
+                          return_policies=False, tol=tol)
             switch_pts[(g, K)] = (fs.points, _task(smdp), m.n_options)
     b_grid = budget_grid or next(iter(grids))
     b_K = budget_K or max(Ks)
@@ -422,13 +451,14 @@ def interventions(cmdp: TabularCMDP, grids: dict[str, np.ndarray], Ks: list[int]
             fb = None
             if budget_fronts:  # the budget's own CMDP (validated once per budget)
                 a = aug.with_thresholds(np.concatenate([cmdp.thresholds, [min(B, 1e12)]]))
-                fb = lp_front(a, objectives=obj, return_policies=False, tol=tol,
+                fb = lp_front(a, f"F_switch {b_grid} K={b_K} budget {B:g}", objectives=obj,
+                              return_policies=False, tol=tol,
                               oracle=sweep.front_oracle(a.thresholds))
             sol, least = sweep.solve(B, least=min_switches)
             budget_raw.append((B, fb, sol, least))
     sets = [f_lp.points, *fixed_pts.values(), *(v[0] for v in switch_pts.values()),
             *(fb.points for _, fb, _, _ in budget_raw
-              if fb is not None and fb.status == "optimal")]
+              if fb is not None and fb.status != "infeasible")]
     ref = default_reference_point(*[s for s in sets if len(s)])
     lp_hv = hull_hypervolume(f_lp.points, ref)
     fixed = {g: (hull_hypervolume(p, ref) if len(p) else 0.0,
@@ -445,7 +475,7 @@ def interventions(cmdp: TabularCMDP, grids: dict[str, np.ndarray], Ks: list[int]
         if fb is None:
             hv, n_pts = float("nan"), 0
         else:
-            hv = hull_hypervolume(fb.points, ref) if fb.status == "optimal" else 0.0
+            hv = hull_hypervolume(fb.points, ref) if fb.status != "infeasible" else 0.0
             n_pts = len(fb.points)
         ok = sol.status == "optimal"
         tr = float(sol.objective) if ok else float("nan")
@@ -458,5 +488,6 @@ def interventions(cmdp: TabularCMDP, grids: dict[str, np.ndarray], Ks: list[int]
         budget.append(BudgetRow(b_grid, int(b_K), float(B), n_pts, hv,
                                 _ratio(hv, lp_hv), tr, _ratio(tr, lp_task.objective), sw,
                                 sol.status, smap, visits))
-    return Interventions(obj, ref, lp_hv, float(lp_task.objective), fixed, period, budget)
+    return Interventions(obj, ref, lp_hv, float(lp_task.objective), fixed, period, budget,
+                         incomplete)
 

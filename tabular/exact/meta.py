@@ -34,9 +34,10 @@ computed. Policy evaluation of ``ω`` (the critic ψ) is the same scheme on the 
 
 from __future__ import annotations
 
+import time
 import warnings
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy import optimize
@@ -63,6 +64,12 @@ LOOSE_TOL = 1e-6
 #: A loose bracket point whose |C − b| is below this fraction of ``C(ω_0)`` (> b when
 #: the constraint binds) is re-solved exactly: too close to b to trust its sign.
 LOOSE_MARGIN = 1e-3
+#: Default backups per solve of :func:`solve_meta` (``max_iter``): soft and paper.
+SOFT_MAX_ITER = 100_000
+PAPER_MAX_ITER = 2000
+#: A λ search that ends with ``max |C − b|`` above this (binding constraints) is
+#: ``"incomplete"`` (the root finder's own target is :data:`LAMBDA_COST_TOL`).
+LAMBDA_GAP_MAX = 1e-6
 #: Largest λ tried before declaring that no finite λ reaches b.
 LAMBDA_MAX = 1e9
 
@@ -324,7 +331,11 @@ class MetaSolution:
     """The exact meta-policy at ``λ*`` (or at a given λ).
 
     Attributes:
-        status: ``"optimal"`` or ``"infeasible"`` (then ``omega`` is the λ → large solve).
+        status: ``"optimal"``, ``"infeasible"`` (then ``omega`` is the λ → large solve) or
+            ``"incomplete"``: a limit (``max_iter``, ``time_limit``) stopped a backup solve
+            or the λ search before its tolerance; ``stop_reason`` says which, and
+            ``value_error_bound`` / ``cost_gap`` bound how far the answer is. Read it:
+            :meth:`require_optimal` raises unless it is ``"optimal"``.
         message: what happened, in words.
         backup: ``"soft"`` or ``"paper"``.
         alpha, K: the temperature and option length.
@@ -343,6 +354,12 @@ class MetaSolution:
         lambda_evaluations: solves spent on the λ search.
         min_cost: ``(m,)`` least achievable cost with these options (``None`` if not needed).
         option_of_z: ``(nz,)`` the distinct option of each grid point.
+        stop_reason: the limit or failure behind ``"incomplete"`` (else ``None``).
+        value_error_bound: soft backup: ``residual / (1 − γ^K)``, a bound on the sup-norm
+            distance of ``v`` to the exact soft value at this λ (the soft backup is a
+            ``γ^K``-contraction); paper backup: ``nan`` (no such bound).
+        cost_gap: ``max_i |C_i − b_i|`` over the binding constraints at the returned λ
+            (``0`` when λ is given or slack).
     """
 
     status: str
@@ -365,6 +382,15 @@ class MetaSolution:
     lambda_evaluations: int
     min_cost: np.ndarray | None
     option_of_z: np.ndarray
+    stop_reason: str | None = None
+    value_error_bound: float = 0.0
+    cost_gap: float = 0.0
+
+    def require_optimal(self) -> MetaSolution:
+        """This solution if it is exact; ``RuntimeError`` naming the limit otherwise."""
+        if self.status != "optimal":
+            raise RuntimeError(f"meta-policy {self.status}: {self.stop_reason or self.message}")
+        return self
 
     def decision_occupancy(self, cmdp: TabularCMDP, models: OptionModels) -> np.ndarray:
         """``(S,)`` discounted decision-state occupancy ``Σ_n γ^{Kn} Pr(s_{Kn} = s)``."""
@@ -468,6 +494,8 @@ def solve_meta(
     lam: np.ndarray | float | None = None,
     models: OptionModels | None = None,
     tol: float = TOL,
+    max_iter: int | None = None,
+    time_limit: float | None = None,
 ) -> MetaSolution:
     """The exact meta-policy ``ω_λ*`` (docs/math.md §6), or ``ω_λ`` for a given ``lam``.
 
@@ -480,9 +508,15 @@ def solve_meta(
         lam: fixed multipliers; ``None`` searches λ*.
         models: precomputed :func:`~tabular.exact.options.option_models` (else built, cached).
         tol: Bellman-residual tolerance of the soft solve.
+        max_iter: backups per solve (default :data:`SOFT_MAX_ITER` soft,
+            :data:`PAPER_MAX_ITER` paper).
+        time_limit: seconds for the whole λ search (``None``: no limit), checked before
+            each solve.
 
     Returns:
-        :class:`MetaSolution` (``status="infeasible"`` with ``min_cost`` if no λ reaches b).
+        :class:`MetaSolution` (``status="infeasible"`` with ``min_cost`` if no λ reaches b;
+        ``"incomplete"`` if a solve ended above its tolerance or a limit stopped the
+        search: the closest λ found so far is returned, with ``stop_reason``).
     """
     if backup not in BACKUPS:
         raise ValueError(f"backup must be one of {BACKUPS}, got {backup!r}")
@@ -493,9 +527,18 @@ def solve_meta(
     b = cmdp.thresholds
     # exact_cv_of: the solution whose cost values "cv" are exact (reused by _expand)
     state: dict = {"v": None, "omega": None, "cv": None, "n": 0, "lam": None,
-                   "exact_cv_of": None}
+                   "exact_cv_of": None, "best": None}
+    n_iter = max_iter if max_iter is not None else (
+        SOFT_MAX_ITER if backup == "soft" else PAPER_MAX_ITER)
+    if isinstance(n_iter, bool) or not isinstance(n_iter, (int, np.integer)) or n_iter < 1:
+        raise ValueError(f"max_iter must be a positive integer, got {max_iter!r}")
+    if time_limit is not None and not (np.isfinite(time_limit) and time_limit > 0):
+        raise ValueError(f"time_limit must be a positive number of seconds, got {time_limit!r}")
+    t_end = None if time_limit is None else time.perf_counter() + float(time_limit)
 
     def solve_at(lv: np.ndarray, loose: bool | float = False):
+        if t_end is not None and time.perf_counter() >= t_end and state["best"] is not None:
+            raise _Stopped(f"time_limit = {time_limit:g} s")
         state["n"] += 1
         t = loose if isinstance(loose, float) else (LOOSE_TOL if loose else tol)
         if backup == "soft":
@@ -503,10 +546,11 @@ def solve_meta(
             if v0 is not None and state["cv"] is not None:
                 # first-order warm start: ∂V_λ/∂λ_i is the value of reward dim k_i under ω_λ
                 v0 = v0 + state["cv"] @ (lv - state["lam"])
-            sol = soft_solve(cmdp, models, alpha, lv, v0=v0, tol=max(tol, t))
+            sol = soft_solve(cmdp, models, alpha, lv, v0=v0, tol=max(tol, t), max_iter=n_iter)
             state["v"] = sol.v
         else:
-            sol = paper_solve(cmdp, models, alpha, lv, omega0=state["omega"], warn=False)
+            sol = paper_solve(cmdp, models, alpha, lv, omega0=state["omega"], warn=False,
+                              max_iter=n_iter)
             state["omega"] = sol.omega_u
         # a loose solve's cost only needs the accuracy of its ω: evaluate it to the same
         # residual (an exact solve's to COST_TOL)
@@ -514,15 +558,43 @@ def solve_meta(
         C, cv = meta_costs(cmdp, models, sol.omega_u, v0=state["cv"], tol=ctol)
         state["cv"], state["lam"] = cv, np.array(lv, dtype=float)
         state["exact_cv_of"] = sol if ctol == COST_TOL else None
+        gap = float(np.max(np.abs(C - b))) if m else 0.0
+        if t <= tol and (state["best"] is None or gap < state["best"][0]):
+            state["best"] = (gap, np.array(lv, dtype=float), sol)
         return sol, C
 
-    def finish(lv, sol, status, message, mc=None):
-        if backup == "paper" and not getattr(sol, "converged", True):
-            warnings.warn(f"paper backup did not converge at λ={lv.tolist()}: residual "
-                          f"{sol.residual:.3g}", RuntimeWarning, stacklevel=3)
+    def finish(lv, sol, status, message, mc=None, binding=False):
+        stop = None
+        if status == "optimal" and backup == "paper" and not getattr(sol, "converged", True):
+            stop = (f"paper backup not converged in max_iter = {n_iter} damped steps: "
+                    f"residual {sol.residual:.3g}")
+        elif status == "optimal" and backup == "soft" and sol.residual > tol:
+            stop = f"soft backup above tol after max_iter = {n_iter} backups"
         cv = state["cv"] if state["exact_cv_of"] is sol else None
-        return _expand(cmdp, models, backup, alpha, lv, sol, status, message, state["n"], mc,
-                       cost_values=cv)
+        out = _expand(cmdp, models, backup, alpha, lv, sol, status, message, state["n"], mc,
+                      cost_values=cv)
+        gap = float(np.max(np.abs(out.costs - b))) if (binding and m) else 0.0
+        if status == "optimal" and binding and gap > LAMBDA_GAP_MAX:
+            stop = stop or f"λ search ended with |C − b| = {gap:.3g}"
+        vbound = (float(sol.residual) / (1.0 - models.discount) if backup == "soft"
+                  else float("nan"))
+        return replace(out, status="incomplete" if stop else status, stop_reason=stop,
+                       value_error_bound=vbound, cost_gap=gap)
+
+    try:
+        return _search(cmdp, models, alpha, backup, lam, m, b, tol, solve_at, finish, state)
+    except _Stopped as stop:
+        _, lv, sol = state["best"]
+        out = finish(lv, sol, "optimal", "stopped by the time limit", binding=True)
+        return replace(out, status="incomplete", stop_reason=str(stop))
+
+
+class _Stopped(Exception):
+    """A limit of :func:`solve_meta` was reached."""
+
+
+def _search(cmdp, models, alpha, backup, lam, m, b, tol, solve_at, finish, state):
+    """The λ search of :func:`solve_meta` (``solve_at(λ) → (solution, C)``)."""
 
     if lam is not None or m == 0:
         lv = np.zeros(m) if lam is None else np.broadcast_to(np.asarray(lam, float), (m,)).copy()
@@ -579,7 +651,8 @@ def solve_meta(
             cache[root] = solve_at(np.array([root]))
         sol, C = cache[root]
         return finish(np.array([root]), sol, "optimal",
-                      f"λ* by bracketed root finding: C − b = {C[0] - b[0]:.3g}", mc)
+                      f"λ* by bracketed root finding: C − b = {C[0] - b[0]:.3g}", mc,
+                      binding=True)
 
     # several constraints: minimise the convex dual over λ ≥ 0
     last: dict = {}
@@ -601,7 +674,8 @@ def solve_meta(
         return finish(lv, last["sol"], "infeasible",
                       f"the dual diverges: no λ reaches all of b jointly ({res.message}); "
                       "min_cost is per constraint", mc)
-    return finish(lv, last["sol"], "optimal", f"dual minimisation: {res.message}", mc)
+    return finish(lv, last["sol"], "optimal", f"dual minimisation: {res.message}", mc,
+                  binding=True)
 
 
 def alpha_sweep(cmdp: TabularCMDP, Z: np.ndarray, K: int, alphas: np.ndarray,
