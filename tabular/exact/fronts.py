@@ -460,10 +460,13 @@ class _Surface:
     cut: a corner survives unless a new point reaches ``u`` there (within
     :data:`CUT_TOL`), and the new corners are the vertices of the polytope of the new
     points and the points tight at the cut corners alone, where a new point is tight.
-    That local polytope is exact there: the cell of a new point is bounded only by points
-    whose old cells it cut, and every such cell had a cut corner (a cell meeting a
-    halfspace has a vertex in it). So each round computes the vertices of the changed
-    region only (Qhull on that subset), not of the whole surface.
+    That local polytope is exact where the new points reach the old surface: there the
+    old surface is attained only by points whose old cells they cut, and every such cell
+    had a cut corner (a cell meeting a halfspace has a vertex in it), so every new corner
+    is a vertex of the local polytope. A local vertex where the old points left out are
+    above the new ones (a point of the round whose cell a later one swallowed) is no
+    corner and is dropped. So each round runs Qhull on the changed region only, not on
+    the whole surface (the drop test is one matrix product with the old points).
     """
 
     def __init__(self, Y: np.ndarray):
@@ -540,6 +543,15 @@ class _Surface:
         touched = [self.act[i] for i in np.nonzero(cut)[0]]
         old = np.unique(np.concatenate(touched)) if touched else np.zeros(0, dtype=int)
         C, u, act = self._vertices(np.concatenate([old, new]), new)
+        # a vertex of the local polytope lies on the new surface only where the new points
+        # reach the old surface; elsewhere (a new point whose cell a later one of the same
+        # round swallowed) the old points left out of the local set are above it
+        real = np.ones(len(C), dtype=bool)
+        for lo in range(0, len(C), CUT_CHUNK):
+            top_old = (self.Y[:start] @ C[lo:lo + CUT_CHUNK].T).max(axis=0)
+            real[lo:lo + CUT_CHUNK] = top_old <= u[lo:lo + CUT_CHUNK] + CUT_TOL
+        C, u = C[real], u[real]
+        act = [a for a, r in zip(act, real) if r]
         keep = np.nonzero(~cut)[0]
         self.C = np.vstack([self.C[keep], C])
         self.u = np.concatenate([self.u[keep], u])
