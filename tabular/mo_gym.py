@@ -37,6 +37,7 @@ part, comparable with :func:`tabular.exact.fronts.lp_front`).
 from __future__ import annotations
 
 import os
+import time
 import warnings
 from collections import deque
 from collections.abc import Hashable, Sequence
@@ -751,7 +752,8 @@ def _nondominated(points: np.ndarray, tol: float) -> np.ndarray:
 
 
 def deterministic_pareto_front(cmdp: TabularCMDP, tol: float = PARETO_TOL,
-                               max_iterations: int = MAX_PARETO_ITERATIONS) -> np.ndarray:
+                               max_iterations: int = MAX_PARETO_ITERATIONS,
+                               time_limit: float | None = None) -> np.ndarray:
     """The non-dominated discounted returns of deterministic policies from the start state.
 
     For a CMDP whose transitions are deterministic, by Pareto value iteration over sets:
@@ -769,14 +771,17 @@ def deterministic_pareto_front(cmdp: TabularCMDP, tol: float = PARETO_TOL,
         cmdp: a CMDP with deterministic ``P`` and a point-mass ``mu``.
         tol: convergence and merging tolerance.
         max_iterations: sweeps before giving up.
+        time_limit: seconds before giving up (``None``: no limit). The sets can grow
+            exponentially (fishwood: every path is non-dominated).
 
     Returns:
         ``(n, d)`` the points, sorted lexicographically.
 
     Raises:
         ValueError: ``P`` is not deterministic or ``mu`` is not a point mass.
-        RuntimeError: no convergence within ``max_iterations`` sweeps, or a state's set
-            exceeds :data:`MAX_PARETO_POINTS` points (never a truncated set).
+        RuntimeError: no convergence within ``max_iterations`` sweeps or ``time_limit``
+            seconds, or a state's set exceeds :data:`MAX_PARETO_POINTS` points (never a
+            truncated set).
     """
     P = cmdp.P
     S, A, d = cmdp.S, cmdp.A, cmdp.d
@@ -794,10 +799,13 @@ def deterministic_pareto_front(cmdp: TabularCMDP, tol: float = PARETO_TOL,
             preds[int(t)].add(s)
     V = [np.zeros((1, d)) for _ in range(S)]
     dirty = set(range(S))
+    t_end = None if time_limit is None else time.perf_counter() + float(time_limit)
     for _ in range(max_iterations):
         changed: set[int] = set()
         new_V = list(V)
         for s in sorted(dirty):
+            if t_end is not None and time.perf_counter() > t_end:
+                raise RuntimeError(f"Pareto value iteration did not finish in {time_limit:g} s")
             cand = np.concatenate([R[s, a] + g * V[nxt[s, a]] for a in range(A)])
             nd = _nondominated(cand, tol)
             if len(nd) > MAX_PARETO_POINTS:
@@ -858,3 +866,47 @@ def convex_coverage_set(points, tol: float = CCS_TOL) -> np.ndarray:
             out.append(i)
     return pts[np.array(out, dtype=int)]
 
+
+
+#: ``smorl tabular front --env``: seconds allowed to the deterministic front by default.
+DETERMINISTIC_FRONT_SECONDS = 10.0
+#: A front matches the env's stated one when the two sets are this close (max-norm).
+MATCH_TOL = 1e-9
+
+
+def env_front_report(env_id: str, env_kwargs: dict | None, gamma: float | None,
+                     ccs: np.ndarray, time_limit: float | None = DETERMINISTIC_FRONT_SECONDS
+                     ) -> dict:
+    """What ``smorl tabular front --env`` adds to its JSON beside the convex front ``ccs``
+    (the extreme points ``lp_front`` found): the front of deterministic policies
+    (:func:`deterministic_pareto_front`, where the dynamics are deterministic and it
+    finishes within ``time_limit``), the env's own ``pareto_front(γ)`` where it has one,
+    and how far each of ours is from it (max-norm Hausdorff distance; ``match`` when both
+    the convex parts and, where computed, the whole fronts agree to :data:`MATCH_TOL`)."""
+    model = build_model(env_id, env_kwargs, gamma)
+    c = model.cmdp
+    out: dict[str, Any] = {"env": env_id, "env_kwargs": dict(env_kwargs or {}),
+                           "gamma": c.gamma, "deterministic_front": None}
+    det = None
+    if not model.deterministic:
+        out["deterministic_front_note"] = "not computed: the transitions are stochastic"
+    else:
+        try:
+            det = deterministic_pareto_front(c, time_limit=time_limit)
+            out["deterministic_front"] = det
+        except (ValueError, RuntimeError) as exc:
+            out["deterministic_front_note"] = f"not computed: {exc}"
+    stated_fn = getattr(model.env, "pareto_front", None)
+    if stated_fn is None:
+        out["stated_front"] = None
+        return out
+    stated = np.array(stated_fn(c.gamma), dtype=float)
+    dev_ccs = set_distance(ccs, convex_coverage_set(stated))
+    out.update(stated_front=stated, ccs_vs_stated_convex_part=dev_ccs)
+    match = dev_ccs <= MATCH_TOL
+    if det is not None:
+        nd = _nondominated(stated, PARETO_TOL)
+        out["deterministic_vs_stated_nondominated"] = set_distance(det, nd)
+        match = match and out["deterministic_vs_stated_nondominated"] <= MATCH_TOL
+    out["matches_stated_front"] = bool(match)
+    return out

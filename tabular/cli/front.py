@@ -4,7 +4,10 @@ The front is that of docs/math.md §3.
 
 JSON: ``objectives[k], points[n][k], reference_point[k], hypervolume`` (+ ``objective_names``,
 ``n_oracle_calls``, ``n_certified``, ``n_corners``, ``oracle``, ``tol``, ``status``,
-``gap_bound``, ``objective_range``, ``stop_reason``, ``seconds``). The reference point
+``gap_bound``, ``objective_range``, ``stop_reason``, ``seconds``; with ``--env`` an
+``environment`` block: ``deterministic_front`` (deterministic envs, or a note why not),
+``stated_front`` (the env's ``pareto_front(γ)``), their distances to ours and
+``matches_stated_front``). The reference point
 defaults to :func:`smorl.pareto.default_reference_point` of the front (10% of the range below
 the worst point per objective); ``--reference`` overrides it.
 
@@ -133,7 +136,19 @@ def run(args: argparse.Namespace) -> int:
             reference_point=ref,
             title=f"{kind} Pareto front: {len(res.points)} extreme points, HV = {hv:.4g}",
         )
+    if getattr(args, "env", None):
+        from tabular.mo_gym import env_front_report, parse_env_kwargs, parse_env_spec
+
+        out["environment"] = env_front_report(
+            parse_env_spec(args.env), parse_env_kwargs(args.env_kwargs), args.gamma,
+            res.points)
     write_json(args.json, out)
+    env_rep = out.get("environment")
+    if env_rep is not None and env_rep.get("matches_stated_front") is not None:
+        verdict = "matches" if env_rep["matches_stated_front"] else "does NOT match"
+        print(f"{args.env}: our front {verdict} the env's pareto_front(γ) "
+              f"(convex parts {env_rep['ccs_vs_stated_convex_part']:.2g} apart)",
+              file=sys.stderr)
     if res.status == "incomplete":
         report_incomplete("front", [("front", res)])
     print(

@@ -4,34 +4,44 @@
     The returns ``V_O(π)`` (objective dims ``O``) of all stationary policies with
     ``C(π) ≤ b`` form a polytope; its non-dominated part is reported by its extreme
     points, found exactly by **Optimistic Linear Support** (Roijers et al. 2015) with the
-    occupancy LP as the oracle. Keep a set ``P`` of found points and the upper surface
-    ``u(w) = max_{p∈P} w·p`` on the weight simplex, a convex piecewise-linear function.
-    Its *corner weights* are the vertices of the polyhedron
-    ``{(w, u): w ∈ Δ, u ≥ w·p ∀p ∈ P}``. Query the LP at a corner ``w`` not yet queried:
-    if ``w·p_LP(w) > u(w)`` (by more than ``FRONT_TOL``) the point is new and is added,
-    otherwise ``u`` is exact at ``w``. When every corner has been queried, ``u`` equals
-    the LP optimum ``V*(w)`` at all corners and, both being convex and ``u`` linear on
-    each cell whose vertices are corners, ``u ≥ V*`` everywhere — so ``u = V*`` on the
-    whole simplex: the front is exact (random weights would miss vertices).
-    Finally weakly dominated points (from boundary weights with ties) and points that
-    are not extreme (no weight makes them the unique maximiser) are dropped.
+    occupancy LP as the oracle — the dual variant of Benson's outer approximation for
+    multi-objective LPs (Ehrgott, Löhne & Shao 2012). Keep a set ``P`` of found points and
+    the upper surface ``u(w) = max_{p∈P} w·p`` on the weight simplex, a convex
+    piecewise-linear function. Its *corner weights* are the vertices of the polyhedron
+    ``{(w, u): w ∈ Δ, u ≥ w·p ∀p ∈ P}`` (the outer approximation of the dual set). Query
+    the LP at a corner ``w`` not yet settled: if ``w·p_LP(w) > u(w)`` (by more than
+    ``FRONT_TOL``) the point is new and cuts the polyhedron, otherwise ``u`` is exact at
+    ``w``. ``V* − u`` is convex on each cell of ``u`` (``V*`` convex, ``u`` linear there),
+    so its supremum over the simplex is at a corner: when every corner is settled the
+    front is exact to ``FRONT_TOL`` everywhere (random weights would miss vertices).
+    The extreme points are the points with a full-dimensional cell.
 
-    What makes it fast (``benchmarks/bench_front.py`` measures each piece): almost all the
-    time goes into the oracle, not into the corner bookkeeping (one Qhull halfspace
-    intersection per *round*, 15–25 rounds for thousands of vertices), so the work is
-    in calling the LP less often and more cheaply:
+    Only what changes is recomputed (:class:`_Surface`): a round of new points cuts some
+    corners, and the new corners are the vertices of the polytope of the new points and
+    the points tight at the cut corners, found by Qhull on that subset only; refined are
+    only the corners not yet settled, i.e. whose gap may exceed the tolerance.
+
+    **Limits never pass silently.** ``max_calls`` (default :data:`MAX_CALLS`) and
+    ``time_limit`` stop a run as ``status="incomplete"`` with ``gap_bound``, a certified
+    bound on ``sup_w V*(w) − u(w)``: at an unsettled corner ``c``, convexity of ``V*``
+    bounds ``V*(c)`` by the lower convex envelope of the values known at the queried
+    weights (:func:`_interpolate_upper`); the settled corners are within ``tol``.
+
+    What makes it fast (``benchmarks/bench_front.py`` measures each piece): LP calls are
+    warm-started, corners of a round are visited along a nearest-neighbour tour, and each
+    round costs only its changed region:
 
     * *Certified corners.* After each solve the optimal basis gives its reduced costs as
       a linear function of the weights (:class:`tabular.exact.lp.BasisCertificate`): the basis
       stays optimal on a whole cone of weights. A corner inside the cone of a point that
       attains ``u`` there needs no LP: ``V*(c) = c·p = u(c)``. With certificates the
-      4-objective front of a random 25-state CMDP takes one LP per vertex (2 865 for 2 861)
-      instead of 2.5. A degenerate basis certifies less than the point's normal cone,
-      so some corners are still solved; exactness never depends on it.
+      4-objective front of a random 25-state CMDP takes one LP per vertex instead of
+      2.5. A degenerate basis certifies less than the point's normal cone, so some
+      corners are still solved; exactness never depends on it. Used for LPs of at least
+      :data:`CERTIFY_MIN_COLUMNS` columns (below, a solve costs less than a certificate).
     * *Warm restarts.* Only the objective changes between queries, so the last optimal
       basis stays primal feasible and HiGHS restarts by primal simplex; a corner is
-      restarted from the basis of the point on top there (optimal nearby), and the
-      corners of a round are visited along a nearest-neighbour tour.
+      restarted from the basis of the point on top there (optimal nearby).
 
     Objectives are rescaled to the range found at the simplex vertices before corners are
     computed (the corner set is invariant under this, and tolerances become relative).

@@ -404,3 +404,24 @@ def test_cli_bad_env_input_exits_2_with_one_line_and_no_file(tmp_path, args):
     assert rc == 2, (rc, err)
     assert len(lines) == 1 and "Traceback" not in err, err
     assert not out.exists()
+
+
+def test_front_cli_env_reports_the_known_fronts(tmp_path):
+    """``smorl tabular front --env``: the convex front, the deterministic front and the env's
+    stated front side by side, with the verdict (DST: match; resource-gathering: its stated
+    front holds a dominated route, so no match)."""
+    import json
+
+    from smorl.cli import main
+
+    out = tmp_path / "dst.json"
+    assert main(["tabular", "front", "--env", "mo-gymnasium:deep-sea-treasure-v0",
+                 "--json", str(out)]) == 0
+    env = json.loads(out.read_text())["environment"]
+    assert env["matches_stated_front"] is True and len(env["deterministic_front"]) == 10
+    out = tmp_path / "rg.json"
+    assert main(["tabular", "front", "--env", "mo-gymnasium:resource-gathering-v0",
+                 "--json", str(out)]) == 0
+    env = json.loads(out.read_text())["environment"]
+    assert env["matches_stated_front"] is False and env["deterministic_front"] is None
+    assert "stochastic" in env["deterministic_front_note"]
