@@ -89,20 +89,44 @@ def load_learners(run_dir: str | Path, device: str = "cpu", env_fn=None,
 ACTORS = ("averaged", "online")
 
 
-def evaluate(run_dir: str | Path, episodes: int = 10, seed: int = 0, device: str = "cpu",
-             env_fn=None, actor: str = "averaged") -> tuple[dict, dict[str, np.ndarray]]:
-    """Run ``episodes`` episodes with the meta-policy ``actor`` (one of :data:`ACTORS`);
-    returns the JSON summary and the ``z``-sample arrays."""
-    if episodes < 1:
-        raise InputError(f"must be >= 1, got {episodes}", "--episodes", "argument")
-    if actor not in ACTORS:
-        raise InputError(f"must be one of {', '.join(ACTORS)}, got {actor!r}", "--actor",
-                         "argument")
-    if device.startswith("cuda") and not torch.cuda.is_available():
-        raise InputError("CUDA is not available on this machine", "--device", "argument")
-    cfg, path, env, td3, meta, _, meta_json = load_learners(run_dir, device, env_fn)
+#: Two-sided level of the intervals in evaluation JSONs (per-channel means).
+CI_LEVEL = 0.95
+
+
+def mean_ci(x: np.ndarray, level: float = CI_LEVEL) -> tuple[float, float, float]:
+    """``(mean, lo, hi)``: the mean of ``x`` and its two-sided Student-t interval (the
+    interval is the mean itself for one sample)."""
+    from scipy import stats
+
+    x = np.asarray(x, dtype=float)
+    m = float(x.mean())
+    if x.size < 2:
+        return m, m, m
+    half = float(stats.t.ppf(0.5 + level / 2, x.size - 1) * x.std(ddof=1) / np.sqrt(x.size))
+    return m, m - half, m + half
+
+
+def vector_summary(totals: np.ndarray, names, level: float = CI_LEVEL) -> dict:
+    """Per reward channel over episodes (``totals`` ``(n, d)`` undiscounted returns, costs
+    negated as in the env): mean and two-sided ``level`` interval, in the style of
+    MO-Gymnasium's ``eval_mo`` (one vector return per episode)."""
+    rows = [mean_ci(totals[:, j], level) for j in range(totals.shape[1])]
+    return {"reward_names": list(names), "mean": [r[0] for r in rows],
+            "ci_low": [r[1] for r in rows], "ci_high": [r[2] for r in rows],
+            "level": level, "episodes": int(totals.shape[0])}
+
+
+def reward_names(env, d: int) -> list[str]:
+    names = getattr(getattr(env, "unwrapped", env), "reward_names", None)
+    return list(names) if names is not None and len(names) == d else [f"r{i}" for i in range(d)]
+
+
+def rollouts(cfg: TrainConfig, env, td3, meta, seeds, averaged: bool, device: str = "cpu",
+             torch_seed: int = 0, record: bool = False):
+    """Episodes from the reset seeds ``seeds`` with the meta-policy sampling ``z`` (its
+    averaged actor if ``averaged``) and the low level acting greedily. Returns
+    ``(totals (n, d) undiscounted vector returns, entropies (n,), records)``."""
     d = env_dims(env)[2]
-    averaged = actor == "averaged" and holds_average(meta)
     low, high = env.action_space.low.astype(np.float64), env.action_space.high.astype(np.float64)
 
     def low_level(obs, z):
@@ -114,14 +138,12 @@ def evaluate(run_dir: str | Path, episodes: int = 10, seed: int = 0, device: str
 
     oenv = OptionEnv(env, low_level, cfg.meta.K, cfg.td3.gamma, d)
     tgen = torch.Generator(device=device)
-    tgen.manual_seed(seed)
-    w = np.array(cfg.meta.w_task)
-    k0 = int(cfg.pid.cost_dims[0])
+    tgen.manual_seed(torch_seed)
     rec: dict[str, list] = {k: [] for k in ("obs", "z", "log_prob", "mu", "log_std", "episode",
                                              "t")}
-    returns, costs, entropies = [], [], []
-    for ep in range(episodes):
-        obs, _ = oenv.reset(seed=int(np.random.SeedSequence([seed, 99, ep]).generate_state(1)[0]))
+    totals, entropies = [], []
+    for ep, s in enumerate(seeds):
+        obs, _ = oenv.reset(seed=int(s))
         total = np.zeros(d)
         t = 0
         ent = []
@@ -133,27 +155,68 @@ def evaluate(run_dir: str | Path, episodes: int = 10, seed: int = 0, device: str
                 u = mu + log_std.exp() * eps
                 logp = float(log_prob_u(u, mu, log_std)[0])
                 z = (0.5 * (1.0 + torch.tanh(u)))[0].cpu().numpy().astype(np.float32)
-            for k, v in (("obs", np.asarray(obs, dtype=np.float32)), ("z", z),
-                         ("log_prob", logp), ("mu", mu[0].cpu().numpy()),
-                         ("log_std", log_std[0].cpu().numpy()), ("episode", ep), ("t", t)):
-                rec[k].append(v)
+            if record:
+                for k, v in (("obs", np.asarray(obs, dtype=np.float32)), ("z", z),
+                             ("log_prob", logp), ("mu", mu[0].cpu().numpy()),
+                             ("log_std", log_std[0].cpu().numpy()), ("episode", ep), ("t", t)):
+                    rec[k].append(v)
             ent.append(-logp)
             obs, _, term, trunc, info = oenv.step(z)
             total += info["undiscounted"]
             t += info["steps"]
             if term or trunc:
                 break
-        returns.append(float(w @ total))
-        costs.append(0.0 - float(total[k0]))
+        totals.append(total)
         entropies.append(float(np.mean(ent)))
+    return np.array(totals).reshape(len(seeds), d), np.array(entropies), rec
+
+
+def eval_seeds(seed: int, episodes: int, stream: int = 99) -> list[int]:
+    """Reset seeds of evaluation episodes: ``SeedSequence([seed, stream, e])`` (training
+    uses stream 7, :func:`continuous.runtime.episode_seed`)."""
+    return [int(np.random.SeedSequence([seed, stream, ep]).generate_state(1)[0])
+            for ep in range(episodes)]
+
+
+def evaluate(run_dir: str | Path, episodes: int = 10, seed: int = 0, device: str = "cpu",
+             env_fn=None, actor: str = "averaged",
+             policy_tensors: dict | None = None) -> tuple[dict, dict[str, np.ndarray]]:
+    """Run ``episodes`` episodes with the meta-policy ``actor`` (one of :data:`ACTORS`);
+    returns the JSON summary and the ``z``-sample arrays. ``policy_tensors``: act with
+    these ``{"td3", "meta"}`` networks (a policy snapshot) instead of the newest
+    checkpoint's."""
+    if episodes < 1:
+        raise InputError(f"must be >= 1, got {episodes}", "--episodes", "argument")
+    if actor not in ACTORS:
+        raise InputError(f"must be one of {', '.join(ACTORS)}, got {actor!r}", "--actor",
+                         "argument")
+    if device.startswith("cuda") and not torch.cuda.is_available():
+        raise InputError("CUDA is not available on this machine", "--device", "argument")
+    cfg, path, env, td3, meta, _, meta_json = load_learners(run_dir, device, env_fn)
+    if policy_tensors is not None:
+        load_networks(td3, meta, policy_tensors, str(Path(run_dir) / "config.json"))
+    d = env_dims(env)[2]
+    averaged = actor == "averaged" and holds_average(meta)
+    w = np.array(cfg.meta.w_task)
+    k0 = int(cfg.pid.cost_dims[0])
+    totals, entropies, rec = rollouts(cfg, env, td3, meta, eval_seeds(seed, episodes), averaged,
+                                      device, torch_seed=seed, record=True)
+    names = reward_names(env, d)
     env.close()
     arrays = {k: np.asarray(v) for k, v in rec.items()}
+    returns = [float(x) for x in totals @ w]
+    costs = [0.0 - float(x) for x in totals[:, k0]]
     summary = {
         "run_dir": str(run_dir), "checkpoint": str(path), "step": meta_json["global_step"],
         "episodes": episodes, "seed": seed, "actor": "averaged" if averaged else "online",
         "task_return": float(np.mean(returns)), "cost": float(np.mean(costs)),
         "entropy": float(np.mean(entropies)),
-        "per_episode": {"task_return": returns, "cost": costs, "entropy": entropies},
+        "task_return_ci": list(mean_ci(np.array(returns))[1:]),
+        "cost_ci": list(mean_ci(np.array(costs))[1:]),
+        "vector_return": vector_summary(totals, names),
+        "per_episode": {"task_return": returns, "cost": costs,
+                        "entropy": [float(e) for e in entropies],
+                        "vector_return": totals.tolist()},
         "threshold": float(cfg.pid.thresholds[0]),
         "alpha": cfg.meta.alpha_in(int(meta_json["stage"])), "backup": cfg.meta.backup,
     }

@@ -395,7 +395,7 @@ class Trainer:
                     first = self.stage == 0
                     self.stage = stage
                     if not first:
-                        self.save(pin=True)  # stage boundary: kept, so runs can branch here
+                        self.save(pin=True, snapshot=True)  # stage boundary: kept (branching)
                 if self.need_reset:
                     self._reset_episode()
                 before = self.global_step
@@ -409,7 +409,7 @@ class Trainer:
                     if bar is not None:
                         bar.set_postfix(self._postfix(row), refresh=False)
                 if self.global_step >= self.next_ckpt:
-                    self.save()
+                    self.save(snapshot=True)
                     self.next_ckpt = (self.global_step // cfg.checkpoint_every + 1) \
                         * cfg.checkpoint_every
                 ckpt.fault_point("decision")  # SMORL_FAULT=decision:n (crash tests)
@@ -434,7 +434,7 @@ class Trainer:
         if dumped:
             self._dump_logs()
         if dumped or self._saved_step != self.global_step:
-            path = self.save(pin=True)
+            path = self.save(pin=True, snapshot=True)
         else:
             path = ckpt.latest_checkpoint(self.run_dir)
             ckpt.pin_checkpoint(self.run_dir, path.name, self.global_step)
@@ -515,9 +515,20 @@ class Trainer:
 
     # ------------------------------------------------------------ checkpoints
 
-    def save(self, pin: bool = False) -> Path:
+    def save(self, pin: bool = False, snapshot: bool = False) -> Path:
         """Write a checkpoint at the current decision boundary (``pin``: never pruned;
-        the layout is :func:`continuous.resume.save_trainer`'s)."""
+        the layout is :func:`continuous.resume.save_trainer`'s). ``snapshot`` (the
+        scheduled checkpoints, not those of an interruption, so that the candidates do
+        not depend on where a run was stopped): in Stage 3 a policy snapshot
+        (:mod:`continuous.policies`) is written first, so that a run resumed from this
+        checkpoint finds it (and would rewrite the same networks)."""
+        if snapshot and self.stage == 3:
+            from continuous.policies import save_policy
+
+            if self.batch_client is not None:
+                self.batch_client.sync_out()  # this run's slice of the batch's ensemble
+            save_policy(self.run_dir, self.global_step,
+                        {"td3": self.td3.state_dict(), "meta": self.meta.state_dict()})
         return save_trainer(self, pin)
 
     def close(self) -> None:

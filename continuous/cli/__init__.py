@@ -20,6 +20,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "continuous.cli.eval",
         "evaluate a trained run: task return, cost, entropy, z samples",
     ),
+    "select": ("continuous.cli.select",
+               "choose the policy to deploy: best return with cost UCB ≤ b (Stage-3 snapshots)"),
     "plot": ("continuous.cli.plot", "the paper's Figures 3 and 4 from run directories"),
     "sweep": ("continuous.cli.sweep", "seeds × alpha (× config fields) in parallel"),
     "baseline": ("continuous.cli.baseline", "flat TD3-Lagrangian and best-fixed-z baselines"),

@@ -23,6 +23,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="meta-policy to run: the averaged actor where the run keeps one "
                              "(meta.actor_avg; else the last iterate), or the last iterate "
                              "(default averaged)")
+    parser.add_argument("--policy", default="selected", choices=("selected", "latest"),
+                        help="selected: the policy `smorl continuous select` chose (its actor; "
+                             "the run's newest checkpoint if it has no selection.json); latest: "
+                             "the newest checkpoint with --actor (default selected)")
     parser.add_argument("--z-out", default=None, metavar="NPZ",
                         help="where to save the z samples (default: OUT with _z.npz)")
 
@@ -36,8 +40,27 @@ def run(args: argparse.Namespace) -> int:
     from continuous.evaluate import evaluate
     from smorl.io import save_npz, write_json
 
+    tensors, actor, chosen = None, args.actor, None
+    if args.policy == "selected":
+        from continuous.policies import list_policies, load_policy
+        from continuous.select import read_selection
+
+        sel = read_selection(args.dir)
+        if sel is not None:
+            chosen = sel["selected"]
+            entry = next((e for e in list_policies(args.dir) if e["name"] == chosen["snapshot"]),
+                         None)
+            if entry is None:
+                from smorl.errors import InputError
+
+                raise InputError(f"the selected snapshot {chosen['snapshot']} is not indexed",
+                                 None, f"{args.dir}/selection.json")
+            tensors, actor = load_policy(args.dir, entry, args.device), chosen["actor"]
     summary, arrays = evaluate(args.dir, episodes=args.episodes, seed=args.seed,
-                               device=args.device, actor=args.actor)
+                               device=args.device, actor=actor, policy_tensors=tensors)
+    summary["policy"] = "latest" if chosen is None else "selected"
+    if chosen is not None:
+        summary.update(step=chosen["step"], selected=chosen, feasible=sel["feasible"])
     zpath = Path(args.z_out) if args.z_out else z_samples_path(args.json)
     save_npz(zpath, **arrays)
     summary["z_samples"] = str(zpath)
