@@ -271,6 +271,12 @@ class TrainConfig:
     """Show a progress bar on stderr."""
     tensorboard: bool = True
     """Also write TensorBoard event files (CSV is always written)."""
+    select_episodes: int = 50
+    """At the end of Stage 3, choose the policy to deploy (``smorl continuous select``):
+    held-out episodes per candidate; 0 = no selection."""
+    select_last: int = 5
+    """Candidates of that selection: the last N Stage-3 policy snapshots (online and
+    averaged actor each)."""
     td3: TD3Config = field(default_factory=TD3Config)
     """Low-level TD3 settings."""
     meta: MetaConfig = field(default_factory=MetaConfig)
@@ -299,6 +305,7 @@ class TrainConfig:
 
 
 _SMOKE = TrainConfig(
+    select_episodes=0,
     stage1_steps=2_000,
     stage2_steps=2_000,
     stage3_steps=2_000,
@@ -535,6 +542,11 @@ def _check_run(cfg: TrainConfig) -> None:
     _pos_int("log_every", cfg.log_every)
     _pos_int("checkpoint_every", cfg.checkpoint_every)
     _pos_int("keep_checkpoints", cfg.keep_checkpoints)
+    _pos_int("select_last", cfg.select_last)
+    _pos_int("select_episodes", cfg.select_episodes, minimum=0)
+    if cfg.select_episodes == 1:
+        raise _bad("must be 0 (no selection) or >= 2 (a confidence bound needs a spread)",
+                   "select_episodes")
     _pos_int("torch_threads", cfg.torch_threads, 0)
     if cfg.device not in ("cpu", "cuda") and not cfg.device.startswith("cuda:"):
         raise _bad(f"must be 'cpu' or 'cuda', got {cfg.device!r}", "device")

@@ -39,7 +39,7 @@ if TYPE_CHECKING:
 #: Config fields that may differ between a run and its resumption.
 RESUMABLE_CHANGES = {"device", "progress", "tensorboard", "torch_threads", "stage1_steps",
                      "stage2_steps", "stage3_steps", "log_every", "checkpoint_every",
-                     "keep_checkpoints"}
+                     "keep_checkpoints", "select_episodes", "select_last"}
 
 
 #: Config fields that Stages 1–2 never read (the PID Lagrangian's settings; λ is 0 before

@@ -23,6 +23,7 @@ import signal
 import sys
 import time
 from collections import deque
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -546,6 +547,29 @@ def train(cfg: TrainConfig, run_dir: str | Path, resume: bool = False, env_fn=No
     if on_start is not None:
         on_start()
     try:
-        return trainer.run(stop_at=stop_at, callback=callback)
+        result = trainer.run(stop_at=stop_at, callback=callback)
     finally:
         trainer.close()
+    return finish_run(cfg, run_dir, result, env_fn)
+
+
+def finish_run(cfg: TrainConfig, run_dir: str | Path, result: TrainResult,
+               env_fn=None) -> TrainResult:
+    """After a run ends: on ``done``, the policy selection (``cfg.select_episodes > 0``,
+    :mod:`continuous.select`); always, ``summary.json`` (:mod:`continuous.summary`)."""
+    from continuous.summary import write_summary
+
+    if result.status == "done" and cfg.select_episodes > 0:
+        from continuous.select import select_policy
+
+        rec = select_policy(run_dir, last=cfg.select_last, episodes=cfg.select_episodes,
+                            seed=cfg.seed, device=cfg.device, env_fn=env_fn)
+        s = rec["selected"]
+        verdict = ("within b" if rec["feasible"] else
+                   f"NO candidate within b = {rec['threshold']:g}: the lowest-cost one, "
+                   "feasible false")
+        result = replace(result, message=f"{result.message}; selected step {s['step']} "
+                         f"({s['actor']} actor), cost {s['cost']:.3f} (UCB "
+                         f"{s['cost_ucb']:.3f}): {verdict}")
+    write_summary(run_dir, result)
+    return result

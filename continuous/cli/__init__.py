@@ -22,6 +22,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     ),
     "select": ("continuous.cli.select",
                "choose the policy to deploy: best return with cost UCB ≤ b (Stage-3 snapshots)"),
+    "status": ("continuous.cli.status",
+               "how a run is going or went: one block per stage, the selected policy"),
     "plot": ("continuous.cli.plot", "the paper's Figures 3 and 4 from run directories"),
     "sweep": ("continuous.cli.sweep", "seeds × alpha (× config fields) in parallel"),
     "baseline": ("continuous.cli.baseline", "flat TD3-Lagrangian and best-fixed-z baselines"),

@@ -20,6 +20,7 @@ from continuous.select import (
 )
 from continuous.trainer import train
 from smorl.cli import main
+from smorl.errors import InputError
 from tests.continuous.test_trainer import tiny
 
 
@@ -161,3 +162,44 @@ def test_select_without_stage3_or_damaged_index_exits_2(tmp_path):
 def test_bad_select_flags_exit_2(run, flag):
     _, d = run
     assert main(["continuous", "select", str(d), *flag]) == 2
+
+
+def test_train_ends_with_selection_summary_and_status(tmp_path, capsys):
+    cfg = tiny(checkpoint_every=40, select_episodes=3, select_last=2)
+    d = tmp_path / "run"
+    res = train(cfg, d)
+    assert res.status == "done" and "selected step" in res.message
+    sel = read_selection(d)
+    assert sel["episodes"] == 3 and len({c["step"] for c in sel["candidates"]}) == 2
+    summ = json.loads((d / "summary.json").read_text())
+    assert summ["state"] == "done" and [s["stage"] for s in summ["stages"]] == [1, 2, 3]
+    assert [s["steps"] for s in summ["stages"]] == [cfg.stage1_steps, cfg.stage2_steps,
+                                                     cfg.stage3_steps]
+    assert summ["selected"]["step"] == sel["selected"]["step"]
+    assert "lambda_end" in summ["stages"][2]
+    capsys.readouterr()
+    out = tmp_path / "status.json"
+    assert main(["continuous", "status", str(d), "--json", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "stage 3" in printed and "selected policy: step" in printed
+    assert json.loads(out.read_text())["selected"] == summ["selected"]
+
+
+def test_status_of_a_run_in_progress_and_of_no_run(tmp_path, capsys):
+    cfg = tiny()
+    d = tmp_path / "run"
+    assert train(cfg, d, stop_at=cfg.stage1_steps + 40).status == "interrupted"
+    summ = json.loads((d / "summary.json").read_text())
+    assert summ["state"] == "interrupted" and summ["selected"] is None
+    assert main(["continuous", "status", str(d)]) == 0
+    assert "in progress" in capsys.readouterr().out
+    assert main(["continuous", "status", str(tmp_path / "nothing")]) == 2
+
+
+def test_select_fields_are_validated():
+    from continuous.config import validate
+
+    with pytest.raises(InputError):
+        validate(tiny(select_episodes=1))
+    with pytest.raises(InputError):
+        validate(tiny(select_last=0))

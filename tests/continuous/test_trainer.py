@@ -34,6 +34,7 @@ def tiny(**kw) -> TrainConfig:
     base = TrainConfig(
         env_id=FULL_ID, stage1_steps=160, stage2_steps=120, stage3_steps=120, log_every=40,
         checkpoint_every=100, torch_threads=1, progress=False, tensorboard=False,
+        select_episodes=0,
         td3=TD3Config(hidden=(16, 16), batch_size=8, n_relabel=2, buffer_size=1000,
                       learning_starts=40),
         meta=MetaConfig(hidden=(16, 16), batch_size=8, buffer_size=500, learning_starts=4),
@@ -394,14 +395,21 @@ def test_three_presets_and_config_files_reproduce_the_earlier_presets():
         path = legacy / f"{name}.json"
         return strip_retired(json.loads(path.read_text()), str(path))
 
+    # fields added after the records were frozen that no training number reads (the
+    # policy selection after Stage 3): not part of what must reproduce
+    later = ("select_episodes", "select_last")
+
+    def config_record_(cfg):
+        return {k: v for k, v in config_record(cfg).items() if k not in later}
+
     for name in ("smoke", "paper"):
-        assert config_record(PRESETS[name]) == record(name)
-    assert config_record(PRESETS["cpu"]) == record("cpu-margin")
+        assert config_record_(PRESETS[name]) == record(name)
+    assert config_record_(PRESETS["cpu"]) == record("cpu-margin")
     files = {"cpu-short": "cpu", "cpu-zhead": "cpu-zhead", "cpu-long": "cpu-long",
              "cpu-margin-900k": "cpu-margin-900k", "cpu-margin-k5": "cpu-margin-k5"}
     for file, name in files.items():
         cfg = load_config_file(configs / f"{file}.toml")
-        assert config_record(cfg) == record(name), file
+        assert config_record_(cfg) == record(name), file
     # every file under experiments/configs/ is a valid config
     for path in sorted(configs.glob("*.toml")):
         assert validate(load_config_file(path)) is not None, path.name
