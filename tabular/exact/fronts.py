@@ -101,12 +101,15 @@ CUT_CHUNK = 512
 CERTIFY_CACHE_BYTES = 1 << 30
 #: :class:`_CornerCertifier` uses dense algebra up to this many constraint-matrix entries.
 DENSE_CERTIFY_MAX_ENTRIES = 4_000_000
-#: An incomplete run's gap at a corner the Delaunay triangulation does not place is
-#: bounded by the best combination of this many nearest queried weights.
-GAP_NEIGHBOURS = 48
 #: A facet of the lifted data's hull is a lower one if its normal's value component is
 #: below minus this (vertical facets over the simplex's boundary are not).
 LOWER_FACET_NORMAL = 1e-9
+#: The gap bound uses at most this many queried weights (those nearest the corners).
+GAP_MAX_POINTS = 20_000
+#: The gap bound locates a corner among this many lower facets (nearest centroids), and
+#: a corner is inside a facet's projection within this barycentric tolerance.
+LOCATE_CANDIDATES = 24
+LOCATE_TOL = 1e-12
 #: Above this many halfspaces a Qhull precision error is raised, not brute-forced.
 BRUTE_FORCE_MAX_ROWS = 40
 
@@ -843,43 +846,99 @@ def _interpolate_upper(QW: np.ndarray, QV: np.ndarray, C: np.ndarray) -> np.ndar
     simplex, its vertices among them), at each row of ``C``: an upper bound there on
     every convex function that takes those values, ``V*`` among them.
 
-    It is the lower convex envelope of the lifted points ``(w, QV)``: the maximum of the
-    affine functions of the lower facets of their convex hull (equal to
-    ``min Σ λ_i QV_i`` s.t. ``Σ λ_i QW_i = c``, ``λ ≥ 0`` over all the data at once). If
-    Qhull fails, the LP over the :data:`GAP_NEIGHBOURS` nearest weights and the simplex
-    vertices is solved per row instead (a looser, still valid bound)."""
-    from scipy.spatial import ConvexHull
+    It is the lower convex envelope of the lifted points ``(w, QV)`` (equal to
+    ``min Σ λ_i QV_i`` s.t. ``Σ λ_i QW_i = c``, ``λ ≥ 0`` over all the data at once):
+    on the projection of each lower facet of their convex hull it is that facet's plane.
+    Each row is located in a facet among the :data:`LOCATE_CANDIDATES` whose projected
+    centroids are nearest (a barycentric test); a row found in none takes the maximum of
+    all the lower facets' planes, which is the envelope too (a convex function is the
+    maximum of its pieces), only slower. Beyond :data:`GAP_MAX_POINTS` data only the
+    weights nearest the rows are used (:func:`_gap_data`); if Qhull fails,
+    :func:`_delaunay_upper` gives a looser, still valid bound."""
+    from scipy.spatial import ConvexHull, cKDTree
 
+    QW, QV = _gap_data(QW, QV, C)
     X = np.concatenate([QW[:, :-1], QV[:, None]], axis=1)
     try:
-        eq = ConvexHull(X, qhull_options="Qc Qx").equations  # n·x + off ≤ 0 inside
-    except Exception:
-        return _combination_upper(QW, QV, C)
-    low = eq[eq[:, -2] < -LOWER_FACET_NORMAL]  # facets facing down (v-component < 0)
-    a = -low[:, :-2] / low[:, -2:-1]  # v = a·w' + b on each lower facet
-    b = -low[:, -1] / low[:, -2]
+        hull = ConvexHull(X, qhull_options="Qc Qx Qt")  # n·x + off ≤ 0 inside
+    except Exception:  # Qhull precision trouble on degenerate data: a looser valid bound
+        return _delaunay_upper(QW, QV, C)
+    eq = hull.equations
+    low = np.nonzero(eq[:, -2] < -LOWER_FACET_NORMAL)[0]  # facets facing down
+    a = -eq[low, :-2] / eq[low, -2:-1]  # v = a·w' + b on each lower facet
+    b = -eq[low, -1] / eq[low, -2]
+    V = QW[hull.simplices[low], :-1]  # (m, k, k−1): the facets' projected vertices
+    D = np.transpose(V[:, 1:] - V[:, :1], (0, 2, 1))  # (m, k−1, k−1)
+    det = np.linalg.det(D)
+    ok = np.abs(det) > 1e-14
+    T = np.zeros_like(D)
+    T[ok] = np.linalg.inv(D[ok])
+    tree = cKDTree(V.mean(axis=1)[ok])
+    cand_ids = np.nonzero(ok)[0]
+    x = C[:, :-1]
     out = np.full(len(C), -np.inf)
-    for lo in range(0, len(a), CUT_CHUNK * 8):
-        out = np.maximum(out, (C[:, :-1] @ a[lo:lo + CUT_CHUNK * 8].T
-                               + b[lo:lo + CUT_CHUNK * 8]).max(axis=1))
+    todo = np.arange(len(C))
+    for nq in (LOCATE_CANDIDATES, 16 * LOCATE_CANDIDATES):  # the few not found: look wider
+        nq = min(nq, len(cand_ids))
+        if not todo.size or nq == 0:
+            break
+        _, near = tree.query(x[todo], k=nq)
+        near = cand_ids[np.asarray(near).reshape(len(todo), nq)]
+        for lo in range(0, len(todo), CUT_CHUNK):
+            rows, nr = todo[lo:lo + CUT_CHUNK], near[lo:lo + CUT_CHUNK]
+            bary = np.einsum("cnij,cnj->cni", T[nr], x[rows, None, :] - V[nr, 0])
+            inside = np.all(bary >= -LOCATE_TOL, axis=2) & \
+                (bary.sum(axis=2) <= 1 + LOCATE_TOL)
+            vals = np.einsum("cnj,cnj->cn", a[nr], x[rows, None, :]) + b[nr]
+            out[rows] = np.where(inside, vals, -np.inf).max(axis=1)
+        todo = todo[~np.isfinite(out[todo])]
+    for lo in range(0, len(todo), CUT_CHUNK):
+        rows = todo[lo:lo + CUT_CHUNK]
+        out[rows] = (x[rows] @ a.T + b).max(axis=1)
     return out
 
 
-def _combination_upper(QW, QV, C) -> np.ndarray:
-    """``min Σ λ_i QV_i`` s.t. ``Σ λ_i QW_i = c``, ``λ ≥ 0`` over the nearest weights and the
-    simplex vertices (always feasible: ``c = Σ c_j e_j``), per row ``c`` of ``C``."""
-    from scipy.optimize import linprog
+def _gap_data(QW: np.ndarray, QV: np.ndarray, C: np.ndarray):
+    """At most :data:`GAP_MAX_POINTS` of the data: the simplex vertices and the weights
+    nearest to the corners ``C`` (any subset of the data still gives a valid bound, only
+    a looser one; the lifted data are very degenerate, since ``V*`` is linear on each
+    cell, and Qhull's time grows fast with them)."""
+    if len(QW) <= GAP_MAX_POINTS:
+        return QW, QV
     from scipy.spatial import cKDTree
 
     k = QW.shape[1]
+    keep = {int(np.nonzero(np.all(np.abs(QW - e) < 1e-15, axis=1))[0][0]) for e in np.eye(k)}
+    per = max(1, GAP_MAX_POINTS // max(len(C), 1))
+    _, near = cKDTree(QW).query(C, k=min(max(per, 2), len(QW)))
+    cand = np.unique(np.asarray(near).ravel())
+    if len(cand) > GAP_MAX_POINTS - k:
+        cand = np.random.default_rng(0).choice(cand, GAP_MAX_POINTS - k, replace=False)
+    idx = np.array(sorted(keep | set(cand.tolist())))
+    return QW[idx], QV[idx]
+
+
+def _delaunay_upper(QW, QV, C) -> np.ndarray:
+    """``Σ λ_i QV_i`` with ``λ`` the barycentric coordinates of each row of ``C`` in the
+    Delaunay triangulation of ``QW`` (valid by convexity, looser than the envelope); the
+    rows it does not place get ``Σ_j c_j QV(e_j)`` (the simplex vertices' combination)."""
+    from scipy.spatial import Delaunay
+
+    k = QW.shape[1]
     vertex = [int(np.nonzero(np.all(np.abs(QW - e) < 1e-15, axis=1))[0][0]) for e in np.eye(k)]
-    tree = cKDTree(QW)
-    out = np.empty(len(C))
-    for r, c in enumerate(C):
-        _, near = tree.query(c, k=min(GAP_NEIGHBOURS, len(QW)))
-        cols = np.unique(np.concatenate([np.atleast_1d(near), vertex]))
-        res = linprog(QV[cols], A_eq=QW[cols].T, b_eq=c, bounds=(0, None), method="highs")
-        out[r] = res.fun if res.status == 0 else float(c @ QV[vertex])
+    out = C @ QV[vertex]
+    try:
+        tri = Delaunay(QW[:, :-1], qhull_options="Qbb Qc Qz Q12")
+    except Exception:
+        return out
+    s = tri.find_simplex(C[:, :-1], tol=1e-12)
+    ok = np.nonzero(s >= 0)[0]
+    T = tri.transform[s[ok]]
+    bc = np.einsum("mij,mj->mi", T[:, :k - 1], C[ok, :-1] - T[:, k - 1])
+    lam = np.concatenate([bc, 1.0 - bc.sum(axis=1, keepdims=True)], axis=1)
+    good = np.all(lam >= -1e-12, axis=1)
+    vals = np.einsum("mi,mi->m", np.clip(lam, 0.0, None), QV[tri.simplices[s[ok]]])
+    out[ok[good]] = np.minimum(out[ok[good]], vals[good])
     return out
 
 

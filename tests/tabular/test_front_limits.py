@@ -137,6 +137,28 @@ def test_interpolated_upper_bound_is_the_lower_convex_envelope():
     assert np.all(up >= np.max(C @ M.T, axis=1) - 1e-12)
 
 
+def test_looser_bounds_stay_valid():
+    # the fallbacks (Delaunay interpolation) and the thinned data (nearest weights only)
+    # bound the convex function from above, never below the exact envelope
+    rng = np.random.default_rng(9)
+    k = 3
+    M = rng.random((8, k))
+    QW = np.vstack([np.eye(k), rng.dirichlet(np.ones(k), 400)])
+    QV = np.max(QW @ M.T, axis=1)
+    C = rng.dirichlet(np.ones(k), 60)
+    exact = F._interpolate_upper(QW, QV, C)
+    loose = F._delaunay_upper(QW, QV, C)
+    assert np.all(loose >= exact - 1e-12)
+    assert np.all(loose >= np.max(C @ M.T, axis=1) - 1e-12)
+    old = F.GAP_MAX_POINTS
+    try:
+        F.GAP_MAX_POINTS = 40
+        thin = F._interpolate_upper(QW, QV, C)
+    finally:
+        F.GAP_MAX_POINTS = old
+    assert np.all(thin >= exact - 1e-12)
+
+
 def test_qhull_failure_is_retried_with_joggle(monkeypatch):
     import scipy.spatial
 
