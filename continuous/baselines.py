@@ -130,6 +130,11 @@ def _rollouts(
     m = len(Zs[0])
     ret = (total @ w).reshape(m, episodes)
     cost = (-total[:, k0]).reshape(m, episodes)
+    from continuous.evaluate import reward_names, vector_summary
+
+    vec = total.reshape(m, episodes, d)
+    names = reward_names(first, d)
+    per_z = [vector_summary(vec[i], names) for i in range(m)]
     out = {
         "run_dir": str(run_dir),
         "checkpoint": str(path),
@@ -140,7 +145,10 @@ def _rollouts(
         "z": Zs[0],
         "task_return": ret.mean(1),
         "cost": cost.mean(1),
-        "per_episode": {"task_return": ret, "cost": cost},
+        "per_episode": {"task_return": ret, "cost": cost, "vector_return": vec},
+        "reward_names": names,
+        "vector_return": np.array([v["mean"] for v in per_z]),
+        "vector_return_ci": np.array([[v["ci_low"], v["ci_high"]] for v in per_z]),
     }
     if Z_far is not None:
         out.update(z_near=Zs[0], z_far=Zs[1], margin=float(margin), K=K,
@@ -273,6 +281,15 @@ def _episode_stats(per_r: Any, per_c: Any) -> dict[str, Any]:
     }
 
 
+def _vector_stats(res: dict[str, Any], j: int) -> dict[str, Any]:
+    """Row ``j``'s per-channel mean vector return and 95 % interval (``eval_mo`` style)."""
+    if "vector_return" not in res:
+        return {}
+    return {"vector_return": [float(x) for x in res["vector_return"][j]],
+            "vector_return_ci": [[float(x) for x in r] for r in res["vector_return_ci"][j]],
+            "reward_names": list(res["reward_names"])}
+
+
 def confirm_fixed_z(
     run_dir: str | Path, res: dict[str, Any], pick: dict[str, Any], top: int = 5,
     episodes: int = 15, seed: int = 0, device: str = "cpu", env_fn=None,
@@ -312,7 +329,7 @@ def confirm_fixed_z(
     rows = [
         {"z": res["z"][i].tolist(), "index": int(i),
          "search_return": float(ret[i]), "search_cost": float(cost[i]),
-         **_episode_stats(per_r[j], per_c[j])}
+         **_episode_stats(per_r[j], per_c[j]), **_vector_stats(held, j)}
         for j, i in enumerate(idx)
     ]
     ok = [r for r in rows if r["cost"] <= b]
@@ -361,7 +378,8 @@ def retest_fixed_z(
         got = evaluate(np.asarray([row["index"]]), episodes, TEST_STREAM)
     stats = _episode_stats(got["per_episode"]["task_return"][0], got["per_episode"]["cost"][0])
     return {"z": row["z"], "index": row["index"], "episodes": episodes, "seed": seed,
-            "stream": TEST_STREAM, **stats, "feasible": bool(stats["cost"] <= b)}
+            "stream": TEST_STREAM, **stats, **_vector_stats(got, 0),
+            "feasible": bool(stats["cost"] <= b)}
 
 
 # ---------------------------------------------------------------- near/far switching rule

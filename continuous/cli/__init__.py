@@ -22,6 +22,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     ),
     "select": ("continuous.cli.select",
                "choose the policy to deploy: best return with cost UCB ≤ b (Stage-3 snapshots)"),
+    "front": ("continuous.cli.front",
+              "non-dominated policies, hypervolume and expected utility of a fixed-z table"),
     "status": ("continuous.cli.status",
                "how a run is going or went: one block per stage, the selected policy"),
     "plot": ("continuous.cli.plot", "the paper's Figures 3 and 4 from run directories"),

@@ -308,8 +308,10 @@ def _write_fixed(args: argparse.Namespace, res: dict, pick: dict, confirmed: dic
     from smorl.io import write_json
 
     table = [
-        {"z": z.tolist(), "task_return": float(r), "cost": float(c)}
-        for z, r, c in zip(res["z"], res["task_return"], res["cost"])
+        {"z": z.tolist(), "task_return": float(r), "cost": float(c),
+         "vector_return": [float(x) for x in v], "vector_return_ci": ci.tolist()}
+        for z, r, c, v, ci in zip(res["z"], res["task_return"], res["cost"],
+                                  res["vector_return"], res["vector_return_ci"])
     ]
     out = Path(args.out)
     write_json(
@@ -322,6 +324,7 @@ def _write_fixed(args: argparse.Namespace, res: dict, pick: dict, confirmed: dic
             "threshold": res["threshold"],
             "episodes": args.episodes,
             "seed": args.seed,
+            "reward_names": res["reward_names"],
             "table": table,
             **({"confirmed": confirmed} if confirmed is not None else {}),
             **({"by_threshold": by_threshold} if by_threshold else {}),
@@ -423,8 +426,10 @@ def _run_near_far(args: argparse.Namespace) -> int:
     res, pick, conf = got["res"], got["pick"], got["confirmed"]
     rows = [
         {"z_near": z[0].tolist(), "z_far": z[1].tolist(), "task_return": float(r),
-         "cost": float(c)}
-        for z, r, c in zip(res["z"], res["task_return"], res["cost"])
+         "cost": float(c), "vector_return": [float(x) for x in v],
+         "vector_return_ci": ci.tolist()}
+        for z, r, c, v, ci in zip(res["z"], res["task_return"], res["cost"],
+                                  res["vector_return"], res["vector_return_ci"])
     ]
     fixed_test = (fixed.get("confirmed") or {}).get("test")
     out = Path(args.out)
@@ -433,6 +438,7 @@ def _run_near_far(args: argparse.Namespace) -> int:
         "step": res["step"], "threshold": b, "margin": args.margin, "K": res["K"],
         "near_fraction": res["near_fraction"], "fixed": str(args.fixed),
         "near_top": args.near_top, "far_top": args.far_top, "far_pool": args.far_pool,
+        "reward_names": res["reward_names"],
         "episodes": args.episodes,
         "seed": args.seed, "table": rows, "confirmed": conf,
         "fixed_test": fixed_test,

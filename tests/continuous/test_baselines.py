@@ -685,3 +685,48 @@ def test_a_search_measures_one_checkpoint_while_newer_ones_arrive(trained_run, t
     (newer / "arrays.npz").write_bytes(b"damaged")
     with pytest.raises(InputError, match=r"arrays\.npz"):
         evaluate_fixed_z(run, Z, episodes=1, checkpoint=newer)
+
+
+def test_fixed_z_table_has_vector_returns_and_front_reads_it(trained_run, tmp_path, capsys):
+    """Every fixed-z row carries the per-channel mean return and its 95 % interval; their
+    task-weighted sum is the row's task return; ``continuous front`` gives the
+    non-dominated rows, the hypervolume above the stated reference and the EU."""
+    from continuous.cli.front import simplex_lattice
+    from smorl.pareto import hypervolume, pareto_mask
+
+    out = tmp_path / "fz"
+    main(["continuous", "baseline", "fixed-z", str(trained_run), "--zgrid", "2",
+          "--episodes", "3", "--out", str(out)])
+    data = json.loads((out / "fixed_z.json").read_text())
+    V = np.array([r["vector_return"] for r in data["table"]])
+    assert V.shape == (16, len(data["reward_names"]))
+    cfg = json.loads((trained_run / "config.json").read_text())
+    w = np.array(cfg["meta"]["w_task"])
+    np.testing.assert_allclose(V @ w, [r["task_return"] for r in data["table"]], atol=1e-9)
+    for r in data["table"]:
+        lo, hi = np.array(r["vector_return_ci"])
+        assert np.all(lo <= np.array(r["vector_return"]) + 1e-12)
+        assert np.all(np.array(r["vector_return"]) <= hi + 1e-12)
+    capsys.readouterr()
+    res_path = tmp_path / "front.json"
+    ref = ",".join(str(x) for x in V.min(axis=0) - 1.0)
+    assert main(["continuous", "front", str(out / "fixed_z.json"), f"--reference={ref}",
+                 "--json", str(res_path)]) == 0
+    res = json.loads(res_path.read_text())
+    keep = np.nonzero(pareto_mask(V))[0]
+    assert [r["index"] for r in res["non_dominated"]] == keep.tolist()
+    assert res["hypervolume"] == pytest.approx(hypervolume(V[keep], V.min(axis=0) - 1.0))
+    W = simplex_lattice(V.shape[1], 4)
+    assert res["expected_utility"] == pytest.approx(np.mean(np.max(W @ V.T, axis=1)))
+
+
+def test_front_refuses_other_json(tmp_path):
+    bad = tmp_path / "x.json"
+    bad.write_text(json.dumps({"task_return": 1.0}))
+    assert main(["continuous", "front", str(bad)]) == 2
+    bad.write_text("{broken")
+    assert main(["continuous", "front", str(bad)]) == 2
+    old = tmp_path / "old.json"
+    old.write_text(json.dumps({"table": [{"z": [0, 1], "task_return": 1.0, "cost": 0.0}]}))
+    assert main(["continuous", "front", str(old)]) == 2
+    assert main(["continuous", "front", str(tmp_path / "missing.json")]) == 2
