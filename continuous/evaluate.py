@@ -179,12 +179,13 @@ def eval_seeds(seed: int, episodes: int, stream: int = 99) -> list[int]:
 
 
 def evaluate(run_dir: str | Path, episodes: int = 10, seed: int = 0, device: str = "cpu",
-             env_fn=None, actor: str = "averaged",
-             policy_tensors: dict | None = None) -> tuple[dict, dict[str, np.ndarray]]:
+             env_fn=None, actor: str = "averaged", policy_tensors: dict | None = None,
+             stream: int = 99) -> tuple[dict, dict[str, np.ndarray]]:
     """Run ``episodes`` episodes with the meta-policy ``actor`` (one of :data:`ACTORS`);
     returns the JSON summary and the ``z``-sample arrays. ``policy_tensors``: act with
     these ``{"td3", "meta"}`` networks (a policy snapshot) instead of the newest
-    checkpoint's."""
+    checkpoint's. ``stream``: the episode-seed stream (:func:`eval_seeds`; 99 is
+    ``eval``'s, :data:`continuous.select.FRESH_STREAM` the experiments' fresh report)."""
     if episodes < 1:
         raise InputError(f"must be >= 1, got {episodes}", "--episodes", "argument")
     if actor not in ACTORS:
@@ -199,7 +200,8 @@ def evaluate(run_dir: str | Path, episodes: int = 10, seed: int = 0, device: str
     averaged = actor == "averaged" and holds_average(meta)
     w = np.array(cfg.meta.w_task)
     k0 = int(cfg.pid.cost_dims[0])
-    totals, entropies, rec = rollouts(cfg, env, td3, meta, eval_seeds(seed, episodes), averaged,
+    totals, entropies, rec = rollouts(cfg, env, td3, meta, eval_seeds(seed, episodes, stream),
+                                      averaged,
                                       device, torch_seed=seed, record=True)
     names = reward_names(env, d)
     env.close()
@@ -208,7 +210,8 @@ def evaluate(run_dir: str | Path, episodes: int = 10, seed: int = 0, device: str
     costs = [0.0 - float(x) for x in totals[:, k0]]
     summary = {
         "run_dir": str(run_dir), "checkpoint": str(path), "step": meta_json["global_step"],
-        "episodes": episodes, "seed": seed, "actor": "averaged" if averaged else "online",
+        "episodes": episodes, "seed": seed, "seed_stream": stream,
+        "actor": "averaged" if averaged else "online",
         "task_return": float(np.mean(returns)), "cost": float(np.mean(costs)),
         "entropy": float(np.mean(entropies)),
         "task_return_ci": list(mean_ci(np.array(returns))[1:]),
