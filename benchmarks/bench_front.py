@@ -253,8 +253,8 @@ def plot_garnet(out: str, sizes, path: str) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4.2))
-    for k, marker in ((3, "o"), (4, "s")):
+    fig, axes = plt.subplots(1, 2, figsize=(10.5, 4.4))
+    for k, marker, color in ((3, "o", "C0"), (4, "s", "C1")):
         rows = []
         for S in sizes:
             f = os.path.join(out, f"garnet_S{S}_d{k}.json")
@@ -267,19 +267,28 @@ def plot_garnet(out: str, sizes, path: str) -> None:
         done = np.array([r["status"] == "optimal" for r in rows])
         for ax, key in zip(axes, ("seconds", "vertices")):
             y = np.array([r[key] for r in rows], float)
-            ax.plot(S_, y, marker + "-", label=f"{k} objectives")
+            ax.plot(S_[done], y[done], marker + "-", color=color,
+                    label=f"{k} objectives: exact front")
             if (~done).any():
-                ax.plot(S_[~done], y[~done], "x", color="k", ms=10,
-                        label=f"{k} objectives: stopped by the time limit" if key else None)
-    for ax, lab in zip(axes, ("wall time (s)", "extreme points of the front")):
-        ax.set_xscale("log", base=2)
+                last = np.nonzero(done)[0][-1:]
+                idx = np.concatenate([last, np.nonzero(~done)[0]])
+                ax.plot(S_[idx], y[idx], ":", color=color)
+                ax.plot(S_[~done], y[~done], marker, color=color, mfc="white",
+                        label=f"{k} objectives: stopped at the "
+                              f"{rows[int(np.nonzero(~done)[0][0])]['time_limit']:.0f} s "
+                              "limit (incomplete)")
+    axes[0].set_ylabel("wall time, s (log scale; stopped runs: incl. the bound)")
+    axes[1].set_ylabel("extreme points (log scale; stopped runs: found so far)")
+    for ax in axes:
+        ax.set_xscale("log")
         ax.set_yscale("log")
+        ax.set_xticks(list(sizes), [str(S) for S in sizes])
+        ax.minorticks_off()
         ax.set_xlabel("states S (log scale; A = 4, branching 3)")
-        ax.set_ylabel(lab + " (log scale)")
         ax.grid(alpha=0.3, which="both")
-        ax.legend()
-    axes[0].set_title("Exact front: time as S doubles")
-    axes[1].set_title("Exact front: size as S doubles")
+        ax.legend(fontsize=8, loc="lower right")
+    axes[0].set_title("Time of the exact front")
+    axes[1].set_title("Size of the exact front")
     fig.suptitle("Unconstrained fronts of Garnet CMDPs (γ = 0.9), exact to 1e-9, one core")
     fig.tight_layout()
     fig.savefig(path, dpi=130)
