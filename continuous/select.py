@@ -195,3 +195,20 @@ def read_selection(run_dir: str | Path) -> dict | None:
         raise InputError("not a selection.json written by `smorl continuous select`", None,
                          str(path))
     return data
+
+
+def selected_policy(run_dir: str | Path, device: str = "cpu"):
+    """``(networks, actor, selection)`` of the run's selected policy, or ``(None, None,
+    None)`` when it has no ``selection.json`` (``InputError`` if the chosen snapshot is
+    not indexed or does not verify)."""
+    from continuous.policies import list_policies, load_policy
+
+    sel = read_selection(run_dir)
+    if sel is None:
+        return None, None, None
+    chosen = sel["selected"]
+    entry = next((e for e in list_policies(run_dir) if e["name"] == chosen["snapshot"]), None)
+    if entry is None:
+        raise InputError(f"the selected snapshot {chosen['snapshot']} is not indexed", None,
+                         str(Path(run_dir) / SELECTION_FILE))
+    return load_policy(run_dir, entry, device), chosen["actor"], sel

@@ -195,8 +195,12 @@ def _evaluate_run(result: dict, res, rd: Path, episodes: int) -> None:
         return
     try:
         from continuous.evaluate import evaluate
+        from continuous.select import selected_policy
 
-        summary, arrays = evaluate(rd, episodes=episodes, seed=0)
+        tensors, actor, sel = selected_policy(rd)  # the policy the run ships, if chosen
+        summary, arrays = evaluate(rd, episodes=episodes, seed=0, actor=actor or "averaged",
+                                   policy_tensors=tensors)
+        summary["policy"] = "latest" if sel is None else "selected"
         save_npz(rd / "eval_z.npz", **arrays)
         summary["z_samples"] = str(rd / "eval_z.npz")
         write_json(rd / "eval.json", summary)

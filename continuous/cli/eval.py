@@ -40,22 +40,13 @@ def run(args: argparse.Namespace) -> int:
     from continuous.evaluate import evaluate
     from smorl.io import save_npz, write_json
 
-    tensors, actor, chosen = None, args.actor, None
+    tensors, actor, sel = None, args.actor, None
     if args.policy == "selected":
-        from continuous.policies import list_policies, load_policy
-        from continuous.select import read_selection
+        from continuous.select import selected_policy
 
-        sel = read_selection(args.dir)
-        if sel is not None:
-            chosen = sel["selected"]
-            entry = next((e for e in list_policies(args.dir) if e["name"] == chosen["snapshot"]),
-                         None)
-            if entry is None:
-                from smorl.errors import InputError
-
-                raise InputError(f"the selected snapshot {chosen['snapshot']} is not indexed",
-                                 None, f"{args.dir}/selection.json")
-            tensors, actor = load_policy(args.dir, entry, args.device), chosen["actor"]
+        tensors, sel_actor, sel = selected_policy(args.dir, args.device)
+        actor = sel_actor or actor
+    chosen = None if sel is None else sel["selected"]
     summary, arrays = evaluate(args.dir, episodes=args.episodes, seed=args.seed,
                                device=args.device, actor=actor, policy_tensors=tensors)
     summary["policy"] = "latest" if chosen is None else "selected"
