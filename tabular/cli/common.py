@@ -174,7 +174,7 @@ def add_tol_argument(p) -> None:
     )
 
 
-def positive_int_arg(name: str):
+def positive_int(name: str):
     """argparse type: an integer ≥ 1 (exit 2 with one line otherwise)."""
 
     def conv(text: str) -> int:
@@ -183,7 +183,7 @@ def positive_int_arg(name: str):
         except ValueError:
             raise argparse.ArgumentTypeError(f"{name} must be an integer, got {text!r}") from None
         if v < 1:
-            raise argparse.ArgumentTypeError(f"{name} must be a positive integer, got {text!r}")
+            raise argparse.ArgumentTypeError(f"{name} must be >= 1, got {text!r}")
         return v
 
     return conv
@@ -194,7 +194,7 @@ def add_limit_arguments(p, what: str = "front") -> None:
     from tabular.exact.fronts import MAX_CALLS
 
     p.add_argument(
-        "--max-calls", type=positive_int_arg("--max-calls"), default=MAX_CALLS, metavar="N",
+        "--max-calls", type=positive_int("--max-calls"), default=MAX_CALLS, metavar="N",
         help=f"stop each {what} after N oracle (LP) calls (default {MAX_CALLS}); a stopped run "
              "writes status 'incomplete' with a certified gap_bound and exits 4")
     p.add_argument(

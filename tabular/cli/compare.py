@@ -29,10 +29,10 @@ from tabular.cli.common import (
     add_z_arguments,
     load,
     load_z,
+    positive_int,
     report_incomplete,
     resolve_objectives,
 )
-from tabular.cli.meta import positive_int
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

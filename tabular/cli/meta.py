@@ -31,21 +31,8 @@ from tabular.cli.common import (
     load,
     load_z,
     positive_float,
-    positive_int_arg,
+    positive_int,
 )
-
-
-def positive_int(name: str):
-    def conv(text: str) -> int:
-        try:
-            v = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be an integer, got {text!r}") from None
-        if v < 1:
-            raise argparse.ArgumentTypeError(f"{name} must be >= 1, got {text!r}")
-        return v
-
-    return conv
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -60,7 +47,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "ω = softmax(J^ω/α) with the entropy-free critic of Eq. 1")
     p.add_argument("--lambda", dest="lam", metavar="l1,...,lm",
                    help="fixed multipliers instead of searching λ*")
-    p.add_argument("--max-iter", type=positive_int_arg("--max-iter"), metavar="N",
+    p.add_argument("--max-iter", type=positive_int("--max-iter"), metavar="N",
                    help="backups per solve (default 100000 soft, 2000 paper); a solve that "
                         "stops above its tolerance makes the result 'incomplete' (exit 4)")
     p.add_argument("--time-limit", type=positive_float("--time-limit"), metavar="SECONDS",

@@ -295,11 +295,6 @@ def _vertices_brute_force(H: np.ndarray, interior: np.ndarray, facets: bool = Fa
     return V, [np.nonzero(np.abs(A @ y + b) <= 1e-9)[0] for y in V] if out else []
 
 
-def _unique_rows(X: np.ndarray, tol: float) -> np.ndarray:
-    """Rows of ``X`` with later near-duplicates (max-norm ``≤ tol``) removed."""
-    return X[_unique_index(X, tol)]
-
-
 def _unique_index(X: np.ndarray, tol: float) -> np.ndarray:
     """Indices of the rows kept when later near-duplicates (max-norm ``≤ tol``) of a kept
     row are dropped (pairs from a k-d tree, not all ``n²`` distances)."""
